@@ -1,0 +1,68 @@
+// hdmapctl: the command-line client of hdmap. One file per subcommand group; conventions
+// (--json, --version, exit codes) in docs/cli.md.
+#include <cstdlib>
+#include <iostream>
+
+#include "cli_common.hpp"
+#include "hdmap/version.hpp"
+
+namespace hdmap::cli {
+
+int Fail(const Status& s) {
+  std::fprintf(stderr, "hdmapctl: %s\n", s.ToString().c_str());
+  switch (s.code()) {
+    case StatusCode::kInvalidArgument:
+    case StatusCode::kOutOfRange: return kExitUsage;
+    case StatusCode::kNotFound:
+    case StatusCode::kDataLoss: return kExitInput;
+    case StatusCode::kUnavailable:
+    case StatusCode::kUnauthenticated:
+    case StatusCode::kPermissionDenied:
+    case StatusCode::kResourceExhausted:
+    case StatusCode::kAborted:
+    case StatusCode::kCancelled:
+    case StatusCode::kAlreadyExists:
+    case StatusCode::kFailedPrecondition:
+    case StatusCode::kUnimplemented: return kExitService;
+    default: return kExitInternal;
+  }
+}
+
+int UsageError(const std::string& message) {
+  std::fprintf(stderr, "hdmapctl: %s\n", message.c_str());
+  return kExitUsage;
+}
+
+void PrintJson(const nlohmann::json& j) { std::cout << j.dump() << std::endl; }
+
+}  // namespace hdmap::cli
+
+int main(int argc, char** argv) {
+  using namespace hdmap::cli;
+  CLI::App app{"hdmapctl: command-line client of the hdmap map service"};
+  app.require_subcommand(1);
+  app.set_version_flag("--version", std::string("hdmapctl ") + hdmap::kVersion);
+  GlobalOptions g;
+  if (const char* env = std::getenv("HDMAP_SERVER")) g.server = env;
+  app.add_flag("--json", g.json, "print one JSON object on stdout instead of text");
+  app.add_option("--server", g.server, "hdmapd address host:port (env HDMAP_SERVER)");
+  int exit_code = kExitOk;
+  AddServerCommands(app, g, &exit_code);
+  AddRegisterCommands(app, g, &exit_code);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    app.exit(e);
+    return kExitUsage;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "hdmapctl: internal error: %s\n", e.what());
+    return kExitInternal;
+  }
+  return exit_code;
+}
