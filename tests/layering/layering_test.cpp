@@ -6,7 +6,6 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
-#include <regex>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -66,14 +65,26 @@ bool IsForbidden(const Rule& rule, const std::string& header) {
   return false;
 }
 
+// The header named by an #include line ("" if the line is not one).
+std::string IncludedHeader(const std::string& line) {
+  size_t i = line.find_first_not_of(" \t");
+  if (i == std::string::npos || line[i] != '#') return {};
+  i = line.find_first_not_of(" \t", i + 1);
+  if (i == std::string::npos || line.compare(i, 7, "include") != 0) return {};
+  i = line.find_first_of("<\"", i + 7);
+  if (i == std::string::npos) return {};
+  const char close = line[i] == '<' ? '>' : '"';
+  const size_t j = line.find(close, i + 1);
+  return j == std::string::npos ? std::string() : line.substr(i + 1, j - i - 1);
+}
+
 std::vector<std::string> Includes(const fs::path& file) {
-  static const std::regex re(R"(^\s*#\s*include\s*[<"]([^>"]+)[>"])");
   std::ifstream in(file);
   std::vector<std::string> out;
   std::string line;
-  std::smatch m;
   while (std::getline(in, line)) {
-    if (std::regex_search(line, m, re)) out.push_back(m[1]);
+    std::string h = IncludedHeader(line);
+    if (!h.empty()) out.push_back(h);
   }
   return out;
 }
@@ -100,6 +111,9 @@ TEST(Layering, TableParsesAndCatchesAViolation) {
   EXPECT_TRUE(IsForbidden(*core, "google/protobuf/message.h"));
   EXPECT_FALSE(IsForbidden(*core, "Eigen/Dense"));
   EXPECT_FALSE(IsForbidden(*core, "openvdb/openvdb.h"));
+  EXPECT_EQ(IncludedHeader("  #  include <pcl/io/pcd_io.h>  // io"), "pcl/io/pcd_io.h");
+  EXPECT_EQ(IncludedHeader("#include \"hdmap/core/status.hpp\""), "hdmap/core/status.hpp");
+  EXPECT_EQ(IncludedHeader("// #include <pcl/x.h> is a comment"), "");
 }
 
 TEST(Layering, NoModuleIncludesAForbiddenHeader) {

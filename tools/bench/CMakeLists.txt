@@ -4,3 +4,6 @@ if(HDMAP_BUILD_BENCH)
     SOURCES bench_main.cpp ndt_bench.cpp
     DEPS hdmap::core hdmap::cloud_io hdmap::pcl CLI11::CLI11 nlohmann_json::nlohmann_json TBB::tbb)
 endif()
+# GCC 12 reports -Warray-bounds inside Eigen's SSE code as inlined into PCL's registration
+# templates (xmmintrin.h, a system header; a known false positive). Not in project code.
+set_source_files_properties(ndt_bench.cpp PROPERTIES COMPILE_OPTIONS "-Wno-array-bounds")

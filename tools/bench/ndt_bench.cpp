@@ -1,0 +1,273 @@
+// hdmap-bench ndt: this NDT engine vs pcl::NormalDistributionsTransform (and PCL GICP for
+// reference) on the real pairs of ../shared/data/real. Same inputs for every method: clouds
+// downsampled once with the same voxel filter; targets prepared once; every timed run starts
+// from fresh state otherwise.
+#include <pcl/point_types.h>
+#include <pcl/registration/gicp.h>
+#include <pcl/registration/ndt.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <random>
+
+#include <nlohmann/json.hpp>
+
+#include "bench_common.hpp"
+#include "hdmap/core/geometry/voxel_filter.hpp"
+#include "hdmap/core/ndt/ndt_matcher.hpp"
+#include "hdmap/tools/cloud_io.hpp"
+
+namespace hdmap::bench {
+namespace {
+
+using core::Pose;
+constexpr double kDeg = M_PI / 180.0;
+
+struct PairSpec {
+  std::string name, source, target, reference;
+  bool xyz_bin = false;
+  double source_leaf = 0.5, target_leaf = 0.2, resolution = 1.0;
+  bool outdoor = true;
+  Pose init = Pose::Identity();   // absolute initial guess; if offset_init, init = ref * offset
+  bool offset_init = false;
+};
+
+struct Options {
+  std::string data = "../shared/data/real";
+  bool json = false;
+  int runs = 5;
+  int starts = 50;
+  int pcl_starts = 20;
+  bool skip_pcl = false;
+  bool skip_gicp = false;
+  std::string only;
+  std::vector<double> resolutions_factor = {3.0, 1.0};  // coarse-to-fine levels as multiples of the pair resolution
+  int neighbors = 7;
+};
+
+double RotErrDeg(const Pose& a, const Pose& b) { return core::RotationAngle(a.linear(), b.linear()) / kDeg; }
+double TransErr(const Pose& a, const Pose& b) { return (a.translation() - b.translation()).norm(); }
+
+pcl::PointCloud<pcl::PointXYZ>::Ptr ToPcl(const core::Points& pts) {
+  auto c = std::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
+  c->reserve(pts.size());
+  for (const auto& p : pts) {
+    c->push_back(pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
+  }
+  return c;
+}
+
+std::vector<PairSpec> Pairs() {
+  std::vector<PairSpec> v;
+  v.push_back({"hdl32e", "koide3_ndt_omp/251371071.pcd", "koide3_ndt_omp/251370668.pcd", "koide3_fast_gicp/relative.txt"});
+  PairSpec room{"room", "pcl_data/room_scan2.pcd", "pcl_data/room_scan1.pcd", "references/room_scan2_to_1_gicp_ref.txt"};
+  room.source_leaf = 0.2;
+  room.target_leaf = 0.05;
+  room.outdoor = false;
+  room.init = core::PoseFromXyzRpy(1.79387, 0.720047, 0, 0, 0, 0.6931);
+  v.push_back(room);
+  PairSpec k00{"kitti00_0_1", "koide3_gtsam_points/kitti_00/000001.bin", "koide3_gtsam_points/kitti_00/000000.bin",
+               "references/kitti00_T_0_1_gicp_ref.txt"};
+  k00.xyz_bin = true;
+  v.push_back(k00);
+  for (int i = 0; i < 4; ++i) {
+    PairSpec k{"kitti07_" + std::to_string(i) + "_" + std::to_string(i + 1),
+               "koide3_gtsam_points/kitti_07_dump/00000" + std::to_string(i + 1) + "/points.bin",
+               "koide3_gtsam_points/kitti_07_dump/00000" + std::to_string(i) + "/points.bin",
+               "references/kitti07_T_" + std::to_string(i) + "_" + std::to_string(i + 1) + "_graph.txt"};
+    k.xyz_bin = true;
+    k.offset_init = true;
+    k.init = core::PoseFromXyzRpy(0.5, -0.3, 0.1, 1 * kDeg, -1 * kDeg, 3 * kDeg);
+    v.push_back(k);
+  }
+  return v;
+}
+
+struct PclNdt {
+  pcl::NormalDistributionsTransform<pcl::PointXYZ, pcl::PointXYZ> ndt;
+  pcl::PointCloud<pcl::PointXYZ>::Ptr source;
+  // The configuration that converges on PCL 1.13 (it compares the squared step with epsilon).
+  PclNdt(const pcl::PointCloud<pcl::PointXYZ>::Ptr& target, const pcl::PointCloud<pcl::PointXYZ>::Ptr& src,
+         double res) : source(src) {
+    ndt.setTransformationEpsilon(1e-4);
+    ndt.setStepSize(0.1);
+    ndt.setResolution(static_cast<float>(res));
+    ndt.setMaximumIterations(35);
+    ndt.setInputTarget(target);
+  }
+  Pose Align(const Pose& init, int* iterations) {
+    ndt.setInputSource(source);
+    pcl::PointCloud<pcl::PointXYZ> out;
+    ndt.align(out, init.matrix().cast<float>());
+    if (iterations) *iterations = ndt.getFinalNumIteration();
+    Pose T;
+    T.matrix() = ndt.getFinalTransformation().cast<double>();
+    return T;
+  }
+};
+
+// Uniform perturbation: ±2 m x/y, ±0.5 m z, ±10° yaw, ±2° roll/pitch, applied in the source frame.
+std::vector<Pose> Perturbations(int n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> xy(-2, 2), z(-0.5, 0.5), yaw(-10 * kDeg, 10 * kDeg), rp(-2 * kDeg, 2 * kDeg);
+  std::vector<Pose> v;
+  for (int i = 0; i < n; ++i) {
+    const double a = xy(rng), b = xy(rng), c = z(rng), r = rp(rng), p = rp(rng), y = yaw(rng);
+    v.push_back(core::PoseFromXyzRpy(a, b, c, r, p, y));
+  }
+  return v;
+}
+
+bool Success(const Pose& est, const Pose& ref) { return TransErr(est, ref) < 0.1 && RotErrDeg(est, ref) < 0.5; }
+
+int Run(const Options& o) {
+  if (!std::filesystem::exists(o.data + "/README.md")) {
+    std::fprintf(stderr, "hdmap-bench ndt: no real data at %s (pass --data DIR)\n", o.data.c_str());
+    return 3;
+  }
+  nlohmann::json pairs = nlohmann::json::array();
+  if (!o.json) {
+    std::printf("%-13s %7s %7s %5s %8s %8s %7s %8s %8s %8s %8s %7s %7s %8s %8s\n", "pair", "ours_ms", "ours2_ms", "iter",
+                "pcl_ms", "speedup", "rot_deg", "trans_m", "pcl_rot", "pcl_tr", "gicp_ms", "gicp_r", "gicp_t",
+                "success", "pcl_succ");
+  }
+  for (const auto& spec : Pairs()) {
+    if (!o.only.empty() && spec.name != o.only) continue;
+    tools::CloudReadOptions ro;
+    if (spec.xyz_bin) ro.bin_fields = tools::BinFields::kXyz;
+    auto src = tools::ReadCloud(o.data + "/" + spec.source, ro);
+    auto tgt = tools::ReadCloud(o.data + "/" + spec.target, ro);
+    auto ref = tools::ReadMatrixFile(o.data + "/" + spec.reference);
+    if (!src.ok() || !tgt.ok() || !ref.ok()) {
+      std::fprintf(stderr, "hdmap-bench ndt: %s: cannot read inputs: %s %s %s\n", spec.name.c_str(),
+                   src.status().ToString().c_str(), tgt.status().ToString().c_str(), ref.status().ToString().c_str());
+      return 3;
+    }
+    const Pose T_ref = *ref;
+    const Pose init = spec.offset_init ? T_ref * spec.init : spec.init;
+    const core::Points source = core::VoxelDownsample(src->points, spec.source_leaf);
+    const core::Points target = core::VoxelDownsample(tgt->points, spec.target_leaf);
+
+    std::vector<double> res;
+    for (double f : o.resolutions_factor) res.push_back(f * spec.resolution);
+    auto pyr = core::NdtPyramid::Build(target, res);
+    if (!pyr.ok()) {
+      std::fprintf(stderr, "%s: %s\n", spec.name.c_str(), pyr.status().ToString().c_str());
+      return 3;
+    }
+    core::NdtConfig cfg;
+    cfg.neighbors = static_cast<core::NeighborMode>(o.neighbors);
+    std::vector<double> t1, t2;
+    core::Alignment a;
+    for (int r = 0; r < o.runs; ++r) {
+      cfg.num_threads = 1;
+      t1.push_back(TimeMs([&] { a = *core::Align(*pyr, source, init, cfg); }));
+      cfg.num_threads = 2;
+      t2.push_back(TimeMs([&] { (void)core::Align(*pyr, source, init, cfg); }));
+    }
+    cfg.num_threads = 1;
+    int ok = 0;
+    const auto perts = Perturbations(o.starts, 42);
+    for (const auto& d : perts) {
+      auto r = core::Align(*pyr, source, T_ref * d, cfg);
+      if (r.ok() && Success(r->transform, T_ref)) ++ok;
+    }
+    const double success = static_cast<double>(ok) / static_cast<double>(perts.size());
+
+    double pcl_ms = 0, pcl_rot = 0, pcl_tr = 0, pcl_success = 0;
+    int pcl_iters = 0;
+    if (!o.skip_pcl) {
+      PclNdt pcl(ToPcl(target), ToPcl(source), spec.resolution);
+      std::vector<double> tp;
+      Pose Tp;
+      for (int r = 0; r < o.runs; ++r) tp.push_back(TimeMs([&] { Tp = pcl.Align(init, &pcl_iters); }));
+      pcl_ms = Median(tp);
+      pcl_rot = RotErrDeg(Tp, T_ref);
+      pcl_tr = TransErr(Tp, T_ref);
+      int pok = 0;
+      const auto pp = Perturbations(o.pcl_starts, 42);
+      for (const auto& d : pp) pok += Success(pcl.Align(T_ref * d, nullptr), T_ref) ? 1 : 0;
+      pcl_success = static_cast<double>(pok) / static_cast<double>(pp.size());
+    }
+    double gicp_ms = 0, gicp_rot = 0, gicp_tr = 0;
+    if (!o.skip_gicp) {
+      pcl::GeneralizedIterativeClosestPoint<pcl::PointXYZ, pcl::PointXYZ> gicp;
+      gicp.setInputTarget(ToPcl(target));
+      gicp.setMaxCorrespondenceDistance(1.0);
+      gicp.setMaximumIterations(64);
+      gicp.setTransformationEpsilon(1e-6);
+      pcl::PointCloud<pcl::PointXYZ> out;
+      auto s = ToPcl(source);
+      gicp_ms = TimeMs([&] {
+        gicp.setInputSource(s);
+        gicp.align(out, init.matrix().cast<float>());
+      });
+      Pose Tg;
+      Tg.matrix() = gicp.getFinalTransformation().cast<double>();
+      gicp_rot = RotErrDeg(Tg, T_ref);
+      gicp_tr = TransErr(Tg, T_ref);
+    }
+    const double ours = Median(t1), ours2 = Median(t2);
+    nlohmann::json j = {{"name", spec.name},
+                        {"ours_ms", ours},
+                        {"ours_ms_2threads", ours2},
+                        {"thread_scaling", ours / ours2},
+                        {"iterations", a.iterations},
+                        {"converged", a.converged},
+                        {"pcl_ms", pcl_ms},
+                        {"pcl_iterations", pcl_iters},
+                        {"speedup", pcl_ms > 0 ? pcl_ms / ours : 0.0},
+                        {"rot_err_deg", RotErrDeg(a.transform, T_ref)},
+                        {"trans_err_m", TransErr(a.transform, T_ref)},
+                        {"pcl_rot_err_deg", pcl_rot},
+                        {"pcl_trans_err_m", pcl_tr},
+                        {"gicp_ms", gicp_ms},
+                        {"gicp_rot_err_deg", gicp_rot},
+                        {"gicp_trans_err_m", gicp_tr},
+                        {"success_rate", success},
+                        {"pcl_success_rate", pcl_success},
+                        {"outdoor", spec.outdoor},
+                        {"source_points", source.size()},
+                        {"degenerate", a.degenerate},
+                        {"nvtl", a.nvtl}};
+    pairs.push_back(j);
+    if (!o.json) {
+      std::printf("%-13s %7.1f %7.1f %5d %8.1f %7.1fx %7.3f %8.4f %8.3f %8.4f %8.1f %7.3f %7.4f %7.0f%% %7.0f%%\n",
+                  spec.name.c_str(), ours, ours2, a.iterations, pcl_ms, pcl_ms > 0 ? pcl_ms / ours : 0.0,
+                  RotErrDeg(a.transform, T_ref), TransErr(a.transform, T_ref), pcl_rot, pcl_tr, gicp_ms, gicp_rot,
+                  gicp_tr, 100 * success, 100 * pcl_success);
+      std::fflush(stdout);
+    }
+  }
+  std::vector<double> speedups;
+  for (const auto& p : pairs) speedups.push_back(p["speedup"].get<double>());
+  nlohmann::json out = {{"pairs", pairs}, {"median_speedup", Median(speedups)}};
+  if (o.json) {
+    std::cout << out.dump() << std::endl;
+  } else {
+    std::printf("median speedup vs PCL NDT (1 thread each): %.1fx\n", Median(speedups));
+  }
+  return 0;
+}
+
+}  // namespace
+
+void AddNdtBench(CLI::App& app) {
+  auto o = std::make_shared<Options>();
+  auto* cmd = app.add_subcommand("ndt", "NDT engine vs PCL NDT (and PCL GICP) on the real pairs");
+  cmd->add_option("--data", o->data, "the real-data folder (../shared/data/real)")->capture_default_str();
+  cmd->add_flag("--json", o->json, "print one JSON object");
+  cmd->add_option("--runs", o->runs, "timed runs per method (median)")->capture_default_str();
+  cmd->add_option("--starts", o->starts, "perturbed starts for our success rate")->capture_default_str();
+  cmd->add_option("--pcl-starts", o->pcl_starts, "perturbed starts for PCL's success rate")->capture_default_str();
+  cmd->add_flag("--skip-pcl", o->skip_pcl, "do not run PCL NDT");
+  cmd->add_flag("--skip-gicp", o->skip_gicp, "do not run PCL GICP");
+  cmd->add_option("--only", o->only, "run one pair by name");
+  cmd->add_option("--levels", o->resolutions_factor, "resolution levels as multiples of the pair's resolution")
+      ->capture_default_str();
+  cmd->add_option("--neighbors", o->neighbors, "1, 7 or 27")->capture_default_str();
+  cmd->callback([o] { g_exit_code = Run(*o); });
+}
+
+}  // namespace hdmap::bench

@@ -141,19 +141,24 @@ ScoreDerivatives Finish(const std::vector<Accum>& chunks) {
   return r;
 }
 
-// Runs fn(chunk_index) for every chunk, on `threads` TBB threads (1: inline, no arena).
+// Runs fn(chunk_index) for every chunk: inline for one thread, else a TBB parallel_for (inside
+// the task_arena that RunWithThreads opened for the whole alignment).
 void ForEachChunk(size_t num_chunks, int threads, const std::function<void(size_t)>& fn) {
   if (threads == 1 || num_chunks <= 1) {
     for (size_t i = 0; i < num_chunks; ++i) fn(i);
     return;
   }
-  tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
-  arena.execute([&] {
-    tbb::parallel_for(tbb::blocked_range<size_t>(0, num_chunks, 1),
-                      [&](const tbb::blocked_range<size_t>& r) {
-                        for (size_t i = r.begin(); i != r.end(); ++i) fn(i);
-                      });
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, num_chunks, 1), [&](const tbb::blocked_range<size_t>& r) {
+    for (size_t i = r.begin(); i != r.end(); ++i) fn(i);
   });
+}
+
+// Runs f in an arena of `threads` threads (created once per alignment, not per evaluation).
+template <typename F>
+auto RunWithThreads(int threads, F&& f) {
+  if (threads == 1) return f();
+  tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+  return arena.execute(std::forward<F>(f));
 }
 
 ScoreDerivatives EvaluateP2DImpl(const NdtMap& map, const Points& scan, const Vec3& pivot, const Pose& T,
@@ -435,9 +440,8 @@ ScoreDerivatives EvaluateP2D(const NdtMap& map, const Points& scan, const Vec3& 
   return EvaluateP2DImpl(map, scan, pivot, T, config, with_hessian);
 }
 
-Result<Alignment> Align(const NdtPyramid& pyramid, const Points& scan, const Pose& T_init,
-                        const NdtConfig& config) {
-  HDMAP_RETURN_IF_ERROR(ValidateConfig(config));
+static Result<Alignment> AlignImpl(const NdtPyramid& pyramid, const Points& scan, const Pose& T_init,
+                                   const NdtConfig& config) {
   if (!PoseFinite(T_init)) return Status::InvalidArgument("ndt: the initial pose is not finite");
   if (pyramid.levels().empty()) return Status::InvalidArgument("ndt: the map is empty");
   Alignment out;
@@ -473,12 +477,17 @@ Result<Alignment> Align(const NdtPyramid& pyramid, const Points& scan, const Pos
   return out;
 }
 
+Result<Alignment> Align(const NdtPyramid& pyramid, const Points& scan, const Pose& T_init,
+                        const NdtConfig& config) {
+  HDMAP_RETURN_IF_ERROR(ValidateConfig(config));
+  return RunWithThreads(config.num_threads, [&] { return AlignImpl(pyramid, scan, T_init, config); });
+}
+
 Result<Alignment> Align(const NdtMap& map, const Points& scan, const Pose& T_init, const NdtConfig& config) {
   return Align(NdtPyramid({map}), scan, T_init, config);
 }
 
-Result<Alignment> AlignD2D(const NdtMap& map, const NdtMap& source, const Pose& T_init, const NdtConfig& config) {
-  HDMAP_RETURN_IF_ERROR(ValidateConfig(config));
+static Result<Alignment> AlignD2DImpl(const NdtMap& map, const NdtMap& source, const Pose& T_init, const NdtConfig& config) {
   if (!PoseFinite(T_init)) return Status::InvalidArgument("ndt: the initial pose is not finite");
   Alignment out;
   out.points_used = source.size();
@@ -494,6 +503,11 @@ Result<Alignment> AlignD2D(const NdtMap& map, const NdtMap& source, const Pose& 
   FillDegeneracy(map, means, pivot, T, config, out);
   out.transform = T;
   return out;
+}
+
+Result<Alignment> AlignD2D(const NdtMap& map, const NdtMap& source, const Pose& T_init, const NdtConfig& config) {
+  HDMAP_RETURN_IF_ERROR(ValidateConfig(config));
+  return RunWithThreads(config.num_threads, [&] { return AlignD2DImpl(map, source, T_init, config); });
 }
 
 }  // namespace hdmap::core

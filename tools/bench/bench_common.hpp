@@ -1,0 +1,30 @@
+// Shared helpers of the hdmap-bench subcommands.
+#pragma once
+
+#include <algorithm>
+#include <chrono>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+namespace hdmap::bench {
+
+inline int g_exit_code = 0;
+
+inline double Median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+template <typename F>
+double TimeMs(F&& f) {
+  const auto t0 = std::chrono::steady_clock::now();
+  f();
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+void AddNdtBench(CLI::App& app);
+
+}  // namespace hdmap::bench
