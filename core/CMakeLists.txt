@@ -1,4 +1,4 @@
-# hdmap_core: the algorithms (geometry, NDT, change, dynamic, geo). No I/O, no RPC, no PCL.
+# hdmap_core: the algorithms (geometry, NDT, tiles, change, dynamic). No I/O, no RPC, no PCL.
 # Allowed dependencies (docs/architecture.md): Eigen, TBB, OpenVDB, GeographicLib.
 hdmap_add_library(hdmap_core
   SOURCES
@@ -7,4 +7,9 @@ hdmap_add_library(hdmap_core
     src/ndt/ndt_map.cpp
     src/ndt/ndt_matcher.cpp
   PUBLIC_DEPS Eigen3::Eigen
-  PRIVATE_DEPS OpenVDB::openvdb TBB::tbb GeographicLib::GeographicLib)
+  PRIVATE_DEPS OpenVDB::openvdb TBB::tbb)
+
+# core/geo: hdmap_geo, map frames and geo-referencing (GeographicLib only).
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/geo/CMakeLists.txt)
+  add_subdirectory(geo)
+endif()

@@ -4,6 +4,7 @@
 # Consumers include "hdmap/v1/<name>.pb.h" / "hdmap/v1/<name>.grpc.pb.h".
 set(HDMAP_PROTOS
   hdmap/v1/common.proto
+  hdmap/v1/drive_log.proto
   hdmap/v1/map_service.proto)
 set(HDMAP_GRPC_PROTOS hdmap/v1/map_service.proto)
 

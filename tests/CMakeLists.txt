@@ -1,12 +1,7 @@
-# Tests: one gtest executable per module area, labelled unit / integration / e2e.
-hdmap_add_test(stack_smoke_test
-  SOURCES smoke/stack_smoke_test.cpp
-  DEPS hdmap::server hdmap::client OpenVDB::openvdb draco::draco GeographicLib::GeographicLib hdmap::pcl
-  LABELS unit)
-
-hdmap_add_test(layering_test SOURCES layering/layering_test.cpp LABELS unit)
-
-hdmap_add_test(ndt_test
-  SOURCES core/ndt_test.cpp core/voxel_stats_test.cpp
-  DEPS hdmap::core hdmap::cloud_io TBB::tbb
-  LABELS unit)
+# Tests: one folder per area, each with its own CMakeLists.txt (so areas evolve independently).
+# Labels: unit (fast, hermetic), integration (real servers on 127.0.0.1), e2e.
+foreach(area smoke layering core geo codec storage server client tools workers e2e)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${area}/CMakeLists.txt)
+    add_subdirectory(${area})
+  endif()
+endforeach()

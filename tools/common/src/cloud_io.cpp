@@ -49,6 +49,40 @@ Result<Cloud> ReadBin(const std::string& path, BinFields fields) {
   return out;
 }
 
+// PCL's reader trusts the file (a headerless file crashes PCDReader::read): check the header
+// and that the declared data fits in the file before PCL parses the body.
+Status CheckPcdHeader(const std::string& path) {
+  pcl::PCDReader reader;
+  pcl::PCLPointCloud2 blob;
+  Eigen::Vector4f origin;
+  Eigen::Quaternionf orientation;
+  int version = 0, data_type = 0;
+  unsigned int data_idx = 0;
+  int rc = -1;
+  try {
+    rc = reader.readHeader(path, blob, origin, orientation, version, data_type, data_idx);
+  } catch (const std::exception& e) {
+    return Status::DataLoss(path + ": bad PCD header: " + e.what());
+  }
+  if (rc < 0) return Status::DataLoss(path + ": not a PCD file (bad header)");
+  bool x = false, y = false, z = false;
+  for (const auto& f : blob.fields) {
+    x |= f.name == "x";
+    y |= f.name == "y";
+    z |= f.name == "z";
+  }
+  if (!x || !y || !z) return Status::DataLoss(path + ": PCD has no x y z fields");
+  std::error_code ec;
+  const auto size = std::filesystem::file_size(path, ec);
+  if (ec) return Status::NotFound("cannot read " + path);
+  const uint64_t body = static_cast<uint64_t>(blob.width) * blob.height * blob.point_step;
+  if (data_type == 1 && data_idx + body > size) {  // binary
+    return Status::DataLoss(path + ": PCD declares " + std::to_string(body) + " data bytes, file is truncated");
+  }
+  if (data_type == 2 && data_idx + 8 > size) return Status::DataLoss(path + ": truncated compressed PCD");
+  return Status::Ok();
+}
+
 }  // namespace
 
 Result<Cloud> ReadCloud(const std::string& path, const CloudReadOptions& options) {
@@ -59,6 +93,7 @@ Result<Cloud> ReadCloud(const std::string& path, const CloudReadOptions& options
   int rc = -1;
   try {
     if (ext == ".pcd") {
+      HDMAP_RETURN_IF_ERROR(CheckPcdHeader(path));
       rc = pcl::io::loadPCDFile(path, cloud);
     } else if (ext == ".ply") {
       rc = pcl::io::loadPLYFile(path, cloud);

@@ -1,0 +1,5 @@
+hdmap_add_test(hdmapctl_register_test
+  SOURCES hdmapctl_register_test.cpp
+  DEPS hdmap::core hdmap::cloud_io nlohmann_json::nlohmann_json
+  LABELS integration)
+add_dependencies(hdmapctl_register_test hdmapctl)
