@@ -6,6 +6,7 @@ hdmap_add_library(hdmap_core
     src/voxel_filter.cpp
     src/ndt/ndt_map.cpp
     src/ndt/ndt_matcher.cpp
+    src/tile/tile.cpp
   PUBLIC_DEPS Eigen3::Eigen
   PRIVATE_DEPS OpenVDB::openvdb TBB::tbb)
 
