@@ -26,5 +26,6 @@ double TimeMs(F&& f) {
 }
 
 void AddNdtBench(CLI::App& app);
+void AddLogioBench(CLI::App& app);
 
 }  // namespace hdmap::bench

@@ -8,6 +8,7 @@ int main(int argc, char** argv) {
   CLI::App app{"hdmap-bench: benchmarks against their baselines"};
   app.require_subcommand(1);
   hdmap::bench::AddNdtBench(app);
+  hdmap::bench::AddLogioBench(app);
   CLI11_PARSE(app, argc, argv);
   return hdmap::bench::g_exit_code;
 }

@@ -8,6 +8,13 @@
 namespace hdmap::core {
 namespace {
 
+// Tile layers use a shallower tree than OpenVDB's default 5-4-3: root -> 16³ internal -> 8³
+// leaf (128 voxels per internal node, about one tile). The default's 32³ top node costs a
+// 256 KB zeroed allocation per layer per tile, which dominated decoding small tiles (measured:
+// 1.4 MB memset per 3-layer tile).
+using IndexTree = openvdb::tree::Tree3<int32_t, 4, 3>::Type;
+using IndexGrid = openvdb::Grid<IndexTree>;
+
 openvdb::Coord ToCoord(const VoxelKey& k) { return openvdb::Coord(k.x(), k.y(), k.z()); }
 
 bool KeyLess(const VoxelKey& a, const VoxelKey& b) {
@@ -26,7 +33,7 @@ bool Divides(double res, double size) {
 template <typename V>
 struct Sparse {
   double res = 1.0;
-  openvdb::Int32Grid::Ptr index = openvdb::Int32Grid::create(-1);
+  IndexGrid::Ptr index = IndexGrid::create(-1);
   std::vector<VoxelKey> keys;
   std::vector<V> values;
 
@@ -134,7 +141,7 @@ bool Tile::Owns(const VoxelKey& k, double res) const {
 
 size_t Tile::InsertPoints(const Points& pts, const std::string& job_id) {
   size_t skipped = 0, added = 0;
-  std::vector<openvdb::Int32Grid::Accessor> accs;
+  std::vector<IndexGrid::Accessor> accs;
   for (auto& l : impl_->layers) accs.push_back(l.index->getAccessor());
   const TileGrid grid(config_.tile_size);
   for (const Vec3& p : pts) {

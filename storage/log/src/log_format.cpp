@@ -55,7 +55,7 @@ Status DecodeFileHeader(const unsigned char* bytes) {
 }
 
 std::array<unsigned char, kChunkHeaderBytes> EncodeChunkHeader(uint32_t payload_bytes, uint32_t type,
-                                                                uint32_t payload_crc) {
+                                                               uint32_t payload_crc) {
   std::array<unsigned char, kChunkHeaderBytes> h{};
   PutU32(payload_bytes, h.data());
   PutU32(type, h.data() + 4);

@@ -72,7 +72,7 @@ Status DecodeFileHeader(const unsigned char* bytes);
 
 /// The 16-byte header of a chunk with the given payload length, type and payload CRC.
 std::array<unsigned char, kChunkHeaderBytes> EncodeChunkHeader(uint32_t payload_bytes, uint32_t type,
-                                                                uint32_t payload_crc);
+                                                               uint32_t payload_crc);
 
 /// Decodes a chunk header; DATA_LOSS "crc mismatch (chunk header)" if its CRC does not match.
 Result<ChunkHeader> DecodeChunkHeader(const unsigned char* bytes);

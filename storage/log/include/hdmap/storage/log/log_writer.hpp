@@ -20,10 +20,10 @@
 /// @endcode
 #pragma once
 
+#include <sys/types.h>
 #include <cstdint>
 #include <memory>
 #include <string>
-#include <sys/types.h>
 
 #include "hdmap/core/status.hpp"
 #include "hdmap/storage/log/log_format.hpp"
