@@ -2,4 +2,4 @@
 hdmap_add_library(hdmap_codec
   SOURCES src/tile_codec.cpp
   PUBLIC_DEPS hdmap::core
-  PRIVATE_DEPS draco::draco PkgConfig::XXHASH)
+  PRIVATE_DEPS draco::draco PkgConfig::XXHASH ZLIB::ZLIB)

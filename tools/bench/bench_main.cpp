@@ -9,6 +9,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   hdmap::bench::AddNdtBench(app);
   hdmap::bench::AddLogioBench(app);
+  hdmap::bench::AddCodecBench(app);
   CLI11_PARSE(app, argc, argv);
   return hdmap::bench::g_exit_code;
 }

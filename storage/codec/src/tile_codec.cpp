@@ -5,6 +5,7 @@
 #include <draco/compression/expert_encode.h>
 #include <draco/point_cloud/point_cloud_builder.h>
 #include <xxhash.h>
+#include <zlib.h>
 
 #include <algorithm>
 #include <cmath>
@@ -27,7 +28,10 @@ constexpr size_t kMaxLayers = 8;
 constexpr size_t kExactCellBytes = 12 + 8 + 9 * 8;     // key, count, sum[3], sum_sq[6]
 constexpr size_t kEvidenceBytes = 12 + 4 + 4 + 8;      // key, hits, misses, last_observed_ns
 // Draco attribute unique ids in a compact layer.
-enum : uint32_t { kAttKey = 0, kAttOffset = 1, kAttLogEig = 2, kAttRot = 3, kAttCount = 4 };
+enum : uint32_t { kAttOffset = 1, kAttLogEig = 2, kAttRot = 3, kAttCount = 4, kAttLogEigMinor = 5 };
+// Keys: sorted, as varint deltas of a linear index, deflated (zlib). Bounded: one key needs at
+// most 10 varint bytes.
+constexpr size_t kMaxVarintBytes = 10;
 
 // ---- little-endian writer / bounds-checked reader ----
 class Writer {
@@ -192,33 +196,70 @@ Result<std::string> EncodeCompactLayer(const std::vector<core::KeyedStats>& cell
     w.Put<int32_t>(0);
     return std::move(w.str());
   }
+  // Keys: cells are sorted by key (x, y, z); linear index L = ((x - bx)·NY + (y - by))·NZ + (z - zmin)
+  // increases, so the deltas are small varints that deflate well.
+  int32_t zmax = zmin;
+  for (const auto& c : cc) zmax = std::max(zmax, c.key.z());
+  const uint64_t ny = static_cast<uint64_t>(std::llround(tile_size / res));
+  const uint64_t nz = static_cast<uint64_t>(int64_t(zmax) - zmin + 1);
+  std::string varints;
+  uint64_t prev = 0;
+  for (size_t i = 0; i < cc.size(); ++i) {
+    const uint64_t L = (uint64_t(cc[i].key.x() - bx) * ny + uint64_t(cc[i].key.y() - by)) * nz +
+                       uint64_t(cc[i].key.z() - zmin);
+    uint64_t d = i == 0 ? L : L - prev;
+    prev = L;
+    while (d >= 0x80) {
+      varints.push_back(static_cast<char>((d & 0x7f) | 0x80));
+      d >>= 7;
+    }
+    varints.push_back(static_cast<char>(d));
+  }
+  uLongf zlen = compressBound(static_cast<uLong>(varints.size()));
+  std::string z(zlen, '\0');
+  if (compress2(reinterpret_cast<Bytef*>(z.data()), &zlen, reinterpret_cast<const Bytef*>(varints.data()),
+                static_cast<uLong>(varints.size()), 9) != Z_OK) {
+    return Status::Internal("zlib: cannot compress keys");
+  }
+  z.resize(zlen);
   w.Put<int32_t>(zmin);
+  w.Put<uint32_t>(static_cast<uint32_t>(nz));
+  w.Put<uint32_t>(static_cast<uint32_t>(z.size()));
+  w.PutBytes(z);
   draco::PointCloudBuilder b;
   b.Start(static_cast<draco::PointIndex::ValueType>(cc.size()));
-  const int a_key = b.AddAttribute(draco::GeometryAttribute::POSITION, 3, draco::DT_UINT32);
+  const int a_pad = b.AddAttribute(draco::GeometryAttribute::GENERIC, 1, draco::DT_UINT8);  // id 0: unused
   const int a_off = b.AddAttribute(draco::GeometryAttribute::GENERIC, 3, draco::DT_FLOAT32);
-  const int a_eig = b.AddAttribute(draco::GeometryAttribute::GENERIC, 3, draco::DT_FLOAT32);
+  const int a_eig = b.AddAttribute(draco::GeometryAttribute::GENERIC, 2, draco::DT_FLOAT32);
   const int a_rot = b.AddAttribute(draco::GeometryAttribute::GENERIC, 3, draco::DT_FLOAT32);
-  const int a_cnt = b.AddAttribute(draco::GeometryAttribute::GENERIC, 1, draco::DT_UINT32);
+  const int a_cnt = b.AddAttribute(draco::GeometryAttribute::GENERIC, 1, draco::DT_UINT8);
+  const int a_min = b.AddAttribute(draco::GeometryAttribute::GENERIC, 1, draco::DT_FLOAT32);
+  const uint8_t zero = 0;
   for (size_t i = 0; i < cc.size(); ++i) {
     const draco::PointIndex pi(static_cast<uint32_t>(i));
-    const uint32_t k[3] = {static_cast<uint32_t>(cc[i].key.x() - bx), static_cast<uint32_t>(cc[i].key.y() - by),
-                           static_cast<uint32_t>(cc[i].key.z() - zmin)};
-    b.SetAttributeValueForPoint(a_key, pi, k);
+    b.SetAttributeValueForPoint(a_pad, pi, &zero);
     b.SetAttributeValueForPoint(a_off, pi, cc[i].offset);
-    b.SetAttributeValueForPoint(a_eig, pi, cc[i].log_eig);
+    b.SetAttributeValueForPoint(a_eig, pi, &cc[i].log_eig[1]);  // the two largest (ascending order)
+    b.SetAttributeValueForPoint(a_min, pi, &cc[i].log_eig[0]);  // the smallest, coarser
     b.SetAttributeValueForPoint(a_rot, pi, cc[i].rot);
-    b.SetAttributeValueForPoint(a_cnt, pi, &cc[i].count);
+    // Counts travel as quarter-octaves, round(4·log2 n): clients need a weight, not the exact n.
+    const uint8_t q = static_cast<uint8_t>(std::lround(4.0 * std::log2(static_cast<double>(cc[i].count))));
+    b.SetAttributeValueForPoint(a_cnt, pi, &q);
   }
   std::unique_ptr<draco::PointCloud> pc = b.Finalize(false);
   if (!pc) return Status::Internal("draco: cannot build the point cloud");
-  for (int a : {a_key, a_off, a_eig, a_rot, a_cnt}) pc->attribute(a)->set_unique_id(static_cast<uint32_t>(a));
+  for (int a : {a_pad, a_off, a_eig, a_rot, a_cnt, a_min}) pc->attribute(a)->set_unique_id(static_cast<uint32_t>(a));
   // Per-attribute quantization needs the expert encoder (draco::Encoder sets one per type).
   draco::ExpertEncoder ex(*pc);
-  ex.SetEncodingMethod(draco::POINT_CLOUD_KD_TREE_ENCODING);
+  // Sequential: keeps the sorted order (decoding needs no reordering) and delta-predicts each
+  // attribute along it; measured smaller and faster than the kd-tree here (docs/benchmarks.md).
+  ex.SetEncodingMethod(draco::POINT_CLOUD_SEQUENTIAL_ENCODING);
   ex.SetSpeedOptions(cfg.draco_speed, cfg.draco_speed);
-  ex.SetAttributeQuantization(a_off, cfg.offset_bits);
+  // Offsets are in voxel units (range ≤ 1): enough bits for position_step_m at this resolution.
+  const int off_bits = std::clamp(static_cast<int>(std::ceil(std::log2(res / cfg.position_step_m))), 4, 24);
+  ex.SetAttributeQuantization(a_off, off_bits);
   ex.SetAttributeQuantization(a_eig, cfg.log_eigen_bits);
+  ex.SetAttributeQuantization(a_min, cfg.log_eigen_minor_bits);
   ex.SetAttributeQuantization(a_rot, cfg.rotation_bits);
   draco::EncoderBuffer buf;
   const draco::Status st = ex.EncodeToBuffer(&buf);
@@ -228,12 +269,12 @@ Result<std::string> EncodeCompactLayer(const std::vector<core::KeyedStats>& cell
 }
 
 // Draco trusts its stream: check what we wrote before it sees a byte. Our encoder always emits
-// "DRACO", bitstream 2.x, a point cloud (type 0), kd-tree (method 1), no flags, then the point
+// "DRACO", bitstream 2.x, a point cloud (type 0), sequential (method 0), no flags, then the point
 // count as int32; the count must equal the header's, so a corrupt count cannot make Draco
 // allocate for billions of points. (The attribute streams after it are covered by the hash.)
 Status CheckDracoPrefix(std::string_view d, uint32_t expected) {
-  if (d.size() < 15 || d.substr(0, 5) != "DRACO" || d[5] != 2 || d[7] != 0 || d[8] != 1 || d[9] != 0 || d[10] != 0) {
-    return Status::DataLoss("compact layer: not a Draco kd-tree point cloud of the expected form");
+  if (d.size() < 15 || d.substr(0, 5) != "DRACO" || d[5] != 2 || d[7] != 0 || d[8] != 0 || d[9] != 0 || d[10] != 0) {
+    return Status::DataLoss("compact layer: not a Draco sequential point cloud of the expected form");
   }
   int32_t n = 0;
   std::memcpy(&n, d.data() + 11, 4);
@@ -251,6 +292,46 @@ Status DecodeCompactLayer(std::string_view block, size_t layer, double res, uint
   if (expected == 0) {
     if (r.remaining() != 0) return Status::DataLoss("compact layer: bytes after an empty layer");
     return Status::Ok();
+  }
+  uint32_t nz = 0, zbytes = 0;
+  std::string_view zkeys;
+  if (!r.Get(&nz) || !r.Get(&zbytes) || !r.GetBytes(zbytes, &zkeys) || nz == 0 || nz > (1u << 24)) {
+    return Status::DataLoss("compact layer: truncated or invalid key block");
+  }
+  std::string varints(size_t(expected) * kMaxVarintBytes, '\0');
+  uLongf vlen = static_cast<uLongf>(varints.size());
+  if (uncompress(reinterpret_cast<Bytef*>(varints.data()), &vlen, reinterpret_cast<const Bytef*>(zkeys.data()),
+                 static_cast<uLong>(zkeys.size())) != Z_OK) {
+    return Status::DataLoss("compact layer: corrupt key block");
+  }
+  varints.resize(vlen);
+  const uint64_t ny = static_cast<uint64_t>(std::llround(tile->config().tile_size / res));
+  std::vector<VoxelKey> keys;
+  keys.reserve(expected);
+  {
+    const core::TileKey tk0 = tile->key();
+    const int64_t bx0 = std::llround(tk0.ix * tile->config().tile_size / res);
+    const int64_t by0 = std::llround(tk0.iy * tile->config().tile_size / res);
+    size_t p = 0;
+    uint64_t L = 0;
+    for (uint32_t i = 0; i < expected; ++i) {
+      uint64_t d = 0;
+      int shift = 0;
+      for (;;) {
+        if (p >= varints.size() || shift > 63) return Status::DataLoss("compact layer: truncated key stream");
+        const uint8_t byte = static_cast<uint8_t>(varints[p++]);
+        d |= uint64_t(byte & 0x7f) << shift;
+        shift += 7;
+        if (!(byte & 0x80)) break;
+      }
+      if (i > 0 && d == 0) return Status::DataLoss("compact layer: duplicate key");
+      L += d;
+      const uint64_t z = L % nz, xy = L / nz, y = xy % ny, x = xy / ny;
+      if (x >= ny) return Status::DataLoss("compact layer: key outside the tile");
+      keys.emplace_back(static_cast<int>(bx0 + int64_t(x)), static_cast<int>(by0 + int64_t(y)),
+                        static_cast<int>(int64_t(zmin) + int64_t(z)));
+    }
+    if (p != varints.size()) return Status::DataLoss("compact layer: trailing bytes in the key stream");
   }
   std::string_view draco_bytes;
   r.GetBytes(r.remaining(), &draco_bytes);
@@ -270,40 +351,35 @@ Status DecodeCompactLayer(std::string_view block, size_t layer, double res, uint
     return Status::DataLoss("compact layer: " + std::to_string(pc->num_points()) + " cells, header says " +
                             std::to_string(expected));
   }
-  const draco::PointAttribute* ak = pc->GetAttributeByUniqueId(kAttKey);
   const draco::PointAttribute* ao = pc->GetAttributeByUniqueId(kAttOffset);
   const draco::PointAttribute* ae = pc->GetAttributeByUniqueId(kAttLogEig);
   const draco::PointAttribute* ar = pc->GetAttributeByUniqueId(kAttRot);
   const draco::PointAttribute* ac = pc->GetAttributeByUniqueId(kAttCount);
-  if (!ak || !ao || !ae || !ar || !ac || ak->num_components() != 3 || ao->num_components() != 3 ||
-      ae->num_components() != 3 || ar->num_components() != 3 || ac->num_components() != 1) {
+  const draco::PointAttribute* am = pc->GetAttributeByUniqueId(kAttLogEigMinor);
+  if (!ao || !ae || !ar || !ac || !am || ao->num_components() != 3 ||
+      ae->num_components() != 2 || ar->num_components() != 3 || ac->num_components() != 1 ||
+      am->num_components() != 1) {
     return Status::DataLoss("compact layer: missing or malformed attributes");
   }
-  const core::TileKey tk = tile->key();
-  const double ts = tile->config().tile_size;
-  const int64_t bx = std::llround(tk.ix * ts / res), by = std::llround(tk.iy * ts / res);
   for (uint32_t i = 0; i < expected; ++i) {
     const draco::PointIndex pi(i);
-    uint32_t k[3] = {0, 0, 0};
     float off[3] = {0, 0, 0}, eig[3] = {0, 0, 0}, rot[3] = {0, 0, 0};
-    uint32_t count = 0;
-    if (!ak->ConvertValue<uint32_t, 3>(ak->mapped_index(pi), k) || !ao->ConvertValue<float, 3>(ao->mapped_index(pi), off) ||
-        !ae->ConvertValue<float, 3>(ae->mapped_index(pi), eig) || !ar->ConvertValue<float, 3>(ar->mapped_index(pi), rot) ||
-        !ac->ConvertValue<uint32_t, 1>(ac->mapped_index(pi), &count)) {
+    uint8_t count_q = 0;
+    if (!ao->ConvertValue<float, 3>(ao->mapped_index(pi), off) ||
+        !ae->ConvertValue<float, 2>(ae->mapped_index(pi), &eig[1]) || !am->ConvertValue<float, 1>(am->mapped_index(pi), eig) ||
+        !ar->ConvertValue<float, 3>(ar->mapped_index(pi), rot) ||
+        !ac->ConvertValue<uint8_t, 1>(ac->mapped_index(pi), &count_q)) {
       return Status::DataLoss("compact layer: unreadable attribute values");
     }
-    const int64_t kx = bx + k[0], ky = by + k[1], kz = int64_t(zmin) + k[2];
-    if (std::abs(kx) > INT32_MAX / 2 || std::abs(ky) > INT32_MAX / 2 || std::abs(kz) > INT32_MAX / 2) {
-      return Status::DataLoss("compact layer: voxel key out of range");
-    }
-    const VoxelKey key(static_cast<int>(kx), static_cast<int>(ky), static_cast<int>(kz));
+    const VoxelKey& key = keys[i];
     for (int c = 0; c < 3; ++c) {
       if (!std::isfinite(off[c]) || std::abs(off[c]) > 0.51f || !std::isfinite(eig[c]) || std::abs(eig[c]) > 60.0f ||
           !std::isfinite(rot[c]) || std::abs(rot[c]) > 1.0f) {
         return Status::DataLoss("compact layer: attribute value out of range");
       }
     }
-    if (count == 0) return Status::DataLoss("compact layer: zero count");
+    if (count_q > 128) return Status::DataLoss("compact layer: count out of range");
+    const uint32_t count = static_cast<uint32_t>(std::lround(std::exp2(count_q / 4.0)));
     // Rebuild sums from mean, covariance and count: S = n·m, Q = (n−1)·Σ + n·m·mᵀ.
     const double n = count;
     const Vec3 m = Vec3(off[0], off[1], off[2]) * res;
@@ -335,7 +411,10 @@ Result<std::string> EncodeTile(const core::Tile& tile, const EncodeOptions& o) {
   const auto& cfg = tile.config();
   if (cfg.ndt_resolutions.size() > kMaxLayers) return Status::InvalidArgument("more than 8 NDT layers");
   const CompactConfig& cc = o.compact;
-  for (int bits : {cc.offset_bits, cc.log_eigen_bits, cc.rotation_bits}) {
+  if (!(cc.position_step_m > 0.0) || !std::isfinite(cc.position_step_m)) {
+    return Status::InvalidArgument("compact: position_step_m must be > 0");
+  }
+  for (int bits : {cc.log_eigen_bits, cc.log_eigen_minor_bits, cc.rotation_bits}) {
     if (bits < 2 || bits > 30) return Status::InvalidArgument("compact: quantization bits must be in [2, 30]");
   }
   if (cc.draco_speed < 0 || cc.draco_speed > 10) return Status::InvalidArgument("compact: draco_speed in [0, 10]");

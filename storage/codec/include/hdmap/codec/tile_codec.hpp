@@ -5,11 +5,14 @@
 ///    sums and sums of outer products (double), evidence counts and times, provenance come back
 ///    bit for bit, so merges and subtracting a drive stay exact. Plain packed little-endian.
 ///  - `kCompact`: what clients fetch. NDT layers only (no evidence), quantized, Draco-encoded per
-///    layer: the voxel key as an integer POSITION (kd-tree coded, so decoding knows exactly which
-///    cell is which), and generic attributes for the mean's offset from the voxel centre, the
-///    covariance as log-eigenvalues plus an eigenvector rotation (a quaternion with w ≥ 1/2: it
-///    stays positive definite whatever the quantization), and the point count. Cells with fewer
-///    than `min_count` points are left out.
+///    layer: generic attributes for the mean's offset from the voxel centre, the
+///    covariance as log-eigenvalues (the two largest, and the smallest more coarsely: it hardly
+///    moves the covariance) plus an eigenvector rotation (a quaternion with w ≥ 1/2: it stays
+///    positive definite whatever the quantization), and the point count in quarter-octaves
+///    (round(4·log2 n): a weight, not the exact n). The keys travel beside the Draco stream as
+///    zlib-deflated varint deltas of a linear index (sorted), so decoding knows exactly which
+///    cell is which and Draco's sequential coder keeps that order. Cells with fewer than
+///    `min_count` points are left out.
 ///
 /// Both start with a small versioned header (magic "HDMT", format version, profile, map id, tile
 /// key, tile size, layer resolutions and cell counts, payload size, and an XXH3-64 hash over
@@ -39,11 +42,15 @@ const char* ProfileName(Profile p);
 
 inline constexpr uint16_t kFormatVersion = 1;
 
+/// Defaults chosen by `hdmap-bench codec` on the KITTI 07 map (docs/benchmarks.md): the
+/// smallest setting meeting the accuracy goals (mean position error < 2 mm, covariance
+/// Frobenius error < 1%, registration difference < 5 mm / 0.02°) with margin.
 struct CompactConfig {
-  int offset_bits = 10;      ///< mean offset from the voxel centre, per axis (range ≤ one voxel)
-  int log_eigen_bits = 11;   ///< log-eigenvalues of the covariance
-  int rotation_bits = 11;    ///< quaternion x y z of the eigenvector frame
-  uint32_t min_count = 3;    ///< cells with fewer points are not sent
+  double position_step_m = 0.003;  ///< quantization step of the mean (bits per layer follow from it)
+  int log_eigen_bits = 9;    ///< log of the two largest covariance eigenvalues
+  int log_eigen_minor_bits = 6;  ///< log of the smallest (thin-direction) eigenvalue
+  int rotation_bits = 8;     ///< quaternion x y z of the eigenvector frame
+  uint32_t min_count = 6;    ///< cells with fewer points are not sent (NDT's minimum)
   double eigen_floor_ratio = 1e-4;  ///< eigenvalues clamped to ≥ ratio × largest before the log
   int draco_speed = 5;       ///< Draco encoding/decoding speed 0 (best compression) .. 10
 };
