@@ -28,5 +28,6 @@ double TimeMs(F&& f) {
 void AddNdtBench(CLI::App& app);
 void AddLogioBench(CLI::App& app);
 void AddCodecBench(CLI::App& app);
+void AddLayoutBench(CLI::App& app);
 
 }  // namespace hdmap::bench

@@ -10,6 +10,7 @@ int main(int argc, char** argv) {
   hdmap::bench::AddNdtBench(app);
   hdmap::bench::AddLogioBench(app);
   hdmap::bench::AddCodecBench(app);
+  hdmap::bench::AddLayoutBench(app);
   CLI11_PARSE(app, argc, argv);
   return hdmap::bench::g_exit_code;
 }
