@@ -6,5 +6,5 @@ hdmap_add_library(hdmap_client
 
 # hdmapctl: one file per subcommand group (docs/cli.md). May link what its subcommands need.
 hdmap_add_executable(hdmapctl
-  SOURCES hdmapctl/main.cpp hdmapctl/server_cmd.cpp hdmapctl/register_cmd.cpp
-  DEPS hdmap::client hdmap::cloud_io hdmap::core CLI11::CLI11 nlohmann_json::nlohmann_json)
+  SOURCES hdmapctl/main.cpp hdmapctl/server_cmd.cpp hdmapctl/register_cmd.cpp hdmapctl/sim_cmd.cpp
+  DEPS hdmap::client hdmap::cloud_io hdmap::core hdmap::sim CLI11::CLI11 nlohmann_json::nlohmann_json)

@@ -36,5 +36,6 @@ void PrintJson(const nlohmann::json& j);
 // Subcommand groups: each adds its subcommands to `app`; the callback sets `*exit_code`.
 void AddServerCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
 void AddRegisterCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
+void AddSimCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
 
 }  // namespace hdmap::cli

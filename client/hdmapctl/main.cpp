@@ -49,6 +49,7 @@ int main(int argc, char** argv) {
   int exit_code = kExitOk;
   AddServerCommands(app, g, &exit_code);
   AddRegisterCommands(app, g, &exit_code);
+  AddSimCommands(app, g, &exit_code);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
