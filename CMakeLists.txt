@@ -18,8 +18,12 @@ option(HDMAP_FUZZ "Build libFuzzer targets (clang only; tools/fuzz_tiles.sh)" OF
 
 find_program(HDMAP_CCACHE ccache)
 if(HDMAP_CCACHE)
-  set(CMAKE_CXX_COMPILER_LAUNCHER ${HDMAP_CCACHE})
-  set(CMAKE_C_COMPILER_LAUNCHER ${HDMAP_CCACHE})
+  # Paths under the source tree are hashed relative to it (and the working directory not at all),
+  # so two clones of the repository (a work tree and CI's fresh clone) share cache entries.
+  set(_hdmap_ccache ${CMAKE_COMMAND} -E env CCACHE_BASEDIR=${CMAKE_SOURCE_DIR} CCACHE_NOHASHDIR=true
+      ${HDMAP_CCACHE})
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${_hdmap_ccache})
+  set(CMAKE_C_COMPILER_LAUNCHER ${_hdmap_ccache})
 endif()
 
 if(HDMAP_FUZZ)

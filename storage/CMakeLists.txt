@@ -8,3 +8,21 @@ foreach(sub codec log)
     add_subdirectory(${sub})
   endif()
 endforeach()
+
+# hdmap_storage: the embedded default of the storage interfaces (stores.hpp): SQLite (WAL) for
+# metadata, content-addressed blob files, durable resumable uploads (docs/storage.md).
+hdmap_add_library(hdmap_storage
+  SOURCES
+    src/posix_file_system.cpp
+    src/sqlite.cpp
+    src/schema.cpp
+    src/sha256.cpp
+    src/engine.cpp
+    src/regions.cpp
+    src/tile_store.cpp
+    src/log_store.cpp
+    src/job_queue.cpp
+    src/report_store.cpp
+    src/embedded_store.cpp
+  PUBLIC_DEPS hdmap::core
+  PRIVATE_DEPS hdmap::codec SQLite::SQLite3 OpenSSL::Crypto Threads::Threads)

@@ -4,3 +4,21 @@ hdmap_add_test(logio_test
   SOURCES log_io_test.cpp lidar_points_test.cpp log_validation_test.cpp
   DEPS hdmap::logio ZLIB::ZLIB
   LABELS unit)
+
+# store_test: the embedded store (storage/, hdmap::storage) on real SQLite files and real codec
+# blobs in temp dirs. crash_test forks and execs store_crash_child and SIGKILLs it; the raw SQLite
+# and OpenSSL links are the tests' own independent access (schema fixtures, SHA-256 of uploads).
+hdmap_add_executable(store_crash_child
+  SOURCES store_crash_child.cpp
+  DEPS hdmap::storage hdmap::codec OpenSSL::Crypto)
+hdmap_add_test(store_test
+  SOURCES tile_store_test.cpp report_store_test.cpp job_queue_test.cpp log_store_test.cpp
+          durability_test.cpp schema_test.cpp crash_test.cpp
+  DEPS hdmap::storage hdmap::codec SQLite::SQLite3 OpenSSL::Crypto
+  LABELS unit)
+target_compile_definitions(store_test PRIVATE HDMAP_STORE_CRASH_CHILD="$<TARGET_FILE:store_crash_child>")
+add_dependencies(store_test store_crash_child)
+# store_measure: timings of the embedded store on the local disk (not a test; docs/storage.md).
+hdmap_add_executable(store_measure
+  SOURCES store_measure.cpp
+  DEPS hdmap::storage hdmap::codec OpenSSL::Crypto Threads::Threads)

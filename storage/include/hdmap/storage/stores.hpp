@@ -1,0 +1,346 @@
+/// @file stores.hpp
+/// @brief The storage interfaces of hdmap: TileStore, LogStore, JobQueue, ReportStore.
+///
+/// server/ and workers/ talk to storage only through these interfaces, so the embedded default
+/// (SQLite in WAL mode for metadata + content-addressed blob files written with write + fsync +
+/// rename; `OpenEmbeddedStore`) and a later PostgreSQL backend are interchangeable. Server and
+/// workers share nothing else: one process and a split deployment run the same code.
+///
+/// Guarantees every implementation gives (tested in tests/storage):
+///  - Tile versions are monotonic per tile, and every commit advances the map-wide sequence
+///    number (the "map version") by one. A tile version is immutable once committed; readers
+///    never see a half-written tile (blobs are durable before the metadata that names them).
+///  - `CommitJob` is atomic: a job's tile versions and its change report commit together or not
+///    at all, and a job is applied at most once per map (a second commit of the same job id is
+///    ALREADY_EXISTS and changes nothing), so a retried job never double-counts.
+///  - An upload chunk is acknowledged (AppendChunk returns) only once durable: data and
+///    directory fsync'd.
+///  - Jobs carry leases: a job whose worker stops heart-beating is leased again after expiry.
+/// Errors are hdmap::Status codes: NOT_FOUND, ALREADY_EXISTS, FAILED_PRECONDITION (wrong state),
+/// ABORTED (lost lease / concurrent change), INVALID_ARGUMENT, DATA_LOSS (corrupt blob or
+/// database), RESOURCE_EXHAUSTED (disk full: nothing already acknowledged is lost).
+/// Thread safety: every method may be called concurrently from any thread.
+///
+/// Identifiers (map, job, log, vehicle, upload, report, region, worker ids) are 1–128 characters
+/// of [A-Za-z0-9_.:-] not starting with '.' (map ids: 1–64 of [A-Za-z0-9_.-]); anything else
+/// is INVALID_ARGUMENT naming the field. `limit` fields: 0 means 100, at most 10,000.
+/// The embedded store's schema, file layout and durability argument: docs/storage.md.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "hdmap/core/geometry/pose.hpp"
+#include "hdmap/core/status.hpp"
+#include "hdmap/core/tile/tile.hpp"
+#include "hdmap/storage/file_system.hpp"
+
+namespace hdmap::storage {
+
+// ---------------------------------------------------------------------------------- maps/tiles
+
+enum class ReviewPolicy { kAutoMerge = 0, kReview = 1 };
+
+struct MapInfo {
+  std::string map_id;          ///< [A-Za-z0-9_.-]{1,64}
+  std::string projector_yaml;  ///< Autoware map_projector_info.yaml text (geo-referencing)
+  core::TileConfig tile_config;
+  ReviewPolicy review_policy = ReviewPolicy::kAutoMerge;
+  uint32_t confirmations_k = 1;  ///< a change region is confirmed once seen in K logs
+  int64_t created_ns = 0;
+  uint64_t map_version = 0;  ///< map-wide sequence number of the latest commit (0: none)
+};
+
+struct TileVersionInfo {
+  std::string map_id;
+  core::TileKey key;
+  uint64_t version = 0;      ///< per tile, 1, 2, 3...
+  uint64_t map_version = 0;  ///< the map version of the commit that wrote it
+  std::string job_id;        ///< the job (or base-map import) that produced it
+  bool deleted = false;      ///< a deletion marker (the tile no longer exists at this version)
+  std::string exact_hash;    ///< ContentHash of the exact blob (ETag)
+  std::string compact_hash;  ///< ContentHash of the compact blob (what clients compare)
+  uint64_t exact_bytes = 0, compact_bytes = 0;
+  int64_t created_ns = 0;
+};
+
+/// One tile of a commit: both codec profiles of the same content (or a deletion).
+struct TileWrite {
+  core::TileKey key;
+  std::string exact_blob;    ///< codec kExact (empty when deleted)
+  std::string compact_blob;  ///< codec kCompact (empty when deleted)
+  bool deleted = false;
+};
+
+enum class ChangeType { kAdded = 0, kRemoved = 1, kChanged = 2 };
+enum class RegionState { kCandidate = 0, kConfirmed = 1 };
+enum class ReviewState { kPending = 0, kAccepted = 1, kRejected = 2 };
+
+struct ChangeRegion {
+  std::string region_id;  ///< stable across reports: the same region seen again keeps its id
+  std::string map_id;
+  ChangeType type = ChangeType::kAdded;
+  core::Vec3 bbox_min = core::Vec3::Zero(), bbox_max = core::Vec3::Zero();  ///< map frame (m)
+  double volume_m3 = 0.0;
+  double confidence = 0.0;  ///< [0, 1]
+  double centroid_lat_deg = 0.0, centroid_lon_deg = 0.0;
+  std::vector<core::TileKey> tiles;
+  uint32_t supporting_frames = 0;
+  uint32_t supporting_logs = 0;  ///< distinct logs that saw it (confirmation counts these)
+  RegionState state = RegionState::kCandidate;
+  ReviewState review = ReviewState::kPending;
+  std::string review_comment, reviewer;
+  std::vector<std::string> job_ids;  ///< jobs whose evidence supports it
+  int64_t first_seen_ns = 0, last_seen_ns = 0;
+  /// Opaque per-region payload the workers keep (held-aside evidence, cell list: codec bytes).
+  std::string held_evidence;
+};
+
+struct ChangeReport {
+  std::string report_id;  ///< empty in a JobCommit: assigned "rep:<map_id>:<job_id>"
+  std::string map_id;
+  std::string job_id;
+  int64_t created_ns = 0;
+  /// Regions this job created or updated, as they were at this report. A region id left empty
+  /// in a JobCommit is assigned "reg:<map_version>:<index>". The store owns the review fields
+  /// (review, review_comment, reviewer: changed only by ReportStore::Review), so a commit that
+  /// updates a reviewed region keeps its review. Report snapshots do not keep `held_evidence`
+  /// (only the region's latest state does: GetRegion / ListRegions).
+  std::vector<ChangeRegion> regions;
+  std::string summary_json;  ///< counts, quality figures (free-form JSON object)
+};
+
+/// Everything one job publishes, committed atomically (tiles + report + job-applied marker).
+struct JobCommit {
+  std::string map_id;
+  std::string job_id;
+  std::vector<TileWrite> tiles;
+  std::optional<ChangeReport> report;
+};
+
+struct TileQuery {
+  std::string map_id;
+  std::optional<std::pair<core::Vec3, core::Vec3>> bbox;  ///< x/y box in the map frame (z ignored)
+  std::optional<uint64_t> at_map_version;                 ///< state as of this map version (default: latest)
+  bool include_deleted = false;
+};
+
+class TileStore {
+ public:
+  virtual ~TileStore() = default;
+  /// Errors: ALREADY_EXISTS, INVALID_ARGUMENT (bad id or tile config).
+  virtual Status CreateMap(const MapInfo& map) = 0;
+  virtual Result<MapInfo> GetMap(const std::string& map_id) = 0;
+  virtual Result<std::vector<MapInfo>> ListMaps() = 0;
+  virtual Status UpdateMapSettings(const std::string& map_id, ReviewPolicy policy, uint32_t confirmations_k) = 0;
+  /// Atomic publish; returns the new map version (every commit advances it by one, also one with
+  /// only a report). Blobs are fully decoded and checked against the map (map id, key, tile
+  /// size, layer resolutions) before anything is written. Errors: NOT_FOUND (map),
+  /// ALREADY_EXISTS (job already applied: nothing changes), INVALID_ARGUMENT (a blob that does
+  /// not decode, or whose key/map id/config disagrees with the TileWrite or map; a key twice;
+  /// a report whose map/job id differs from the commit's), FAILED_PRECONDITION (deleting a tile
+  /// that has no live version), RESOURCE_EXHAUSTED (disk full: nothing changes).
+  virtual Result<uint64_t> CommitJob(const JobCommit& commit) = 0;
+  virtual Result<bool> IsJobApplied(const std::string& map_id, const std::string& job_id) = 0;
+  /// Latest (or as-of) version of every tile matching the query, sorted by key. Errors:
+  /// NOT_FOUND (map), INVALID_ARGUMENT (non-finite or inverted bbox, at_map_version beyond the
+  /// map's version).
+  virtual Result<std::vector<TileVersionInfo>> ListTiles(const TileQuery& query) = 0;
+  /// One tile version (0 = latest). A deletion marker is returned as such (`deleted`).
+  /// Errors: NOT_FOUND (map, tile or version).
+  virtual Result<TileVersionInfo> GetTileInfo(const std::string& map_id, core::TileKey key, uint64_t version = 0) = 0;
+  /// The blob of a tile version (0 = latest) in a profile (1 = exact, 2 = compact), verified
+  /// against its recorded size and content hash on every read. Errors: NOT_FOUND (also a
+  /// deleted version), INVALID_ARGUMENT (profile), DATA_LOSS (blob missing or not matching).
+  virtual Result<std::string> ReadTileBlob(const std::string& map_id, core::TileKey key, uint64_t version,
+                                           int profile) = 0;
+  /// Tile versions (incl. deletion markers) committed after `map_version`, latest per tile,
+  /// sorted by key. Errors: NOT_FOUND (map), INVALID_ARGUMENT (map_version beyond the map's).
+  virtual Result<std::vector<TileVersionInfo>> ChangedSince(const std::string& map_id, uint64_t map_version) = 0;
+};
+
+// -------------------------------------------------------------------------------------- uploads
+
+enum class UploadState { kOpen = 0, kCommitted = 1, kExpired = 2 };
+
+struct UploadRequest {
+  std::string log_id;
+  std::string vehicle_id;
+  std::string map_id;
+  uint64_t size_bytes = 0;  ///< total size announced by the client (> 0)
+  std::string sha256_hex;   ///< whole-log hash, verified at commit
+};
+
+struct UploadInfo {
+  std::string upload_id;
+  UploadRequest request;
+  UploadState state = UploadState::kOpen;
+  uint64_t durable_offset = 0;  ///< bytes acknowledged so far
+  std::string job_id;           ///< set when committed
+  int64_t created_ns = 0, updated_ns = 0;
+};
+
+class LogStore {
+ public:
+  virtual ~LogStore() = default;
+  /// Starts (or resumes: same log id + hash + size returns the open upload) an upload.
+  /// Errors: ALREADY_EXISTS with the existing job id in the message when this log (log id +
+  /// hash) was already committed: it is never processed twice. NOT_FOUND (map),
+  /// INVALID_ARGUMENT (ids, size 0 or above the configured maximum, hash not 64 hex digits),
+  /// FAILED_PRECONDITION (the log id is committed, or open, with another hash or size).
+  virtual Result<UploadInfo> BeginUpload(const UploadRequest& request) = 0;
+  /// Appends bytes at `offset`; returns the new durable offset after fsync. A retried chunk
+  /// (offset < durable offset, same bytes) is idempotent. Errors: FAILED_PRECONDITION (gap,
+  /// conflicting bytes, upload not open, beyond the announced size), RESOURCE_EXHAUSTED.
+  virtual Result<uint64_t> AppendChunk(const std::string& upload_id, uint64_t offset, std::string_view data) = 0;
+  virtual Result<UploadInfo> GetUpload(const std::string& upload_id) = 0;
+  /// Verifies size and SHA-256 of the stored bytes, makes the log permanent (moved to
+  /// logs/<log_id>.hdlog, readable through LogPath). Idempotent.
+  /// Errors: DATA_LOSS (hash mismatch: the upload stays open, reset to offset 0, so the client
+  /// re-sends it), FAILED_PRECONDITION (incomplete, expired).
+  virtual Result<UploadInfo> CommitUpload(const std::string& upload_id) = 0;
+  /// Records the job created for a committed upload (idempotent for the same job). Errors:
+  /// NOT_FOUND (upload or job), FAILED_PRECONDITION (not committed, or another job recorded).
+  virtual Status SetUploadJob(const std::string& upload_id, const std::string& job_id) = 0;
+  /// Path of a committed log file (read with storage/log's LogReader; streamed, never loaded).
+  virtual Result<std::string> LogPath(const std::string& log_id) = 0;
+  /// Expires open uploads not touched since `older_than_ns` (their bytes are deleted), and
+  /// removes stray .part files older than that. Returns the number of uploads expired.
+  virtual Result<size_t> ExpireUploads(int64_t older_than_ns) = 0;
+};
+
+// ----------------------------------------------------------------------------------------- jobs
+
+enum class JobState { kQueued = 0, kRunning = 1, kSucceeded = 2, kFailed = 3, kCancelled = 4 };
+
+struct JobProgress {
+  std::string stage;  ///< "register", "dynamic", "change", "update"
+  uint64_t frames_done = 0, frames_total = 0;
+  double eta_s = 0.0;
+};
+
+struct Job {
+  std::string job_id;
+  std::string map_id;
+  std::string log_id;
+  std::string vehicle_id;
+  JobState state = JobState::kQueued;
+  uint32_t attempts = 0;
+  std::string lease_owner;
+  int64_t lease_expiry_ns = 0;
+  JobProgress progress;
+  std::string result;  ///< serialized job result (proto bytes, set on success or failure)
+  std::string error;   ///< why it failed
+  bool cancel_requested = false;
+  int64_t created_ns = 0, updated_ns = 0;
+};
+
+struct JobFilter {
+  std::optional<std::string> map_id, vehicle_id, log_id;
+  std::optional<JobState> state;
+  uint32_t limit = 100;
+};
+
+class JobQueue {
+ public:
+  virtual ~JobQueue() = default;
+  /// Idempotent per (map_id, log_id): a second call returns the existing job (whatever its
+  /// state), so a crash between CommitUpload and SetUploadJob never creates a second job.
+  /// Errors: NOT_FOUND (map), INVALID_ARGUMENT (ids).
+  virtual Result<Job> Enqueue(const std::string& map_id, const std::string& log_id, const std::string& vehicle_id) = 0;
+  /// Leases the oldest queued (or lease-expired running) job, or nullopt; `attempts` counts
+  /// leases. A lease-expired job that already had the configured maximum of attempts fails
+  /// instead ("lease expired N times"); a lease-expired job with a cancel request is cancelled.
+  virtual Result<std::optional<Job>> Lease(const std::string& worker_id, int64_t lease_ms) = 0;
+  /// Extends the lease and records progress. Errors: ABORTED (lease lost: another worker holds
+  /// it, the job ended, or the lease expired), CANCELLED (cancel requested: the lease is still
+  /// extended; the worker stops and calls Finish with kCancelled), NOT_FOUND.
+  virtual Status Heartbeat(const std::string& job_id, const std::string& worker_id, int64_t lease_ms,
+                           const JobProgress& progress) = 0;
+  /// Ends a leased job (kSucceeded, kFailed or kCancelled). Errors: ABORTED (lease lost).
+  virtual Status Finish(const std::string& job_id, const std::string& worker_id, JobState final_state,
+                        const std::string& result, const std::string& error) = 0;
+  /// Cancels a queued job at once; a running one at its next heartbeat. Errors: NOT_FOUND,
+  /// FAILED_PRECONDITION (already finished).
+  virtual Status Cancel(const std::string& job_id) = 0;
+  virtual Result<Job> Get(const std::string& job_id) = 0;
+  /// Newest first.
+  virtual Result<std::vector<Job>> List(const JobFilter& filter) = 0;
+};
+
+// -------------------------------------------------------------------------------------- reports
+
+struct ReportFilter {
+  std::string map_id;
+  std::optional<std::pair<core::Vec3, core::Vec3>> bbox;  ///< x/y box, map frame
+  std::optional<int64_t> since_ns, until_ns;
+  std::optional<ChangeType> type;
+  std::optional<RegionState> state;
+  std::optional<ReviewState> review;
+  double min_confidence = 0.0;
+  uint32_t limit = 100;
+};
+
+class ReportStore {
+ public:
+  virtual ~ReportStore() = default;
+  /// Regions (latest state) matching the filter, most recently seen first. bbox: the region's
+  /// x/y box overlaps it; since/until: [first_seen_ns, last_seen_ns] overlaps [since, until].
+  /// Errors: INVALID_ARGUMENT (empty map id, bad bbox, min_confidence outside [0, 1]).
+  virtual Result<std::vector<ChangeRegion>> ListRegions(const ReportFilter& filter) = 0;
+  virtual Result<ChangeRegion> GetRegion(const std::string& map_id, const std::string& region_id) = 0;
+  /// Newest first.
+  virtual Result<std::vector<ChangeReport>> ListReports(const std::string& map_id, uint32_t limit) = 0;
+  virtual Result<ChangeReport> GetReport(const std::string& report_id) = 0;
+  /// Accept or reject a region (review_state kAccepted/kRejected). Errors: NOT_FOUND,
+  /// FAILED_PRECONDITION (already reviewed), INVALID_ARGUMENT (decision kPending).
+  virtual Status Review(const std::string& map_id, const std::string& region_id, ReviewState decision,
+                        const std::string& comment, const std::string& reviewer) = 0;
+};
+
+// ------------------------------------------------------------------------------ embedded store
+
+/// Version of the SQLite schema this binary writes (docs/storage.md lists the history).
+inline constexpr int kEmbeddedSchemaVersion = 2;
+
+struct EmbeddedStoreConfig {
+  std::string root;                ///< directory: hdmap.db (SQLite, WAL) + blobs/ + logs/ + uploads/
+  bool fsync = true;               ///< false only in benchmarks/tests that say so
+  int64_t busy_timeout_ms = 5000;  ///< SQLite busy timeout
+  /// The file layer for blobs, uploads and logs (null: PosixFileSystem()). Tests hook it.
+  std::shared_ptr<FileSystem> fs;
+  /// Time source, ns since the Unix epoch (null: the system clock). Leases, expiry, timestamps.
+  std::function<int64_t()> clock_ns;
+  /// SQLite reader connections (WAL: reads run beside the one writer). 0: every read shares
+  /// the writer connection and its mutex.
+  int read_connections = 4;
+  uint32_t max_job_attempts = 5;  ///< a job whose lease expired this many times fails
+  /// Threads that decode (validate) and write one commit's blobs. Parallel fdatasyncs let the
+  /// file system's journal batch them (measured: docs/storage.md).
+  int commit_threads = 4;
+  uint64_t max_upload_bytes = 64ull << 30;  ///< largest announced upload (bytes)
+  uint64_t max_blob_bytes = 1ull << 30;     ///< largest tile blob read back (bytes)
+  /// blobs/tmp/ files older than this (crashed writes) are removed when the store opens.
+  int64_t stale_tmp_ns = 3'600'000'000'000;
+};
+
+/// The four stores over one SQLite database and one blob directory.
+struct Stores {
+  std::shared_ptr<TileStore> tiles;
+  std::shared_ptr<LogStore> logs;
+  std::shared_ptr<JobQueue> jobs;
+  std::shared_ptr<ReportStore> reports;
+};
+
+/// Opens (creating and migrating as needed) the embedded store. Several processes may open the
+/// same root (SQLite locking; uploads of one upload id must come through one process).
+/// Errors: UNAVAILABLE (cannot open), DATA_LOSS (corrupt database), FAILED_PRECONDITION
+/// (schema newer than this binary, or not an hdmap database), INVALID_ARGUMENT (config).
+Result<Stores> OpenEmbeddedStore(const EmbeddedStoreConfig& config);
+
+}  // namespace hdmap::storage

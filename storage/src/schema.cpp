@@ -1,0 +1,242 @@
+// Schema history of the embedded store. Never edit a migration that has shipped: add a new one.
+//   v1  maps, content-addressed blobs, tile versions, applied jobs, uploads, committed logs, jobs
+//   v2  change reports (reports, regions, report_regions) and job progress columns
+#include "schema.hpp"
+
+#include <string>
+
+#include "hdmap/storage/stores.hpp"
+
+namespace hdmap::storage {
+namespace {
+
+constexpr const char* kV1 = R"sql(
+CREATE TABLE schema_version(
+  version INTEGER PRIMARY KEY,
+  applied_ns INTEGER NOT NULL
+) STRICT;
+
+CREATE TABLE maps(
+  map_id TEXT PRIMARY KEY,
+  projector_yaml TEXT NOT NULL,
+  tile_size REAL NOT NULL,
+  ndt_resolutions TEXT NOT NULL,
+  evidence_resolution REAL NOT NULL,
+  review_policy INTEGER NOT NULL CHECK(review_policy IN (0, 1)),
+  confirmations_k INTEGER NOT NULL CHECK(confirmations_k >= 1),
+  created_ns INTEGER NOT NULL,
+  map_version INTEGER NOT NULL DEFAULT 0 CHECK(map_version >= 0)
+) STRICT;
+
+CREATE TABLE blobs(
+  sha256 TEXT PRIMARY KEY,
+  bytes INTEGER NOT NULL,
+  content_hash TEXT NOT NULL,
+  created_ns INTEGER NOT NULL
+) STRICT;
+
+CREATE TABLE applied_jobs(
+  map_id TEXT NOT NULL REFERENCES maps(map_id),
+  job_id TEXT NOT NULL,
+  map_version INTEGER NOT NULL,
+  tiles INTEGER NOT NULL,
+  applied_ns INTEGER NOT NULL,
+  PRIMARY KEY(map_id, job_id),
+  UNIQUE(map_id, map_version)
+) STRICT;
+
+CREATE TABLE tile_versions(
+  map_id TEXT NOT NULL,
+  ix INTEGER NOT NULL,
+  iy INTEGER NOT NULL,
+  version INTEGER NOT NULL CHECK(version >= 1),
+  map_version INTEGER NOT NULL CHECK(map_version >= 1),
+  job_id TEXT NOT NULL,
+  deleted INTEGER NOT NULL CHECK(deleted IN (0, 1)),
+  exact_sha256 TEXT REFERENCES blobs(sha256),
+  compact_sha256 TEXT REFERENCES blobs(sha256),
+  created_ns INTEGER NOT NULL,
+  PRIMARY KEY(map_id, ix, iy, version),
+  FOREIGN KEY(map_id, job_id) REFERENCES applied_jobs(map_id, job_id),
+  CHECK((deleted = 1) = (exact_sha256 IS NULL)),
+  CHECK((exact_sha256 IS NULL) = (compact_sha256 IS NULL))
+) STRICT, WITHOUT ROWID;
+CREATE INDEX tile_versions_by_map_version ON tile_versions(map_id, map_version);
+
+CREATE TABLE uploads(
+  upload_id TEXT PRIMARY KEY,
+  log_id TEXT NOT NULL,
+  vehicle_id TEXT NOT NULL,
+  map_id TEXT NOT NULL REFERENCES maps(map_id),
+  size_bytes INTEGER NOT NULL CHECK(size_bytes > 0),
+  sha256 TEXT NOT NULL,
+  state INTEGER NOT NULL CHECK(state IN (0, 1, 2)),
+  durable_offset INTEGER NOT NULL CHECK(durable_offset >= 0 AND durable_offset <= size_bytes),
+  job_id TEXT NOT NULL DEFAULT '',
+  created_ns INTEGER NOT NULL,
+  updated_ns INTEGER NOT NULL
+) STRICT;
+CREATE UNIQUE INDEX uploads_open_by_log ON uploads(log_id) WHERE state = 0;
+CREATE INDEX uploads_by_state ON uploads(state, updated_ns);
+
+CREATE TABLE logs(
+  log_id TEXT PRIMARY KEY,
+  sha256 TEXT NOT NULL,
+  size_bytes INTEGER NOT NULL,
+  upload_id TEXT NOT NULL REFERENCES uploads(upload_id),
+  vehicle_id TEXT NOT NULL,
+  map_id TEXT NOT NULL,
+  committed_ns INTEGER NOT NULL
+) STRICT;
+
+CREATE TABLE jobs(
+  job_id TEXT PRIMARY KEY,
+  map_id TEXT NOT NULL REFERENCES maps(map_id),
+  log_id TEXT NOT NULL,
+  vehicle_id TEXT NOT NULL,
+  state INTEGER NOT NULL CHECK(state BETWEEN 0 AND 4),
+  attempts INTEGER NOT NULL DEFAULT 0,
+  lease_owner TEXT NOT NULL DEFAULT '',
+  lease_expiry_ns INTEGER NOT NULL DEFAULT 0,
+  result BLOB NOT NULL DEFAULT x'',
+  error TEXT NOT NULL DEFAULT '',
+  cancel_requested INTEGER NOT NULL DEFAULT 0,
+  created_ns INTEGER NOT NULL,
+  updated_ns INTEGER NOT NULL
+) STRICT;
+CREATE UNIQUE INDEX jobs_by_map_log ON jobs(map_id, log_id);
+CREATE INDEX jobs_by_state ON jobs(state, created_ns);
+)sql";
+
+// The columns of a change region, shared by the latest state (regions) and the per-report
+// snapshots (report_regions).
+#define HDMAP_REGION_COLUMNS                                           \
+  "  region_id TEXT NOT NULL,\n"                                       \
+  "  type INTEGER NOT NULL CHECK(type BETWEEN 0 AND 2),\n"             \
+  "  min_x REAL NOT NULL, min_y REAL NOT NULL, min_z REAL NOT NULL,\n" \
+  "  max_x REAL NOT NULL, max_y REAL NOT NULL, max_z REAL NOT NULL,\n" \
+  "  volume_m3 REAL NOT NULL,\n"                                       \
+  "  confidence REAL NOT NULL,\n"                                      \
+  "  centroid_lat_deg REAL NOT NULL,\n"                                \
+  "  centroid_lon_deg REAL NOT NULL,\n"                                \
+  "  tiles TEXT NOT NULL,\n"                                           \
+  "  supporting_frames INTEGER NOT NULL,\n"                            \
+  "  supporting_logs INTEGER NOT NULL,\n"                              \
+  "  state INTEGER NOT NULL CHECK(state IN (0, 1)),\n"                 \
+  "  review INTEGER NOT NULL CHECK(review IN (0, 1, 2)),\n"            \
+  "  review_comment TEXT NOT NULL,\n"                                  \
+  "  reviewer TEXT NOT NULL,\n"                                        \
+  "  job_ids TEXT NOT NULL,\n"                                         \
+  "  first_seen_ns INTEGER NOT NULL,\n"                                \
+  "  last_seen_ns INTEGER NOT NULL,\n"
+
+constexpr const char* kV2 =
+    "ALTER TABLE jobs ADD COLUMN stage TEXT NOT NULL DEFAULT '';\n"
+    "ALTER TABLE jobs ADD COLUMN frames_done INTEGER NOT NULL DEFAULT 0;\n"
+    "ALTER TABLE jobs ADD COLUMN frames_total INTEGER NOT NULL DEFAULT 0;\n"
+    "ALTER TABLE jobs ADD COLUMN eta_s REAL NOT NULL DEFAULT 0;\n"
+    "CREATE TABLE reports(\n"
+    "  report_id TEXT PRIMARY KEY,\n"
+    "  map_id TEXT NOT NULL,\n"
+    "  job_id TEXT NOT NULL,\n"
+    "  map_version INTEGER NOT NULL,\n"
+    "  created_ns INTEGER NOT NULL,\n"
+    "  summary_json TEXT NOT NULL,\n"
+    "  UNIQUE(map_id, job_id),\n"
+    "  FOREIGN KEY(map_id, job_id) REFERENCES applied_jobs(map_id, job_id)\n"
+    ") STRICT;\n"
+    "CREATE INDEX reports_by_map ON reports(map_id, created_ns);\n"
+    "CREATE TABLE regions(\n"
+    "  map_id TEXT NOT NULL REFERENCES maps(map_id),\n" HDMAP_REGION_COLUMNS
+    "  held_evidence BLOB NOT NULL,\n"
+    "  report_id TEXT NOT NULL REFERENCES reports(report_id),\n"
+    "  reviewed_ns INTEGER NOT NULL DEFAULT 0,\n"
+    "  updated_ns INTEGER NOT NULL,\n"
+    "  PRIMARY KEY(map_id, region_id)\n"
+    ") STRICT;\n"
+    "CREATE INDEX regions_by_time ON regions(map_id, last_seen_ns);\n"
+    "CREATE TABLE report_regions(\n"
+    "  report_id TEXT NOT NULL REFERENCES reports(report_id),\n"
+    "  ord INTEGER NOT NULL,\n" HDMAP_REGION_COLUMNS
+    "  PRIMARY KEY(report_id, ord)\n"
+    ") STRICT;\n";
+
+#undef HDMAP_REGION_COLUMNS
+
+struct Migration {
+  int version;
+  const char* sql;
+};
+
+constexpr Migration kMigrations[] = {{1, kV1}, {2, kV2}};
+static_assert(sizeof(kMigrations) / sizeof(kMigrations[0]) == kEmbeddedSchemaVersion,
+              "one migration per schema version");
+
+// Version of an open database inside a transaction: 0 for an empty database.
+Result<int> CurrentVersion(sql::Connection& c) {
+  int64_t app_id = 0, tables = 0, has_version = 0;
+  {
+    HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("PRAGMA application_id"));
+    HDMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+    if (row) app_id = s.Int(0);
+  }
+  {
+    HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("SELECT COUNT(*), COALESCE(SUM(name = 'schema_version'), 0) "
+                                                  "FROM sqlite_schema WHERE type = 'table' "
+                                                  "AND name NOT LIKE 'sqlite_%'"));
+    HDMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+    if (row) {
+      tables = s.Int(0);
+      has_version = s.Int(1);
+    }
+  }
+  if (app_id != 0 && app_id != kApplicationId) {
+    return Status::FailedPrecondition("not an hdmap database (application_id " + std::to_string(app_id) + ")");
+  }
+  if (has_version == 0) {
+    if (tables != 0) {
+      return Status::FailedPrecondition("not an hdmap database: " + std::to_string(tables) +
+                                        " tables but no schema_version table");
+    }
+    return 0;
+  }
+  HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("SELECT COALESCE(MAX(version), 0) FROM schema_version"));
+  HDMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+  return row ? static_cast<int>(s.Int(0)) : 0;
+}
+
+}  // namespace
+
+Status MigrateSchema(sql::Connection& c, int64_t now_ns, int* from_version) {
+  bool first = true;
+  while (true) {
+    HDMAP_RETURN_IF_ERROR(c.Exec("BEGIN IMMEDIATE"));
+    auto step = [&]() -> Result<bool> {
+      HDMAP_ASSIGN_OR_RETURN(int v, CurrentVersion(c));
+      if (first && from_version != nullptr) *from_version = v;
+      first = false;
+      if (v > kEmbeddedSchemaVersion) {
+        return Status::FailedPrecondition("database schema version " + std::to_string(v) +
+                                          " is newer than this binary's (" + std::to_string(kEmbeddedSchemaVersion) +
+                                          "): upgrade hdmap");
+      }
+      if (v == kEmbeddedSchemaVersion) return false;
+      const Migration& m = kMigrations[v];
+      HDMAP_RETURN_IF_ERROR(c.Exec(m.sql).WithContext("migration to schema v" + std::to_string(m.version)));
+      HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("INSERT INTO schema_version(version, applied_ns) VALUES (?1, ?2)"));
+      HDMAP_RETURN_IF_ERROR(s.Bind(1, m.version).Bind(2, now_ns).Run());
+      static_assert(kApplicationId == 1212435792, "the PRAGMA below spells kApplicationId");
+      HDMAP_RETURN_IF_ERROR(c.Exec("PRAGMA application_id = 1212435792"));
+      return true;
+    };
+    Result<bool> applied = step();
+    if (!applied.ok() || !*applied) {
+      (void)c.Exec(applied.ok() ? "COMMIT" : "ROLLBACK");
+      if (!applied.ok()) return applied.status();
+      return Status::Ok();
+    }
+    HDMAP_RETURN_IF_ERROR(c.Exec("COMMIT"));
+  }
+}
+
+}  // namespace hdmap::storage

@@ -1,0 +1,482 @@
+// TileStore of the embedded store: maps, versions, atomic commits, queries, blob integrity.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <set>
+#include <thread>
+
+#include "store_test_util.hpp"
+
+namespace hdmap::storage {
+namespace {
+
+using core::TileKey;
+using testing::DeleteWrite;
+using testing::MakeTile;
+using testing::MakeWrite;
+using testing::TestMap;
+namespace fs = std::filesystem;
+
+class TileStoreTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    auto s = OpenEmbeddedStore(testing::ConfigFor(dir_.path()));
+    ASSERT_TRUE(s.ok()) << s.status().ToString();
+    stores_ = *s;
+    HDMAP_ASSERT_OK(stores_.tiles->CreateMap(TestMap("m1")));
+  }
+
+  uint64_t Commit(const std::string& job, std::vector<TileWrite> tiles, std::optional<ChangeReport> report = {}) {
+    JobCommit c;
+    c.map_id = "m1";
+    c.job_id = job;
+    c.tiles = std::move(tiles);
+    c.report = std::move(report);
+    auto r = stores_.tiles->CommitJob(c);
+    EXPECT_TRUE(r.ok()) << r.status().ToString();
+    return r.ok() ? *r : 0;
+  }
+
+  std::string BlobFile(const std::string& blob) const {
+    const std::string sha = testing::Sha256Of(blob);
+    return (fs::path(dir_.path()) / "blobs" / sha.substr(0, 2) / sha.substr(2)).string();
+  }
+
+  ::hdmap::testing::TempDir dir_;
+  Stores stores_;
+};
+
+TEST_F(TileStoreTest, MapsAreCreatedOnceAndValidated) {
+  auto m = stores_.tiles->GetMap("m1");
+  ASSERT_TRUE(m.ok()) << m.status().ToString();
+  EXPECT_EQ(m->map_version, 0u);
+  EXPECT_EQ(m->tile_config.tile_size, 64.0);
+  EXPECT_EQ(m->tile_config.ndt_resolutions, (std::vector<double>{2.0, 1.0}));
+  EXPECT_EQ(m->tile_config.evidence_resolution, 0.5);
+  EXPECT_EQ(m->projector_yaml, TestMap("m1").projector_yaml);
+  EXPECT_GT(m->created_ns, 0);
+
+  HDMAP_EXPECT_CODE(stores_.tiles->CreateMap(TestMap("m1")), kAlreadyExists);
+  HDMAP_EXPECT_CODE(stores_.tiles->CreateMap(TestMap("bad/id")), kInvalidArgument);
+  HDMAP_EXPECT_CODE(stores_.tiles->CreateMap(TestMap("")), kInvalidArgument);
+  HDMAP_EXPECT_CODE(stores_.tiles->CreateMap(TestMap(std::string(65, 'a'))), kInvalidArgument);
+  MapInfo bad = TestMap("m2");
+  bad.tile_config.ndt_resolutions = {3.0};  // does not divide 64 m
+  HDMAP_EXPECT_CODE(stores_.tiles->CreateMap(bad), kInvalidArgument);
+  bad = TestMap("m2");
+  bad.confirmations_k = 0;
+  HDMAP_EXPECT_CODE(stores_.tiles->CreateMap(bad), kInvalidArgument);
+  HDMAP_EXPECT_CODE(stores_.tiles->GetMap("nope").status(), kNotFound);
+
+  MapInfo m2 = TestMap("m0");
+  m2.tile_config.tile_size = 32.0;
+  m2.tile_config.ndt_resolutions = {4.0};
+  HDMAP_ASSERT_OK(stores_.tiles->CreateMap(m2));
+  auto all = stores_.tiles->ListMaps();
+  ASSERT_TRUE(all.ok());
+  ASSERT_EQ(all->size(), 2u);
+  EXPECT_EQ((*all)[0].map_id, "m0");
+  EXPECT_EQ((*all)[0].tile_config.ndt_resolutions, (std::vector<double>{4.0}));
+  EXPECT_EQ((*all)[1].map_id, "m1");
+
+  HDMAP_ASSERT_OK(stores_.tiles->UpdateMapSettings("m1", ReviewPolicy::kReview, 3));
+  m = stores_.tiles->GetMap("m1");
+  ASSERT_TRUE(m.ok());
+  EXPECT_EQ(m->review_policy, ReviewPolicy::kReview);
+  EXPECT_EQ(m->confirmations_k, 3u);
+  HDMAP_EXPECT_CODE(stores_.tiles->UpdateMapSettings("m1", ReviewPolicy::kReview, 0), kInvalidArgument);
+  HDMAP_EXPECT_CODE(stores_.tiles->UpdateMapSettings("nope", ReviewPolicy::kReview, 1), kNotFound);
+}
+
+TEST_F(TileStoreTest, VersionsAreMonotonicAndEveryCommitAdvancesTheMapVersion) {
+  const TileKey a{0, 0}, b{1, 0}, c{-1, 2};
+  EXPECT_EQ(Commit("job-1", {MakeWrite("m1", a, 1), MakeWrite("m1", b, 2)}), 1u);
+  EXPECT_EQ(Commit("job-2", {MakeWrite("m1", a, 3)}), 2u);
+  EXPECT_EQ(Commit("job-3", {MakeWrite("m1", a, 4), MakeWrite("m1", c, 5)}), 3u);
+  EXPECT_EQ(Commit("job-4", {}), 4u);  // a commit with no tiles still takes a map version
+  EXPECT_EQ(stores_.tiles->GetMap("m1")->map_version, 4u);
+
+  auto ia = stores_.tiles->GetTileInfo("m1", a);
+  ASSERT_TRUE(ia.ok()) << ia.status().ToString();
+  EXPECT_EQ(ia->version, 3u);
+  EXPECT_EQ(ia->map_version, 3u);
+  EXPECT_EQ(ia->job_id, "job-3");
+  EXPECT_FALSE(ia->deleted);
+  for (uint64_t v = 1; v <= 3; ++v) {
+    auto info = stores_.tiles->GetTileInfo("m1", a, v);
+    ASSERT_TRUE(info.ok());
+    EXPECT_EQ(info->version, v);
+    EXPECT_EQ(info->job_id, "job-" + std::to_string(v));  // every version records its job
+  }
+  auto ib = stores_.tiles->GetTileInfo("m1", b);
+  ASSERT_TRUE(ib.ok());
+  EXPECT_EQ(ib->version, 1u);
+  EXPECT_EQ(ib->job_id, "job-1");
+  HDMAP_EXPECT_CODE(stores_.tiles->GetTileInfo("m1", a, 4).status(), kNotFound);
+  HDMAP_EXPECT_CODE(stores_.tiles->GetTileInfo("m1", {9, 9}).status(), kNotFound);
+  HDMAP_EXPECT_CODE(stores_.tiles->GetTileInfo("nope", a).status(), kNotFound);
+}
+
+TEST_F(TileStoreTest, BlobsRoundTripWithTheirContentHashes) {
+  const TileKey k{2, -3};
+  const TileWrite w = MakeWrite("m1", k, 7);
+  Commit("job-1", {w});
+  auto info = stores_.tiles->GetTileInfo("m1", k);
+  ASSERT_TRUE(info.ok());
+  EXPECT_EQ(info->exact_hash, codec::ContentHash(w.exact_blob));
+  EXPECT_EQ(info->compact_hash, codec::ContentHash(w.compact_blob));
+  EXPECT_EQ(info->exact_bytes, w.exact_blob.size());
+  EXPECT_EQ(info->compact_bytes, w.compact_blob.size());
+
+  auto exact = stores_.tiles->ReadTileBlob("m1", k, 1, 1);
+  ASSERT_TRUE(exact.ok()) << exact.status().ToString();
+  EXPECT_EQ(*exact, w.exact_blob);
+  auto compact = stores_.tiles->ReadTileBlob("m1", k, 0, 2);
+  ASSERT_TRUE(compact.ok());
+  EXPECT_EQ(*compact, w.compact_blob);
+  auto decoded = codec::DecodeTile(*exact);
+  ASSERT_TRUE(decoded.ok());
+  EXPECT_TRUE(decoded->tile.Equals(MakeTile(k, 7)));
+  HDMAP_EXPECT_CODE(stores_.tiles->ReadTileBlob("m1", k, 1, 3).status(), kInvalidArgument);
+
+  // Layout: blobs/ab/cdef... named by the SHA-256 of the bytes.
+  std::ifstream f(BlobFile(w.exact_blob), std::ios::binary);
+  ASSERT_TRUE(f.good());
+  std::string on_disk((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  EXPECT_EQ(on_disk, w.exact_blob);
+}
+
+TEST_F(TileStoreTest, IdenticalContentSharesOneBlobFile) {
+  const TileKey k{0, 0};
+  const TileWrite w = MakeWrite("m1", k, 1);
+  Commit("job-1", {w});
+  Commit("job-2", {MakeWrite("m1", k, 2)});
+  Commit("job-3", {w});  // back to the first content
+  size_t files = 0;
+  for (const auto& e : fs::recursive_directory_iterator(fs::path(dir_.path()) / "blobs")) {
+    if (e.is_regular_file()) ++files;
+  }
+  EXPECT_EQ(files, 4u);  // 2 contents x 2 profiles
+  auto v1 = stores_.tiles->ReadTileBlob("m1", k, 1, 1);
+  auto v3 = stores_.tiles->ReadTileBlob("m1", k, 3, 1);
+  ASSERT_TRUE(v1.ok() && v3.ok());
+  EXPECT_EQ(*v1, *v3);
+}
+
+TEST_F(TileStoreTest, AJobIsAppliedAtMostOnce) {
+  const TileKey k{0, 0};
+  Commit("job-1", {MakeWrite("m1", k, 1)});
+  auto applied = stores_.tiles->IsJobApplied("m1", "job-1");
+  ASSERT_TRUE(applied.ok());
+  EXPECT_TRUE(*applied);
+  EXPECT_FALSE(*stores_.tiles->IsJobApplied("m1", "job-2"));
+  HDMAP_EXPECT_CODE(stores_.tiles->IsJobApplied("nope", "job-1").status(), kNotFound);
+
+  JobCommit again;
+  again.map_id = "m1";
+  again.job_id = "job-1";
+  again.tiles = {MakeWrite("m1", k, 2), MakeWrite("m1", {1, 1}, 3)};
+  auto r = stores_.tiles->CommitJob(again);
+  ASSERT_EQ(r.status().code(), StatusCode::kAlreadyExists) << r.status().ToString();
+  EXPECT_NE(r.status().message().find("map version 1"), std::string::npos) << r.status().message();
+  // Nothing changed: same map version, same tile version and content, no new tile.
+  EXPECT_EQ(stores_.tiles->GetMap("m1")->map_version, 1u);
+  EXPECT_EQ(stores_.tiles->GetTileInfo("m1", k)->version, 1u);
+  EXPECT_EQ(*stores_.tiles->ReadTileBlob("m1", k, 0, 1), MakeWrite("m1", k, 1).exact_blob);
+  HDMAP_EXPECT_CODE(stores_.tiles->GetTileInfo("m1", {1, 1}).status(), kNotFound);
+}
+
+TEST_F(TileStoreTest, BadBlobsAreRejectedAndNothingIsApplied) {
+  const TileKey k{0, 0};
+  Commit("job-0", {MakeWrite("m1", {5, 5}, 9)});
+  auto expect_rejected = [&](std::vector<TileWrite> tiles, StatusCode code, const std::string& needle) {
+    JobCommit c;
+    c.map_id = "m1";
+    c.job_id = "job-bad";
+    c.tiles = std::move(tiles);
+    auto r = stores_.tiles->CommitJob(c);
+    EXPECT_EQ(r.status().code(), code) << r.status().ToString();
+    EXPECT_NE(r.status().message().find(needle), std::string::npos) << r.status().message();
+    EXPECT_EQ(stores_.tiles->GetMap("m1")->map_version, 1u);
+    EXPECT_FALSE(*stores_.tiles->IsJobApplied("m1", "job-bad"));
+  };
+  TileWrite garbage = MakeWrite("m1", k, 1);
+  garbage.exact_blob = "definitely not a tile";
+  expect_rejected({garbage}, StatusCode::kInvalidArgument, "tiles[0].exact_blob: does not decode");
+
+  TileWrite flipped = MakeWrite("m1", k, 1);
+  flipped.compact_blob[flipped.compact_blob.size() / 2] ^= 0x40;
+  expect_rejected({flipped}, StatusCode::kInvalidArgument, "tiles[0].compact_blob");
+
+  expect_rejected({MakeWrite("other-map", k, 1)}, StatusCode::kInvalidArgument, "encoded for map 'other-map'");
+
+  TileWrite wrong_key = MakeWrite("m1", {1, 0}, 1);
+  wrong_key.key = k;
+  expect_rejected({wrong_key}, StatusCode::kInvalidArgument, "encodes tile (1, 0), not (0, 0)");
+
+  TileWrite swapped = MakeWrite("m1", k, 1);
+  std::swap(swapped.exact_blob, swapped.compact_blob);
+  expect_rejected({swapped}, StatusCode::kInvalidArgument, "profile");
+
+  core::TileConfig other;
+  other.ndt_resolutions = {4.0, 2.0};
+  expect_rejected({MakeWrite("m1", k, 1, other)}, StatusCode::kInvalidArgument, "resolution");
+
+  expect_rejected({MakeWrite("m1", k, 1), MakeWrite("m1", k, 2)}, StatusCode::kInvalidArgument, "appears twice");
+
+  TileWrite del_with_blob = DeleteWrite(k);
+  del_with_blob.exact_blob = MakeWrite("m1", k, 1).exact_blob;
+  expect_rejected({del_with_blob}, StatusCode::kInvalidArgument, "a deletion carries no blobs");
+
+  TileWrite missing = MakeWrite("m1", k, 1);
+  missing.compact_blob.clear();
+  expect_rejected({missing}, StatusCode::kInvalidArgument, "empty");
+
+  // A valid tile together with a deletion of a tile that never existed: all or nothing.
+  expect_rejected({MakeWrite("m1", k, 1), DeleteWrite({7, 7})}, StatusCode::kFailedPrecondition,
+                  "no live version to delete");
+  HDMAP_EXPECT_CODE(stores_.tiles->GetTileInfo("m1", k).status(), kNotFound);
+
+  JobCommit unknown_map;
+  unknown_map.map_id = "nope";
+  unknown_map.job_id = "job-1";
+  HDMAP_EXPECT_CODE(stores_.tiles->CommitJob(unknown_map).status(), kNotFound);
+  JobCommit bad_job;
+  bad_job.map_id = "m1";
+  bad_job.job_id = "job 1";
+  HDMAP_EXPECT_CODE(stores_.tiles->CommitJob(bad_job).status(), kInvalidArgument);
+}
+
+TEST_F(TileStoreTest, DeletionMarkersAreVersions) {
+  const TileKey a{0, 0}, b{1, 0};
+  Commit("job-1", {MakeWrite("m1", a, 1), MakeWrite("m1", b, 2)});
+  Commit("job-2", {DeleteWrite(a)});
+  auto info = stores_.tiles->GetTileInfo("m1", a);
+  ASSERT_TRUE(info.ok());
+  EXPECT_TRUE(info->deleted);
+  EXPECT_EQ(info->version, 2u);
+  EXPECT_EQ(info->job_id, "job-2");
+  EXPECT_EQ(info->exact_bytes, 0u);
+  HDMAP_EXPECT_CODE(stores_.tiles->ReadTileBlob("m1", a, 0, 2).status(), kNotFound);
+  EXPECT_TRUE(stores_.tiles->ReadTileBlob("m1", a, 1, 2).ok());  // the old version stays readable
+
+  TileQuery q;
+  q.map_id = "m1";
+  auto live = stores_.tiles->ListTiles(q);
+  ASSERT_TRUE(live.ok());
+  ASSERT_EQ(live->size(), 1u);
+  EXPECT_EQ((*live)[0].key, b);
+  q.include_deleted = true;
+  auto with_deleted = stores_.tiles->ListTiles(q);
+  ASSERT_TRUE(with_deleted.ok());
+  ASSERT_EQ(with_deleted->size(), 2u);
+  EXPECT_TRUE((*with_deleted)[0].deleted);
+
+  // Deleting again fails; re-creating after a deletion continues the version sequence.
+  JobCommit again;
+  again.map_id = "m1";
+  again.job_id = "job-3";
+  again.tiles = {DeleteWrite(a)};
+  HDMAP_EXPECT_CODE(stores_.tiles->CommitJob(again).status(), kFailedPrecondition);
+  Commit("job-4", {MakeWrite("m1", a, 3)});
+  EXPECT_EQ(stores_.tiles->GetTileInfo("m1", a)->version, 3u);
+  EXPECT_FALSE(stores_.tiles->GetTileInfo("m1", a)->deleted);
+}
+
+TEST_F(TileStoreTest, ListTilesByBoxAndAsOfAMapVersion) {
+  // Tile (ix, iy) spans [64 ix, 64 ix + 64) x [64 iy, 64 iy + 64).
+  const std::vector<TileKey> keys = {{0, 0}, {1, 0}, {0, 1}, {5, 5}, {-1, -1}, {-2, 0}};
+  std::vector<TileWrite> tiles;
+  for (size_t i = 0; i < keys.size(); ++i) tiles.push_back(MakeWrite("m1", keys[i], static_cast<unsigned>(i)));
+  Commit("job-1", tiles);                                               // map version 1
+  Commit("job-2", {MakeWrite("m1", {0, 0}, 50), DeleteWrite({1, 0})});  // map version 2
+  Commit("job-3", {MakeWrite("m1", {9, 9}, 51)});                       // map version 3
+
+  auto keys_of = [](const std::vector<TileVersionInfo>& v) {
+    std::vector<TileKey> out;
+    for (const auto& t : v) out.push_back(t.key);
+    return out;
+  };
+  TileQuery q;
+  q.map_id = "m1";
+  q.bbox = {{0.0, 0.0, -100.0}, {70.0, 10.0, 100.0}};
+  auto r = stores_.tiles->ListTiles(q);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(keys_of(*r), (std::vector<TileKey>{{0, 0}}));  // (1, 0) is deleted at the latest version
+  q.at_map_version = 1;
+  r = stores_.tiles->ListTiles(q);
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(keys_of(*r), (std::vector<TileKey>{{0, 0}, {1, 0}}));
+  EXPECT_EQ((*r)[0].version, 1u);  // as of map version 1, tile (0, 0) was at its version 1
+  EXPECT_EQ((*r)[0].job_id, "job-1");
+
+  q.at_map_version.reset();
+  q.bbox = {{-70.0, -70.0, 0.0}, {-1.0, -1.0, 0.0}};
+  r = stores_.tiles->ListTiles(q);
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(keys_of(*r), (std::vector<TileKey>{{-1, -1}}));
+  q.bbox = {{-70.0, -70.0, 0.0}, {-1.0, 10.0, 0.0}};
+  r = stores_.tiles->ListTiles(q);
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(keys_of(*r), (std::vector<TileKey>{{-2, 0}, {-1, -1}}));  // x = -70 lies in tile ix = -2
+
+  q.bbox.reset();
+  r = stores_.tiles->ListTiles(q);
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(keys_of(*r), (std::vector<TileKey>{{-2, 0}, {-1, -1}, {0, 0}, {0, 1}, {5, 5}, {9, 9}}));
+  q.at_map_version = 0;
+  r = stores_.tiles->ListTiles(q);
+  ASSERT_TRUE(r.ok());
+  EXPECT_TRUE(r->empty());
+
+  q.at_map_version = 4;
+  HDMAP_EXPECT_CODE(stores_.tiles->ListTiles(q).status(), kInvalidArgument);
+  q.at_map_version.reset();
+  q.bbox = {{10.0, 0.0, 0.0}, {0.0, 10.0, 0.0}};
+  HDMAP_EXPECT_CODE(stores_.tiles->ListTiles(q).status(), kInvalidArgument);
+  q.bbox = {{std::nan(""), 0.0, 0.0}, {0.0, 10.0, 0.0}};
+  HDMAP_EXPECT_CODE(stores_.tiles->ListTiles(q).status(), kInvalidArgument);
+  q.bbox = {{-1e300, -1e300, 0.0}, {1e300, 1e300, 0.0}};  // huge but finite: every tile
+  r = stores_.tiles->ListTiles(q);
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(r->size(), 6u);
+  q.map_id = "nope";
+  HDMAP_EXPECT_CODE(stores_.tiles->ListTiles(q).status(), kNotFound);
+}
+
+TEST_F(TileStoreTest, ChangedSinceReturnsTheLatestPerTileIncludingDeletions) {
+  Commit("job-1", {MakeWrite("m1", {0, 0}, 1), MakeWrite("m1", {1, 0}, 2), MakeWrite("m1", {2, 0}, 3)});
+  Commit("job-2", {MakeWrite("m1", {0, 0}, 4)});
+  Commit("job-3", {MakeWrite("m1", {0, 0}, 5), DeleteWrite({1, 0})});
+
+  auto all = stores_.tiles->ChangedSince("m1", 0);
+  ASSERT_TRUE(all.ok()) << all.status().ToString();
+  ASSERT_EQ(all->size(), 3u);
+  EXPECT_EQ((*all)[0].key, (TileKey{0, 0}));
+  EXPECT_EQ((*all)[0].version, 3u);
+  EXPECT_TRUE((*all)[1].deleted);
+
+  auto since1 = stores_.tiles->ChangedSince("m1", 1);
+  ASSERT_TRUE(since1.ok());
+  ASSERT_EQ(since1->size(), 2u);
+  EXPECT_EQ((*since1)[0].key, (TileKey{0, 0}));
+  EXPECT_EQ((*since1)[0].map_version, 3u);
+  EXPECT_EQ((*since1)[1].key, (TileKey{1, 0}));
+  EXPECT_TRUE((*since1)[1].deleted);
+  EXPECT_EQ((*since1)[1].job_id, "job-3");
+
+  auto since3 = stores_.tiles->ChangedSince("m1", 3);
+  ASSERT_TRUE(since3.ok());
+  EXPECT_TRUE(since3->empty());
+  HDMAP_EXPECT_CODE(stores_.tiles->ChangedSince("m1", 4).status(), kInvalidArgument);
+  HDMAP_EXPECT_CODE(stores_.tiles->ChangedSince("nope", 0).status(), kNotFound);
+}
+
+TEST_F(TileStoreTest, ACorruptOrMissingBlobIsDataLoss) {
+  const TileKey k{0, 0};
+  const TileWrite w = MakeWrite("m1", k, 1);
+  Commit("job-1", {w});
+  {
+    std::fstream f(BlobFile(w.exact_blob), std::ios::in | std::ios::out | std::ios::binary);
+    ASSERT_TRUE(f.good());
+    f.seekp(static_cast<std::streamoff>(w.exact_blob.size() / 2));
+    f.put(static_cast<char>(w.exact_blob[w.exact_blob.size() / 2] ^ 0x01));
+  }
+  auto r = stores_.tiles->ReadTileBlob("m1", k, 1, 1);
+  EXPECT_EQ(r.status().code(), StatusCode::kDataLoss) << r.status().ToString();
+  EXPECT_NE(r.status().message().find("corrupt"), std::string::npos);
+  fs::resize_file(BlobFile(w.compact_blob), 10);
+  HDMAP_EXPECT_CODE(stores_.tiles->ReadTileBlob("m1", k, 1, 2).status(), kDataLoss);
+  fs::remove(BlobFile(w.compact_blob));
+  HDMAP_EXPECT_CODE(stores_.tiles->ReadTileBlob("m1", k, 1, 2).status(), kDataLoss);
+
+  // Committing the same content again heals the damaged copies (content addressing rewrites a
+  // file that does not match).
+  Commit("job-2", {w});
+  EXPECT_EQ(*stores_.tiles->ReadTileBlob("m1", k, 1, 1), w.exact_blob);
+  EXPECT_EQ(*stores_.tiles->ReadTileBlob("m1", k, 1, 2), w.compact_blob);
+}
+
+// Readers running beside a writer only ever see complete versions whose blobs decode.
+TEST_F(TileStoreTest, ConcurrentReadersNeverSeeAHalfWrittenTile) {
+  constexpr int kCommits = 12;
+  std::vector<std::vector<TileWrite>> jobs;
+  for (int j = 0; j < kCommits; ++j) {
+    jobs.push_back({MakeWrite("m1", {j % 3, 0}, 100 + j), MakeWrite("m1", {j % 3, 1}, 200 + j)});
+  }
+  std::atomic<bool> done{false};
+  std::atomic<int> reads{0}, failures{0};
+  auto reader = [&] {
+    while (!done.load()) {
+      TileQuery q;
+      q.map_id = "m1";
+      auto list = stores_.tiles->ListTiles(q);
+      if (!list.ok()) {
+        ++failures;
+        continue;
+      }
+      for (const TileVersionInfo& t : *list) {
+        auto blob = stores_.tiles->ReadTileBlob("m1", t.key, t.version, 2);
+        if (!blob.ok() || codec::ContentHash(*blob) != t.compact_hash || !codec::DecodeTile(*blob).ok()) ++failures;
+        ++reads;
+      }
+    }
+  };
+  std::thread r1(reader), r2(reader);
+  uint64_t last = 0;
+  for (int j = 0; j < kCommits; ++j) {
+    JobCommit c;
+    c.map_id = "m1";
+    c.job_id = "job-" + std::to_string(j);
+    c.tiles = jobs[j];
+    auto v = stores_.tiles->CommitJob(c);
+    ASSERT_TRUE(v.ok()) << v.status().ToString();
+    EXPECT_EQ(*v, last + 1);
+    last = *v;
+  }
+  done = true;
+  r1.join();
+  r2.join();
+  EXPECT_EQ(failures.load(), 0);
+  EXPECT_GT(reads.load(), 0);
+}
+
+// Writers in several threads: map versions stay contiguous and per-tile versions never skip.
+TEST_F(TileStoreTest, ConcurrentCommitsGetDistinctContiguousVersions) {
+  constexpr int kThreads = 3, kPerThread = 4;
+  std::vector<std::vector<TileWrite>> writes(kThreads * kPerThread);
+  for (int i = 0; i < kThreads * kPerThread; ++i) writes[i] = {MakeWrite("m1", {0, 0}, 300 + i)};
+  std::vector<uint64_t> versions(kThreads * kPerThread, 0);
+  std::vector<std::thread> threads;
+  for (int t = 0; t < kThreads; ++t) {
+    threads.emplace_back([&, t] {
+      for (int i = 0; i < kPerThread; ++i) {
+        const int n = t * kPerThread + i;
+        JobCommit c;
+        c.map_id = "m1";
+        c.job_id = "job-" + std::to_string(n);
+        c.tiles = writes[n];
+        auto v = stores_.tiles->CommitJob(c);
+        versions[n] = v.ok() ? *v : 0;
+      }
+    });
+  }
+  for (auto& t : threads) t.join();
+  std::set<uint64_t> distinct(versions.begin(), versions.end());
+  EXPECT_EQ(distinct.size(), versions.size());
+  EXPECT_EQ(*distinct.begin(), 1u);
+  EXPECT_EQ(*distinct.rbegin(), static_cast<uint64_t>(kThreads * kPerThread));
+  // The tile's version v was written by the commit that got map version v.
+  for (int n = 0; n < kThreads * kPerThread; ++n) {
+    auto info = stores_.tiles->GetTileInfo("m1", {0, 0}, versions[n]);
+    ASSERT_TRUE(info.ok());
+    EXPECT_EQ(info->map_version, versions[n]);
+    EXPECT_EQ(info->job_id, "job-" + std::to_string(n));
+  }
+}
+
+}  // namespace
+}  // namespace hdmap::storage
