@@ -7,6 +7,10 @@ hdmap_add_library(hdmap_core
     src/ndt/ndt_map.cpp
     src/ndt/ndt_matcher.cpp
     src/tile/tile.cpp
+    src/dynamic/ray_traversal.cpp
+    src/dynamic/dynamic_filter.cpp
+    src/change/change_detector.cpp
+    src/change/change_regions.cpp
   PUBLIC_DEPS Eigen3::Eigen
   PRIVATE_DEPS OpenVDB::openvdb TBB::tbb)
 

@@ -1,0 +1,243 @@
+/// @file change_detector.hpp
+/// @brief Change masks: per evidence cell (the tiles' evidence resolution, default 0.5 m), one
+/// drive log's static evidence compared with the map: *added*, *removed* or *changed* surface.
+///
+/// **Inputs**, streamed frame by frame (`AddFrame`): a registered frame's *static* points (after
+/// dynamic removal, DynamicMap::RemoveDynamic), map frame; the sensor origin (map frame); the
+/// frame's registration quality. The map comes as tiles (`AddMapTile`): the finest NDT layer
+/// (Gaussians, default 1.0 m) and the evidence layer (hits/misses at 0.5 m). Add every tile
+/// within max_range of a frame before adding the frame (a missing map tile is an empty Tile, not
+/// an absent one: points in tiles never added are ignored, never "added").
+///
+/// **Map model.** A map Gaussian is an NDT voxel with ≥ `map_min_points` points (covariance
+/// regularized as NDT, plus `sigma_floor`² isotropic for range noise and registration error).
+/// An evidence cell holds *map surface* when a Gaussian's `occupancy_sigma` ellipsoid reaches
+/// into it, or when the map's evidence layer has hits there (hits > 0 and hits ≥ misses).
+/// The map *covers* a place when it has a Gaussian within `coverage_radius` (horizontal); NDT
+/// voxels with a few points but no Gaussian are *unknown* (the map saw too little to judge).
+///
+/// **Evidence per frame** (each counted at most once per cell per frame):
+///  - *hit*: the frame has static points in the cell;
+///  - *unexplained*: most of those points are further than `explain_sigma` (Mahalanobis) from
+///    every map Gaussian in the 3×3×3 NDT neighbourhood, in covered, known places;
+///  - *crossed*: a ray of the frame (downsampled, one per end cell) went through the cell's map
+///    surface, outside the grazing zone before its own end (as dynamic removal), while the frame
+///    neither hit the cell nor had points explained by that Gaussian (then the surface is still
+///    there: a ray slipping past a pole beside it proves nothing). Only two shapes can be seen
+///    through: planes (λmin ≤ plane_thin_ratio·λmid; the segment changes side inside the cell, at
+///    least `min_incidence_deg` to the plane, within `crossing_sigma` of the Gaussian where it
+///    crosses) and near-vertical poles (λmid ≤ pole_thin_ratio·λmax, axis within
+///    `pole_max_tilt_deg` of vertical; the segment comes within `crossing_sigma` of the core).
+///    Other Gaussians mix surfaces (the foot of a pole and the road, a box edge and the ground
+///    behind it) and a ray passing them proves nothing. Cells of the evidence layer without a
+///    Gaussian are crossed when a segment of at least half a cell goes through them. Cells
+///    without map surface count rays through them as *passed* (a cell exists once hit, or from
+///    SeedCells: seed the log's surface voxels and the ledger's tracked cells so that passes
+///    count from the first frame on).
+/// A cell is **observed** by hits + crossings (+ passes): the normalization of every ratio.
+///
+/// **Classification** (`Finish`), a change needs at least `min_observations` supporting frames:
+///  - *removed*: map surface, crossed in ≥ removed_min_ratio of its observations, and not seen
+///    through already by the logs the map was built from (its evidence layer's miss share ≤
+///    removed_max_prior_miss_ratio);
+///  - *added*: no map surface, covered, unexplained in ≥ added_min_ratio of its observations;
+///  - *changed*: map surface but unexplained points (as added), or a distribution mismatch: the
+///    log's Gaussian of an NDT voxel and the map's are both planar and their normals differ by
+///    more than `changed_normal_angle_deg` (its observed cells become changed).
+/// Confidence = ratio × (1 − exp(−support / min_observations)).
+///
+/// **Frame gating**: "the map is wrong here" must not be confused with "this frame is hard to
+/// localize". A frame contributes nothing (no hits, no crossings) when it did not converge, is
+/// degenerate, its registration covariance exceeds max_position_sigma / max_rotation_sigma (the
+/// square roots of the largest eigenvalues of the translation and rotation blocks), its NVTL is
+/// below min_nvtl, or fewer than min_explained_ratio of its tested points are explained by the
+/// map (a misregistered frame disagrees with the map everywhere; a real change is local).
+///
+/// **Memory**: one record per map-surface cell of the added tiles and per cell the log hit
+/// (~64 B), one per map NDT voxel (~150 B); measured 14 MB for the 4 tiles of a 120 m street.
+/// Per frame: scratch of one frame. **Threading**: point tests and rays run in fixed chunks
+/// on a TBB arena of `num_threads`; per-frame evidence is a set per cell, so results are
+/// identical for any thread count. An accumulator is not thread-safe; a ChangeMask is immutable.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "hdmap/core/geometry/pose.hpp"
+#include "hdmap/core/ndt/ndt_matcher.hpp"
+#include "hdmap/core/ndt/voxel_stats.hpp"
+#include "hdmap/core/status.hpp"
+#include "hdmap/core/tile/tile.hpp"
+
+namespace hdmap::core {
+
+enum class ChangeType : uint8_t { kNone = 0, kAdded = 1, kRemoved = 2, kChanged = 3 };
+/// "none", "added", "removed", "changed".
+const char* ChangeTypeName(ChangeType t);
+
+/// A frame's registration quality (from the NDT Alignment, or the worker's own checks).
+struct FrameQuality {
+  bool converged = true;
+  bool degenerate = false;
+  Mat6 covariance = Mat6::Zero();  ///< tx ty tz rx ry rz (m², rad²), as Alignment::covariance
+  double nvtl = 0.0;
+};
+FrameQuality FrameQualityFromAlignment(const Alignment& a);
+
+/// Why a frame gave (or did not give) change evidence.
+enum class FrameGate : uint8_t {
+  kUsed = 0,
+  kNotConverged,
+  kDegenerate,
+  kPositionUncertain,
+  kRotationUncertain,
+  kLowNvtl,
+  kInconsistent,  ///< too few of its points agree with the map: likely misregistered
+};
+const char* FrameGateName(FrameGate g);
+inline constexpr int kNumFrameGates = 7;
+
+struct ChangeConfig {
+  double resolution = 0.5;  ///< evidence cell edge (m): must equal the tiles' evidence_resolution
+  int ndt_layer = -1;       ///< the tiles' NDT layer for the map Gaussians (-1: the finest)
+  double min_range = 1.0;   ///< points closer to the sensor are ignored (m)
+  double max_range = 40.0;  ///< points further away are ignored (m): sparse, noisy, rarely decisive
+
+  // Map model.
+  uint32_t map_min_points = 6;           ///< NDT voxels with fewer points are "unknown", not surface
+  double eigenvalue_floor_ratio = 0.01;  ///< as NDT
+  double sigma_floor = 0.04;             ///< isotropic σ added to map Gaussians (m): noise + registration
+  double occupancy_sigma = 1.5;          ///< a Gaussian holds surface in the cells its ellipsoid of this radius reaches
+  /// Removable map surfaces: planes with λmin ≤ plane_thin_ratio·λmid (thickness σ below 22% of
+  /// the in-plane σ: a mixture of two surfaces fits a thick "plane") ...
+  double plane_thin_ratio = 0.05;
+  double pole_thin_ratio = 0.2;     ///< ... and poles with λmid ≤ pole_thin_ratio·λmax ...
+  double pole_max_tilt_deg = 20.0;  ///< ... whose axis is within this angle of vertical
+  double coverage_radius = 2.0;     ///< the map covers places with a Gaussian this close, horizontally (m)
+
+  // Evidence.
+  double explain_sigma = 3.0;      ///< a point within this Mahalanobis distance of a map Gaussian is explained
+  double crossing_sigma = 1.5;     ///< a ray crosses a map Gaussian within this Mahalanobis distance
+  double min_incidence_deg = 6.0;  ///< shallower crossings are ignored (grazing)
+  double surface_margin = 0.15;    ///< grazing zone before a ray's end: margin / sin(incidence) (m)
+  double max_grazing_skip = 10.0;  ///< cap of that zone (m)
+
+  // Frame gating.
+  bool require_converged = true;
+  bool reject_degenerate = true;
+  double max_position_sigma = 0.10;   ///< m
+  double max_rotation_sigma = 0.005;  ///< rad (0.29°)
+  double min_nvtl = 0.0;              ///< 0 disables
+  double min_explained_ratio = 0.5;   ///< of the frame's tested points
+  uint32_t min_tested_points = 200;   ///< the ratio gate needs at least this many tested points
+
+  // Classification.
+  uint32_t min_observations = 3;   ///< supporting frames a change needs
+  double added_min_ratio = 0.6;    ///< unexplained frames / observed frames
+  double removed_min_ratio = 0.7;  ///< crossed frames / observed frames
+  /// A cell the map's own evidence layer saw through in more than this share of its
+  /// observations (misses / (hits + misses), from the logs merged before) is never "removed":
+  /// its Gaussian mixes surfaces that rays pass anyway.
+  double removed_max_prior_miss_ratio = 0.3;
+  double changed_normal_angle_deg = 25.0;
+  uint32_t changed_min_points = 20;  ///< log points an NDT voxel needs for the normal test
+
+  int num_threads = 1;  ///< TBB threads (0 = all cores); results do not depend on it
+
+  Status Validate() const;
+};
+
+/// What one AddFrame call did.
+struct FrameChangeStats {
+  FrameGate gate = FrameGate::kUsed;
+  size_t points = 0;     ///< finite points within range and in added tiles
+  size_t explained = 0;  ///< of the tested points (known, covered places)
+  size_t unexplained = 0;
+  double explained_ratio = 1.0;
+  size_t rays = 0;
+  size_t crossed_cells = 0;  ///< map-surface cells this frame saw through
+};
+
+/// One observed cell of a change mask.
+struct ChangeCell {
+  VoxelKey key = VoxelKey::Zero();  ///< at the evidence resolution
+  ChangeType type = ChangeType::kNone;
+  bool map_surface = false;
+  uint32_t hit_frames = 0;
+  uint32_t unexplained_frames = 0;
+  uint32_t crossed_frames = 0;   ///< map-surface cells: crossed; others: passed through
+  uint32_t observed_frames = 0;  ///< hit_frames + crossed_frames
+  uint32_t support = 0;          ///< frames supporting `type`
+  double confidence = 0.0;       ///< [0, 1]; 0 for kNone
+  int64_t first_support_ns = 0, last_support_ns = 0, last_observed_ns = 0;
+};
+
+struct ChangeMaskStats {
+  size_t frames = 0;  ///< AddFrame calls
+  size_t frames_by_gate[kNumFrameGates] = {};
+  size_t observed_cells = 0;
+  size_t added = 0, removed = 0, changed = 0;  ///< cells
+};
+
+/// A log's change mask: every observed cell, sorted by key. Immutable, cheap to copy.
+class ChangeMask {
+ public:
+  ChangeMask() = default;
+  ChangeMask(double resolution, double tile_size, std::vector<ChangeCell> cells, ChangeMaskStats stats);
+  double resolution() const { return resolution_; }
+  double tile_size() const { return tile_size_; }
+  const std::vector<ChangeCell>& cells() const { return *cells_; }
+  /// Cells with a change, sorted by key.
+  std::vector<ChangeCell> Changes() const;
+  /// The cell (nullptr if this log did not observe it).
+  const ChangeCell* Find(const VoxelKey& key) const;
+  /// The log's evidence for the tiles' evidence layer: hits = hit_frames, misses =
+  /// crossed_frames, last_observed. Sorted by key. (Route cells of candidate regions aside.)
+  std::vector<KeyedEvidence> EvidenceDelta() const;
+  const ChangeMaskStats& stats() const { return stats_; }
+
+ private:
+  double resolution_ = 0.5, tile_size_ = 64.0;
+  std::shared_ptr<const std::vector<ChangeCell>> cells_ = std::make_shared<std::vector<ChangeCell>>();
+  ChangeMaskStats stats_;
+};
+
+/// Accumulates one log's change evidence against the map.
+class ChangeAccumulator {
+ public:
+  struct Impl;
+  /// Errors: INVALID_ARGUMENT for a bad config.
+  static Result<ChangeAccumulator> Create(const ChangeConfig& config);
+  ~ChangeAccumulator();
+  ChangeAccumulator(ChangeAccumulator&&) noexcept;
+  ChangeAccumulator& operator=(ChangeAccumulator&&) noexcept;
+
+  /// Adds a map tile (its finest NDT layer and evidence layer). Errors: INVALID_ARGUMENT when the
+  /// tile's evidence resolution differs from config.resolution, the NDT layer is missing, its
+  /// resolution is not a multiple of the evidence resolution, or tiles disagree on tile size or
+  /// layers; ALREADY_EXISTS when the tile was added before.
+  Status AddMapTile(const Tile& tile);
+  bool HasTile(TileKey key) const;
+  /// Declares the cells this log will hit (the cells holding `centres`, map frame, in added
+  /// tiles) before its frames arrive, so that rays passing through them count from the first
+  /// frame on (without it, passes before a cell's first hit are not seen). The worker passes
+  /// DynamicMap::StaticVoxelCentres() (same resolution). Errors: FAILED_PRECONDITION before any
+  /// tile was added.
+  Status SeedCells(const Points& centres);
+  /// Adds one registered frame (see the file comment). Errors: INVALID_ARGUMENT for a
+  /// non-finite origin; FAILED_PRECONDITION before any tile was added.
+  Result<FrameChangeStats> AddFrame(const Points& static_points, const Vec3& sensor_origin, int64_t stamp_ns,
+                                    const FrameQuality& quality);
+  /// The change mask of the evidence so far.
+  ChangeMask Finish() const;
+
+  const ChangeConfig& config() const;
+  size_t MemoryBytes() const;
+
+ private:
+  explicit ChangeAccumulator(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace hdmap::core

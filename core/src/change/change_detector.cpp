@@ -1,0 +1,672 @@
+#include "hdmap/core/change/change_detector.hpp"
+
+#include <openvdb/openvdb.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <set>
+
+#include "../dynamic/parallel_chunks.hpp"
+#include "../dynamic/surface_gaussian.hpp"
+#include "hdmap/core/dynamic/ray_traversal.hpp"
+
+namespace hdmap::core {
+namespace {
+
+constexpr size_t kPointChunk = 2048;
+constexpr size_t kRayChunk = 512;
+
+openvdb::Coord ToCoord(const VoxelKey& k) { return openvdb::Coord(k.x(), k.y(), k.z()); }
+bool InRange01(double v) { return v >= 0.0 && v <= 1.0; }
+bool Positive(double v) { return v > 0.0 && std::isfinite(v); }
+
+double MaxSigma(const Mat3& block) {
+  const Mat3 sym = 0.5 * (block + block.transpose());
+  const double mx = internal::Eigen3(sym).eigenvalues().maxCoeff();
+  return std::isfinite(mx) ? std::sqrt(std::max(0.0, mx)) : std::numeric_limits<double>::infinity();
+}
+
+}  // namespace
+
+const char* ChangeTypeName(ChangeType t) {
+  switch (t) {
+    case ChangeType::kNone:
+      return "none";
+    case ChangeType::kAdded:
+      return "added";
+    case ChangeType::kRemoved:
+      return "removed";
+    case ChangeType::kChanged:
+      return "changed";
+  }
+  return "unknown";
+}
+
+const char* FrameGateName(FrameGate g) {
+  switch (g) {
+    case FrameGate::kUsed:
+      return "used";
+    case FrameGate::kNotConverged:
+      return "not_converged";
+    case FrameGate::kDegenerate:
+      return "degenerate";
+    case FrameGate::kPositionUncertain:
+      return "position_uncertain";
+    case FrameGate::kRotationUncertain:
+      return "rotation_uncertain";
+    case FrameGate::kLowNvtl:
+      return "low_nvtl";
+    case FrameGate::kInconsistent:
+      return "inconsistent";
+  }
+  return "unknown";
+}
+
+FrameQuality FrameQualityFromAlignment(const Alignment& a) {
+  FrameQuality q;
+  q.converged = a.converged;
+  q.degenerate = a.degenerate;
+  q.covariance = a.covariance;
+  q.nvtl = a.nvtl;
+  return q;
+}
+
+Status ChangeConfig::Validate() const {
+  if (!Positive(resolution)) return Status::InvalidArgument("change: resolution must be > 0");
+  if (!(min_range >= 0.0) || !Positive(max_range) || !(min_range < max_range)) {
+    return Status::InvalidArgument("change: need 0 <= min_range < max_range");
+  }
+  if (map_min_points < 3) return Status::InvalidArgument("change: map_min_points must be >= 3");
+  if (!(eigenvalue_floor_ratio > 0.0 && eigenvalue_floor_ratio <= 1.0)) {
+    return Status::InvalidArgument("change: eigenvalue_floor_ratio must be in (0, 1]");
+  }
+  for (double v : {sigma_floor, occupancy_sigma, explain_sigma, crossing_sigma}) {
+    if (!Positive(v)) return Status::InvalidArgument("change: sigmas must be > 0");
+  }
+  if (!(coverage_radius >= 0.0) || !std::isfinite(coverage_radius)) {
+    return Status::InvalidArgument("change: coverage_radius must be >= 0");
+  }
+  if (!(min_incidence_deg >= 0.0 && min_incidence_deg < 90.0)) {
+    return Status::InvalidArgument("change: min_incidence_deg must be in [0, 90)");
+  }
+  if (!(surface_margin >= 0.0) || !(max_grazing_skip >= 0.0) || !std::isfinite(max_grazing_skip)) {
+    return Status::InvalidArgument("change: surface_margin and max_grazing_skip must be >= 0");
+  }
+  if (!Positive(max_position_sigma) || !Positive(max_rotation_sigma)) {
+    return Status::InvalidArgument("change: max_position_sigma and max_rotation_sigma must be > 0");
+  }
+  if (!(min_nvtl >= 0.0) || !InRange01(min_explained_ratio)) {
+    return Status::InvalidArgument("change: min_nvtl must be >= 0 and min_explained_ratio in [0, 1]");
+  }
+  if (min_observations < 1) return Status::InvalidArgument("change: min_observations must be >= 1");
+  if (!InRange01(added_min_ratio) || !InRange01(removed_min_ratio) || !InRange01(removed_max_prior_miss_ratio)) {
+    return Status::InvalidArgument("change: ratios must be in [0, 1]");
+  }
+  if (!(changed_normal_angle_deg > 0.0 && changed_normal_angle_deg <= 90.0)) {
+    return Status::InvalidArgument("change: changed_normal_angle_deg must be in (0, 90]");
+  }
+  if (!(pole_max_tilt_deg >= 0.0 && pole_max_tilt_deg <= 90.0)) {
+    return Status::InvalidArgument("change: pole_max_tilt_deg must be in [0, 90]");
+  }
+  if (!InRange01(plane_thin_ratio) || !InRange01(pole_thin_ratio)) {
+    return Status::InvalidArgument("change: plane_thin_ratio and pole_thin_ratio must be in [0, 1]");
+  }
+  if (changed_min_points < 3) return Status::InvalidArgument("change: changed_min_points must be >= 3");
+  if (num_threads < 0) return Status::InvalidArgument("change: num_threads must be >= 0");
+  return Status::Ok();
+}
+
+// ---------------------------------------------------------------------------------------------
+// ChangeMask
+
+ChangeMask::ChangeMask(double resolution, double tile_size, std::vector<ChangeCell> cells, ChangeMaskStats stats)
+    : resolution_(resolution),
+      tile_size_(tile_size),
+      cells_(std::make_shared<const std::vector<ChangeCell>>(std::move(cells))),
+      stats_(stats) {}
+
+std::vector<ChangeCell> ChangeMask::Changes() const {
+  std::vector<ChangeCell> out;
+  for (const ChangeCell& c : *cells_)
+    if (c.type != ChangeType::kNone) out.push_back(c);
+  return out;
+}
+
+const ChangeCell* ChangeMask::Find(const VoxelKey& key) const {
+  auto it = std::lower_bound(cells_->begin(), cells_->end(), key,
+                             [](const ChangeCell& c, const VoxelKey& k) { return VoxelKeyLess(c.key, k); });
+  return it != cells_->end() && it->key == key ? &*it : nullptr;
+}
+
+std::vector<KeyedEvidence> ChangeMask::EvidenceDelta() const {
+  std::vector<KeyedEvidence> out;
+  out.reserve(cells_->size());
+  for (const ChangeCell& c : *cells_) {
+    if (c.hit_frames == 0 && c.crossed_frames == 0) continue;
+    KeyedEvidence e;
+    e.key = c.key;
+    e.cell.hits = c.hit_frames;
+    e.cell.misses = c.crossed_frames;
+    e.cell.last_observed_ns = c.last_observed_ns;
+    out.push_back(e);
+  }
+  return out;
+}
+
+// ---------------------------------------------------------------------------------------------
+// ChangeAccumulator
+
+struct ChangeAccumulator::Impl {
+  struct MapGauss {
+    VoxelKey key;                  // NDT voxel
+    internal::PackedSurface surf;  // relative to the NDT voxel's centre; invalid: too few points (unknown)
+    // Removable surface: a plane (λmin ≤ plane_thin_ratio·λmid) or a near-vertical pole (λmid ≤
+    // pole_thin_ratio·λmax, axis within pole_max_tilt of vertical). Not mixtures of surfaces.
+    bool removable = false;
+    VoxelStats log_stats;  // this log's static points in the voxel (relative to its centre)
+    uint32_t log_frames = 0, last_log_frame = 0, last_explained_frame = 0;
+  };
+  struct Cell {
+    VoxelKey key;
+    int32_t gauss = -1;  // the Gaussian of the NDT voxel holding the cell, or -1
+    uint8_t map_surface = 0;
+    uint32_t map_hits = 0, map_misses = 0;  // the map's evidence layer (earlier logs)
+    uint32_t hit_frames = 0, unexplained_frames = 0, crossed_frames = 0;
+    uint32_t last_hit_frame = 0, last_ray_frame = 0;   // frame ids start at 1
+    uint32_t frame_points = 0, frame_unexplained = 0;  // scratch of the current frame
+    int64_t first_support_ns = 0, last_support_ns = 0, last_observed_ns = 0;
+  };
+  enum Outcome : uint8_t { kSkip = 0, kExplained, kUnexplained, kUnknown };
+
+  ChangeConfig config;
+  internal::SurfaceParams surface_params;
+  bool have_layout = false;
+  double tile_size = 64.0, ndt_res = 1.0;
+  int sub = 2;  // evidence cells per NDT voxel edge
+  size_t layer = 0;
+  std::vector<double> layer_resolutions;
+  std::set<TileKey> tiles;
+  openvdb::Int32Grid::Ptr gauss_index = openvdb::Int32Grid::create(-1);
+  openvdb::Int32Grid::Ptr cell_index = openvdb::Int32Grid::create(-1);
+  openvdb::Int32Grid::Ptr coverage = openvdb::Int32Grid::create(0);  // columns (z = 0) the map covers
+  std::vector<MapGauss> gauss;
+  std::vector<Cell> cells;
+  uint32_t frame_id = 0;
+  ChangeMaskStats stats;
+  // Scratch reused across frames.
+  Points ray_points;
+  std::vector<ScanRay> rays;
+  RayScratch ray_scratch;
+  std::vector<uint8_t> outcome;
+  std::vector<int32_t> explainer;
+
+  VoxelKey NdtKey(const Vec3& p) const { return KeyOfPoint(p, ndt_res); }
+  Vec3 NdtCentre(const VoxelKey& k) const { return VoxelCentre(k, ndt_res); }
+
+  int32_t CellAt(openvdb::Int32Grid::Accessor& acc, const VoxelKey& k) {
+    const openvdb::Coord c = ToCoord(k);
+    int32_t i = acc.getValue(c);
+    if (i < 0) {
+      i = static_cast<int32_t>(cells.size());
+      acc.setValue(c, i);
+      Cell cell;
+      cell.key = k;
+      // The Gaussian of the NDT voxel holding this cell (voxels nest: sub cells per edge).
+      const VoxelKey nk(static_cast<int>(std::floor(static_cast<double>(k.x()) / sub)),
+                        static_cast<int>(std::floor(static_cast<double>(k.y()) / sub)),
+                        static_cast<int>(std::floor(static_cast<double>(k.z()) / sub)));
+      cell.gauss = gauss_index->tree().getValue(ToCoord(nk));
+      cells.push_back(cell);
+    }
+    return i;
+  }
+
+  bool Loaded(const Vec3& p, TileKey* cache_key, bool* cache_loaded) const {
+    const TileKey k = TileGrid(tile_size).KeyOf(p);
+    if (!(k == *cache_key)) {
+      *cache_key = k;
+      *cache_loaded = tiles.count(k) > 0;
+    }
+    return *cache_loaded;
+  }
+};
+
+ChangeAccumulator::ChangeAccumulator(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+ChangeAccumulator::~ChangeAccumulator() = default;
+ChangeAccumulator::ChangeAccumulator(ChangeAccumulator&&) noexcept = default;
+ChangeAccumulator& ChangeAccumulator::operator=(ChangeAccumulator&&) noexcept = default;
+
+Result<ChangeAccumulator> ChangeAccumulator::Create(const ChangeConfig& config) {
+  HDMAP_RETURN_IF_ERROR(config.Validate());
+  openvdb::initialize();
+  auto impl = std::make_unique<Impl>();
+  impl->config = config;
+  impl->surface_params.eigenvalue_floor_ratio = config.eigenvalue_floor_ratio;
+  impl->surface_params.sigma_floor = config.sigma_floor;
+  impl->surface_params.min_gaussian_points = config.map_min_points;
+  impl->surface_params.planar_ratio = 0.1;
+  return ChangeAccumulator(std::move(impl));
+}
+
+const ChangeConfig& ChangeAccumulator::config() const { return impl_->config; }
+bool ChangeAccumulator::HasTile(TileKey key) const { return impl_->tiles.count(key) > 0; }
+
+size_t ChangeAccumulator::MemoryBytes() const {
+  const Impl& m = *impl_;
+  return static_cast<size_t>(m.gauss_index->memUsage() + m.cell_index->memUsage() + m.coverage->memUsage()) +
+         m.gauss.capacity() * sizeof(Impl::MapGauss) + m.cells.capacity() * sizeof(Impl::Cell);
+}
+
+Status ChangeAccumulator::AddMapTile(const Tile& tile) {
+  Impl& m = *impl_;
+  const ChangeConfig& cfg = m.config;
+  const TileConfig& tc = tile.config();
+  if (std::abs(tc.evidence_resolution - cfg.resolution) > 1e-9) {
+    return Status::InvalidArgument("change: tile evidence resolution " + std::to_string(tc.evidence_resolution) +
+                                   " differs from the change resolution " + std::to_string(cfg.resolution));
+  }
+  if (tc.ndt_resolutions.empty()) return Status::InvalidArgument("change: tile has no NDT layer");
+  const size_t layer = cfg.ndt_layer < 0 ? tc.ndt_resolutions.size() - 1 : static_cast<size_t>(cfg.ndt_layer);
+  if (layer >= tc.ndt_resolutions.size())
+    return Status::InvalidArgument("change: tile has no NDT layer " + std::to_string(layer));
+  if (!m.have_layout) {
+    const double ratio = tc.ndt_resolutions[layer] / cfg.resolution;
+    if (std::abs(ratio - std::round(ratio)) > 1e-9 || std::round(ratio) < 1) {
+      return Status::InvalidArgument("change: the NDT resolution must be a multiple of the evidence resolution");
+    }
+    m.sub = static_cast<int>(std::round(ratio));
+    m.ndt_res = tc.ndt_resolutions[layer];
+    m.tile_size = tc.tile_size;
+    m.layer = layer;
+    m.layer_resolutions = tc.ndt_resolutions;
+    m.have_layout = true;
+  } else if (tc.tile_size != m.tile_size || tc.ndt_resolutions != m.layer_resolutions) {
+    return Status::InvalidArgument("change: tiles disagree on tile size or NDT layers");
+  }
+  if (m.tiles.count(tile.key())) return Status::AlreadyExists("change: tile added twice");
+  m.tiles.insert(tile.key());
+
+  const double res = cfg.resolution;
+  auto gacc = m.gauss_index->getAccessor();
+  auto cacc = m.cell_index->getAccessor();
+  auto cov_acc = m.coverage->getAccessor();
+  const int reach = static_cast<int>(std::ceil(cfg.coverage_radius / m.ndt_res));
+  auto cover = [&](const VoxelKey& nk) {
+    for (int dx = -reach; dx <= reach; ++dx)
+      for (int dy = -reach; dy <= reach; ++dy) {
+        if (std::hypot(dx, dy) * m.ndt_res > cfg.coverage_radius + 1e-9) continue;
+        cov_acc.setValue(openvdb::Coord(nk.x() + dx, nk.y() + dy, 0), 1);
+      }
+  };
+  const double occ_sq = cfg.occupancy_sigma * cfg.occupancy_sigma;
+  for (const KeyedStats& ks : tile.SortedCells(layer)) {
+    if (ks.stats.count == 0) continue;
+    Impl::MapGauss g;
+    g.key = ks.key;
+    if (ks.stats.count >= cfg.map_min_points) {
+      g.surf = internal::MakeSurface(ks.stats, m.surface_params);
+      const auto es = internal::Eigen3(ks.stats.Covariance());
+      const Vec3 ev = es.eigenvalues();
+      const bool planar = ev[2] > 0.0 && ev[0] <= cfg.plane_thin_ratio * ev[1];
+      const bool pole = ev[2] > 0.0 && ev[1] <= cfg.pole_thin_ratio * ev[2] &&
+                        std::abs(es.eigenvectors().col(2).z()) >= std::cos(cfg.pole_max_tilt_deg * M_PI / 180.0);
+      g.removable = planar || pole;
+    }
+    const int32_t gi = static_cast<int32_t>(m.gauss.size());
+    gacc.setValue(ToCoord(ks.key), gi);
+    m.gauss.push_back(g);
+    if (!g.surf.valid) continue;
+    cover(ks.key);
+    // The evidence cells the Gaussian's ellipsoid reaches into hold map surface.
+    const Vec3 centre = m.NdtCentre(ks.key);
+    const Vec3 mean = centre + g.surf.Mean();
+    const Mat3 a = g.surf.A();
+    for (int dx = 0; dx < m.sub; ++dx)
+      for (int dy = 0; dy < m.sub; ++dy)
+        for (int dz = 0; dz < m.sub; ++dz) {
+          const VoxelKey ck = ks.key * m.sub + VoxelKey(dx, dy, dz);
+          const Vec3 lo = ck.cast<double>() * res;
+          if (internal::MinMahalanobisSqInBox(mean - lo, a, Vec3::Zero(), Vec3::Constant(res)) > occ_sq) continue;
+          const int32_t ci = m.CellAt(cacc, ck);
+          m.cells[static_cast<size_t>(ci)].map_surface = 1;
+          m.cells[static_cast<size_t>(ci)].gauss = gi;
+        }
+  }
+  for (const KeyedEvidence& e : tile.SortedEvidence()) {
+    const int32_t ci = m.CellAt(cacc, e.key);
+    Impl::Cell& cell = m.cells[static_cast<size_t>(ci)];
+    cell.map_hits = e.cell.hits;
+    cell.map_misses = e.cell.misses;
+    if (e.cell.hits == 0 || e.cell.hits < e.cell.misses) continue;
+    cell.map_surface = 1;
+    cover(m.NdtKey(VoxelCentre(e.key, res)));
+  }
+  return Status::Ok();
+}
+
+Status ChangeAccumulator::SeedCells(const Points& centres) {
+  Impl& m = *impl_;
+  if (!m.have_layout) return Status::FailedPrecondition("change: SeedCells before any map tile was added");
+  const double res = m.config.resolution;
+  auto cacc = m.cell_index->getAccessor();
+  TileKey tk{INT32_MIN, INT32_MIN};
+  bool loaded = false;
+  for (const Vec3& p : centres) {
+    if (!p.allFinite() || (p / res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) continue;
+    if (m.Loaded(p, &tk, &loaded)) m.CellAt(cacc, KeyOfPoint(p, res));
+  }
+  return Status::Ok();
+}
+
+Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Vec3& origin, int64_t stamp_ns,
+                                                     const FrameQuality& q) {
+  Impl& m = *impl_;
+  const ChangeConfig& cfg = m.config;
+  if (!origin.allFinite()) return Status::InvalidArgument("change: non-finite sensor origin");
+  if (!m.have_layout) return Status::FailedPrecondition("change: AddFrame before any map tile was added");
+  FrameChangeStats st;
+  ++m.stats.frames;
+  auto gated = [&](FrameGate g) {
+    st.gate = g;
+    ++m.stats.frames_by_gate[static_cast<int>(g)];
+    return st;
+  };
+  // Registration gates first: a frame that is hard to localize says nothing about the map.
+  if (cfg.require_converged && !q.converged) return gated(FrameGate::kNotConverged);
+  if (cfg.reject_degenerate && q.degenerate) return gated(FrameGate::kDegenerate);
+  if (!q.covariance.allFinite() || MaxSigma(q.covariance.topLeftCorner<3, 3>()) > cfg.max_position_sigma) {
+    return gated(FrameGate::kPositionUncertain);
+  }
+  if (MaxSigma(q.covariance.bottomRightCorner<3, 3>()) > cfg.max_rotation_sigma) {
+    return gated(FrameGate::kRotationUncertain);
+  }
+  if (cfg.min_nvtl > 0.0 && !(q.nvtl >= cfg.min_nvtl)) return gated(FrameGate::kLowNvtl);
+
+  const double res = cfg.resolution;
+  const double min_sq = cfg.min_range * cfg.min_range, max_sq = cfg.max_range * cfg.max_range;
+  const double explain_sq = cfg.explain_sigma * cfg.explain_sigma;
+
+  // 1. Point tests (parallel, read-only): explained by the map, unexplained, or unknown.
+  std::vector<uint8_t>& outcome = m.outcome;
+  std::vector<int32_t>& explainer = m.explainer;
+  outcome.assign(pts.size(), Impl::kSkip);
+  explainer.assign(pts.size(), -1);
+  const size_t n_pchunks = internal::NumChunks(pts.size(), kPointChunk);
+  internal::ForEachChunk(n_pchunks, cfg.num_threads, [&](size_t ci) {
+    auto gacc = m.gauss_index->getConstAccessor();
+    auto cacc = m.cell_index->getConstAccessor();
+    auto cov_acc = m.coverage->getConstAccessor();
+    TileKey tk{INT32_MIN, INT32_MIN};
+    bool loaded = false;
+    const size_t end = std::min(pts.size(), (ci + 1) * kPointChunk);
+    for (size_t i = ci * kPointChunk; i < end; ++i) {
+      const Vec3& p = pts[i];
+      if (!p.allFinite()) continue;
+      const double r2 = (p - origin).squaredNorm();
+      if (r2 < min_sq || r2 > max_sq || (p / res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) continue;
+      if (!m.Loaded(p, &tk, &loaded)) continue;
+      const VoxelKey nk = m.NdtKey(p);
+      const int32_t own = gacc.getValue(ToCoord(nk));
+      double best = explain_sq;
+      int32_t best_g = -1;
+      auto test = [&](const VoxelKey& k, int32_t gi) {
+        if (gi < 0) return;
+        const internal::PackedSurface& sf = m.gauss[static_cast<size_t>(gi)].surf;
+        if (!sf.valid) return;
+        const double d2 = internal::MahalanobisSq(p - m.NdtCentre(k) - sf.Mean(), sf.A());
+        if (d2 <= best) best = d2, best_g = gi;
+      };
+      test(nk, own);
+      if (best_g < 0) {
+        for (int dx = -1; dx <= 1; ++dx)
+          for (int dy = -1; dy <= 1; ++dy)
+            for (int dz = -1; dz <= 1; ++dz) {
+              if (dx == 0 && dy == 0 && dz == 0) continue;
+              const VoxelKey k = nk + VoxelKey(dx, dy, dz);
+              test(k, gacc.getValue(ToCoord(k)));
+            }
+      }
+      explainer[i] = best_g;
+      if (best_g >= 0) {
+        outcome[i] = Impl::kExplained;
+        continue;
+      }
+      const int32_t cell = cacc.getValue(ToCoord(KeyOfPoint(p, res)));
+      if (cell >= 0 && m.cells[static_cast<size_t>(cell)].map_surface && m.cells[static_cast<size_t>(cell)].gauss < 0) {
+        outcome[i] = Impl::kExplained;  // the map's evidence layer saw a surface here
+      } else if (own >= 0 && !m.gauss[static_cast<size_t>(own)].surf.valid) {
+        outcome[i] = Impl::kUnknown;  // the map has a few points here: too little to judge
+      } else if (cov_acc.getValue(openvdb::Coord(nk.x(), nk.y(), 0)) == 0) {
+        outcome[i] = Impl::kUnknown;  // the map never covered this place: new coverage, not a change
+      } else {
+        outcome[i] = Impl::kUnexplained;
+      }
+    }
+  });
+  for (size_t i = 0; i < pts.size(); ++i) {
+    if (outcome[i] == Impl::kSkip) continue;
+    ++st.points;
+    st.explained += outcome[i] == Impl::kExplained;
+    st.unexplained += outcome[i] == Impl::kUnexplained;
+  }
+  const size_t tested = st.explained + st.unexplained;
+  st.explained_ratio = tested ? static_cast<double>(st.explained) / static_cast<double>(tested) : 1.0;
+  if (tested >= cfg.min_tested_points && st.explained_ratio < cfg.min_explained_ratio) {
+    return gated(FrameGate::kInconsistent);
+  }
+  const uint32_t f = ++m.frame_id;
+  ++m.stats.frames_by_gate[static_cast<int>(FrameGate::kUsed)];
+
+  // 2. Hits (sequential, point order): per cell this frame's points and unexplained points; the
+  // log's statistics per map Gaussian; the Gaussians this frame confirmed.
+  std::vector<int32_t> touched;
+  {
+    auto cacc = m.cell_index->getAccessor();
+    auto gacc = m.gauss_index->getConstAccessor();
+    for (size_t i = 0; i < pts.size(); ++i) {
+      if (outcome[i] == Impl::kSkip) continue;
+      const Vec3& p = pts[i];
+      const int32_t ci = m.CellAt(cacc, KeyOfPoint(p, res));
+      Impl::Cell& c = m.cells[static_cast<size_t>(ci)];
+      if (c.last_hit_frame != f) {
+        c.last_hit_frame = f;
+        c.frame_points = c.frame_unexplained = 0;
+        touched.push_back(ci);
+      }
+      ++c.frame_points;
+      c.frame_unexplained += outcome[i] == Impl::kUnexplained;
+      if (explainer[i] >= 0) m.gauss[static_cast<size_t>(explainer[i])].last_explained_frame = f;
+      const VoxelKey nk = m.NdtKey(p);
+      const int32_t gi = gacc.getValue(ToCoord(nk));
+      if (gi >= 0 && m.gauss[static_cast<size_t>(gi)].surf.valid) {
+        Impl::MapGauss& g = m.gauss[static_cast<size_t>(gi)];
+        g.log_stats.Add(p - m.NdtCentre(nk));
+        if (g.last_log_frame != f) {
+          g.last_log_frame = f;
+          ++g.log_frames;
+        }
+      }
+    }
+  }
+  for (int32_t ci : touched) {
+    Impl::Cell& c = m.cells[static_cast<size_t>(ci)];
+    ++c.hit_frames;
+    c.last_observed_ns = std::max(c.last_observed_ns, stamp_ns);
+    if (2 * c.frame_unexplained > c.frame_points) {
+      ++c.unexplained_frames;
+      if (c.first_support_ns == 0 || stamp_ns < c.first_support_ns) c.first_support_ns = stamp_ns;
+      c.last_support_ns = std::max(c.last_support_ns, stamp_ns);
+    }
+  }
+
+  // 3. Rays (parallel, read-only): the cells whose map surface this frame saw through.
+  Points& ray_points = m.ray_points;
+  ray_points.clear();
+  for (size_t i = 0; i < pts.size(); ++i)
+    if (outcome[i] != Impl::kSkip) ray_points.push_back(pts[i]);
+  DownsampleRays(ray_points, origin, {res, cfg.min_range, cfg.max_range}, &m.rays, &m.ray_scratch);
+  const std::vector<ScanRay>& rays = m.rays;
+  st.rays = rays.size();
+  const size_t n_rchunks = internal::NumChunks(rays.size(), kRayChunk);
+  std::vector<std::vector<int32_t>> chunk_cells(n_rchunks);
+  const double crossing_sq = cfg.crossing_sigma * cfg.crossing_sigma;
+  const double sin_min = std::sin(cfg.min_incidence_deg * M_PI / 180.0);
+  internal::ForEachChunk(n_rchunks, cfg.num_threads, [&](size_t ci) {
+    auto gacc = m.gauss_index->getConstAccessor();
+    auto cacc = m.cell_index->getConstAccessor();
+    struct Step {
+      VoxelKey key;
+      double t_in, t_out;
+    };
+    std::vector<Step> steps;
+    std::vector<int32_t>& out = chunk_cells[ci];
+    const size_t end = std::min(rays.size(), (ci + 1) * kRayChunk);
+    for (size_t r = ci * kRayChunk; r < end; ++r) {
+      const ScanRay& ray = rays[r];
+      if (!(ray.length > 0.0)) continue;
+      const Vec3 u = (ray.target - origin) / ray.length;
+      double usable = ray.length;
+      if (!ray.truncated) {
+        double skip = cfg.surface_margin;
+        const int32_t eg = gacc.getValue(ToCoord(m.NdtKey(ray.target)));
+        if (eg >= 0 && m.gauss[static_cast<size_t>(eg)].surf.valid && m.gauss[static_cast<size_t>(eg)].surf.planar) {
+          const double sin_a = std::abs(u.dot(m.gauss[static_cast<size_t>(eg)].surf.Normal()));
+          skip = std::min(cfg.max_grazing_skip, cfg.surface_margin / std::max(sin_a, 1e-6));
+        }
+        usable -= skip;
+      }
+      if (usable <= 0.0) continue;
+      steps.clear();
+      TraverseVoxels(origin, ray.target, res, [&](const VoxelKey& k, double t_in, double t_out) {
+        steps.push_back({k, t_in, t_out});
+        return true;
+      });
+      const size_t n = ray.truncated ? steps.size() : (steps.empty() ? 0 : steps.size() - 1);  // not the end cell
+      for (size_t s = 0; s < n; ++s) {
+        const Step& step = steps[s];
+        if (step.t_in >= usable) break;
+        const int32_t cell_i = cacc.getValue(ToCoord(step.key));
+        if (cell_i < 0) continue;
+        const Impl::Cell& c = m.cells[static_cast<size_t>(cell_i)];
+        if (c.last_hit_frame == f) continue;  // hit by this frame: occupied wins
+        const double len = std::min(step.t_out, usable) - step.t_in;
+        if (!c.map_surface) {
+          if (len >= res / 4) out.push_back(cell_i);  // passed through a cell only this log saw
+          continue;
+        }
+        if (c.gauss < 0) {  // evidence-layer surface without a Gaussian: the ray must go through
+          if (len >= res / 2) out.push_back(cell_i);
+          continue;
+        }
+        const Impl::MapGauss& g = m.gauss[static_cast<size_t>(c.gauss)];
+        if (!g.removable) continue;                 // a mixture of surfaces: crossing it proves little
+        if (g.last_explained_frame == f) continue;  // this frame saw that surface
+        const Vec3 start = (origin - m.NdtCentre(g.key)) + u * step.t_in - g.surf.Mean();
+        if (g.surf.planar) {
+          // A plane is crossed when the segment goes from one side to the other inside the cell,
+          // steeply enough, where the plane has extent.
+          const Vec3 n = g.surf.Normal();
+          const double s0 = n.dot(start), s1 = n.dot(start + u * len), un = u.dot(n);
+          if (s0 * s1 > 0.0 || std::abs(un) < sin_min) continue;
+          const Vec3 at = start - u * (s0 / un);
+          if (internal::MahalanobisSq(at, g.surf.A()) > crossing_sq) continue;
+        } else if (internal::MinMahalanobisSq(start, u, g.surf.A(), len) > crossing_sq) {
+          continue;  // a pole: the ray must pass through its core
+        }
+        out.push_back(cell_i);
+      }
+    }
+  });
+  for (const auto& chunk : chunk_cells) {
+    for (int32_t ci : chunk) {
+      Impl::Cell& c = m.cells[static_cast<size_t>(ci)];
+      if (c.last_ray_frame == f) continue;
+      c.last_ray_frame = f;
+      ++c.crossed_frames;
+      c.last_observed_ns = std::max(c.last_observed_ns, stamp_ns);
+      if (c.map_surface) {
+        ++st.crossed_cells;
+        if (c.first_support_ns == 0 || stamp_ns < c.first_support_ns) c.first_support_ns = stamp_ns;
+        c.last_support_ns = std::max(c.last_support_ns, stamp_ns);
+      }
+    }
+  }
+  return st;
+}
+
+ChangeMask ChangeAccumulator::Finish() const {
+  const Impl& m = *impl_;
+  const ChangeConfig& cfg = m.config;
+  ChangeMaskStats stats = m.stats;
+  const double n0 = static_cast<double>(cfg.min_observations);
+  auto confidence = [&](double ratio, uint32_t support) {
+    return std::clamp(ratio, 0.0, 1.0) * (1.0 - std::exp(-static_cast<double>(support) / n0));
+  };
+
+  std::vector<ChangeCell> out;
+  std::vector<int32_t> out_of(m.cells.size(), -1);
+  for (size_t i = 0; i < m.cells.size(); ++i) {
+    const Impl::Cell& c = m.cells[i];
+    ChangeCell cc;
+    cc.key = c.key;
+    cc.map_surface = c.map_surface != 0;
+    cc.hit_frames = c.hit_frames;
+    cc.unexplained_frames = c.unexplained_frames;
+    cc.crossed_frames = c.crossed_frames;
+    cc.observed_frames = c.hit_frames + c.crossed_frames;
+    cc.first_support_ns = c.first_support_ns;
+    cc.last_support_ns = c.last_support_ns;
+    cc.last_observed_ns = c.last_observed_ns;
+    if (cc.observed_frames == 0) continue;
+    const double obs = static_cast<double>(cc.observed_frames);
+    // Seen through before, by the logs that built the map: crossing it again is no change.
+    const uint32_t prior = c.map_hits + c.map_misses;
+    const bool seen_through_before = prior > 0 && c.map_misses > cfg.removed_max_prior_miss_ratio * prior;
+    if (cc.map_surface && !seen_through_before && c.crossed_frames >= cfg.min_observations &&
+        c.crossed_frames >= cfg.removed_min_ratio * obs) {
+      cc.type = ChangeType::kRemoved;
+      cc.support = c.crossed_frames;
+    } else if (c.unexplained_frames >= cfg.min_observations && c.unexplained_frames >= cfg.added_min_ratio * obs) {
+      cc.type = cc.map_surface ? ChangeType::kChanged : ChangeType::kAdded;
+      cc.support = c.unexplained_frames;
+    }
+    if (cc.type != ChangeType::kNone) cc.confidence = confidence(cc.support / obs, cc.support);
+    out_of[i] = static_cast<int32_t>(out.size());
+    out.push_back(cc);
+  }
+  // Distribution mismatch: the log's plane of an NDT voxel turned away from the map's.
+  const double cos_max = std::cos(cfg.changed_normal_angle_deg * M_PI / 180.0);
+  auto cacc = m.cell_index->getConstAccessor();
+  for (const Impl::MapGauss& g : m.gauss) {
+    if (!g.surf.valid || !g.surf.planar || g.log_frames < cfg.min_observations ||
+        g.log_stats.count < cfg.changed_min_points) {
+      continue;
+    }
+    Vec3 n_log;
+    if (!internal::PlaneNormal(g.log_stats, m.surface_params.planar_ratio, &n_log)) continue;
+    if (std::abs(n_log.dot(g.surf.Normal().normalized())) >= cos_max) continue;
+    for (int dx = 0; dx < m.sub; ++dx)
+      for (int dy = 0; dy < m.sub; ++dy)
+        for (int dz = 0; dz < m.sub; ++dz) {
+          const int32_t ci = cacc.getValue(ToCoord(g.key * m.sub + VoxelKey(dx, dy, dz)));
+          if (ci < 0 || out_of[static_cast<size_t>(ci)] < 0) continue;
+          ChangeCell& cc = out[static_cast<size_t>(out_of[static_cast<size_t>(ci)])];
+          if (cc.type != ChangeType::kNone || cc.hit_frames < cfg.min_observations) continue;
+          cc.type = ChangeType::kChanged;
+          cc.support = std::min(cc.hit_frames, g.log_frames);
+          cc.confidence = confidence(static_cast<double>(cc.hit_frames) / cc.observed_frames, cc.support);
+        }
+  }
+  std::sort(out.begin(), out.end(),
+            [](const ChangeCell& a, const ChangeCell& b) { return VoxelKeyLess(a.key, b.key); });
+  stats.observed_cells = out.size();
+  for (const ChangeCell& c : out) {
+    stats.added += c.type == ChangeType::kAdded;
+    stats.removed += c.type == ChangeType::kRemoved;
+    stats.changed += c.type == ChangeType::kChanged;
+  }
+  return ChangeMask(cfg.resolution, m.tile_size, std::move(out), stats);
+}
+
+}  // namespace hdmap::core

@@ -1,0 +1,6 @@
+# Algorithms the workers orchestrate: dynamic removal (core/dynamic) and change detection
+# (core/change), on synthetic scenes from tests/workers/synthetic_lidar.hpp. docs/change.md.
+hdmap_add_test(change_test
+  SOURCES dynamic_filter_test.cpp change_detector_test.cpp change_regions_test.cpp
+  DEPS hdmap::core
+  LABELS unit)

@@ -1,0 +1,392 @@
+// Change detection (core/change): change masks against a tiled map, frame gating, clustering
+// into regions and persistence across drives, on synthetic streets with known changes.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <ctime>
+#include <map>
+#include <optional>
+
+#include "hdmap/core/change/change_detector.hpp"
+#include "hdmap/core/change/change_regions.hpp"
+#include "hdmap/core/dynamic/dynamic_filter.hpp"
+#include "hdmap/core/ndt/ndt_matcher.hpp"
+#include "hdmap/core/tile/tile.hpp"
+#include "testing/scenes.hpp"
+#include "workers/synthetic_lidar.hpp"
+
+namespace hdmap::core {
+namespace {
+
+using testing::Box;
+using testing::Cylinder;
+using testing::LidarModel;
+using testing::Scan;
+using testing::Scene;
+
+const Vec3 kStart(-18, 0, 1.8), kEnd(18, 0, 1.8);
+constexpr int kFrames = 16;
+
+// The base world: a street with poles and two parcels (boxes) on the pavement.
+Scene BaseWorld() {
+  Scene s = testing::StreetBlock();
+  s.boxes.push_back({Vec3(8, 4.5, 0), Vec3(9.2, 5.7, 1.2), Vec3::Zero(), false, "parcel_moved"});
+  s.boxes.push_back({Vec3(-12, -6.2, 0), Vec3(-10.8, -5.0, 1.0), Vec3::Zero(), false, "parcel_kept"});
+  return s;
+}
+
+struct Truth {
+  std::string name;
+  ChangeType type;
+  Vec3 lo, hi;
+  bool moved = false;  ///< part of a moved object: "changed" is a right answer too
+};
+
+// The changed world: pole_n at x = -7 removed, a parcel added, the other parcel moved 3 m.
+Scene ChangedWorld(std::vector<Truth>* truth) {
+  Scene s = BaseWorld();
+  for (size_t i = 0; i < s.cylinders.size(); ++i) {
+    if (std::abs(s.cylinders[i].x + 7.0) < 1e-9 && s.cylinders[i].y > 0) {
+      const Cylinder c = s.cylinders[i];
+      if (truth) {
+        truth->push_back({"removed_pole", ChangeType::kRemoved, Vec3(c.x - c.radius, c.y - c.radius, c.z0),
+                          Vec3(c.x + c.radius, c.y + c.radius, c.z1)});
+      }
+      s.cylinders.erase(s.cylinders.begin() + static_cast<long>(i));
+      break;
+    }
+  }
+  s.boxes.push_back({Vec3(2, -6.0, 0), Vec3(3.2, -4.8, 1.2), Vec3::Zero(), false, "parcel_added"});
+  if (truth) truth->push_back({"added_parcel", ChangeType::kAdded, Vec3(2, -6.0, 0), Vec3(3.2, -4.8, 1.2)});
+  for (Box& b : s.boxes) {
+    if (b.name != "parcel_moved") continue;
+    if (truth) truth->push_back({"moved_parcel_old", ChangeType::kRemoved, b.lo, b.hi, true});
+    b.lo.x() += 3.0;
+    b.hi.x() += 3.0;
+    if (truth) truth->push_back({"moved_parcel_new", ChangeType::kAdded, b.lo, b.hi, true});
+  }
+  return s;
+}
+
+// 32 beams, 0.5° azimuth steps (23k rays per scan).
+LidarModel Lidar() {
+  LidarModel l;
+  l.azimuth_step_deg = 0.5;
+  return l;
+}
+
+std::vector<Scan> DriveOf(const Scene& scene, unsigned seed, int frames = kFrames) {
+  return testing::Drive(scene, Lidar(), kStart, kEnd, frames, 10.0, seed);
+}
+
+// The map: every point of a drive through the base world, in real tiles (NDT 2 m and 1 m).
+std::map<TileKey, Tile> BuildMap(const std::vector<Scan>& scans) {
+  std::map<TileKey, Tile> tiles;
+  for (const Scan& s : scans) InsertIntoTiles(s.points, "base", TileConfig{}, &tiles);
+  return tiles;
+}
+
+const std::map<TileKey, Tile>& BaseMap() {
+  static const std::map<TileKey, Tile> tiles = BuildMap(DriveOf(BaseWorld(), 1));
+  return tiles;
+}
+
+FrameQuality GoodQuality() {
+  FrameQuality q;
+  q.converged = true;
+  q.covariance = Mat6::Identity() * 1e-6;  // σ = 1 mm, 1 mrad
+  q.nvtl = 3.0;
+  return q;
+}
+
+ChangeAccumulator NewAccumulator(const std::map<TileKey, Tile>& tiles, const ChangeConfig& config = {}) {
+  auto acc = ChangeAccumulator::Create(config);
+  EXPECT_TRUE(acc.ok()) << acc.status().ToString();
+  ChangeAccumulator a = std::move(acc).value();
+  for (const auto& [key, tile] : tiles) EXPECT_TRUE(a.AddMapTile(tile).ok());
+  return a;
+}
+
+ChangeMask RunChange(const std::map<TileKey, Tile>& tiles, const std::vector<Scan>& scans,
+                     const ChangeConfig& config = {}, const FrameQuality& q = GoodQuality()) {
+  ChangeAccumulator acc = NewAccumulator(tiles, config);
+  int64_t stamp = 1'000'000'000;
+  for (const Scan& s : scans) EXPECT_TRUE(acc.AddFrame(s.points, s.origin, stamp += 100'000'000, q).ok());
+  return acc.Finish();
+}
+
+std::vector<ChangeRegion> Regions(const ChangeMask& mask) {
+  auto r = ClusterChanges(mask);
+  EXPECT_TRUE(r.ok());
+  return r.ok() ? r.value() : std::vector<ChangeRegion>{};
+}
+
+// Issue 7's matching rule: box IoU >= 0.1, or the centroid inside the truth box dilated by 0.5 m.
+bool Matches(const ChangeRegion& r, const Truth& t) {
+  const Vec3 lo = t.lo - Vec3::Constant(0.5), hi = t.hi + Vec3::Constant(0.5);
+  const bool inside = (r.centroid.array() >= lo.array()).all() && (r.centroid.array() <= hi.array()).all();
+  return inside || BoxIoU(r.bbox_min, r.bbox_max, t.lo, t.hi) >= 0.1;
+}
+
+void PrintRegions(const char* tag, const std::vector<ChangeRegion>& regions) {
+  for (const auto& r : regions) {
+    std::printf(
+        "[%s] %-7s centroid=(%.2f %.2f %.2f) bbox=(%.1f %.1f %.1f)-(%.1f %.1f %.1f) cells=%u (+%u -%u ~%u) "
+        "vol=%.3f m3 conf=%.2f frames=%u tiles=%zu\n",
+        tag, ChangeTypeName(r.type), r.centroid.x(), r.centroid.y(), r.centroid.z(), r.bbox_min.x(), r.bbox_min.y(),
+        r.bbox_min.z(), r.bbox_max.x(), r.bbox_max.y(), r.bbox_max.z(), r.num_cells(), r.cells_added, r.cells_removed,
+        r.cells_changed, r.volume_m3, r.confidence, r.supporting_frames, r.tiles.size());
+  }
+}
+
+const std::vector<Scan>& ChangedDrive() {
+  static const std::vector<Scan> scans = DriveOf(ChangedWorld(nullptr), 2);
+  return scans;
+}
+
+TEST(ChangeDetector, FindsRemovedPoleAddedParcelAndMovedParcel) {
+  std::vector<Truth> truth;
+  ChangedWorld(&truth);
+  ChangeAccumulator acc = NewAccumulator(BaseMap());
+  const std::clock_t t0 = std::clock();
+  size_t points = 0, rays = 0;
+  int64_t stamp = 1'000'000'000;
+  for (const Scan& s : ChangedDrive()) {
+    auto st = acc.AddFrame(s.points, s.origin, stamp += 100'000'000, GoodQuality());
+    ASSERT_TRUE(st.ok());
+    EXPECT_EQ(st->gate, FrameGate::kUsed);
+    points += st->points;
+    rays += st->rays;
+  }
+  const double cpu_ms = 1000.0 * static_cast<double>(std::clock() - t0) / CLOCKS_PER_SEC;
+  std::printf("[change] CPU %.2f ms/frame (1 thread), %zu points and %zu rays per frame, accumulator %.2f MB\n",
+              cpu_ms / ChangedDrive().size(), points / ChangedDrive().size(), rays / ChangedDrive().size(),
+              acc.MemoryBytes() / 1e6);
+  const ChangeMask mask = acc.Finish();
+  const auto regions = Regions(mask);
+  PrintRegions("change", regions);
+  std::printf("[change] frames used=%zu observed cells=%zu changed cells: added=%zu removed=%zu changed=%zu\n",
+              mask.stats().frames_by_gate[0], mask.stats().observed_cells, mask.stats().added, mask.stats().removed,
+              mask.stats().changed);
+  // Every truth is found by a region of its type (a moved object: also "changed"), and every
+  // region matches a truth.
+  size_t matched_regions = 0;
+  for (const Truth& t : truth) {
+    bool found = false;
+    for (const auto& r : regions) {
+      found = found || (Matches(r, t) && (r.type == t.type || (t.moved && r.type == ChangeType::kChanged)));
+    }
+    EXPECT_TRUE(found) << t.name;
+  }
+  for (const auto& r : regions) {
+    bool any = false;
+    for (const Truth& t : truth) any = any || Matches(r, t);
+    matched_regions += any;
+    EXPECT_TRUE(any) << "false region at " << r.centroid.transpose();
+  }
+  std::printf("[change] truths=%zu regions=%zu matched=%zu (precision %.2f)\n", truth.size(), regions.size(),
+              matched_regions, regions.empty() ? 0.0 : static_cast<double>(matched_regions) / regions.size());
+  for (const auto& r : regions) {
+    EXPECT_GT(r.confidence, 0.5);
+    EXPECT_GE(r.supporting_frames, 3u);
+    ASSERT_FALSE(r.tiles.empty());
+    EXPECT_EQ(r.tiles.front(), TileGrid(64.0).KeyOf(r.centroid));
+  }
+
+  // The log's evidence delta merges into real tiles (what the worker does in unchanged areas).
+  std::map<TileKey, Tile> tiles = BaseMap();
+  const auto delta = mask.EvidenceDelta();
+  ASSERT_FALSE(delta.empty());
+  uint64_t hits = 0, misses = 0;
+  for (const KeyedEvidence& e : delta) {
+    ASSERT_TRUE(tiles.at(TileGrid(64.0).KeyOf(VoxelCentre(e.key, 0.5))).AddEvidence(e.key, e.cell).ok());
+    hits += e.cell.hits;
+    misses += e.cell.misses;
+  }
+  uint64_t tile_hits = 0, tile_misses = 0;
+  for (const auto& [k, t] : tiles)
+    for (const KeyedEvidence& e : t.SortedEvidence()) tile_hits += e.cell.hits, tile_misses += e.cell.misses;
+  EXPECT_EQ(tile_hits, hits);
+  EXPECT_EQ(tile_misses, misses);
+  EXPECT_GT(misses, 0u);
+}
+
+TEST(ChangeDetector, TurnedPanelIsChanged) {
+  // A sign panel turned by 40 degrees about its vertical axis: same place, other orientation.
+  Scene base = BaseWorld(), turned = BaseWorld();
+  base.panels.push_back({Vec3(-2, 5.5, 1.25), 0.0, 2.0, 1.5, "panel"});
+  turned.panels.push_back({Vec3(-2, 5.5, 1.25), 40.0 * M_PI / 180.0, 2.0, 1.5, "panel"});
+  const auto tiles = BuildMap(DriveOf(base, 1));
+  const ChangeMask mask = RunChange(tiles, DriveOf(turned, 2));
+  const auto regions = Regions(mask);
+  PrintRegions("turned", regions);
+  const Truth truth{"panel", ChangeType::kChanged, Vec3(-3, 4.8, 0.5), Vec3(-1, 6.2, 2.0)};
+  ASSERT_EQ(regions.size(), 1u);
+  EXPECT_TRUE(Matches(regions[0], truth));
+  EXPECT_EQ(regions[0].type, ChangeType::kChanged);
+  EXPECT_GT(regions[0].cells_changed, 0u);
+}
+
+TEST(ChangeDetector, UnchangedSceneWithRangeNoiseGivesNoRegions) {
+  // Same world, another drive: 2 cm Gaussian range noise, different samples.
+  const auto scans = DriveOf(BaseWorld(), 3);
+  const ChangeMask mask = RunChange(BaseMap(), scans);
+  const auto regions = Regions(mask);
+  std::printf("[noise] observed cells=%zu changed cells=%zu regions=%zu\n", mask.stats().observed_cells,
+              mask.Changes().size(), regions.size());
+  PrintRegions("noise", regions);
+  EXPECT_TRUE(regions.empty());
+  EXPECT_LT(mask.Changes().size(), mask.stats().observed_cells / 1000 + 3);
+}
+
+TEST(ChangeDetector, BadlyRegisteredFramesContributeNoEvidence) {
+  const auto& scans = ChangedDrive();
+  // Degenerate frames, frames with a large covariance, frames that did not converge.
+  FrameQuality degenerate = GoodQuality();
+  degenerate.degenerate = true;
+  FrameQuality uncertain = GoodQuality();
+  uncertain.covariance(0, 0) = 0.3 * 0.3;
+  FrameQuality spinning = GoodQuality();
+  spinning.covariance(5, 5) = 0.02 * 0.02;
+  FrameQuality diverged = GoodQuality();
+  diverged.converged = false;
+  const std::pair<FrameQuality, FrameGate> cases[] = {{degenerate, FrameGate::kDegenerate},
+                                                      {uncertain, FrameGate::kPositionUncertain},
+                                                      {spinning, FrameGate::kRotationUncertain},
+                                                      {diverged, FrameGate::kNotConverged}};
+  for (const auto& [q, gate] : cases) {
+    ChangeAccumulator acc = NewAccumulator(BaseMap());
+    for (const Scan& s : scans) {
+      auto st = acc.AddFrame(s.points, s.origin, 1, q);
+      ASSERT_TRUE(st.ok());
+      EXPECT_EQ(st->gate, gate);
+    }
+    const ChangeMask mask = acc.Finish();
+    EXPECT_EQ(mask.stats().frames_by_gate[static_cast<int>(gate)], scans.size());
+    EXPECT_EQ(mask.stats().observed_cells, 0u) << FrameGateName(gate);
+    EXPECT_TRUE(Regions(mask).empty());
+  }
+  // Misregistered frames that claim a good registration: the map disagrees with them everywhere.
+  ChangeAccumulator acc = NewAccumulator(BaseMap());
+  const Pose wrong = PoseFromXyzRpy(0.6, -0.4, 0.2, 0.0, 0.0, 0.04);
+  size_t inconsistent = 0;
+  double ratio_sum = 0;
+  for (const Scan& s : scans) {
+    auto st = acc.AddFrame(Transformed(wrong, s.points), wrong * s.origin, 1, GoodQuality());
+    ASSERT_TRUE(st.ok());
+    inconsistent += st->gate == FrameGate::kInconsistent;
+    ratio_sum += st->explained_ratio;
+  }
+  std::printf("[gating] misregistered frames (0.6 m, 2.3 deg): %zu of %zu gated inconsistent, mean explained %.2f\n",
+              inconsistent, scans.size(), ratio_sum / scans.size());
+  EXPECT_EQ(inconsistent, scans.size());
+  EXPECT_TRUE(Regions(acc.Finish()).empty());
+}
+
+TEST(ChangeDetector, DegenerateNdtAlignmentIsGated) {
+  // A real NDT alignment in a straight corridor is degenerate along it: no change evidence.
+  const Points corridor = testing::CorridorScene(4);
+  auto map = NdtMap::Build(corridor, {});
+  ASSERT_TRUE(map.ok());
+  const Points scan = testing::CorridorScene(5);
+  auto a = Align(*map, scan, PoseFromXyzRpy(0.3, 0.1, 0, 0, 0, 0.01));
+  ASSERT_TRUE(a.ok());
+  EXPECT_TRUE(a->degenerate);
+  std::map<TileKey, Tile> tiles;
+  InsertIntoTiles(corridor, "base", TileConfig{}, &tiles);
+  ChangeAccumulator acc = NewAccumulator(tiles);
+  auto st = acc.AddFrame(Transformed(a->transform, scan), a->transform.translation() + Vec3(0, 0, 1.5), 1,
+                         FrameQualityFromAlignment(*a));
+  ASSERT_TRUE(st.ok());
+  EXPECT_EQ(st->gate, FrameGate::kDegenerate);
+  EXPECT_EQ(acc.Finish().stats().observed_cells, 0u);
+}
+
+TEST(ChangeDetector, IdenticalForAnyThreadCount) {
+  std::vector<Scan> scans(ChangedDrive().begin(), ChangedDrive().begin() + 10);
+  std::vector<std::vector<ChangeCell>> cells;
+  for (int threads : {1, 2, 4}) {
+    ChangeConfig c;
+    c.num_threads = threads;
+    cells.push_back(RunChange(BaseMap(), scans, c).cells());
+  }
+  ASSERT_FALSE(cells[0].empty());
+  for (size_t r = 1; r < cells.size(); ++r) {
+    ASSERT_EQ(cells[r].size(), cells[0].size());
+    for (size_t i = 0; i < cells[0].size(); ++i) {
+      const auto &a = cells[0][i], &b = cells[r][i];
+      ASSERT_TRUE(a.key == b.key && a.type == b.type && a.hit_frames == b.hit_frames &&
+                  a.unexplained_frames == b.unexplained_frames && a.crossed_frames == b.crossed_frames &&
+                  a.confidence == b.confidence);
+    }
+  }
+}
+
+TEST(ChangeDetector, FullChainIgnoresTrafficAndFindsTheRemovedPole) {
+  // The changed world with traffic: dynamic removal (three phases), then change detection.
+  Scene world = ChangedWorld(nullptr);
+  world.boxes.push_back({Vec3(-34, 2.1, 0.2), Vec3(-29.5, 3.9, 1.5), Vec3(13.5, 0, 0), true, "overtaking_car"});
+  world.boxes.push_back({Vec3(40, -3.9, 0.2), Vec3(44.5, -2.1, 1.5), Vec3(-11, 0, 0), true, "oncoming_car"});
+  world.boxes.push_back({Vec3(-3, -7.5, 0), Vec3(-2.4, -6.9, 1.8), Vec3(0, 1.6, 0), true, "pedestrian"});
+  const auto scans = DriveOf(world, 4);
+  auto dyn = std::move(DynamicAccumulator::Create({})).value();
+  for (const Scan& s : scans) ASSERT_TRUE(dyn.AddSurfaceScan(s.points, s.origin).ok());
+  for (const Scan& s : scans) ASSERT_TRUE(dyn.AddRayScan(s.points, s.origin, 0).ok());
+  const DynamicMap dynamic = dyn.Classify();
+  ChangeAccumulator acc = NewAccumulator(BaseMap());
+  ASSERT_TRUE(acc.SeedCells(dynamic.StaticVoxelCentres()).ok());
+  size_t removed = 0, actor_points = 0, actor_removed = 0;
+  int64_t stamp = 0;
+  for (const Scan& s : scans) {
+    Points gone;
+    const Points kept = dynamic.RemoveDynamic(s.points, &gone);
+    removed += gone.size();
+    const auto mask = dynamic.DynamicMask(s.points);
+    for (size_t i = 0; i < s.points.size(); ++i) {
+      actor_points += s.dynamic[i];
+      actor_removed += s.dynamic[i] && mask[i];
+    }
+    ASSERT_TRUE(acc.AddFrame(kept, s.origin, stamp += 100'000'000, GoodQuality()).ok());
+  }
+  const auto regions = Regions(acc.Finish());
+  PrintRegions("chain", regions);
+  std::printf("[chain] dynamic points removed=%zu (actors: %zu of %zu) regions=%zu\n", removed, actor_removed,
+              actor_points, regions.size());
+  std::vector<Truth> truth;
+  ChangedWorld(&truth);
+  for (const auto& r : regions) {
+    bool any = false;
+    for (const Truth& t : truth) any = any || Matches(r, t);
+    EXPECT_TRUE(any) << "false region at " << r.centroid.transpose();
+  }
+  bool pole = false;
+  for (const auto& r : regions) pole = pole || (Matches(r, truth[0]) && r.type == ChangeType::kRemoved);
+  EXPECT_TRUE(pole);
+}
+
+TEST(ChangeDetector, RejectsBadInput) {
+  ChangeConfig bad;
+  bad.resolution = 0;
+  EXPECT_EQ(ChangeAccumulator::Create(bad).status().code(), StatusCode::kInvalidArgument);
+  bad = {};
+  bad.removed_min_ratio = 2;
+  EXPECT_EQ(ChangeAccumulator::Create(bad).status().code(), StatusCode::kInvalidArgument);
+  auto acc = std::move(ChangeAccumulator::Create({})).value();
+  EXPECT_EQ(acc.AddFrame({Vec3(1, 2, 3)}, Vec3::Zero(), 0, GoodQuality()).status().code(),
+            StatusCode::kFailedPrecondition);
+  TileConfig coarse;
+  coarse.evidence_resolution = 1.0;
+  EXPECT_EQ(acc.AddMapTile(Tile({0, 0}, coarse)).code(), StatusCode::kInvalidArgument);
+  ASSERT_TRUE(acc.AddMapTile(Tile({0, 0}, TileConfig{})).ok());
+  EXPECT_EQ(acc.AddMapTile(Tile({0, 0}, TileConfig{})).code(), StatusCode::kAlreadyExists);
+  EXPECT_EQ(acc.AddFrame({Vec3(1, 2, 3)}, Vec3(NAN, 0, 0), 0, GoodQuality()).status().code(),
+            StatusCode::kInvalidArgument);
+  // An empty tile is a map that has nothing there: new surface is new coverage, not "added".
+  auto st = acc.AddFrame({Vec3(5, 5, 1), Vec3(5, 5, 1.1)}, Vec3(1, 1, 1), 0, GoodQuality());
+  ASSERT_TRUE(st.ok());
+  EXPECT_EQ(st->unexplained, 0u);
+  EXPECT_FALSE(ClusterChanges(acc.Finish(), ClusterConfig{.connectivity = 5}).ok());
+}
+
+}  // namespace
+}  // namespace hdmap::core
