@@ -1,10 +1,20 @@
 # hdmap_client: the C++ client library (proto + codec only; never storage, workers or server).
 hdmap_add_library(hdmap_client
-  SOURCES src/map_client.cpp
-  PUBLIC_DEPS hdmap::core
-  PRIVATE_DEPS hdmap::proto_grpc)
+  SOURCES src/map_client.cpp src/tile_cache.cpp
+  PUBLIC_DEPS hdmap::core hdmap::proto
+  PRIVATE_DEPS hdmap::proto_grpc hdmap::codec nlohmann_json::nlohmann_json OpenSSL::Crypto ZLIB::ZLIB)
+
+# libcairo2-dev (pkg-config cairo): `hdmapctl changes render` draws its PNG with it.
+pkg_check_modules(CAIRO QUIET IMPORTED_TARGET cairo)
+if(NOT CAIRO_FOUND)
+  message(FATAL_ERROR "hdmap: cairo not found. Install the Debian package 'libcairo2-dev'.")
+endif()
 
 # hdmapctl: one file per subcommand group (docs/cli.md). May link what its subcommands need.
 hdmap_add_executable(hdmapctl
   SOURCES hdmapctl/main.cpp hdmapctl/server_cmd.cpp hdmapctl/register_cmd.cpp hdmapctl/sim_cmd.cpp
-  DEPS hdmap::client hdmap::cloud_io hdmap::core hdmap::sim CLI11::CLI11 nlohmann_json::nlohmann_json)
+    hdmapctl/import_cmd.cpp hdmapctl/map_cmd.cpp
+    hdmapctl/service_common.cpp hdmapctl/upload_cmd.cpp hdmapctl/jobs_cmd.cpp hdmapctl/tiles_cmd.cpp
+    hdmapctl/changes_cmd.cpp hdmapctl/health_cmd.cpp
+  DEPS hdmap::client hdmap::cloud_io hdmap::core hdmap::sim hdmap::import hdmap::mapmeta CLI11::CLI11 nlohmann_json::nlohmann_json
+    hdmap::codec hdmap::geo yaml-cpp PkgConfig::CAIRO)

@@ -5,8 +5,15 @@
 set(HDMAP_PROTOS
   hdmap/v1/common.proto
   hdmap/v1/drive_log.proto
-  hdmap/v1/map_service.proto)
-set(HDMAP_GRPC_PROTOS hdmap/v1/map_service.proto)
+  hdmap/v1/geometry.proto
+  hdmap/v1/maps.proto
+  hdmap/v1/uploads.proto
+  hdmap/v1/jobs.proto
+  hdmap/v1/tiles.proto
+  hdmap/v1/changes.proto
+  hdmap/v1/map_service.proto
+  grpc/health/v1/health.proto)
+set(HDMAP_GRPC_PROTOS hdmap/v1/map_service.proto grpc/health/v1/health.proto)
 
 set(gen ${CMAKE_CURRENT_BINARY_DIR}/gen)
 file(MAKE_DIRECTORY ${gen})

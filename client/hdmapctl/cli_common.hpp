@@ -24,7 +24,17 @@ enum ExitCode : int {
 struct GlobalOptions {
   bool json = false;                          ///< machine-readable output on stdout
   std::string server = "127.0.0.1:50051";     ///< hdmapd address (env HDMAP_SERVER)
+  std::string token;            ///< API token (--token, env HDMAP_TOKEN, config file `token`)
+  std::string ca_cert;          ///< PEM file: use TLS trusting it (--ca-cert, env HDMAP_CA_CERT, `ca_cert`)
+  std::string tls_server_name;  ///< expected certificate name (--tls-server-name, `tls_server_name`)
+  std::string config_file;      ///< --config, env HDMAP_CONFIG, default ~/.config/hdmap/hdmapctl.yaml
 };
+
+/// Loads the client config file (strict YAML: server, token, ca_cert, tls_server_name) named by
+/// --config in argv, env HDMAP_CONFIG or the default path (if it exists), then applies the env
+/// vars HDMAP_SERVER, HDMAP_TOKEN, HDMAP_CA_CERT over it; flags (parsed later) override both.
+/// Returns false (after printing the error) when a named config file is missing or invalid.
+bool LoadConfigAndEnv(int argc, char** argv, GlobalOptions* g);
 
 /// Maps a Status to an exit code and prints it on stderr ("hdmapctl: CODE: message").
 int Fail(const Status& s);
@@ -37,5 +47,12 @@ void PrintJson(const nlohmann::json& j);
 void AddServerCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
 void AddRegisterCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
 void AddSimCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
+void AddImportCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
+void AddMapCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
+void AddUploadCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
+void AddJobsCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
+void AddTilesCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
+void AddChangesCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
+void AddHealthCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
 
 }  // namespace hdmap::cli

@@ -44,12 +44,24 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", std::string("hdmapctl ") + hdmap::kVersion);
   GlobalOptions g;
   if (const char* env = std::getenv("HDMAP_SERVER")) g.server = env;
+  if (!LoadConfigAndEnv(argc, argv, &g)) return kExitUsage;
   app.add_flag("--json", g.json, "print one JSON object on stdout instead of text");
   app.add_option("--server", g.server, "hdmapd address host:port (env HDMAP_SERVER)");
+  app.add_option("--token", g.token, "API token (env HDMAP_TOKEN; config file key token)");
+  app.add_option("--ca-cert", g.ca_cert, "use TLS, trusting this PEM certificate (env HDMAP_CA_CERT)");
+  app.add_option("--tls-server-name", g.tls_server_name, "expected name in the server's certificate");
+  app.add_option("--config", g.config_file, "client config file (env HDMAP_CONFIG; default ~/.config/hdmap/hdmapctl.yaml)");
   int exit_code = kExitOk;
   AddServerCommands(app, g, &exit_code);
   AddRegisterCommands(app, g, &exit_code);
   AddSimCommands(app, g, &exit_code);
+  AddImportCommands(app, g, &exit_code);
+  AddMapCommands(app, g, &exit_code);
+  AddUploadCommands(app, g, &exit_code);
+  AddJobsCommands(app, g, &exit_code);
+  AddTilesCommands(app, g, &exit_code);
+  AddChangesCommands(app, g, &exit_code);
+  AddHealthCommands(app, g, &exit_code);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

@@ -1,13 +1,27 @@
 #include "hdmap/client/map_client.hpp"
 
 #include <grpcpp/grpcpp.h>
+#include <openssl/evp.h>
+#include <zlib.h>
 
+#include <atomic>
 #include <chrono>
+#include <condition_variable>
+#include <cstdio>
+#include <fstream>
+#include <mutex>
+#include <thread>
 
+#include "grpc/health/v1/health.grpc.pb.h"
+#include "hdmap/codec/tile_codec.hpp"
+#include "hdmap/v1/drive_log.pb.h"
 #include "hdmap/v1/map_service.grpc.pb.h"
 
 namespace hdmap::client {
 namespace {
+
+using namespace hdmap::v1;
+using Clock = std::chrono::steady_clock;
 
 Status FromGrpc(const grpc::Status& s) {
   if (s.ok()) return Status::Ok();
@@ -17,15 +31,88 @@ Status FromGrpc(const grpc::Status& s) {
   return Status(static_cast<StatusCode>(static_cast<int>(s.error_code())), s.error_message());
 }
 
+uint32_t GetLe32(const unsigned char* p) {
+  return uint32_t(p[0]) | (uint32_t(p[1]) << 8) | (uint32_t(p[2]) << 16) | (uint32_t(p[3]) << 24);
+}
+
+uint32_t Crc(const unsigned char* p, size_t n) { return static_cast<uint32_t>(crc32(0, p, static_cast<uInt>(n))); }
+
+// An upload attempt failed with a code worth reconnecting for.
+bool Retryable(StatusCode c) {
+  return c == StatusCode::kUnavailable || c == StatusCode::kCancelled || c == StatusCode::kAborted;
+}
+
 }  // namespace
+
+// ------------------------------------------------------------------------------ log files
+
+Result<LogFileInfo> InspectLogFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return Status::NotFound(path + ": cannot open");
+  LogFileInfo info;
+  // File header (16 bytes) and the header chunk (16-byte chunk header + DriveLogHeader), as laid
+  // out in docs/formats.md "Drive logs".
+  unsigned char fh[16], ch[16];
+  if (!in.read(reinterpret_cast<char*>(fh), 16) || std::string(reinterpret_cast<char*>(fh), 8) != "HDMAPLOG") {
+    return Status::InvalidArgument(path + ": not a drive log (no HDMAPLOG magic)");
+  }
+  if (Crc(fh, 12) != GetLe32(fh + 12)) return Status::DataLoss(path + ": file header crc mismatch");
+  if (!in.read(reinterpret_cast<char*>(ch), 16)) return Status::DataLoss(path + ": truncated before the header chunk");
+  if (Crc(ch, 12) != GetLe32(ch + 12)) return Status::DataLoss(path + ": header chunk crc mismatch");
+  const uint32_t len = GetLe32(ch), type = GetLe32(ch + 4);
+  if (type != 1) return Status::DataLoss(path + ": the first chunk is not a header");
+  if (len > (16u << 20)) return Status::DataLoss(path + ": header chunk of " + std::to_string(len) + " bytes");
+  std::string payload(len, '\0');
+  if (!in.read(payload.data(), len)) return Status::DataLoss(path + ": truncated header chunk");
+  if (Crc(reinterpret_cast<const unsigned char*>(payload.data()), len) != GetLe32(ch + 8)) {
+    return Status::DataLoss(path + ": header chunk payload crc mismatch");
+  }
+  DriveLogHeader h;
+  if (!h.ParseFromString(payload)) return Status::DataLoss(path + ": unparsable DriveLogHeader");
+  info.log_id = h.log_id();
+  info.vehicle_id = h.vehicle_id();
+  info.map_id = h.map_id();
+  // Whole-file SHA-256.
+  in.clear();
+  in.seekg(0);
+  EVP_MD_CTX* md = EVP_MD_CTX_new();
+  EVP_DigestInit_ex(md, EVP_sha256(), nullptr);
+  std::vector<char> buf(1 << 20);
+  uint64_t total = 0;
+  while (in) {
+    in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
+    const auto n = in.gcount();
+    if (n <= 0) break;
+    EVP_DigestUpdate(md, buf.data(), static_cast<size_t>(n));
+    total += static_cast<uint64_t>(n);
+  }
+  unsigned char digest[EVP_MAX_MD_SIZE];
+  unsigned int dlen = 0;
+  EVP_DigestFinal_ex(md, digest, &dlen);
+  EVP_MD_CTX_free(md);
+  static const char* kHex = "0123456789abcdef";
+  for (unsigned int i = 0; i < dlen; ++i) {
+    info.sha256_hex.push_back(kHex[digest[i] >> 4]);
+    info.sha256_hex.push_back(kHex[digest[i] & 15]);
+  }
+  info.size_bytes = total;
+  return info;
+}
+
+// -------------------------------------------------------------------------------- client
 
 struct MapClient::State {
   ClientConfig config;
   std::shared_ptr<grpc::Channel> channel;
-  std::unique_ptr<hdmap::v1::MapService::Stub> stub;
+  std::unique_ptr<MapService::Stub> stub;
 
-  void SetDeadline(grpc::ClientContext& ctx) const {
-    ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::milliseconds(config.deadline_ms));
+  void Prepare(grpc::ClientContext& ctx, bool stream = false) const {
+    if (stream) {
+      ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(config.stream_deadline_s));
+    } else {
+      ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::milliseconds(config.deadline_ms));
+    }
+    if (!config.token.empty()) ctx.AddMetadata("authorization", "Bearer " + config.token);
   }
 };
 
@@ -33,18 +120,35 @@ std::unique_ptr<MapClient> MapClient::Connect(const std::string& address, const 
   std::unique_ptr<MapClient> c(new MapClient());
   c->state_ = std::make_unique<State>();
   c->state_->config = config;
-  c->state_->channel = grpc::CreateChannel(address, grpc::InsecureChannelCredentials());
-  c->state_->stub = hdmap::v1::MapService::NewStub(c->state_->channel);
+  grpc::ChannelArguments args;
+  args.SetMaxReceiveMessageSize(static_cast<int>(config.max_message_bytes));
+  args.SetMaxSendMessageSize(static_cast<int>(config.max_message_bytes));
+  // Detect a dead connection during long uploads and watches.
+  args.SetInt(GRPC_ARG_KEEPALIVE_TIME_MS, 20000);
+  args.SetInt(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, 10000);
+  if (!config.tls_server_name.empty()) args.SetSslTargetNameOverride(config.tls_server_name);
+  std::shared_ptr<grpc::ChannelCredentials> creds;
+  if (config.tls) {
+    grpc::SslCredentialsOptions opts;
+    opts.pem_root_certs = config.ca_cert_pem;
+    creds = grpc::SslCredentials(opts);
+  } else {
+    creds = grpc::InsecureChannelCredentials();
+  }
+  c->state_->channel = grpc::CreateCustomChannel(address, creds, args);
+  c->state_->stub = MapService::NewStub(c->state_->channel);
   return c;
 }
 
 MapClient::~MapClient() = default;
 
+const ClientConfig& MapClient::config() const { return state_->config; }
+
 Result<ServerInfo> MapClient::GetServerInfo() {
   grpc::ClientContext ctx;
-  state_->SetDeadline(ctx);
-  hdmap::v1::GetServerInfoRequest req;
-  hdmap::v1::GetServerInfoResponse resp;
+  state_->Prepare(ctx);
+  GetServerInfoRequest req;
+  GetServerInfoResponse resp;
   HDMAP_RETURN_IF_ERROR(FromGrpc(state_->stub->GetServerInfo(&ctx, req, &resp)).WithContext("GetServerInfo"));
   ServerInfo info;
   info.version = resp.version();
@@ -52,5 +156,397 @@ Result<ServerInfo> MapClient::GetServerInfo() {
   info.features.assign(resp.features().begin(), resp.features().end());
   return info;
 }
+
+Result<std::string> MapClient::CheckHealth(const std::string& service) {
+  grpc::ClientContext ctx;
+  state_->Prepare(ctx);
+  grpc::health::v1::HealthCheckRequest req;
+  req.set_service(service);
+  grpc::health::v1::HealthCheckResponse resp;
+  auto stub = grpc::health::v1::Health::NewStub(state_->channel);
+  HDMAP_RETURN_IF_ERROR(FromGrpc(stub->Check(&ctx, req, &resp)).WithContext("Health.Check"));
+  return grpc::health::v1::HealthCheckResponse::ServingStatus_Name(resp.status());
+}
+
+#define HDMAP_UNARY(Method, req, resp)                                                             \
+  do {                                                                                             \
+    grpc::ClientContext ctx_;                                                                      \
+    state_->Prepare(ctx_);                                                                         \
+    HDMAP_RETURN_IF_ERROR(FromGrpc(state_->stub->Method(&ctx_, req, &resp)).WithContext(#Method)); \
+  } while (false)
+
+Result<MapInfo> MapClient::CreateMap(const CreateMapRequest& request) {
+  CreateMapResponse resp;
+  HDMAP_UNARY(CreateMap, request, resp);
+  return resp.map();
+}
+
+Result<MapInfo> MapClient::GetMapInfo(const std::string& map_id) {
+  GetMapInfoRequest req;
+  req.set_map_id(map_id);
+  GetMapInfoResponse resp;
+  HDMAP_UNARY(GetMapInfo, req, resp);
+  return resp.map();
+}
+
+Result<MapInfo> MapClient::UpdateMapSettings(const std::string& map_id, const MapSettings& settings) {
+  UpdateMapSettingsRequest req;
+  req.set_map_id(map_id);
+  *req.mutable_settings() = settings;
+  UpdateMapSettingsResponse resp;
+  HDMAP_UNARY(UpdateMapSettings, req, resp);
+  return resp.map();
+}
+
+Result<ImportBaseMapResponse> MapClient::ImportBaseMap(const std::string& map_id, const std::string& import_id,
+                                                       bool replace,
+                                                       const std::function<Result<bool>(ImportTile*)>& next) {
+  grpc::ClientContext ctx;
+  state_->Prepare(ctx, /*stream=*/true);
+  ImportBaseMapResponse resp;
+  auto writer = state_->stub->ImportBaseMap(&ctx, &resp);
+  ImportBaseMapRequest req;
+  auto* b = req.mutable_begin();
+  b->set_map_id(map_id);
+  b->set_import_id(import_id);
+  b->set_replace(replace);
+  bool ok = writer->Write(req);
+  Status local;
+  while (ok) {
+    req.Clear();
+    auto more = next(req.mutable_tile());
+    if (!more.ok()) {
+      local = more.status();
+      ctx.TryCancel();
+      break;
+    }
+    if (!*more) break;
+    ok = writer->Write(req);
+  }
+  if (local.ok()) writer->WritesDone();
+  const grpc::Status s = writer->Finish();
+  HDMAP_RETURN_IF_ERROR(local);
+  HDMAP_RETURN_IF_ERROR(FromGrpc(s).WithContext("ImportBaseMap"));
+  return resp;
+}
+
+Result<ImportBaseMapResponse> MapClient::ImportBaseMap(const std::string& map_id, const std::string& import_id,
+                                                       bool replace, const std::vector<std::string>& exact_blobs) {
+  size_t i = 0;
+  return ImportBaseMap(map_id, import_id, replace, [&](ImportTile* t) -> Result<bool> {
+    if (i >= exact_blobs.size()) return false;
+    const std::string& blob = exact_blobs[i];
+    auto h = codec::ReadHeader(blob);
+    if (!h.ok()) return h.status().WithContext("tile blob " + std::to_string(i));
+    t->mutable_key()->set_ix(h->key.ix);
+    t->mutable_key()->set_iy(h->key.iy);
+    t->set_exact_blob(blob);
+    ++i;
+    return true;
+  });
+}
+
+// ------------------------------------------------------------------------------- uploads
+
+namespace {
+
+struct AttemptResult {
+  Status status;
+  bool committed = false;
+  bool duplicate = false;
+  std::string upload_id, job_id;
+  uint64_t acked = 0;
+  uint64_t sent = 0;
+};
+
+}  // namespace
+
+Result<UploadResult> MapClient::UploadLog(const std::string& path, const UploadOptions& options) {
+  HDMAP_ASSIGN_OR_RETURN(LogFileInfo file, InspectLogFile(path));
+  if (options.chunk_bytes == 0 || options.window_bytes < options.chunk_bytes) {
+    return Status::InvalidArgument("UploadOptions: chunk_bytes must be > 0 and <= window_bytes");
+  }
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return Status::NotFound(path + ": cannot open");
+  UploadResult result;
+  result.log_id = file.log_id;
+  result.bytes = file.size_bytes;
+  const auto t_start = Clock::now();
+  std::string upload_id;
+  int backoff_ms = options.initial_backoff_ms;
+  Status last;
+  for (int attempt = 0; attempt < std::max(1, options.max_attempts); ++attempt) {
+    if (attempt > 0) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(backoff_ms));
+      backoff_ms = std::min(backoff_ms * 2, 5000);
+      ++result.reconnects;
+    }
+    AttemptResult a;
+    {
+      grpc::ClientContext ctx;
+      state_->Prepare(ctx, /*stream=*/true);
+      auto stream = state_->stub->UploadDriveLog(&ctx);
+      UploadDriveLogRequest req;
+      auto* b = req.mutable_begin();
+      if (!upload_id.empty()) {
+        b->set_upload_id(upload_id);
+      } else {
+        b->set_log_id(file.log_id);
+        b->set_vehicle_id(file.vehicle_id);
+        b->set_map_id(file.map_id);
+        b->set_size_bytes(file.size_bytes);
+        b->set_sha256_hex(file.sha256_hex);
+      }
+      UploadDriveLogResponse resp;
+      if (!stream->Write(req) || !stream->Read(&resp)) {
+        a.status = FromGrpc(stream->Finish());
+        if (a.status.ok()) a.status = Status::Unavailable("the upload stream closed during begin");
+      } else if (resp.duplicate() || resp.state() == UPLOAD_COMMITTED) {
+        stream->WritesDone();
+        a.status = FromGrpc(stream->Finish());
+        a.committed = true;
+        a.duplicate = resp.duplicate();
+        a.upload_id = resp.upload_id();
+        a.job_id = resp.job_id();
+      } else {
+        upload_id = resp.upload_id();
+        const uint64_t start = resp.durable_offset();
+        // Acks are read on a second thread so chunks stay in flight (window_bytes).
+        std::mutex mu;
+        std::condition_variable cv;
+        uint64_t acked = start;  // Guarded by mu
+        bool reader_done = false, committed = false;
+        std::string job_id;
+        std::thread reader([&] {
+          UploadDriveLogResponse r;
+          while (stream->Read(&r)) {
+            std::lock_guard<std::mutex> lock(mu);
+            acked = std::max<uint64_t>(acked, r.durable_offset());
+            if (r.state() == UPLOAD_COMMITTED) {
+              committed = true;
+              job_id = r.job_id();
+            }
+            cv.notify_all();
+          }
+          std::lock_guard<std::mutex> lock(mu);
+          reader_done = true;
+          cv.notify_all();
+        });
+        const auto t0 = Clock::now();
+        uint64_t off = start;
+        std::string buf;
+        bool write_ok = true;
+        Status local;
+        UploadProgress p;
+        p.upload_id = upload_id;
+        p.total_bytes = file.size_bytes;
+        p.resumed_from = start;
+        p.reconnects = result.reconnects;
+        auto report = [&](uint64_t acked_now) {
+          if (!options.on_progress) return;
+          p.acked_bytes = acked_now;
+          const double s = std::chrono::duration<double>(Clock::now() - t0).count();
+          p.mb_per_s = s > 0 ? (acked_now - start) / 1e6 / s : 0.0;
+          p.eta_s = p.mb_per_s > 0 ? (file.size_bytes - acked_now) / 1e6 / p.mb_per_s : 0.0;
+          options.on_progress(p);
+        };
+        while (write_ok && off < file.size_bytes) {
+          uint64_t acked_now;
+          {
+            std::unique_lock<std::mutex> lock(mu);
+            cv.wait(lock, [&] { return reader_done || off - acked < options.window_bytes; });
+            if (reader_done) break;
+            acked_now = acked;
+          }
+          report(acked_now);
+          const uint64_t n = std::min<uint64_t>(options.chunk_bytes, file.size_bytes - off);
+          buf.resize(n);
+          in.clear();
+          in.seekg(static_cast<std::streamoff>(off));
+          if (!in.read(buf.data(), static_cast<std::streamsize>(n))) {
+            local = Status::DataLoss(path + ": read failed at offset " + std::to_string(off) + " (file changed?)");
+            break;
+          }
+          req.Clear();
+          req.mutable_chunk()->set_offset(off);
+          req.mutable_chunk()->set_data(buf);
+          write_ok = stream->Write(req);
+          if (write_ok) {
+            off += n;
+            a.sent += n;
+          }
+        }
+        if (local.ok() && write_ok && off == file.size_bytes) {
+          {
+            std::unique_lock<std::mutex> lock(mu);
+            cv.wait(lock, [&] { return reader_done || acked >= file.size_bytes; });
+          }
+          report(std::min<uint64_t>(acked, file.size_bytes));
+          req.Clear();
+          req.mutable_commit();
+          if (stream->Write(req)) stream->WritesDone();
+        } else if (!local.ok()) {
+          ctx.TryCancel();
+        } else {
+          stream->WritesDone();
+        }
+        reader.join();
+        a.status = FromGrpc(stream->Finish());
+        if (!local.ok()) a.status = local;
+        a.acked = acked;
+        a.committed = committed;
+        a.job_id = job_id;
+        a.upload_id = upload_id;
+        if (a.status.ok() && !committed) a.status = Status::Unavailable("the upload stream ended before the commit");
+      }
+    }
+    result.bytes_sent += a.sent;
+    if (a.committed && a.status.ok()) {
+      result.upload_id = a.upload_id.empty() ? upload_id : a.upload_id;
+      result.job_id = a.job_id;
+      result.duplicate = a.duplicate;
+      result.seconds = std::chrono::duration<double>(Clock::now() - t_start).count();
+      result.mb_per_s = result.seconds > 0 ? file.size_bytes / 1e6 / result.seconds : 0.0;
+      return result;
+    }
+    last = a.status;
+    if (!Retryable(last.code())) break;
+  }
+  return last.WithContext("UploadDriveLog " + path);
+}
+
+Result<UploadInfo> MapClient::GetUpload(const std::string& upload_id) {
+  GetUploadRequest req;
+  req.set_upload_id(upload_id);
+  GetUploadResponse resp;
+  HDMAP_UNARY(GetUpload, req, resp);
+  return resp.upload();
+}
+
+// ---------------------------------------------------------------------------------- jobs
+
+Result<Job> MapClient::GetJob(const std::string& job_id) {
+  GetJobRequest req;
+  req.set_job_id(job_id);
+  GetJobResponse resp;
+  HDMAP_UNARY(GetJob, req, resp);
+  return resp.job();
+}
+
+Result<std::vector<Job>> MapClient::ListJobs(const ListJobsRequest& request) {
+  ListJobsResponse resp;
+  HDMAP_UNARY(ListJobs, request, resp);
+  return std::vector<Job>(resp.jobs().begin(), resp.jobs().end());
+}
+
+Status MapClient::WatchJob(const std::string& job_id, const std::function<bool(const Job&)>& on_event) {
+  grpc::ClientContext ctx;
+  state_->Prepare(ctx, true);
+  WatchJobRequest req;
+  req.set_job_id(job_id);
+  auto reader = state_->stub->WatchJob(&ctx, req);
+  JobEvent ev;
+  bool stopped = false;
+  while (reader->Read(&ev)) {
+    if (!on_event(ev.job())) {
+      stopped = true;
+      ctx.TryCancel();
+      break;
+    }
+  }
+  const grpc::Status s = reader->Finish();
+  if (stopped) return Status::Ok();
+  return FromGrpc(s).WithContext("WatchJob");
+}
+
+Result<Job> MapClient::CancelJob(const std::string& job_id) {
+  CancelJobRequest req;
+  req.set_job_id(job_id);
+  CancelJobResponse resp;
+  HDMAP_UNARY(CancelJob, req, resp);
+  return resp.job();
+}
+
+// --------------------------------------------------------------------------------- tiles
+
+Result<ListTilesResponse> MapClient::ListTiles(const ListTilesRequest& request) {
+  ListTilesResponse resp;
+  HDMAP_UNARY(ListTiles, request, resp);
+  return resp;
+}
+
+Result<GetTileResponse> MapClient::GetTile(const GetTileRequest& request) {
+  GetTileResponse resp;
+  HDMAP_UNARY(GetTile, request, resp);
+  return resp;
+}
+
+Result<uint64_t> MapClient::FetchUpdatedTiles(const FetchUpdatedTilesRequest& request,
+                                              const std::function<Status(TileUpdate&)>& on_update) {
+  grpc::ClientContext ctx;
+  state_->Prepare(ctx, true);
+  auto reader = state_->stub->FetchUpdatedTiles(&ctx, request);
+  TileUpdate u;
+  Status local;
+  bool done = false;
+  uint64_t watermark = 0;
+  while (reader->Read(&u)) {
+    if (u.done()) {
+      done = true;
+      watermark = u.map_version();
+      continue;
+    }
+    local = on_update(u);
+    if (!local.ok()) {
+      ctx.TryCancel();
+      break;
+    }
+  }
+  const grpc::Status s = reader->Finish();
+  HDMAP_RETURN_IF_ERROR(local);
+  HDMAP_RETURN_IF_ERROR(FromGrpc(s).WithContext("FetchUpdatedTiles"));
+  if (!done) return Status::Unavailable("FetchUpdatedTiles: the stream ended without its final message");
+  return watermark;
+}
+
+Status MapClient::WatchTiles(const WatchTilesRequest& request, const std::function<bool(const TileEvent&)>& on_event) {
+  grpc::ClientContext ctx;
+  state_->Prepare(ctx, true);
+  auto reader = state_->stub->WatchTiles(&ctx, request);
+  TileEvent ev;
+  bool stopped = false;
+  while (reader->Read(&ev)) {
+    if (!on_event(ev)) {
+      stopped = true;
+      ctx.TryCancel();
+      break;
+    }
+  }
+  const grpc::Status s = reader->Finish();
+  if (stopped) return Status::Ok();
+  return FromGrpc(s).WithContext("WatchTiles");
+}
+
+// ------------------------------------------------------------------------ change reports
+
+Result<std::vector<ChangeRegion>> MapClient::ListChangeReports(const ListChangeReportsRequest& request) {
+  ListChangeReportsResponse resp;
+  HDMAP_UNARY(ListChangeReports, request, resp);
+  return std::vector<ChangeRegion>(resp.regions().begin(), resp.regions().end());
+}
+
+Result<GetChangeReportResponse> MapClient::GetChangeReport(const GetChangeReportRequest& request) {
+  GetChangeReportResponse resp;
+  HDMAP_UNARY(GetChangeReport, request, resp);
+  return resp;
+}
+
+Result<ReviewChangeResponse> MapClient::ReviewChange(const ReviewChangeRequest& request) {
+  ReviewChangeResponse resp;
+  HDMAP_UNARY(ReviewChange, request, resp);
+  return resp;
+}
+
+#undef HDMAP_UNARY
 
 }  // namespace hdmap::client

@@ -1,42 +1,106 @@
 // hdmapd: the hdmap map service. Serves hdmap.v1.MapService, grpc.health.v1 and reflection.
-// SIGTERM/SIGINT shut it down gracefully (in-flight calls finish), exit code 0.
+// Configuration: one YAML file (--config; strict, see deploy/hdmap.example.yaml), flags override it.
+// SIGTERM/SIGINT shut it down gracefully (health NOT_SERVING, streams ended after their current
+// message, uploads checkpointed, in-flight calls finish within server.shutdown_grace_ms), exit 0.
 #include <csignal>
 #include <cstdio>
+#include <iostream>
+#include <string>
 #include <thread>
 
+#include <grpcpp/grpcpp.h>
 #include <CLI/CLI.hpp>
 
+#include "grpc/health/v1/health.grpc.pb.h"
+
+#include "hdmap/server/auth.hpp"
+#include "hdmap/server/config.hpp"
 #include "hdmap/server/map_service.hpp"
 #include "hdmap/version.hpp"
 
 namespace {
 volatile std::sig_atomic_t g_stop = 0;
 void OnSignal(int) { g_stop = 1; }
+
+// grpc.health.v1 Check against a running hdmapd (the container health check): exit 0 SERVING,
+// 1 NOT_SERVING, 2 unreachable. Plaintext only (with TLS, use hdmapctl --ca-cert health).
+int HealthCheck(const std::string& address) {
+  auto channel = grpc::CreateChannel(address, grpc::InsecureChannelCredentials());
+  auto stub = grpc::health::v1::Health::NewStub(channel);
+  grpc::ClientContext ctx;
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(3));
+  grpc::health::v1::HealthCheckRequest req;
+  grpc::health::v1::HealthCheckResponse resp;
+  const grpc::Status s = stub->Check(&ctx, req, &resp);
+  if (!s.ok()) {
+    std::fprintf(stderr, "hdmapd: health check of %s: %s\n", address.c_str(), s.error_message().c_str());
+    return 2;
+  }
+  std::printf("%s\n", grpc::health::v1::HealthCheckResponse::ServingStatus_Name(resp.status()).c_str());
+  return resp.status() == grpc::health::v1::HealthCheckResponse::SERVING ? 0 : 1;
+}
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"hdmapd: the hdmap map service"};
-  hdmap::server::ServerConfig config;
-  app.add_option("--listen", config.listen_address, "host:port to listen on (port 0: any free port)");
-  bool print_port = false;
+  std::string config_path, listen, data_dir, tokens, log_level;
+  std::string health_address;
+  bool print_port = false, hash_token = false;
+  app.add_option("--config", config_path, "YAML config file (deploy/hdmap.example.yaml)");
+  app.add_option("--listen", listen, "host:port to listen on, overrides server.listen (port 0: any free port)");
+  app.add_option("--data-dir", data_dir, "store directory, overrides storage.root");
+  app.add_option("--tokens", tokens, "tokens file, overrides auth.tokens_file");
+  app.add_option("--log-level", log_level, "trace|debug|info|warn|error|off, overrides server.log_level");
   app.add_flag("--print-port", print_port, "print the bound port on stdout once listening");
+  app.add_flag("--hash-token", hash_token, "read a token from stdin, print its SHA-256 for the tokens file, exit");
+  app.add_option("--health-check", health_address,
+                 "check a running hdmapd at host:port (grpc.health.v1), exit 0 if SERVING");
   app.set_version_flag("--version", std::string("hdmapd ") + hdmap::kVersion);
   CLI11_PARSE(app, argc, argv);
 
+  if (!health_address.empty()) return HealthCheck(health_address);
+  if (hash_token) {
+    std::string token;
+    std::getline(std::cin, token);
+    while (!token.empty() && (token.back() == '\r' || token.back() == ' ')) token.pop_back();
+    if (token.empty()) {
+      std::fprintf(stderr, "hdmapd: --hash-token: no token on stdin\n");
+      return 2;
+    }
+    std::printf("%s\n", hdmap::server::Sha256Hex(token).c_str());
+    return 0;
+  }
+
+  hdmap::server::ServerConfig config;
+  if (!config_path.empty()) {
+    auto loaded = hdmap::server::LoadServerConfig(config_path);
+    if (!loaded.ok()) {
+      std::fprintf(stderr, "hdmapd: %s\n", loaded.status().ToString().c_str());
+      return 2;
+    }
+    config = *loaded;
+  }
+  if (!listen.empty()) config.listen_address = listen;
+  if (!data_dir.empty()) config.storage.root = data_dir;
+  if (!tokens.empty()) config.auth.tokens_file = tokens;
+  if (!log_level.empty()) config.log_level = log_level;
+  if (auto s = hdmap::server::ValidateServerConfig(config); !s.ok()) {
+    std::fprintf(stderr, "hdmapd: %s\n", s.ToString().c_str());
+    return 2;
+  }
+
+  std::signal(SIGTERM, OnSignal);
+  std::signal(SIGINT, OnSignal);
   auto server = hdmap::server::MapServer::Start(config);
   if (!server.ok()) {
     std::fprintf(stderr, "hdmapd: %s\n", server.status().ToString().c_str());
     return 2;
   }
-  std::signal(SIGTERM, OnSignal);
-  std::signal(SIGINT, OnSignal);
   if (print_port) {
     std::printf("%d\n", (*server)->port());
     std::fflush(stdout);
   }
-  std::fprintf(stderr, "hdmapd %s listening on port %d\n", hdmap::kVersion, (*server)->port());
   while (!g_stop) std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  std::fprintf(stderr, "hdmapd: shutting down\n");
   (*server)->Shutdown();
   return 0;
 }

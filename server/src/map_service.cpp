@@ -1,76 +1,766 @@
 #include "hdmap/server/map_service.hpp"
 
+#include <fcntl.h>
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
+#include <spdlog/sinks/stdout_sinks.h>
+#include <unistd.h>
 
-#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <sstream>
 
-#include "hdmap/v1/map_service.grpc.pb.h"
+#include "convert.hpp"
 #include "hdmap/version.hpp"
+#include "service.hpp"
 
 namespace hdmap::server {
-namespace {
 
 int64_t NowNs() {
   return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
       .count();
 }
 
-class MapServiceImpl final : public hdmap::v1::MapService::CallbackService {
- public:
-  MapServiceImpl() : start_ns_(NowNs()) {}
-
-  grpc::ServerUnaryReactor* GetServerInfo(grpc::CallbackServerContext* ctx,
-                                          const hdmap::v1::GetServerInfoRequest* /*req*/,
-                                          hdmap::v1::GetServerInfoResponse* resp) override {
-    resp->set_version(hdmap::kVersion);
-    resp->set_start_time_ns(start_ns_);
-    resp->add_features("ndt");
-    auto* reactor = ctx->DefaultReactor();
-    reactor->Finish(grpc::Status::OK);
-    return reactor;
-  }
-
- private:
-  int64_t start_ns_;
-};
-
-}  // namespace
-
 grpc::Status ToGrpcStatus(const Status& s) {
   if (s.ok()) return grpc::Status::OK;
   return grpc::Status(static_cast<grpc::StatusCode>(static_cast<int>(s.code())), s.message());
 }
 
-struct MapServer::State {
-  MapServiceImpl service;
-  std::unique_ptr<grpc::Server> server;
+// ------------------------------------------------------------------------------ validation
+
+Status ValidateName(const std::string& v, const std::string& field) {
+  if (v.empty()) return Status::InvalidArgument(field + " is empty");
+  if (v.size() > 64) return Status::InvalidArgument(field + " has " + std::to_string(v.size()) + " bytes (max 64)");
+  for (char c : v) {
+    const bool ok =
+        (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_' || c == '.' || c == '-';
+    if (!ok) return Status::InvalidArgument(field + " '" + v + "' may only contain [A-Za-z0-9_.-]");
+  }
+  return Status::Ok();
+}
+
+Status ValidateId(const std::string& v, const std::string& field) {
+  if (v.empty()) return Status::InvalidArgument(field + " is empty");
+  if (v.size() > 256) return Status::InvalidArgument(field + " has " + std::to_string(v.size()) + " bytes (max 256)");
+  if (v[0] == '.') return Status::InvalidArgument(field + " may not start with '.'");
+  for (unsigned char c : v) {
+    if (c < 0x21 || c > 0x7e || c == '/' || c == '\\') {
+      return Status::InvalidArgument(field + " may only contain printable ASCII without spaces, '/' or '\\'");
+    }
+  }
+  return Status::Ok();
+}
+
+Status ValidateFinite(double v, const std::string& field) {
+  if (!std::isfinite(v)) return Status::InvalidArgument(field + " is not finite");
+  return Status::Ok();
+}
+
+Status ValidateTimestamp(int64_t ns, const std::string& field, const LimitsConfig& l) {
+  if (ns == 0) return Status::Ok();
+  if (ns < l.min_timestamp_ns || ns > l.max_timestamp_ns) {
+    return Status::InvalidArgument(field + " is " + std::to_string(ns) + " ns, outside [" +
+                                   std::to_string(l.min_timestamp_ns) + ", " + std::to_string(l.max_timestamp_ns) +
+                                   "] (ns since the Unix epoch, UTC)");
+  }
+  return Status::Ok();
+}
+
+Status ValidateTileKey(const hdmap::v1::TileKey& k, const std::string& field) {
+  constexpr int32_t kMax = 1 << 30;
+  if (k.ix() <= -kMax || k.ix() >= kMax) return Status::InvalidArgument(field + ".ix is out of range");
+  if (k.iy() <= -kMax || k.iy() >= kMax) return Status::InvalidArgument(field + ".iy is out of range");
+  return Status::Ok();
+}
+
+bool TileOverlaps(core::TileKey k, double s, const MapBoxD& b) {
+  const double x0 = k.ix * s, y0 = k.iy * s;
+  return x0 <= b.max_x && x0 + s > b.min_x && y0 <= b.max_y && y0 + s > b.min_y;
+}
+
+// -------------------------------------------------------------------------- ServiceContext
+
+namespace {
+
+std::string RandomId() {
+  static thread_local std::mt19937_64 rng(
+      std::random_device{}() ^ static_cast<uint64_t>(std::hash<std::thread::id>()(std::this_thread::get_id())));
+  char buf[17];
+  std::snprintf(buf, sizeof(buf), "%016llx", static_cast<unsigned long long>(rng()));
+  return buf;
+}
+
+std::string Metadata(const grpc::CallbackServerContext* ctx, const char* key) {
+  const auto& md = ctx->client_metadata();
+  const auto it = md.find(key);
+  if (it == md.end()) return {};
+  return std::string(it->second.data(), it->second.size());
+}
+
+}  // namespace
+
+CallLog ServiceContext::StartCall(grpc::CallbackServerContext* ctx, const char* rpc) const {
+  CallLog c;
+  c.rpc = rpc;
+  std::string id = Metadata(ctx, "x-request-id");
+  bool ok = !id.empty() && id.size() <= 64;
+  for (char ch : id) {
+    ok = ok && ((ch >= 'a' && ch <= 'z') || (ch >= 'A' && ch <= 'Z') || (ch >= '0' && ch <= '9') || ch == '-' ||
+                ch == '_' || ch == '.');
+  }
+  c.request_id = ok ? id : RandomId();
+  c.peer = ctx->peer();
+  ctx->AddInitialMetadata("x-request-id", c.request_id);
+  return c;
+}
+
+Result<Principal> ServiceContext::Authenticate(const grpc::CallbackServerContext* ctx, Rpc rpc) const {
+  Principal p;
+  if (!config.auth.enabled) {
+    p.name = "anonymous";
+    p.role = Role::kAdmin;
+    return p;
+  }
+  if (!tokens) return Status(StatusCode::kUnauthenticated, "this server has no API tokens configured");
+  HDMAP_ASSIGN_OR_RETURN(std::string token, BearerToken(Metadata(ctx, "authorization")));
+  HDMAP_ASSIGN_OR_RETURN(p, tokens->Authenticate(token));
+  HDMAP_RETURN_IF_ERROR(Authorize(p, rpc));
+  return p;
+}
+
+Status ServiceContext::RequireStore() const {
+  if (!stores) return Status::FailedPrecondition("this server has no storage configured (storage.root)");
+  return Status::Ok();
+}
+
+grpc::Status ServiceContext::LogFinish(const CallLog& call, const Status& s) const {
+  const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - call.t0).count();
+  const auto level = s.ok()                                                                     ? spdlog::level::info
+                     : (s.code() == StatusCode::kInternal || s.code() == StatusCode::kDataLoss) ? spdlog::level::err
+                                                                                                : spdlog::level::warn;
+  if (log->should_log(level)) {
+    std::string msg = s.ok() ? "" : s.message();
+    for (char& ch : msg) {
+      if (ch == '"') ch = '\'';
+      if (ch == '\n') ch = ' ';
+    }
+    log->log(level, "rpc={} request_id={} principal={} peer={} code={} ms={:.2f}{}{}{}", call.rpc, call.request_id,
+             call.principal, call.peer, StatusCodeName(s.code()), ms, call.detail.empty() ? "" : " ", call.detail,
+             s.ok() ? "" : " error=\"" + msg + "\"");
+  }
+  return ToGrpcStatus(s);
+}
+
+Result<storage::MapInfo> ServiceContext::GetMap(const std::string& map_id, const std::string& field) const {
+  HDMAP_RETURN_IF_ERROR(ValidateName(map_id, field));
+  auto m = stores->tiles->GetMap(map_id);
+  if (!m.ok() && m.status().code() == StatusCode::kNotFound) {
+    return Status::NotFound(field + ": no map '" + map_id + "'");
+  }
+  return m;
+}
+
+Result<MapStatic> ServiceContext::GetMapStatic(const std::string& map_id, const std::string& field) {
+  {
+    std::lock_guard<std::mutex> lock(maps_mu);
+    auto it = map_static.find(map_id);
+    if (it != map_static.end()) return it->second;
+  }
+  HDMAP_ASSIGN_OR_RETURN(storage::MapInfo m, GetMap(map_id, field));
+  auto proj = ProjectorInfoFromYamlText(m.projector_yaml);
+  if (!proj.ok()) return Status::DataLoss("map '" + map_id + "': stored projection: " + proj.status().message());
+  MapStatic st{m.tile_config, *proj};
+  std::lock_guard<std::mutex> lock(maps_mu);
+  map_static.emplace(map_id, st);
+  return st;
+}
+
+Result<std::shared_ptr<const std::string>> ServiceContext::TileBlob(const std::string& map_id, core::TileKey key,
+                                                                    uint64_t version, int profile) {
+  const std::string k = BlobCache::Key(map_id, key.ix, key.iy, version, profile);
+  if (blobs) {
+    if (auto hit = blobs->Get(k)) return hit;
+  }
+  HDMAP_ASSIGN_OR_RETURN(std::string blob, stores->tiles->ReadTileBlob(map_id, key, version, profile));
+  auto shared = std::make_shared<const std::string>(std::move(blob));
+  if (blobs) blobs->Put(k, shared);
+  return shared;
+}
+
+Result<hdmap::v1::MapInfo> ServiceContext::MapToProto(const storage::MapInfo& m) const {
+  hdmap::v1::MapInfo p = ToProtoNoProjection(m);
+  auto proj = ProjectorInfoFromYamlText(m.projector_yaml);
+  if (!proj.ok()) return Status::DataLoss("map '" + m.map_id + "': stored projection: " + proj.status().message());
+  *p.mutable_projection() = ProjectionToProto(*proj);
+  return p;
+}
+
+void ServiceContext::RegisterStream(StoppableStream* s) {
+  std::lock_guard<std::mutex> lock(streams_mu);
+  streams.insert(s);
+  if (stopping.load()) s->StopNow();
+}
+
+void ServiceContext::UnregisterStream(StoppableStream* s) {
+  std::lock_guard<std::mutex> lock(streams_mu);
+  streams.erase(s);
+}
+
+void ServiceContext::StopStreams() {
+  std::lock_guard<std::mutex> lock(streams_mu);
+  for (auto* s : streams) s->StopNow();
+}
+
+// ------------------------------------------------------------------------------- service
+
+namespace {
+
+using namespace hdmap::v1;
+
+Result<core::TileConfig> TileConfigFromProto(const TileLayout& t) {
+  core::TileConfig c;
+  HDMAP_RETURN_IF_ERROR(ValidateFinite(t.tile_size_m(), "tile_layout.tile_size_m"));
+  HDMAP_RETURN_IF_ERROR(ValidateFinite(t.evidence_resolution_m(), "tile_layout.evidence_resolution_m"));
+  if (t.tile_size_m() != 0) c.tile_size = t.tile_size_m();
+  if (t.evidence_resolution_m() != 0) c.evidence_resolution = t.evidence_resolution_m();
+  if (c.tile_size <= 0 || c.tile_size > 4096) {
+    return Status::InvalidArgument("tile_layout.tile_size_m must be in (0, 4096] m");
+  }
+  if (t.ndt_resolutions_m_size() > 8)
+    return Status::InvalidArgument("tile_layout.ndt_resolutions_m has more than 8 layers");
+  if (t.ndt_resolutions_m_size() > 0) {
+    c.ndt_resolutions.clear();
+    for (int i = 0; i < t.ndt_resolutions_m_size(); ++i) {
+      const double r = t.ndt_resolutions_m(i);
+      const std::string f = "tile_layout.ndt_resolutions_m[" + std::to_string(i) + "]";
+      HDMAP_RETURN_IF_ERROR(ValidateFinite(r, f));
+      if (r < 0.05) return Status::InvalidArgument(f + " must be >= 0.05 m");
+      c.ndt_resolutions.push_back(r);
+    }
+  }
+  if (c.evidence_resolution < 0.05)
+    return Status::InvalidArgument("tile_layout.evidence_resolution_m must be >= 0.05 m");
+  Status s = c.Validate();
+  if (!s.ok()) return Status::InvalidArgument("tile_layout: " + s.message());
+  return c;
+}
+
+class MapServiceImpl final : public MapService::CallbackService {
+ public:
+  explicit MapServiceImpl(ServiceContext* ctx) : c_(ctx) {}
+
+  grpc::ServerUnaryReactor* GetServerInfo(grpc::CallbackServerContext* ctx, const GetServerInfoRequest*,
+                                          GetServerInfoResponse* resp) override {
+    auto* reactor = ctx->DefaultReactor();
+    CallLog call = c_->StartCall(ctx, "GetServerInfo");
+    resp->set_version(hdmap::kVersion);
+    resp->set_start_time_ns(c_->start_ns);
+    resp->add_features("ndt");
+    if (c_->stores) {
+      for (const char* f : {"maps", "uploads", "jobs", "tiles", "changes"}) resp->add_features(f);
+    }
+    if (!c_->config.tls.cert_file.empty()) resp->add_features("tls");
+    if (c_->config.auth.enabled) resp->add_features("auth");
+    reactor->Finish(c_->LogFinish(call, Status::Ok()));
+    return reactor;
+  }
+
+  // ---------------------------------------------------------------------------------- maps
+
+  grpc::ServerUnaryReactor* CreateMap(grpc::CallbackServerContext* ctx, const CreateMapRequest* req,
+                                      CreateMapResponse* resp) override {
+    return Unary(ctx, Rpc::kCreateMap, [this, req, resp](const Principal&) -> Status {
+      HDMAP_RETURN_IF_ERROR(ValidateName(req->map_id(), "map_id"));
+      HDMAP_ASSIGN_OR_RETURN(core::ProjectorInfo proj, ProjectionFromProto(req->projection(), "projection"));
+      HDMAP_ASSIGN_OR_RETURN(core::TileConfig tiles, TileConfigFromProto(req->tile_layout()));
+      storage::MapInfo m;
+      m.map_id = req->map_id();
+      m.projector_yaml = ProjectorInfoToYamlText(proj);
+      m.tile_config = tiles;
+      HDMAP_RETURN_IF_ERROR(Settings(req->settings(), &m.review_policy, &m.confirmations_k));
+      m.created_ns = NowNs();
+      HDMAP_RETURN_IF_ERROR(c_->stores->tiles->CreateMap(m));
+      HDMAP_ASSIGN_OR_RETURN(storage::MapInfo stored, c_->GetMap(m.map_id, "map_id"));
+      HDMAP_ASSIGN_OR_RETURN(*resp->mutable_map(), c_->MapToProto(stored));
+      return Status::Ok();
+    });
+  }
+
+  grpc::ServerUnaryReactor* GetMapInfo(grpc::CallbackServerContext* ctx, const GetMapInfoRequest* req,
+                                       GetMapInfoResponse* resp) override {
+    return Unary(ctx, Rpc::kGetMapInfo, [this, req, resp](const Principal&) -> Status {
+      HDMAP_ASSIGN_OR_RETURN(storage::MapInfo m, c_->GetMap(req->map_id(), "map_id"));
+      HDMAP_ASSIGN_OR_RETURN(*resp->mutable_map(), c_->MapToProto(m));
+      return Status::Ok();
+    });
+  }
+
+  grpc::ServerUnaryReactor* UpdateMapSettings(grpc::CallbackServerContext* ctx, const UpdateMapSettingsRequest* req,
+                                              UpdateMapSettingsResponse* resp) override {
+    return Unary(ctx, Rpc::kUpdateMapSettings, [this, req, resp](const Principal&) -> Status {
+      HDMAP_ASSIGN_OR_RETURN(storage::MapInfo m, c_->GetMap(req->map_id(), "map_id"));
+      storage::ReviewPolicy policy = m.review_policy;
+      uint32_t k = m.confirmations_k;
+      if (req->settings().review_policy() != REVIEW_POLICY_UNSPECIFIED || req->settings().confirmations_k() != 0) {
+        HDMAP_RETURN_IF_ERROR(Settings(req->settings(), &policy, &k, /*update=*/true));
+      }
+      HDMAP_RETURN_IF_ERROR(c_->stores->tiles->UpdateMapSettings(m.map_id, policy, k));
+      HDMAP_ASSIGN_OR_RETURN(storage::MapInfo stored, c_->GetMap(m.map_id, "map_id"));
+      HDMAP_ASSIGN_OR_RETURN(*resp->mutable_map(), c_->MapToProto(stored));
+      return Status::Ok();
+    });
+  }
+
+  grpc::ServerReadReactor<ImportBaseMapRequest>* ImportBaseMap(grpc::CallbackServerContext* ctx,
+                                                               ImportBaseMapResponse* resp) override {
+    return NewImportReactor(c_, ctx, resp);
+  }
+
+  // ------------------------------------------------------------------------------- uploads
+
+  grpc::ServerBidiReactor<UploadDriveLogRequest, UploadDriveLogResponse>* UploadDriveLog(
+      grpc::CallbackServerContext* ctx) override {
+    return NewUploadReactor(c_, ctx);
+  }
+
+  grpc::ServerUnaryReactor* GetUpload(grpc::CallbackServerContext* ctx, const GetUploadRequest* req,
+                                      GetUploadResponse* resp) override {
+    return Unary(ctx, Rpc::kGetUpload, [this, req, resp](const Principal& p) -> Status {
+      HDMAP_RETURN_IF_ERROR(ValidateId(req->upload_id(), "upload_id"));
+      HDMAP_ASSIGN_OR_RETURN(storage::UploadInfo u, c_->stores->logs->GetUpload(req->upload_id()));
+      if (p.role == Role::kVehicle && u.request.vehicle_id != p.vehicle_id) {
+        return Status(StatusCode::kPermissionDenied, "upload " + u.upload_id + " belongs to another vehicle");
+      }
+      *resp->mutable_upload() = ToProto(u);
+      return Status::Ok();
+    });
+  }
+
+  // ---------------------------------------------------------------------------------- jobs
+
+  grpc::ServerUnaryReactor* GetJob(grpc::CallbackServerContext* ctx, const GetJobRequest* req,
+                                   GetJobResponse* resp) override {
+    return Unary(ctx, Rpc::kGetJob, [this, req, resp](const Principal& p) -> Status {
+      HDMAP_ASSIGN_OR_RETURN(storage::Job j, LoadJob(req->job_id(), p));
+      *resp->mutable_job() = ToProtoNoResult(j);
+      return ParseJobResult(j, resp->mutable_job());
+    });
+  }
+
+  grpc::ServerUnaryReactor* ListJobs(grpc::CallbackServerContext* ctx, const ListJobsRequest* req,
+                                     ListJobsResponse* resp) override {
+    return Unary(ctx, Rpc::kListJobs, [this, req, resp](const Principal& p) -> Status {
+      storage::JobFilter f;
+      if (!req->map_id().empty()) {
+        HDMAP_RETURN_IF_ERROR(ValidateName(req->map_id(), "map_id"));
+        f.map_id = req->map_id();
+      }
+      if (!req->vehicle_id().empty()) {
+        HDMAP_RETURN_IF_ERROR(ValidateId(req->vehicle_id(), "vehicle_id"));
+        f.vehicle_id = req->vehicle_id();
+      }
+      if (p.role == Role::kVehicle) {
+        if (f.vehicle_id && *f.vehicle_id != p.vehicle_id) {
+          return Status(StatusCode::kPermissionDenied,
+                        "a vehicle token lists only its own jobs (vehicle_id '" + p.vehicle_id + "')");
+        }
+        f.vehicle_id = p.vehicle_id;
+      }
+      if (!JobState_IsValid(req->state())) return Status::InvalidArgument("state is not a JobState");
+      if (req->state() != JOB_STATE_UNSPECIFIED) f.state = FromProto(req->state());
+      if (req->limit() > 1000) return Status::InvalidArgument("limit must be <= 1000");
+      f.limit = req->limit() == 0 ? 100 : req->limit();
+      HDMAP_ASSIGN_OR_RETURN(std::vector<storage::Job> jobs, c_->stores->jobs->List(f));
+      for (const auto& j : jobs) {
+        Job* out = resp->add_jobs();
+        *out = ToProtoNoResult(j);
+        if (req->include_results()) HDMAP_RETURN_IF_ERROR(ParseJobResult(j, out));
+      }
+      return Status::Ok();
+    });
+  }
+
+  grpc::ServerWriteReactor<JobEvent>* WatchJob(grpc::CallbackServerContext* ctx, const WatchJobRequest* req) override {
+    return NewWatchJobReactor(c_, ctx, req);
+  }
+
+  grpc::ServerUnaryReactor* CancelJob(grpc::CallbackServerContext* ctx, const CancelJobRequest* req,
+                                      CancelJobResponse* resp) override {
+    return Unary(ctx, Rpc::kCancelJob, [this, req, resp](const Principal& p) -> Status {
+      HDMAP_ASSIGN_OR_RETURN(storage::Job j, LoadJob(req->job_id(), p));
+      HDMAP_RETURN_IF_ERROR(c_->stores->jobs->Cancel(j.job_id));
+      HDMAP_ASSIGN_OR_RETURN(j, c_->stores->jobs->Get(j.job_id));
+      *resp->mutable_job() = ToProtoNoResult(j);
+      return ParseJobResult(j, resp->mutable_job());
+    });
+  }
+
+  // --------------------------------------------------------------------------------- tiles
+
+  grpc::ServerUnaryReactor* ListTiles(grpc::CallbackServerContext* ctx, const ListTilesRequest* req,
+                                      ListTilesResponse* resp) override {
+    return Unary(ctx, Rpc::kListTiles, [this, req, resp](const Principal&) -> Status {
+      HDMAP_ASSIGN_OR_RETURN(storage::MapInfo m, c_->GetMap(req->map_id(), "map_id"));
+      HDMAP_ASSIGN_OR_RETURN(MapStatic ms, c_->GetMapStatic(m.map_id, "map_id"));
+      HDMAP_ASSIGN_OR_RETURN(auto box, RegionToMapBox(req->region(), "region", ms.projector));
+      if (req->at_map_version() > m.map_version) {
+        return Status::InvalidArgument("at_map_version " + std::to_string(req->at_map_version()) +
+                                       " is beyond the map's version " + std::to_string(m.map_version));
+      }
+      storage::TileQuery q;
+      q.map_id = m.map_id;
+      if (box) q.bbox = std::make_pair(core::Vec3(box->min_x, box->min_y, 0), core::Vec3(box->max_x, box->max_y, 0));
+      if (req->at_map_version() != 0) q.at_map_version = req->at_map_version();
+      q.include_deleted = req->include_deleted();
+      HDMAP_ASSIGN_OR_RETURN(std::vector<storage::TileVersionInfo> tiles, c_->stores->tiles->ListTiles(q));
+      const uint32_t limit = req->limit() == 0 ? c_->config.limits.max_list_tiles
+                                               : std::min(req->limit(), c_->config.limits.max_list_tiles);
+      for (const auto& t : tiles) {
+        if (static_cast<uint32_t>(resp->tiles_size()) >= limit) {
+          resp->set_truncated(true);
+          break;
+        }
+        *resp->add_tiles() = ToProto(t);
+      }
+      resp->set_map_version(req->at_map_version() != 0 ? req->at_map_version() : m.map_version);
+      return Status::Ok();
+    });
+  }
+
+  grpc::ServerUnaryReactor* GetTile(grpc::CallbackServerContext* ctx, const GetTileRequest* req,
+                                    GetTileResponse* resp) override {
+    return Unary(ctx, Rpc::kGetTile, [this, req, resp](const Principal&) -> Status {
+      HDMAP_RETURN_IF_ERROR(ValidateName(req->map_id(), "map_id"));
+      HDMAP_RETURN_IF_ERROR(ValidateTileKey(req->key(), "key"));
+      if (!TileProfile_IsValid(req->profile())) return Status::InvalidArgument("profile is not a TileProfile");
+      const TileProfile profile = req->profile() == TILE_PROFILE_EXACT ? TILE_PROFILE_EXACT : TILE_PROFILE_COMPACT;
+      const core::TileKey key = FromProto(req->key());
+      auto info = c_->stores->tiles->GetTileInfo(req->map_id(), key, req->version());
+      if (!info.ok()) {
+        if (info.status().code() == StatusCode::kNotFound) {
+          HDMAP_RETURN_IF_ERROR(c_->GetMap(req->map_id(), "map_id").status());  // names an unknown map
+        }
+        return info.status();
+      }
+      if (info->deleted) {
+        return Status::NotFound("tile (" + std::to_string(key.ix) + ", " + std::to_string(key.iy) +
+                                ") was deleted at version " + std::to_string(info->version));
+      }
+      HDMAP_ASSIGN_OR_RETURN(auto blob,
+                             c_->TileBlob(req->map_id(), key, info->version, profile == TILE_PROFILE_EXACT ? 1 : 2));
+      resp->set_blob(*blob);
+      *resp->mutable_info() = ToProto(*info);
+      resp->set_profile(profile);
+      resp->set_content_hash(profile == TILE_PROFILE_EXACT ? info->exact_hash : info->compact_hash);
+      return Status::Ok();
+    });
+  }
+
+  grpc::ServerWriteReactor<TileUpdate>* FetchUpdatedTiles(grpc::CallbackServerContext* ctx,
+                                                          const FetchUpdatedTilesRequest* req) override {
+    return NewFetchTilesReactor(c_, ctx, req);
+  }
+
+  grpc::ServerWriteReactor<TileEvent>* WatchTiles(grpc::CallbackServerContext* ctx,
+                                                  const WatchTilesRequest* req) override {
+    return NewWatchTilesReactor(c_, ctx, req);
+  }
+
+  // ------------------------------------------------------------------------ change reports
+
+  grpc::ServerUnaryReactor* ListChangeReports(grpc::CallbackServerContext* ctx, const ListChangeReportsRequest* req,
+                                              ListChangeReportsResponse* resp) override {
+    return Unary(ctx, Rpc::kListChangeReports, [this, req, resp](const Principal&) -> Status {
+      HDMAP_ASSIGN_OR_RETURN(MapStatic ms, c_->GetMapStatic(req->map_id(), "map_id"));
+      HDMAP_ASSIGN_OR_RETURN(auto box, RegionToMapBox(req->region(), "region", ms.projector));
+      const auto& l = c_->config.limits;
+      if (req->since_ns() < 0) return Status::InvalidArgument("since_ns is negative");
+      if (req->until_ns() < 0) return Status::InvalidArgument("until_ns is negative");
+      HDMAP_RETURN_IF_ERROR(ValidateTimestamp(req->since_ns(), "since_ns", l));
+      HDMAP_RETURN_IF_ERROR(ValidateTimestamp(req->until_ns(), "until_ns", l));
+      if (req->since_ns() != 0 && req->until_ns() != 0 && req->since_ns() > req->until_ns()) {
+        return Status::InvalidArgument("since_ns is after until_ns");
+      }
+      if (!ChangeType_IsValid(req->type())) return Status::InvalidArgument("type is not a ChangeType");
+      if (!RegionState_IsValid(req->state())) return Status::InvalidArgument("state is not a RegionState");
+      if (!ReviewState_IsValid(req->review())) return Status::InvalidArgument("review is not a ReviewState");
+      HDMAP_RETURN_IF_ERROR(ValidateFinite(req->min_confidence(), "min_confidence"));
+      if (req->min_confidence() < 0 || req->min_confidence() > 1) {
+        return Status::InvalidArgument("min_confidence must be in [0, 1]");
+      }
+      if (req->limit() > 1000) return Status::InvalidArgument("limit must be <= 1000");
+      storage::ReportFilter f;
+      f.map_id = req->map_id();
+      if (box) f.bbox = std::make_pair(core::Vec3(box->min_x, box->min_y, 0), core::Vec3(box->max_x, box->max_y, 0));
+      if (req->since_ns() != 0) f.since_ns = req->since_ns();
+      if (req->until_ns() != 0) f.until_ns = req->until_ns();
+      f.type = FromProto(req->type());
+      f.state = FromProto(req->state());
+      f.review = FromProto(req->review());
+      f.min_confidence = req->min_confidence();
+      f.limit = req->limit() == 0 ? 100 : req->limit();
+      HDMAP_ASSIGN_OR_RETURN(std::vector<storage::ChangeRegion> regions, c_->stores->reports->ListRegions(f));
+      for (const auto& r : regions) *resp->add_regions() = ToProto(r);
+      return Status::Ok();
+    });
+  }
+
+  grpc::ServerUnaryReactor* GetChangeReport(grpc::CallbackServerContext* ctx, const GetChangeReportRequest* req,
+                                            GetChangeReportResponse* resp) override {
+    return Unary(ctx, Rpc::kGetChangeReport, [this, req, resp](const Principal&) -> Status {
+      const bool by_report = !req->report_id().empty();
+      const bool by_region = !req->region_id().empty();
+      if (by_report == by_region) return Status::InvalidArgument("give exactly one of report_id or region_id");
+      if (by_report) {
+        HDMAP_RETURN_IF_ERROR(ValidateId(req->report_id(), "report_id"));
+        HDMAP_ASSIGN_OR_RETURN(storage::ChangeReport r, c_->stores->reports->GetReport(req->report_id()));
+        *resp->mutable_report() = ToProto(r);
+        return Status::Ok();
+      }
+      HDMAP_RETURN_IF_ERROR(c_->GetMap(req->map_id(), "map_id").status());
+      HDMAP_RETURN_IF_ERROR(ValidateId(req->region_id(), "region_id"));
+      HDMAP_ASSIGN_OR_RETURN(storage::ChangeRegion r, c_->stores->reports->GetRegion(req->map_id(), req->region_id()));
+      *resp->mutable_region() = ToProto(r);
+      return Status::Ok();
+    });
+  }
+
+  grpc::ServerUnaryReactor* ReviewChange(grpc::CallbackServerContext* ctx, const ReviewChangeRequest* req,
+                                         ReviewChangeResponse* resp) override {
+    return Unary(ctx, Rpc::kReviewChange, [this, req, resp](const Principal& p) -> Status {
+      HDMAP_ASSIGN_OR_RETURN(storage::MapInfo m, c_->GetMap(req->map_id(), "map_id"));
+      HDMAP_RETURN_IF_ERROR(ValidateId(req->region_id(), "region_id"));
+      storage::ReviewState decision;
+      if (req->decision() == REVIEW_ACCEPT) {
+        decision = storage::ReviewState::kAccepted;
+      } else if (req->decision() == REVIEW_REJECT) {
+        decision = storage::ReviewState::kRejected;
+      } else {
+        return Status::InvalidArgument("decision must be REVIEW_ACCEPT or REVIEW_REJECT");
+      }
+      if (req->comment().size() > 4096) return Status::InvalidArgument("comment is longer than 4096 bytes");
+      HDMAP_RETURN_IF_ERROR(c_->stores->reports->Review(m.map_id, req->region_id(), decision, req->comment(), p.name));
+      HDMAP_ASSIGN_OR_RETURN(storage::ChangeRegion r, c_->stores->reports->GetRegion(m.map_id, req->region_id()));
+      *resp->mutable_region() = ToProto(r);
+      resp->set_apply_pending(m.review_policy == storage::ReviewPolicy::kReview &&
+                              r.state == storage::RegionState::kConfirmed &&
+                              r.review == storage::ReviewState::kAccepted);
+      return Status::Ok();
+    });
+  }
+
+ private:
+  // Authenticates on the calling (gRPC) thread, then runs `body` on the pool and finishes.
+  template <typename Body>
+  grpc::ServerUnaryReactor* Unary(grpc::CallbackServerContext* ctx, Rpc rpc, Body body) {
+    auto* reactor = ctx->DefaultReactor();
+    auto call = std::make_shared<CallLog>(c_->StartCall(ctx, RpcName(rpc)));
+    auto principal = c_->Authenticate(ctx, rpc);
+    if (!principal.ok()) {
+      reactor->Finish(c_->LogFinish(*call, principal.status()));
+      return reactor;
+    }
+    call->principal = principal->name;
+    if (Status s = c_->RequireStore(); !s.ok()) {
+      reactor->Finish(c_->LogFinish(*call, s));
+      return reactor;
+    }
+    const bool posted = c_->executor->Post([this, reactor, call, p = *principal, body = std::move(body)]() mutable {
+      reactor->Finish(c_->LogFinish(*call, body(p)));
+    });
+    if (!posted) reactor->Finish(c_->LogFinish(*call, Status::Unavailable("server shutting down")));
+    return reactor;
+  }
+
+  // A job the principal may see. Errors: INVALID_ARGUMENT, NOT_FOUND, PERMISSION_DENIED.
+  Result<storage::Job> LoadJob(const std::string& job_id, const Principal& p) {
+    HDMAP_RETURN_IF_ERROR(ValidateId(job_id, "job_id"));
+    HDMAP_ASSIGN_OR_RETURN(storage::Job j, c_->stores->jobs->Get(job_id));
+    if (p.role == Role::kVehicle && j.vehicle_id != p.vehicle_id) {
+      return Status(StatusCode::kPermissionDenied, "job " + job_id + " belongs to another vehicle");
+    }
+    return j;
+  }
+
+  static Status Settings(const MapSettings& s, storage::ReviewPolicy* policy, uint32_t* k, bool update = false) {
+    switch (s.review_policy()) {
+      case REVIEW_POLICY_UNSPECIFIED:
+        if (!update) *policy = storage::ReviewPolicy::kAutoMerge;
+        break;
+      case REVIEW_POLICY_AUTO_MERGE:
+        *policy = storage::ReviewPolicy::kAutoMerge;
+        break;
+      case REVIEW_POLICY_REVIEW:
+        *policy = storage::ReviewPolicy::kReview;
+        break;
+      default:
+        return Status::InvalidArgument("settings.review_policy is not a ReviewPolicy");
+    }
+    if (s.confirmations_k() > 1000) return Status::InvalidArgument("settings.confirmations_k must be in [1, 1000]");
+    if (s.confirmations_k() != 0) {
+      *k = s.confirmations_k();
+    } else if (!update) {
+      *k = 1;
+    }
+    return Status::Ok();
+  }
+
+  ServiceContext* c_;
 };
 
+}  // namespace
+
+// -------------------------------------------------------------------------------- MapServer
+
+struct MapServer::State {
+  ServiceContext ctx;
+  std::unique_ptr<MapServiceImpl> service;
+  std::unique_ptr<grpc::Server> server;
+  std::shared_ptr<std::function<void()>> sweep_keepalive;  // the periodic upload-expiry task
+  std::mutex shutdown_mu;
+  bool shut_down = false;
+};
+
+namespace {
+
+Result<std::string> ReadSmallFile(const std::string& path, const std::string& key) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return Status::NotFound(key + ": cannot read '" + path + "'");
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+}  // namespace
+
 Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config) {
-  grpc::EnableDefaultHealthCheckService(true);
-  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  if (config.storage.root.empty()) return Start(config, storage::Stores{});
+  HDMAP_RETURN_IF_ERROR(ValidateServerConfig(config));
+  std::error_code ec;
+  std::filesystem::create_directories(config.storage.root, ec);
+  if (ec) return Status::Unavailable("storage.root: cannot create '" + config.storage.root + "': " + ec.message());
+  storage::EmbeddedStoreConfig sc;
+  sc.root = config.storage.root;
+  sc.fsync = config.storage.fsync;
+  sc.busy_timeout_ms = config.storage.busy_timeout_ms;
+  sc.max_upload_bytes = config.limits.max_upload_bytes;
+  HDMAP_ASSIGN_OR_RETURN(storage::Stores stores, storage::OpenEmbeddedStore(sc));
+  return Start(config, std::move(stores));
+}
+
+Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, storage::Stores stores) {
+  HDMAP_RETURN_IF_ERROR(ValidateServerConfig(config));
   std::unique_ptr<MapServer> s(new MapServer());
   s->state_ = std::make_unique<State>();
+  ServiceContext& ctx = s->state_->ctx;
+  ctx.config = config;
+  ctx.start_ns = NowNs();
+  ctx.log = std::make_shared<spdlog::logger>("hdmapd", std::make_shared<spdlog::sinks::stderr_sink_mt>());
+  ctx.log->set_pattern("%Y-%m-%dT%H:%M:%S.%e%z level=%l %v");
+  ctx.log->set_level(spdlog::level::from_str(config.log_level));
+  const bool have_store = stores.tiles && stores.logs && stores.jobs && stores.reports;
+  if (have_store) ctx.stores = std::move(stores);
+  if (config.auth.enabled) {
+    if (!config.auth.tokens_file.empty()) {
+      HDMAP_ASSIGN_OR_RETURN(TokenStore t, TokenStore::Load(config.auth.tokens_file));
+      ctx.tokens = std::move(t);
+    } else if (have_store) {
+      return Status::InvalidArgument(
+          "auth.tokens_file: required when auth.enabled is true (or set auth.enabled: false)");
+    }
+  } else {
+    ctx.log->warn("event=auth_disabled msg=\"auth.enabled is false: every caller is admin; development only\"");
+  }
+  ctx.frame_limits.max_points = config.limits.max_points_per_frame;
+  ctx.frame_limits.min_timestamp_ns = config.limits.min_timestamp_ns;
+  ctx.frame_limits.max_timestamp_ns = config.limits.max_timestamp_ns;
+  if (!config.storage.root.empty()) {
+    ctx.checkpoint_dir = (std::filesystem::path(config.storage.root) / "server-checkpoints").string();
+    std::error_code ec;
+    std::filesystem::create_directories(ctx.checkpoint_dir, ec);
+    if (ec) return Status::Unavailable("cannot create '" + ctx.checkpoint_dir + "': " + ec.message());
+  }
+  ctx.executor = std::make_unique<Executor>(config.worker_threads);
+  if (config.tile_cache_bytes > 0) ctx.blobs = std::make_unique<BlobCache>(config.tile_cache_bytes);
+
+  std::shared_ptr<grpc::ServerCredentials> creds = grpc::InsecureServerCredentials();
+  if (!config.tls.cert_file.empty()) {
+    HDMAP_ASSIGN_OR_RETURN(std::string cert, ReadSmallFile(config.tls.cert_file, "tls.cert_file"));
+    HDMAP_ASSIGN_OR_RETURN(std::string key, ReadSmallFile(config.tls.key_file, "tls.key_file"));
+    grpc::SslServerCredentialsOptions opts;
+    opts.pem_key_cert_pairs.push_back({key, cert});
+    creds = grpc::SslServerCredentials(opts);
+  }
+
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  s->state_->service = std::make_unique<MapServiceImpl>(&ctx);
   grpc::ServerBuilder builder;
-  builder.AddListeningPort(config.listen_address, grpc::InsecureServerCredentials(), &s->port_);
-  builder.RegisterService(&s->state_->service);
+  builder.AddListeningPort(config.listen_address, creds, &s->port_);
+  builder.RegisterService(s->state_->service.get());
+  builder.SetMaxReceiveMessageSize(static_cast<int>(config.limits.max_message_bytes));
+  builder.SetMaxSendMessageSize(static_cast<int>(config.limits.max_message_bytes));
+  // Clients ping every 20 s during long streams (hdmap_client); accept that, and ping idle
+  // clients ourselves so a vanished vehicle's upload stream ends (and is checkpointed).
+  builder.AddChannelArgument(GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS, 10000);
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIME_MS, 60000);
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, 20000);
   s->state_->server = builder.BuildAndStart();
   if (!s->state_->server || s->port_ == 0) {
+    ctx.executor->Stop();
     return Status::Unavailable("cannot listen on " + config.listen_address);
   }
-  s->state_->server->GetHealthCheckService()->SetServingStatus(true);
+  auto* health = s->state_->server->GetHealthCheckService();
+  health->SetServingStatus(true);
+  health->SetServingStatus("hdmap.v1.MapService", true);
+  if (ctx.stores) {
+    ServiceContext* c = &ctx;
+    const auto interval = std::chrono::seconds(config.uploads.sweep_interval_s);
+    // The sweep reschedules itself until the executor stops.
+    auto sweep = std::make_shared<std::function<void()>>();
+    *sweep = [c, interval, weak = std::weak_ptr<std::function<void()>>(sweep)]() {
+      c->SweepUploads();
+      if (auto self = weak.lock(); self && !c->stopping.load()) c->executor->PostAfter(interval, *self);
+    };
+    s->state_->sweep_keepalive = sweep;
+    ctx.executor->PostAfter(interval, *sweep);
+  }
+  ctx.log->info("event=listening port={} tls={} auth={} store={} version={}", s->port_,
+                config.tls.cert_file.empty() ? "off" : "on", config.auth.enabled ? "on" : "off",
+                have_store ? (config.storage.root.empty() ? "given" : config.storage.root) : "none", hdmap::kVersion);
   return s;
 }
 
 MapServer::~MapServer() { Shutdown(); }
 
-void MapServer::Shutdown(int deadline_ms) {
-  if (state_ && state_->server) {
+void MapServer::Shutdown(int64_t deadline_ms) {
+  if (!state_) return;
+  std::lock_guard<std::mutex> lock(state_->shutdown_mu);
+  if (state_->shut_down) return;
+  state_->shut_down = true;
+  ServiceContext& ctx = state_->ctx;
+  if (deadline_ms < 0) deadline_ms = ctx.config.shutdown_grace_ms;
+  if (state_->server) {
+    ctx.log->info("event=shutdown_begin grace_ms={}", deadline_ms);
+    auto* health = state_->server->GetHealthCheckService();
+    health->SetServingStatus(false);
+    ctx.stopping.store(true);
+    ctx.StopStreams();
     state_->server->Shutdown(std::chrono::system_clock::now() + std::chrono::milliseconds(deadline_ms));
     state_->server->Wait();
     state_->server.reset();
   }
+  if (ctx.executor) ctx.executor->Stop();
+  if (ctx.log) {
+    ctx.log->info("event=shutdown_done");
+    ctx.log->flush();
+  }
+}
+
+void MapServer::RunMaintenance() {
+  if (state_) state_->ctx.SweepUploads();
 }
 
 void MapServer::Wait() {

@@ -1,8 +1,9 @@
 # hdmap-bench: benchmarks measured side by side with their baselines (docs/benchmarks.md).
 if(HDMAP_BUILD_BENCH)
   hdmap_add_executable(hdmap-bench
-    SOURCES bench_main.cpp ndt_bench.cpp logio_bench.cpp codec_bench.cpp layout_bench.cpp
-    DEPS hdmap::core hdmap::cloud_io hdmap::pcl CLI11::CLI11 nlohmann_json::nlohmann_json TBB::tbb hdmap::logio hdmap::codec OpenVDB::openvdb)
+    SOURCES bench_main.cpp ndt_bench.cpp logio_bench.cpp codec_bench.cpp layout_bench.cpp service_bench.cpp
+    DEPS hdmap::core hdmap::cloud_io hdmap::pcl CLI11::CLI11 nlohmann_json::nlohmann_json TBB::tbb hdmap::logio hdmap::codec OpenVDB::openvdb
+         hdmap::server hdmap::client hdmap::proto)
 endif()
 # GCC 12 reports -Warray-bounds inside Eigen's SSE code as inlined into PCL's registration
 # templates (xmmintrin.h, a system header; a known false positive). Not in project code.

@@ -29,5 +29,6 @@ void AddNdtBench(CLI::App& app);
 void AddLogioBench(CLI::App& app);
 void AddCodecBench(CLI::App& app);
 void AddLayoutBench(CLI::App& app);
+void AddServiceBench(CLI::App& app);
 
 }  // namespace hdmap::bench

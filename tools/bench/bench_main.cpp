@@ -11,6 +11,7 @@ int main(int argc, char** argv) {
   hdmap::bench::AddLogioBench(app);
   hdmap::bench::AddCodecBench(app);
   hdmap::bench::AddLayoutBench(app);
+  hdmap::bench::AddServiceBench(app);
   CLI11_PARSE(app, argc, argv);
   return hdmap::bench::g_exit_code;
 }

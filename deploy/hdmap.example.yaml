@@ -1,0 +1,42 @@
+# hdmapd configuration (every key, with its default unless noted). Strict: an unknown key or an
+# out-of-range value stops start-up with a message naming the key. Flags override the file:
+#   hdmapd --config /etc/hdmap/hdmap.yaml [--listen HOST:PORT] [--data-dir DIR] [--tokens FILE]
+# Relative paths are resolved against this file's directory. Units are in the key names.
+server:
+  listen: "0.0.0.0:50051"        # host:port (port 0: any free port)
+  worker_threads: 8              # threads for blocking storage work [1, 256]
+  shutdown_grace_ms: 10000       # SIGTERM: in-flight calls get this long [0, 600000]
+  log_level: info                # trace | debug | info | warn | error | off
+  tile_cache_bytes: 268435456    # LRU of served tile blobs [0 (off), 68719476736]
+
+storage:
+  root: /var/lib/hdmap           # embedded store: SQLite (WAL) + blobs + logs + uploads
+  fsync: true                    # false only for throwaway stores
+  busy_timeout_ms: 5000          # [1, 600000]
+
+auth:
+  enabled: true                  # false: every caller is admin (development only)
+  tokens_file: /etc/hdmap/tokens.yaml   # hashed API tokens (docs/api.md "Roles and tokens")
+
+tls:                             # both or neither; empty: plaintext gRPC
+  cert_file: ""                  # PEM certificate chain
+  key_file: ""                   # PEM private key
+
+limits:
+  max_message_bytes: 16777216    # gRPC message size [65536, 1073741824]
+  max_chunk_bytes: 8388608       # UploadChunk.data [1024, max_message_bytes - 4096]
+  max_points_per_frame: 4000000  # points in one drive-log frame [1, 100000000]
+  max_frame_bytes: 67108864      # one drive-log chunk [1024, 2147483647]
+  max_upload_bytes: 68719476736  # one drive log [1024, 17592186044416]
+  max_import_bytes: 4294967296   # one base-map import [1048576, 274877906944]
+  max_list_tiles: 100000         # tiles per ListTiles answer [1, 10000000]
+  min_timestamp_ns: 631152000000000000    # 1990-01-01: earlier timestamps are absurd
+  max_timestamp_ns: 4102444800000000000   # 2100-01-01: later timestamps are absurd
+
+uploads:
+  expire_after_s: 86400          # open uploads untouched this long are deleted [1, 31536000]
+  sweep_interval_s: 60           # expiry runs this often [1, 86400]
+  checkpoint_interval_bytes: 67108864   # validation checkpoint spacing [1048576, 17179869184]
+
+watch:
+  poll_interval_ms: 200          # WatchJob / WatchTiles poll the store this often [10, 60000]

@@ -1,0 +1,93 @@
+/// @file config.hpp
+/// @brief `ServerConfig`: everything hdmapd can be told, with documented defaults and units, and
+/// the one strict YAML loader (deploy/hdmap.example.yaml shows every key).
+///
+/// Strictness: an unknown key, a duplicate key, a value of the wrong kind or an out-of-range value
+/// fails with INVALID_ARGUMENT naming the key (`limits.max_message_bytes: 12 is out of range
+/// [65536, 1073741824]`). Relative paths (storage.root, auth.tokens_file, tls.*) are resolved
+/// against the directory of the config file. Command-line flags override the file (hdmapd), then
+/// ValidateServerConfig checks the result again.
+///
+/// @code
+///   HDMAP_ASSIGN_OR_RETURN(ServerConfig config, LoadServerConfig("/etc/hdmap/hdmap.yaml"));
+///   config.listen_address = "127.0.0.1:0";   // a flag
+///   HDMAP_RETURN_IF_ERROR(ValidateServerConfig(config));
+/// @endcode
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+#include "hdmap/core/status.hpp"
+
+namespace hdmap::server {
+
+struct StorageConfig {
+  /// Directory of the embedded store (SQLite + blobs + logs + uploads). Empty: no storage; the
+  /// server then answers only GetServerInfo and health (every other RPC: FAILED_PRECONDITION).
+  std::string root;
+  bool fsync = true;               ///< false only for throwaway test/bench stores
+  int64_t busy_timeout_ms = 5000;  ///< SQLite busy timeout, [1, 600000]
+};
+
+struct AuthConfig {
+  /// false: every call is accepted as the admin "anonymous" (development only; logged loudly).
+  bool enabled = true;
+  /// YAML file of hashed tokens (docs/api.md "Roles and tokens"). Required when enabled and a
+  /// store is configured.
+  std::string tokens_file;
+};
+
+struct TlsConfig {
+  std::string cert_file;  ///< PEM certificate chain; with key_file enables TLS (both or neither)
+  std::string key_file;   ///< PEM private key
+};
+
+struct LimitsConfig {
+  uint64_t max_message_bytes = 16ull << 20;                ///< gRPC message size limit, [64 KiB, 1 GiB]
+  uint64_t max_chunk_bytes = 8ull << 20;                   ///< UploadChunk.data, [1 KiB, max_message_bytes - 4 KiB]
+  uint64_t max_points_per_frame = 4000000;                 ///< points in one drive-log frame, [1, 100000000]
+  uint64_t max_frame_bytes = 64ull << 20;                  ///< one drive-log chunk (a frame), [1 KiB, 2 GiB - 1]
+  uint64_t max_upload_bytes = 64ull << 30;                 ///< one drive log, [1 KiB, 16 TiB]
+  uint64_t max_import_bytes = 4ull << 30;                  ///< one base-map import (exact + compact), [1 MiB, 256 GiB]
+  uint32_t max_list_tiles = 100000;                        ///< tiles per ListTiles answer, [1, 10000000]
+  int64_t min_timestamp_ns = 631152000LL * 1000000000LL;   ///< 1990-01-01: older is absurd
+  int64_t max_timestamp_ns = 4102444800LL * 1000000000LL;  ///< 2100-01-01: later is absurd
+};
+
+struct UploadsConfig {
+  int64_t expire_after_s = 86400;  ///< open uploads untouched this long are deleted, [1, 31536000]
+  int64_t sweep_interval_s = 60;   ///< how often expiry runs, [1, 86400]
+  /// Validation checkpoints of open uploads are written at least every this many bytes (and when
+  /// a stream ends), so a restarted server resumes close to the durable offset. [1 MiB, 16 GiB]
+  uint64_t checkpoint_interval_bytes = 64ull << 20;
+};
+
+struct WatchConfig {
+  int64_t poll_interval_ms = 200;  ///< WatchJob / WatchTiles poll the store this often, [10, 60000]
+};
+
+struct ServerConfig {
+  std::string listen_address = "127.0.0.1:50051";  ///< host:port; port 0 picks a free port
+  int worker_threads = 8;                          ///< threads for blocking storage work, [1, 256]
+  int64_t shutdown_grace_ms = 10000;               ///< SIGTERM: in-flight calls get this long, [0, 600000]
+  std::string log_level = "info";                  ///< trace, debug, info, warn, error, off
+  uint64_t tile_cache_bytes = 256ull << 20;        ///< LRU of served tile blobs, [0 (off), 64 GiB]
+  StorageConfig storage;
+  AuthConfig auth;
+  TlsConfig tls;
+  LimitsConfig limits;
+  UploadsConfig uploads;
+  WatchConfig watch;
+};
+
+/// Parses YAML text (`source` names it in messages). Errors: INVALID_ARGUMENT naming the key.
+Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::string& source = "<config>",
+                                       const std::string& base_dir = "");
+/// Reads and parses a file. Errors: NOT_FOUND, INVALID_ARGUMENT (message starts with the path).
+Result<ServerConfig> LoadServerConfig(const std::string& path);
+/// Range and consistency checks (also run by the parsers). Errors: INVALID_ARGUMENT naming the key.
+Status ValidateServerConfig(const ServerConfig& config);
+
+}  // namespace hdmap::server

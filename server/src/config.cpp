@@ -1,0 +1,261 @@
+#include "hdmap/server/config.hpp"
+
+#include <yaml-cpp/yaml.h>
+
+#include <charconv>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <map>
+#include <set>
+#include <sstream>
+
+namespace hdmap::server {
+namespace {
+
+namespace fs = std::filesystem;
+
+Status KeyError(const std::string& key, const std::string& what) { return Status::InvalidArgument(key + ": " + what); }
+
+std::string Scalar(const YAML::Node& n) { return n.IsScalar() ? n.Scalar() : std::string(); }
+
+template <typename T>
+Status ReadInt(const YAML::Node& n, const std::string& key, T lo, T hi, T* out) {
+  if (!n.IsScalar()) return KeyError(key, "expected an integer");
+  const std::string s = n.Scalar();
+  T v{};
+  const auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (ec != std::errc() || p != s.data() + s.size() || s.empty()) {
+    return KeyError(key, "'" + s + "' is not an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  }
+  if (v < lo || v > hi) {
+    return KeyError(key, s + " is out of range [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  }
+  *out = v;
+  return Status::Ok();
+}
+
+Status ReadBool(const YAML::Node& n, const std::string& key, bool* out) {
+  const std::string s = Scalar(n);
+  if (s == "true") {
+    *out = true;
+  } else if (s == "false") {
+    *out = false;
+  } else {
+    return KeyError(key, "expected true or false, got '" + s + "'");
+  }
+  return Status::Ok();
+}
+
+Status ReadString(const YAML::Node& n, const std::string& key, std::string* out) {
+  if (!n.IsScalar()) return KeyError(key, "expected a string");
+  *out = n.Scalar();
+  return Status::Ok();
+}
+
+using Handler = std::function<Status(const YAML::Node&, const std::string& key)>;
+
+// Applies `handlers` to every key of the map `node`; unknown and duplicate keys fail.
+Status ReadMap(const YAML::Node& node, const std::string& prefix, const std::map<std::string, Handler>& handlers) {
+  const std::string where = prefix.empty() ? "<top level>" : prefix;
+  if (node.IsNull()) return Status::Ok();
+  if (!node.IsMap()) return KeyError(where, "expected a mapping");
+  std::set<std::string> seen;
+  for (const auto& kv : node) {
+    const std::string name = Scalar(kv.first);
+    const std::string key = prefix.empty() ? name : prefix + "." + name;
+    if (!seen.insert(name).second) return KeyError(key, "duplicate key");
+    const auto it = handlers.find(name);
+    if (it == handlers.end()) {
+      std::string known;
+      for (const auto& h : handlers) known += (known.empty() ? "" : ", ") + h.first;
+      return KeyError(key, "unknown key (known keys of " + where + ": " + known + ")");
+    }
+    HDMAP_RETURN_IF_ERROR(it->second(kv.second, key));
+  }
+  return Status::Ok();
+}
+
+std::string Resolve(const std::string& path, const std::string& base_dir) {
+  if (path.empty() || base_dir.empty() || fs::path(path).is_absolute()) return path;
+  return (fs::path(base_dir) / path).lexically_normal().string();
+}
+
+Status Section(const YAML::Node& n, const std::string& key, const std::map<std::string, Handler>& h) {
+  return ReadMap(n, key, h);
+}
+
+}  // namespace
+
+Status ValidateServerConfig(const ServerConfig& c) {
+  auto range = [](const std::string& key, auto v, auto lo, auto hi) -> Status {
+    if (v < lo || v > hi) {
+      return KeyError(key,
+                      std::to_string(v) + " is out of range [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+    }
+    return Status::Ok();
+  };
+  if (c.listen_address.empty() || c.listen_address.find(':') == std::string::npos) {
+    return KeyError("server.listen", "expected host:port, got '" + c.listen_address + "'");
+  }
+  HDMAP_RETURN_IF_ERROR(range("server.worker_threads", c.worker_threads, 1, 256));
+  HDMAP_RETURN_IF_ERROR(range("server.shutdown_grace_ms", c.shutdown_grace_ms, int64_t{0}, int64_t{600000}));
+  static const std::set<std::string> kLevels = {"trace", "debug", "info", "warn", "error", "off"};
+  if (!kLevels.count(c.log_level)) {
+    return KeyError("server.log_level", "'" + c.log_level + "' is not one of trace, debug, info, warn, error, off");
+  }
+  HDMAP_RETURN_IF_ERROR(range("server.tile_cache_bytes", c.tile_cache_bytes, uint64_t{0}, uint64_t{64} << 30));
+  HDMAP_RETURN_IF_ERROR(range("storage.busy_timeout_ms", c.storage.busy_timeout_ms, int64_t{1}, int64_t{600000}));
+  if (c.tls.cert_file.empty() != c.tls.key_file.empty()) {
+    return KeyError(c.tls.cert_file.empty() ? "tls.cert_file" : "tls.key_file",
+                    "tls.cert_file and tls.key_file must be given together");
+  }
+  const auto& l = c.limits;
+  HDMAP_RETURN_IF_ERROR(range("limits.max_message_bytes", l.max_message_bytes, uint64_t{64} << 10, uint64_t{1} << 30));
+  HDMAP_RETURN_IF_ERROR(
+      range("limits.max_chunk_bytes", l.max_chunk_bytes, uint64_t{1} << 10, l.max_message_bytes - (uint64_t{4} << 10)));
+  HDMAP_RETURN_IF_ERROR(range("limits.max_points_per_frame", l.max_points_per_frame, uint64_t{1}, uint64_t{100000000}));
+  HDMAP_RETURN_IF_ERROR(range("limits.max_frame_bytes", l.max_frame_bytes, uint64_t{1} << 10, (uint64_t{1} << 31) - 1));
+  HDMAP_RETURN_IF_ERROR(range("limits.max_upload_bytes", l.max_upload_bytes, uint64_t{1} << 10, uint64_t{16} << 40));
+  HDMAP_RETURN_IF_ERROR(range("limits.max_import_bytes", l.max_import_bytes, uint64_t{1} << 20, uint64_t{256} << 30));
+  HDMAP_RETURN_IF_ERROR(range("limits.max_list_tiles", l.max_list_tiles, uint32_t{1}, uint32_t{10000000}));
+  HDMAP_RETURN_IF_ERROR(range("limits.min_timestamp_ns", l.min_timestamp_ns, int64_t{0}, l.max_timestamp_ns - 1));
+  HDMAP_RETURN_IF_ERROR(range("limits.max_timestamp_ns", l.max_timestamp_ns, l.min_timestamp_ns + 1,
+                              int64_t{4102444800LL * 1000000000LL} * 2));
+  HDMAP_RETURN_IF_ERROR(range("uploads.expire_after_s", c.uploads.expire_after_s, int64_t{1}, int64_t{31536000}));
+  HDMAP_RETURN_IF_ERROR(range("uploads.sweep_interval_s", c.uploads.sweep_interval_s, int64_t{1}, int64_t{86400}));
+  HDMAP_RETURN_IF_ERROR(range("uploads.checkpoint_interval_bytes", c.uploads.checkpoint_interval_bytes,
+                              uint64_t{1} << 20, uint64_t{16} << 30));
+  HDMAP_RETURN_IF_ERROR(range("watch.poll_interval_ms", c.watch.poll_interval_ms, int64_t{10}, int64_t{60000}));
+  return Status::Ok();
+}
+
+Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::string& source,
+                                       const std::string& base_dir) {
+  YAML::Node root;
+  try {
+    root = YAML::Load(std::string(yaml_text));
+  } catch (const YAML::Exception& e) {
+    return Status::InvalidArgument(source + ": not valid YAML: " + e.what());
+  }
+  ServerConfig c;
+  std::string tmp;
+  auto path_into = [&](std::string* field) {
+    return [field, &base_dir](const YAML::Node& n, const std::string& k) {
+      HDMAP_RETURN_IF_ERROR(ReadString(n, k, field));
+      *field = Resolve(*field, base_dir);
+      return Status::Ok();
+    };
+  };
+  const int64_t kI64Max = std::numeric_limits<int64_t>::max();
+  const uint64_t kU64Max = std::numeric_limits<uint64_t>::max();
+  auto& l = c.limits;
+  const std::map<std::string, Handler> top = {
+      {"server",
+       [&](const YAML::Node& n, const std::string& k) {
+         return Section(
+             n, k,
+             {{"listen",
+               [&](const YAML::Node& v, const std::string& kk) { return ReadString(v, kk, &c.listen_address); }},
+              {"worker_threads",
+               [&](const YAML::Node& v, const std::string& kk) { return ReadInt(v, kk, 1, 256, &c.worker_threads); }},
+              {"shutdown_grace_ms",
+               [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadInt<int64_t>(v, kk, 0, 600000, &c.shutdown_grace_ms);
+               }},
+              {"log_level",
+               [&](const YAML::Node& v, const std::string& kk) { return ReadString(v, kk, &c.log_level); }},
+              {"tile_cache_bytes", [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadInt<uint64_t>(v, kk, 0, kU64Max, &c.tile_cache_bytes);
+               }}});
+       }},
+      {"storage",
+       [&](const YAML::Node& n, const std::string& k) {
+         return Section(
+             n, k,
+             {{"root", path_into(&c.storage.root)},
+              {"fsync", [&](const YAML::Node& v, const std::string& kk) { return ReadBool(v, kk, &c.storage.fsync); }},
+              {"busy_timeout_ms", [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadInt<int64_t>(v, kk, 1, 600000, &c.storage.busy_timeout_ms);
+               }}});
+       }},
+      {"auth",
+       [&](const YAML::Node& n, const std::string& k) {
+         return Section(
+             n, k,
+             {{"enabled", [&](const YAML::Node& v, const std::string& kk) { return ReadBool(v, kk, &c.auth.enabled); }},
+              {"tokens_file", path_into(&c.auth.tokens_file)}});
+       }},
+      {"tls",
+       [&](const YAML::Node& n, const std::string& k) {
+         return Section(n, k, {{"cert_file", path_into(&c.tls.cert_file)}, {"key_file", path_into(&c.tls.key_file)}});
+       }},
+      {"limits",
+       [&](const YAML::Node& n, const std::string& k) {
+         auto u64 = [&](uint64_t* f) {
+           return [f, kU64Max](const YAML::Node& v, const std::string& kk) {
+             return ReadInt<uint64_t>(v, kk, 0, kU64Max, f);
+           };
+         };
+         auto i64 = [&](int64_t* f) {
+           return [f, kI64Max](const YAML::Node& v, const std::string& kk) {
+             return ReadInt<int64_t>(v, kk, 0, kI64Max, f);
+           };
+         };
+         return Section(n, k,
+                        {{"max_message_bytes", u64(&l.max_message_bytes)},
+                         {"max_chunk_bytes", u64(&l.max_chunk_bytes)},
+                         {"max_points_per_frame", u64(&l.max_points_per_frame)},
+                         {"max_frame_bytes", u64(&l.max_frame_bytes)},
+                         {"max_upload_bytes", u64(&l.max_upload_bytes)},
+                         {"max_import_bytes", u64(&l.max_import_bytes)},
+                         {"max_list_tiles",
+                          [&](const YAML::Node& v, const std::string& kk) {
+                            return ReadInt<uint32_t>(v, kk, 0, 4294967295u, &l.max_list_tiles);
+                          }},
+                         {"min_timestamp_ns", i64(&l.min_timestamp_ns)},
+                         {"max_timestamp_ns", i64(&l.max_timestamp_ns)}});
+       }},
+      {"uploads",
+       [&](const YAML::Node& n, const std::string& k) {
+         return Section(n, k,
+                        {{"expire_after_s",
+                          [&](const YAML::Node& v, const std::string& kk) {
+                            return ReadInt<int64_t>(v, kk, 0, kI64Max, &c.uploads.expire_after_s);
+                          }},
+                         {"sweep_interval_s",
+                          [&](const YAML::Node& v, const std::string& kk) {
+                            return ReadInt<int64_t>(v, kk, 0, kI64Max, &c.uploads.sweep_interval_s);
+                          }},
+                         {"checkpoint_interval_bytes", [&](const YAML::Node& v, const std::string& kk) {
+                            return ReadInt<uint64_t>(v, kk, 0, kU64Max, &c.uploads.checkpoint_interval_bytes);
+                          }}});
+       }},
+      {"watch",
+       [&](const YAML::Node& n, const std::string& k) {
+         return Section(n, k, {{"poll_interval_ms", [&](const YAML::Node& v, const std::string& kk) {
+                                  return ReadInt<int64_t>(v, kk, 0, kI64Max, &c.watch.poll_interval_ms);
+                                }}});
+       }},
+  };
+  Status s;
+  try {
+    s = ReadMap(root, "", top);
+  } catch (const YAML::Exception& e) {
+    return Status::InvalidArgument(source + ": " + e.what());
+  }
+  if (!s.ok()) return s.WithContext(source);
+  HDMAP_RETURN_IF_ERROR(ValidateServerConfig(c).WithContext(source));
+  return c;
+}
+
+Result<ServerConfig> LoadServerConfig(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return Status::NotFound(path + ": cannot open the config file");
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  const std::string base = fs::absolute(fs::path(path)).parent_path().string();
+  return ParseServerConfig(ss.str(), path, base);
+}
+
+}  // namespace hdmap::server

@@ -1,0 +1,258 @@
+// The real hdmapd binary (a child process on 127.0.0.1) driven by the real hdmapctl binary and
+// the client library: config strictness at start-up, flags over the config file, the CLI's
+// upload / jobs / tiles / changes commands with --json, and SIGTERM -> exit 0. The test opens the
+// same embedded store from its own process to play the worker (a split deployment).
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "service_fixtures.hpp"
+#include "testing/server_process.hpp"
+
+namespace {
+
+namespace t = hdmap::testing;
+namespace v1 = hdmap::v1;
+
+const std::string kHdmapd = std::string(HDMAP_BINARY_DIR) + "/server/hdmapd";
+const std::string kHdmapctl = std::string(HDMAP_BINARY_DIR) + "/client/hdmapctl";
+
+struct CliRun {
+  int exit_code = -1;
+  std::string out, err;
+  nlohmann::json Json() const {
+    try {
+      return nlohmann::json::parse(out);
+    } catch (const std::exception& e) {
+      ADD_FAILURE() << "stdout is not one JSON object: " << out << "\nstderr: " << err;
+      return {};
+    }
+  }
+};
+
+CliRun Cli(const std::string& env_and_args, const std::string& dir) {
+  const std::string err_path = dir + "/cli_stderr.txt";
+  const std::string cmd = env_and_args.substr(0, env_and_args.find("@@")) + " " + kHdmapctl + " " +
+                          env_and_args.substr(env_and_args.find("@@") + 2) + " 2>" + err_path;
+  CliRun r;
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) return r;
+  std::array<char, 4096> buf;
+  size_t n;
+  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
+  const int status = pclose(p);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  std::ifstream e(err_path);
+  r.err.assign(std::istreambuf_iterator<char>(e), {});
+  return r;
+}
+
+std::string WriteConfig(const std::string& dir, const std::string& extra = "") {
+  t::WriteText(dir + "/tokens.yaml", t::TokensYaml());
+  return t::WriteText(dir + "/hdmap.yaml",
+                      "server:\n  listen: 127.0.0.1:1\n  worker_threads: 4\n  log_level: info\n"
+                      "storage:\n  root: store\n"
+                      "auth:\n  tokens_file: tokens.yaml\n"
+                      "watch:\n  poll_interval_ms: 20\n" +
+                          extra);
+}
+
+TEST(HdmapdProcess, StrictConfigFailsStartUpNamingTheKey) {
+  t::TempDir dir;
+  const std::string bad = WriteConfig(dir.path(), "limits:\n  max_points_per_frame: 0\n");
+  t::ServerProcess p1(kHdmapd, {"--config", bad}, dir.path() + "/err1.txt");
+  EXPECT_EQ(p1.port(), 0);
+  EXPECT_EQ(p1.exit_code(), 2);
+  EXPECT_NE(p1.Stderr().find("limits.max_points_per_frame"), std::string::npos) << p1.Stderr();
+  const std::string unknown = WriteConfig(dir.path(), "uploads:\n  expire_after: 10\n");
+  t::ServerProcess p2(kHdmapd, {"--config", unknown}, dir.path() + "/err2.txt");
+  EXPECT_EQ(p2.exit_code(), 2);
+  EXPECT_NE(p2.Stderr().find("uploads.expire_after"), std::string::npos) << p2.Stderr();
+  // A flag is validated like the file.
+  const std::string good = WriteConfig(dir.path());
+  t::ServerProcess p3(kHdmapd, {"--config", good, "--log-level", "chatty"}, dir.path() + "/err3.txt");
+  EXPECT_EQ(p3.exit_code(), 2);
+  EXPECT_NE(p3.Stderr().find("server.log_level"), std::string::npos) << p3.Stderr();
+  // The shipped example parses (it then fails only on its absent tokens file).
+  t::ServerProcess p4(kHdmapd,
+                      {"--config", std::string(HDMAP_SOURCE_DIR) + "/deploy/hdmap.example.yaml", "--listen",
+                       "127.0.0.1:0", "--data-dir", dir.path() + "/ex"},
+                      dir.path() + "/err4.txt");
+  EXPECT_EQ(p4.exit_code(), 2);
+  EXPECT_NE(p4.Stderr().find("/etc/hdmap/tokens.yaml"), std::string::npos) << p4.Stderr();
+}
+
+TEST(HdmapdProcess, CliAgainstTheRealServer) {
+  t::TempDir dir;
+  const std::string cfg = WriteConfig(dir.path());
+  t::ServerProcess server(kHdmapd, {"--config", cfg, "--listen", "127.0.0.1:0"}, dir.path() + "/hdmapd.log");
+  ASSERT_GT(server.port(), 0) << server.Stderr();
+  const std::string addr = server.address();
+  // grpc.health.v1, as the container health check runs it, and through hdmapctl.
+  auto health = Cli("HDMAP_SERVER=" + addr + " @@health", dir.path());
+  EXPECT_EQ(health.exit_code, 0) << health.err;
+  EXPECT_EQ(health.out, "SERVING\n");
+  {
+    const std::string cmd = kHdmapd + " --health-check " + addr + " > " + dir.path() + "/probe.txt";
+    EXPECT_EQ(std::system(cmd.c_str()), 0);
+    EXPECT_EQ(t::ReadFileBytes(dir.path() + "/probe.txt"), "SERVING\n");
+  }
+
+  // Map + base map through the client library.
+  auto admin = t::ClientAs(server.port(), t::kAdminToken);
+  ASSERT_TRUE(admin->CreateMap(t::MapRequest("city")).ok());
+  std::vector<std::string> blobs;
+  for (auto k : {hdmap::core::TileKey{0, 0}, {1, 0}, {0, 1}}) blobs.push_back(t::ExactBlob(t::MakeTile(k, 7), "city"));
+  ASSERT_TRUE(admin->ImportBaseMap("city", "base", false, blobs).ok());
+
+  const std::string log = dir.path() + "/drive.hdlog";
+  const uint64_t size = t::WriteDriveLog(log, t::LogHeader("drive-cli", "veh-7", "city"), 20, 1500);
+  const std::string veh = "HDMAP_SERVER=" + addr + " HDMAP_TOKEN=" + t::kVehicleToken + " @@";
+  auto up = Cli(veh + "--json upload " + log + " --chunk-mb 0.25 --window-mb 1", dir.path());
+  ASSERT_EQ(up.exit_code, 0) << up.err;
+  const auto uj = up.Json();
+  const std::string job_id = uj.value("job_id", "");
+  ASSERT_FALSE(job_id.empty());
+  EXPECT_EQ(uj["bytes"].get<uint64_t>(), size);
+  EXPECT_NE(up.err.find("MB/s"), std::string::npos) << "progress on stderr: " << up.err;
+  EXPECT_NE(up.err.find("ETA"), std::string::npos);
+  auto again = Cli(veh + "--json upload " + log, dir.path());
+  ASSERT_EQ(again.exit_code, 0) << again.err;
+  EXPECT_TRUE(again.Json()["duplicate"].get<bool>());
+
+  auto jobs = Cli(veh + "--json jobs list", dir.path());
+  ASSERT_EQ(jobs.exit_code, 0) << jobs.err;
+  const auto jj = jobs.Json();
+  ASSERT_EQ(jj["jobs"].size(), 1u);
+  EXPECT_EQ(jj["jobs"][0]["state"], "JOB_QUEUED");
+  EXPECT_EQ(jj["jobs"][0]["job_id"], job_id);
+  EXPECT_TRUE(jj["jobs"][0]["created_ns"].is_number()) << "64-bit integers are JSON numbers";
+
+  // The worker, in this process, over the same store: finishes the job and publishes a report.
+  hdmap::storage::EmbeddedStoreConfig sc;
+  sc.root = dir.path() + "/store";
+  auto stores = hdmap::storage::OpenEmbeddedStore(sc);
+  ASSERT_TRUE(stores.ok()) << stores.status().ToString();
+  auto leased = stores->jobs->Lease("test-worker", 60000);
+  ASSERT_TRUE(leased.ok() && leased->has_value()) << leased.status().ToString();
+  hdmap::storage::JobCommit commit;
+  commit.map_id = "city";
+  commit.job_id = job_id;
+  commit.tiles.push_back(t::TileWriteOf(t::MakeTile({1, 0}, 8), "city"));
+  hdmap::storage::ChangeReport rep;
+  rep.map_id = "city";
+  rep.job_id = job_id;
+  hdmap::storage::ChangeRegion a;
+  a.region_id = "kiosk";
+  a.map_id = "city";
+  a.type = hdmap::storage::ChangeType::kAdded;
+  a.bbox_min = {36, 4, 0};
+  a.bbox_max = {44, 12, 3};
+  a.confidence = 0.9;
+  a.tiles = {{1, 0}};
+  a.state = hdmap::storage::RegionState::kConfirmed;
+  hdmap::storage::ChangeRegion r = a;
+  r.region_id = "wall";
+  r.type = hdmap::storage::ChangeType::kRemoved;
+  r.bbox_min = {8, 8, 0};
+  r.bbox_max = {12, 20, 3};
+  rep.regions = {a, r};
+  commit.report = rep;
+  ASSERT_TRUE(stores->tiles->CommitJob(commit).ok());
+  v1::JobResult result;
+  result.set_frames_total(20);
+  result.set_frames_accepted(20);
+  ASSERT_TRUE(
+      stores->jobs->Finish(job_id, "test-worker", hdmap::storage::JobState::kSucceeded, result.SerializeAsString(), "")
+          .ok());
+  auto watch = Cli(veh + "--json jobs watch " + job_id, dir.path());
+  EXPECT_EQ(watch.exit_code, 0) << watch.err;
+  EXPECT_EQ(watch.Json()["job"]["state"], "JOB_SUCCEEDED");
+  EXPECT_EQ(watch.Json()["job"]["result"]["frames_total"], 20);
+
+  // Tiles through a client config file (server + token) instead of env vars.
+  const std::string client_cfg =
+      t::WriteText(dir.path() + "/hdmapctl.yaml", "server: " + addr + "\ntoken: " + t::kReaderToken + "\n");
+  const std::string reader = "HDMAP_CONFIG=" + client_cfg + " @@";
+  auto list = Cli(reader + "--json tiles list --map city --bbox 0,0,63,31", dir.path());
+  ASSERT_EQ(list.exit_code, 0) << list.err;
+  EXPECT_EQ(list.Json()["tiles"].size(), 2u);
+  const std::string cache = dir.path() + "/tile-cache";
+  auto f1 = Cli(reader + "--json tiles fetch --map city --cache " + cache, dir.path());
+  ASSERT_EQ(f1.exit_code, 0) << f1.err;
+  EXPECT_EQ(f1.Json()["fetched"], 3);
+  EXPECT_EQ(f1.Json()["map_version"], 2);
+  auto f2 = Cli(reader + "--json tiles fetch --map city --cache " + cache, dir.path());
+  ASSERT_EQ(f2.exit_code, 0) << f2.err;
+  EXPECT_EQ(f2.Json()["fetched"], 0) << "nothing newer";
+  EXPECT_EQ(f2.Json()["bytes"], 0);
+  // The reader may not see change reports.
+  auto denied = Cli(reader + "changes list --map city", dir.path());
+  EXPECT_EQ(denied.exit_code, 4);
+  EXPECT_NE(denied.err.find("PERMISSION_DENIED"), std::string::npos) << denied.err;
+
+  // Changes as the engineer (flags override the config file's token).
+  const std::string eng = "HDMAP_CONFIG=" + client_cfg + " @@--token " + t::kEngineerToken + " ";
+  auto cl = Cli(eng + "--json changes list --map city --type added", dir.path());
+  ASSERT_EQ(cl.exit_code, 0) << cl.err;
+  ASSERT_EQ(cl.Json()["regions"].size(), 1u);
+  EXPECT_EQ(cl.Json()["regions"][0]["region_id"], "kiosk");
+  auto show = Cli(eng + "--json changes show --map city wall", dir.path());
+  ASSERT_EQ(show.exit_code, 0) << show.err;
+  EXPECT_EQ(show.Json()["region"]["type"], "CHANGE_REMOVED");
+  auto acc = Cli(eng + "--json changes accept --map city kiosk --comment 'seen on site'", dir.path());
+  ASSERT_EQ(acc.exit_code, 0) << acc.err;
+  EXPECT_EQ(acc.Json()["region"]["review"], "REVIEW_ACCEPTED");
+  EXPECT_TRUE(acc.Json()["apply_pending"].get<bool>());
+  auto rej = Cli(eng + "changes reject --map city wall", dir.path());
+  EXPECT_EQ(rej.exit_code, 0) << rej.err;
+  auto again_acc = Cli(eng + "changes accept --map city kiosk", dir.path());
+  EXPECT_EQ(again_acc.exit_code, 4) << "already reviewed";
+
+  const std::string geojson = dir.path() + "/changes.geojson";
+  auto ex = Cli(eng + "--json changes export --map city --geojson " + geojson, dir.path());
+  ASSERT_EQ(ex.exit_code, 0) << ex.err;
+  std::ifstream gin(geojson);
+  const auto gj = nlohmann::json::parse(gin);
+  ASSERT_EQ(gj["features"].size(), 2u);
+  for (const auto& feat : gj["features"]) {
+    const auto& ring = feat["geometry"]["coordinates"][0];
+    ASSERT_EQ(ring.size(), 5u);
+    EXPECT_EQ(ring[0], ring[4]) << "closed ring";
+    // WGS84 near the map origin (Tokyo): lon first.
+    EXPECT_NEAR(ring[0][0].get<double>(), 139.7671, 0.01);
+    EXPECT_NEAR(ring[0][1].get<double>(), 35.6812, 0.01);
+  }
+  const std::string png = dir.path() + "/report.png";
+  const std::string report_id = stores->reports->ListReports("city", 1)->at(0).report_id;
+  auto rd = Cli(eng + "--json changes render " + report_id + " --map city --png " + png, dir.path());
+  ASSERT_EQ(rd.exit_code, 0) << rd.err;
+  EXPECT_GT(rd.Json()["cells"].get<int>(), 10);
+  const std::string bytes = t::ReadFileBytes(png);
+  ASSERT_GT(bytes.size(), 1000u);
+  EXPECT_EQ(bytes.substr(1, 3), "PNG");
+  // Kept beside the test binary for a human look (a build artifact).
+  std::filesystem::copy_file(png, std::string(HDMAP_BINARY_DIR) + "/tests/server/last_render.png",
+                             std::filesystem::copy_options::overwrite_existing);
+
+  // Usage errors and the server's validation through the CLI.
+  auto bad_box = Cli(eng + "tiles list --map city --bbox 1,2,3", dir.path());
+  EXPECT_EQ(bad_box.exit_code, 2) << bad_box.err;
+  auto bad_lat = Cli(eng + "tiles list --map city --latlon 95,139,96,140", dir.path());
+  EXPECT_EQ(bad_lat.exit_code, 2) << bad_lat.err;
+  EXPECT_NE(bad_lat.err.find("region.lat_lon_box.min_lat_deg"), std::string::npos) << bad_lat.err;
+
+  // SIGTERM: graceful, exit 0.
+  EXPECT_EQ(server.Terminate(), 0) << server.Stderr();
+  const std::string log_text = server.Stderr();
+  EXPECT_NE(log_text.find("event=shutdown_done"), std::string::npos);
+  EXPECT_NE(log_text.find("rpc=UploadDriveLog"), std::string::npos) << "structured access log";
+  EXPECT_NE(log_text.find("request_id="), std::string::npos);
+}
+
+}  // namespace

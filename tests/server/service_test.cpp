@@ -1,0 +1,821 @@
+// The map service end to end: a real server on 127.0.0.1:0 over the real embedded store in a temp
+// dir, the real client library, real codec tiles and real drive logs. Covers the vertical slice
+// (create map -> import base map -> upload with a dropped connection and resume -> job enqueued ->
+// tiles list/fetch with a cache -> change review on a report committed through the store), plus
+// validation, graceful shutdown with a checkpointed upload, and upload expiry.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <filesystem>
+#include <thread>
+
+#include "hdmap/client/tile_cache.hpp"
+#include "hdmap/storage/log/log_reader.hpp"
+#include "hdmap/v1/map_service.grpc.pb.h"
+#include "service_fixtures.hpp"
+#include "testing/tcp_proxy.hpp"
+
+namespace {
+
+using hdmap::StatusCode;
+namespace t = hdmap::testing;
+namespace v1 = hdmap::v1;
+using hdmap::client::MapClient;
+
+class ServiceTest : public ::testing::Test {
+ protected:
+  void SetUp() override { Start(); }
+  void Start(const std::function<void(hdmap::server::ServerConfig&)>& tweak = nullptr) {
+    config_ = t::TestConfig(dir_.path());
+    if (tweak) tweak(config_);
+    std::filesystem::create_directories(config_.storage.root);
+    hdmap::storage::EmbeddedStoreConfig sc;
+    sc.root = config_.storage.root;
+    if (clock_) sc.clock_ns = clock_;
+    auto stores = hdmap::storage::OpenEmbeddedStore(sc);
+    ASSERT_TRUE(stores.ok()) << stores.status().ToString();
+    stores_ = *stores;
+    auto server = hdmap::server::MapServer::Start(config_, stores_);
+    ASSERT_TRUE(server.ok()) << server.status().ToString();
+    server_ = std::move(*server);
+    admin_ = t::ClientAs(server_->port(), t::kAdminToken);
+    engineer_ = t::ClientAs(server_->port(), t::kEngineerToken);
+    reader_ = t::ClientAs(server_->port(), t::kReaderToken);
+    vehicle_ = t::ClientAs(server_->port(), t::kVehicleToken);
+  }
+  void Stop() {
+    if (server_) server_->Shutdown();
+    server_.reset();
+    stores_ = {};
+  }
+  void TearDown() override { Stop(); }
+
+  void CreateMapWithBase(const std::string& map_id = "city") {
+    auto m = admin_->CreateMap(t::MapRequest(map_id));
+    ASSERT_TRUE(m.ok()) << m.status().ToString();
+    std::vector<std::string> blobs;
+    for (auto k : {hdmap::core::TileKey{0, 0}, {1, 0}, {0, 1}, {1, 1}}) {
+      blobs.push_back(t::ExactBlob(t::MakeTile(k, 10 + k.ix * 2 + k.iy), "some-other-name"));
+    }
+    auto imp = admin_->ImportBaseMap(map_id, "base-1", false, blobs);
+    ASSERT_TRUE(imp.ok()) << imp.status().ToString();
+    ASSERT_EQ(imp->tiles_written(), 4u);
+  }
+
+  std::string LogPath(const std::string& name) { return dir_.path() + "/" + name + ".hdlog"; }
+
+  t::TempDir dir_;
+  hdmap::server::ServerConfig config_;
+  std::function<int64_t()> clock_;
+  hdmap::storage::Stores stores_;
+  std::unique_ptr<hdmap::server::MapServer> server_;
+  std::unique_ptr<MapClient> admin_, engineer_, reader_, vehicle_;
+};
+
+TEST_F(ServiceTest, VerticalSlice) {
+  // --- maps
+  auto created = admin_->CreateMap(t::MapRequest("city"));
+  ASSERT_TRUE(created.ok()) << created.status().ToString();
+  EXPECT_EQ(created->map_version(), 0u);
+  EXPECT_EQ(admin_->CreateMap(t::MapRequest("city")).status().code(), StatusCode::kAlreadyExists);
+  auto info = reader_->GetMapInfo("city");
+  ASSERT_TRUE(info.ok()) << info.status().ToString();
+  EXPECT_EQ(info->projection().projector_type(), v1::PROJECTOR_LOCAL_CARTESIAN_UTM);
+  EXPECT_DOUBLE_EQ(info->projection().origin_latitude_deg(), 35.6812);
+  EXPECT_DOUBLE_EQ(info->tile_layout().tile_size_m(), 32.0);
+  EXPECT_EQ(info->settings().review_policy(), v1::REVIEW_POLICY_REVIEW);
+  v1::MapSettings k2;
+  k2.set_confirmations_k(2);
+  auto updated = admin_->UpdateMapSettings("city", k2);
+  ASSERT_TRUE(updated.ok()) << updated.status().ToString();
+  EXPECT_EQ(updated->settings().confirmations_k(), 2u);
+  EXPECT_EQ(updated->settings().review_policy(), v1::REVIEW_POLICY_REVIEW) << "unspecified fields keep their value";
+
+  // --- base map import: real codec tiles (built under another map name: re-encoded)
+  std::map<hdmap::core::TileKey, hdmap::core::Tile> base;
+  std::vector<std::string> blobs;
+  for (auto k : {hdmap::core::TileKey{0, 0}, {1, 0}, {0, 1}, {1, 1}}) {
+    base.emplace(k, t::MakeTile(k, 100 + k.ix * 2 + k.iy));
+    blobs.push_back(t::ExactBlob(base.at(k), "built-offline"));
+  }
+  auto imp = admin_->ImportBaseMap("city", "base-1", false, blobs);
+  ASSERT_TRUE(imp.ok()) << imp.status().ToString();
+  EXPECT_EQ(imp->tiles_written(), 4u);
+  EXPECT_EQ(imp->map_version(), 1u);
+  EXPECT_FALSE(imp->already_applied());
+  auto again = admin_->ImportBaseMap("city", "base-1", false, blobs);
+  ASSERT_TRUE(again.ok()) << again.status().ToString();
+  EXPECT_TRUE(again->already_applied()) << "the same import id is applied once";
+
+  // --- tiles: list by map box and by lat/lon, get compact (default) with its hash
+  v1::ListTilesRequest lt;
+  lt.set_map_id("city");
+  auto all = reader_->ListTiles(lt);
+  ASSERT_TRUE(all.ok()) << all.status().ToString();
+  ASSERT_EQ(all->tiles_size(), 4);
+  EXPECT_EQ(all->map_version(), 1u);
+  auto* box = lt.mutable_region()->mutable_map_box();
+  box->set_min_x(1);
+  box->set_min_y(1);
+  box->set_max_x(5);
+  box->set_max_y(40);
+  auto some = reader_->ListTiles(lt);
+  ASSERT_TRUE(some.ok());
+  ASSERT_EQ(some->tiles_size(), 2);  // (0,0) and (0,1)
+  EXPECT_EQ(some->tiles(0).key().ix(), 0);
+  auto* ll = lt.mutable_region()->mutable_lat_lon_box();  // ~10 m around the map origin
+  ll->set_min_lat_deg(35.6812);
+  ll->set_max_lat_deg(35.68129);
+  ll->set_min_lon_deg(139.7671);
+  ll->set_max_lon_deg(139.76711);
+  auto near_origin = reader_->ListTiles(lt);
+  ASSERT_TRUE(near_origin.ok()) << near_origin.status().ToString();
+  ASSERT_GE(near_origin->tiles_size(), 1);
+  EXPECT_EQ(near_origin->tiles(0).key().ix(), 0);
+  EXPECT_EQ(near_origin->tiles(0).key().iy(), 0);
+
+  v1::GetTileRequest gt;
+  gt.set_map_id("city");
+  gt.mutable_key()->set_ix(1);
+  gt.mutable_key()->set_iy(0);
+  auto tile = reader_->GetTile(gt);
+  ASSERT_TRUE(tile.ok()) << tile.status().ToString();
+  EXPECT_EQ(tile->profile(), v1::TILE_PROFILE_COMPACT);
+  EXPECT_EQ(tile->content_hash(), hdmap::codec::ContentHash(tile->blob()));
+  EXPECT_EQ(tile->content_hash(), tile->info().compact_hash());
+  auto decoded = hdmap::codec::DecodeTile(tile->blob());
+  ASSERT_TRUE(decoded.ok()) << decoded.status().ToString();
+  EXPECT_EQ(decoded->header.profile, hdmap::codec::Profile::kCompact);
+  EXPECT_EQ(decoded->header.map_id, "city");
+  EXPECT_EQ(decoded->tile.key(), (hdmap::core::TileKey{1, 0}));
+  gt.set_profile(v1::TILE_PROFILE_EXACT);
+  auto exact = reader_->GetTile(gt);
+  ASSERT_TRUE(exact.ok());
+  auto exact_tile = hdmap::codec::DecodeTile(exact->blob());
+  ASSERT_TRUE(exact_tile.ok());
+  EXPECT_TRUE(exact_tile->tile.Equals(base.at({1, 0}))) << "the exact profile round-trips bit for bit";
+
+  // --- upload through a proxy that drops the connection mid-upload; the client resumes
+  const std::string log = LogPath("drive-1");
+  const uint64_t size = t::WriteDriveLog(log, t::LogHeader("drive-1", "veh-7", "city"), 40, 2000);
+  ASSERT_GT(size, 1000000u);
+  t::TcpProxy proxy(server_->port());
+  proxy.CutAfter(static_cast<int64_t>(size / 2));
+  auto via_proxy = hdmap::client::MapClient::Connect("127.0.0.1:" + std::to_string(proxy.port()), [] {
+    hdmap::client::ClientConfig c;
+    c.token = t::kVehicleToken;
+    return c;
+  }());
+  hdmap::client::UploadOptions uo;
+  uo.chunk_bytes = 64 << 10;
+  uo.window_bytes = 256 << 10;
+  std::vector<hdmap::client::UploadProgress> progress;
+  uo.on_progress = [&](const hdmap::client::UploadProgress& p) { progress.push_back(p); };
+  auto up = via_proxy->UploadLog(log, uo);
+  ASSERT_TRUE(up.ok()) << up.status().ToString();
+  EXPECT_EQ(proxy.cuts(), 1);
+  EXPECT_GE(up->reconnects, 1u);
+  EXPECT_FALSE(up->duplicate);
+  EXPECT_FALSE(up->job_id.empty());
+  EXPECT_EQ(up->bytes, size);
+  // Resumed, not restarted: far less than two full uploads went over the wire.
+  EXPECT_LT(up->bytes_sent, size + size / 2) << "sent " << up->bytes_sent << " of " << size;
+  ASSERT_FALSE(progress.empty());
+  EXPECT_EQ(progress.back().acked_bytes, size);
+  bool saw_resume = false;
+  for (const auto& p : progress) saw_resume = saw_resume || (p.resumed_from > 0 && p.reconnects >= 1);
+  EXPECT_TRUE(saw_resume);
+
+  auto upload = vehicle_->GetUpload(up->upload_id);
+  ASSERT_TRUE(upload.ok()) << upload.status().ToString();
+  EXPECT_EQ(upload->state(), v1::UPLOAD_COMMITTED);
+  EXPECT_EQ(upload->job_id(), up->job_id);
+  EXPECT_EQ(upload->durable_offset(), size);
+  auto committed_path = stores_.logs->LogPath("drive-1");
+  ASSERT_TRUE(committed_path.ok()) << committed_path.status().ToString();
+  EXPECT_EQ(t::ReadFileBytes(*committed_path), t::ReadFileBytes(log)) << "the stored log is byte-identical";
+
+  // --- the job waits in the queue; a vehicle sees only its own
+  auto job = vehicle_->GetJob(up->job_id);
+  ASSERT_TRUE(job.ok()) << job.status().ToString();
+  EXPECT_EQ(job->state(), v1::JOB_QUEUED);
+  EXPECT_EQ(job->log_id(), "drive-1");
+  EXPECT_EQ(job->map_id(), "city");
+  auto other_vehicle = t::ClientAs(server_->port(), t::kVehicle2Token);
+  EXPECT_EQ(other_vehicle->GetJob(up->job_id).status().code(), StatusCode::kPermissionDenied);
+  auto theirs = other_vehicle->ListJobs({});
+  ASSERT_TRUE(theirs.ok());
+  EXPECT_TRUE(theirs->empty());
+  auto mine = vehicle_->ListJobs({});
+  ASSERT_TRUE(mine.ok());
+  ASSERT_EQ(mine->size(), 1u);
+
+  // The same log again: recognised, never processed twice.
+  auto dup = vehicle_->UploadLog(log);
+  ASSERT_TRUE(dup.ok()) << dup.status().ToString();
+  EXPECT_TRUE(dup->duplicate);
+  EXPECT_EQ(dup->job_id, up->job_id);
+  v1::ListJobsRequest by_map;
+  by_map.set_map_id("city");
+  EXPECT_EQ(engineer_->ListJobs(by_map)->size(), 1u);
+
+  // --- WatchJob while a worker (driven here through the JobQueue) runs the job
+  std::vector<v1::Job> events;
+  hdmap::Status watch_status;
+  std::atomic<bool> first_event{false};
+  std::thread watcher([&] {
+    watch_status = engineer_->WatchJob(up->job_id, [&](const v1::Job& j) {
+      events.push_back(j);
+      first_event.store(true);
+      return true;
+    });
+  });
+  while (!first_event.load()) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  auto leased = stores_.jobs->Lease("worker-1", 60000);
+  ASSERT_TRUE(leased.ok() && leased->has_value()) << leased.status().ToString();
+  ASSERT_EQ((*leased)->job_id, up->job_id);
+  hdmap::storage::JobProgress prog{"register", 10, 40, 3.0};
+  ASSERT_TRUE(stores_.jobs->Heartbeat(up->job_id, "worker-1", 60000, prog).ok());
+  v1::JobResult result;
+  result.set_frames_total(40);
+  result.set_frames_accepted(39);
+  result.set_frames_rejected(1);
+  auto* fq = result.add_frames();
+  fq->set_index(7);
+  fq->set_accepted(false);
+  fq->set_reject_reason("nvtl 1.1 below 2.3");
+  ASSERT_TRUE(
+      stores_.jobs->Finish(up->job_id, "worker-1", hdmap::storage::JobState::kSucceeded, result.SerializeAsString(), "")
+          .ok());
+  watcher.join();
+  ASSERT_TRUE(watch_status.ok()) << watch_status.ToString();
+  ASSERT_GE(events.size(), 2u);
+  EXPECT_EQ(events.front().state(), v1::JOB_QUEUED);
+  EXPECT_EQ(events.back().state(), v1::JOB_SUCCEEDED);
+  EXPECT_EQ(events.back().result().frames_rejected(), 1u);
+  auto done = vehicle_->GetJob(up->job_id);
+  ASSERT_TRUE(done.ok());
+  EXPECT_EQ(done->result().frames(0).reject_reason(), "nvtl 1.1 below 2.3");
+
+  // --- tile cache: first sync fetches all, the second nothing
+  const std::string cache_dir = dir_.path() + "/cache";
+  auto cache = hdmap::client::TileCache::Open(cache_dir, "city");
+  ASSERT_TRUE(cache.ok()) << cache.status().ToString();
+  auto s1 = hdmap::client::SyncTiles(*reader_, *cache);
+  ASSERT_TRUE(s1.ok()) << s1.status().ToString();
+  EXPECT_EQ(s1->fetched, 4u);
+  EXPECT_EQ(s1->map_version, 1u);
+  auto s2 = hdmap::client::SyncTiles(*reader_, *cache);
+  ASSERT_TRUE(s2.ok());
+  EXPECT_EQ(s2->fetched, 0u);
+  EXPECT_EQ(s2->bytes, 0u);
+
+  // The job publishes through the store: one tile changes, one is deleted, and a change report
+  // with two regions commits atomically with them.
+  hdmap::storage::JobCommit commit;
+  commit.map_id = "city";
+  commit.job_id = up->job_id;
+  hdmap::core::Tile changed = base.at({1, 0});
+  ASSERT_TRUE(changed.Merge(t::MakeTile({1, 0}, 999, 2000, up->job_id)).ok());
+  commit.tiles.push_back(t::TileWriteOf(changed, "city"));
+  hdmap::storage::TileWrite del;
+  del.key = {1, 1};
+  del.deleted = true;
+  commit.tiles.push_back(del);
+  hdmap::storage::ChangeReport report;
+  report.map_id = "city";
+  report.job_id = up->job_id;
+  report.summary_json = R"({"regions": 2})";
+  hdmap::storage::ChangeRegion added;
+  added.region_id = "r-added";
+  added.map_id = "city";
+  added.type = hdmap::storage::ChangeType::kAdded;
+  added.bbox_min = {40, 2, 0};
+  added.bbox_max = {44, 6, 3};
+  added.volume_m3 = 48;
+  added.confidence = 0.9;
+  added.centroid_lat_deg = 35.68122;
+  added.centroid_lon_deg = 139.76756;
+  added.tiles = {{1, 0}};
+  added.supporting_frames = 12;
+  added.supporting_logs = 1;
+  added.state = hdmap::storage::RegionState::kConfirmed;
+  added.job_ids = {up->job_id};
+  added.first_seen_ns = added.last_seen_ns = t::kT0;
+  hdmap::storage::ChangeRegion removed = added;
+  removed.region_id = "r-removed";
+  removed.type = hdmap::storage::ChangeType::kRemoved;
+  removed.bbox_min = {5, 40, 0};
+  removed.bbox_max = {7, 42, 2};
+  removed.confidence = 0.5;
+  removed.state = hdmap::storage::RegionState::kCandidate;
+  report.regions = {added, removed};
+  commit.report = report;
+  auto mv = stores_.tiles->CommitJob(commit);
+  ASSERT_TRUE(mv.ok()) << mv.status().ToString();
+
+  auto s3 = hdmap::client::SyncTiles(*reader_, *cache);
+  ASSERT_TRUE(s3.ok()) << s3.status().ToString();
+  EXPECT_EQ(s3->fetched, 1u) << "only the newer tile";
+  EXPECT_EQ(s3->deleted, 1u);
+  EXPECT_EQ(s3->cached, 3u);
+  EXPECT_EQ(s3->map_version, *mv);
+  auto reopened = hdmap::client::TileCache::Open(cache_dir, "city");
+  ASSERT_TRUE(reopened.ok());
+  EXPECT_EQ(reopened->map_version(), *mv);
+  EXPECT_EQ(reopened->tiles().at({1, 0}).version, 2u);
+  EXPECT_EQ(reopened->tiles().count({1, 1}), 0u);
+  auto cached_blob = reopened->ReadBlob({1, 0});
+  ASSERT_TRUE(cached_blob.ok()) << cached_blob.status().ToString();
+  EXPECT_TRUE(hdmap::codec::DecodeTile(*cached_blob).ok());
+  // The watermark form: only what changed after map version 1.
+  v1::FetchUpdatedTilesRequest fr;
+  fr.set_map_id("city");
+  fr.set_since_map_version(1);
+  int updates = 0, deletions = 0;
+  auto wm = reader_->FetchUpdatedTiles(fr, [&](v1::TileUpdate& u) {
+    (u.info().deleted() ? deletions : updates)++;
+    return hdmap::Status::Ok();
+  });
+  ASSERT_TRUE(wm.ok()) << wm.status().ToString();
+  EXPECT_EQ(*wm, *mv);
+  EXPECT_EQ(updates, 1);
+  EXPECT_EQ(deletions, 1);
+
+  // --- change reports: filters, show, review
+  v1::ListChangeReportsRequest lc;
+  lc.set_map_id("city");
+  auto regions = engineer_->ListChangeReports(lc);
+  ASSERT_TRUE(regions.ok()) << regions.status().ToString();
+  EXPECT_EQ(regions->size(), 2u);
+  lc.set_type(v1::CHANGE_ADDED);
+  EXPECT_EQ(engineer_->ListChangeReports(lc)->size(), 1u);
+  lc.set_type(v1::CHANGE_TYPE_UNSPECIFIED);
+  lc.set_min_confidence(0.8);
+  EXPECT_EQ(engineer_->ListChangeReports(lc)->at(0).region_id(), "r-added");
+  lc.set_min_confidence(0);
+  lc.set_state(v1::REGION_CANDIDATE);
+  EXPECT_EQ(engineer_->ListChangeReports(lc)->at(0).region_id(), "r-removed");
+  lc.set_state(v1::REGION_STATE_UNSPECIFIED);
+  auto* rb = lc.mutable_region()->mutable_map_box();
+  rb->set_min_x(0);
+  rb->set_min_y(30);
+  rb->set_max_x(10);
+  rb->set_max_y(50);
+  auto in_box = engineer_->ListChangeReports(lc);
+  ASSERT_EQ(in_box->size(), 1u);
+  EXPECT_EQ(in_box->at(0).region_id(), "r-removed");
+  lc.clear_region();
+  lc.set_since_ns(t::kT0 + 1);
+  EXPECT_TRUE(engineer_->ListChangeReports(lc)->empty());
+  lc.set_since_ns(0);
+
+  v1::GetChangeReportRequest gr;
+  gr.set_map_id("city");
+  gr.set_region_id("r-added");
+  auto shown = engineer_->GetChangeReport(gr);
+  ASSERT_TRUE(shown.ok()) << shown.status().ToString();
+  EXPECT_EQ(shown->region().type(), v1::CHANGE_ADDED);
+  EXPECT_EQ(shown->region().tiles_size(), 1);
+  auto reports = stores_.reports->ListReports("city", 10);
+  ASSERT_TRUE(reports.ok() && reports->size() == 1u);
+  v1::GetChangeReportRequest grr;
+  grr.set_report_id(reports->at(0).report_id);
+  auto whole = engineer_->GetChangeReport(grr);
+  ASSERT_TRUE(whole.ok()) << whole.status().ToString();
+  EXPECT_EQ(whole->report().regions_size(), 2);
+  EXPECT_EQ(whole->report().job_id(), up->job_id);
+
+  v1::ReviewChangeRequest rv;
+  rv.set_map_id("city");
+  rv.set_region_id("r-added");
+  rv.set_decision(v1::REVIEW_ACCEPT);
+  rv.set_comment("new kiosk, checked on site");
+  auto accepted = engineer_->ReviewChange(rv);
+  ASSERT_TRUE(accepted.ok()) << accepted.status().ToString();
+  EXPECT_EQ(accepted->region().review(), v1::REVIEW_ACCEPTED);
+  EXPECT_EQ(accepted->region().reviewer(), "alice");
+  EXPECT_TRUE(accepted->apply_pending()) << "review policy + confirmed + accepted";
+  EXPECT_EQ(engineer_->ReviewChange(rv).status().code(), StatusCode::kFailedPrecondition);
+  rv.set_region_id("r-removed");
+  rv.set_decision(v1::REVIEW_REJECT);
+  auto rejected = engineer_->ReviewChange(rv);
+  ASSERT_TRUE(rejected.ok());
+  EXPECT_EQ(rejected->region().review(), v1::REVIEW_REJECTED);
+  EXPECT_FALSE(rejected->apply_pending());
+  lc.set_review(v1::REVIEW_ACCEPTED);
+  EXPECT_EQ(engineer_->ListChangeReports(lc)->at(0).region_id(), "r-added");
+}
+
+TEST_F(ServiceTest, WatchTilesStreamsCommitsInTheRegion) {
+  CreateMapWithBase();
+  std::vector<v1::TileEvent> events;
+  std::atomic<bool> started{false};
+  std::thread watcher([&] {
+    v1::WatchTilesRequest req;
+    req.set_map_id("city");
+    auto* b = req.mutable_region()->mutable_map_box();
+    b->set_min_x(0);
+    b->set_min_y(0);
+    b->set_max_x(31);
+    b->set_max_y(31);              // tile (0, 0) only
+    req.set_since_map_version(1);  // the base map's commit: only later commits are events
+    started.store(true);
+    auto s = reader_->WatchTiles(req, [&](const v1::TileEvent& e) {
+      events.push_back(e);
+      return events.size() < 1;
+    });
+    EXPECT_TRUE(s.ok()) << s.ToString();
+  });
+  while (!started.load()) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  hdmap::storage::JobCommit c1;
+  c1.map_id = "city";
+  c1.job_id = "job-outside";
+  c1.tiles.push_back(t::TileWriteOf(t::MakeTile({1, 1}, 5), "city"));
+  ASSERT_TRUE(stores_.tiles->CommitJob(c1).ok());
+  hdmap::storage::JobCommit c2;
+  c2.map_id = "city";
+  c2.job_id = "job-inside";
+  c2.tiles.push_back(t::TileWriteOf(t::MakeTile({0, 0}, 6), "city"));
+  auto v2 = stores_.tiles->CommitJob(c2);
+  ASSERT_TRUE(v2.ok());
+  watcher.join();
+  ASSERT_EQ(events.size(), 1u);
+  EXPECT_EQ(events[0].tile().key().ix(), 0);
+  EXPECT_EQ(events[0].tile().job_id(), "job-inside");
+  EXPECT_EQ(events[0].map_version(), *v2);
+}
+
+TEST_F(ServiceTest, CancelJob) {
+  CreateMapWithBase();
+  auto job = stores_.jobs->Enqueue("city", "log-x", "veh-7");
+  ASSERT_TRUE(job.ok());
+  EXPECT_EQ(vehicle_->CancelJob(job->job_id).status().code(), StatusCode::kPermissionDenied);
+  auto cancelled = engineer_->CancelJob(job->job_id);
+  ASSERT_TRUE(cancelled.ok()) << cancelled.status().ToString();
+  EXPECT_EQ(cancelled->state(), v1::JOB_CANCELLED);
+  EXPECT_EQ(engineer_->CancelJob("no-such-job").status().code(), StatusCode::kNotFound);
+}
+
+// ------------------------------------------------------------------------------ validation
+
+// A raw UploadDriveLog stream, to send what the client library never would.
+class RawUpload {
+ public:
+  RawUpload(int port, const std::string& token) {
+    channel_ = grpc::CreateChannel("127.0.0.1:" + std::to_string(port), grpc::InsecureChannelCredentials());
+    stub_ = v1::MapService::NewStub(channel_);
+    ctx_.AddMetadata("authorization", "Bearer " + token);
+    stream_ = stub_->UploadDriveLog(&ctx_);
+  }
+  // Sends one message; returns the response, or the final status when the stream ended.
+  std::pair<std::optional<v1::UploadDriveLogResponse>, grpc::Status> Send(const v1::UploadDriveLogRequest& r) {
+    v1::UploadDriveLogResponse resp;
+    if (stream_->Write(r) && stream_->Read(&resp)) return {resp, grpc::Status::OK};
+    return {std::nullopt, stream_->Finish()};
+  }
+  grpc::Status Close() {
+    stream_->WritesDone();
+    v1::UploadDriveLogResponse resp;
+    while (stream_->Read(&resp)) {
+    }
+    return stream_->Finish();
+  }
+
+ private:
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<v1::MapService::Stub> stub_;
+  grpc::ClientContext ctx_;
+  std::unique_ptr<grpc::ClientReaderWriter<v1::UploadDriveLogRequest, v1::UploadDriveLogResponse>> stream_;
+};
+
+v1::UploadDriveLogRequest Begin(const hdmap::client::LogFileInfo& f) {
+  v1::UploadDriveLogRequest r;
+  auto* b = r.mutable_begin();
+  b->set_log_id(f.log_id);
+  b->set_vehicle_id(f.vehicle_id);
+  b->set_map_id(f.map_id);
+  b->set_size_bytes(f.size_bytes);
+  b->set_sha256_hex(f.sha256_hex);
+  return r;
+}
+
+v1::UploadDriveLogRequest Chunk(uint64_t offset, std::string data) {
+  v1::UploadDriveLogRequest r;
+  r.mutable_chunk()->set_offset(offset);
+  r.mutable_chunk()->set_data(std::move(data));
+  return r;
+}
+
+TEST_F(ServiceTest, RequestFieldsAreValidatedNamingTheField) {
+  CreateMapWithBase();
+  auto expect_invalid = [](const hdmap::Status& s, const std::string& field) {
+    EXPECT_EQ(s.code(), StatusCode::kInvalidArgument) << s.ToString();
+    EXPECT_NE(s.message().find(field), std::string::npos) << field << " not named in: " << s.message();
+  };
+  auto bad_id = t::MapRequest("bad/id");
+  expect_invalid(admin_->CreateMap(bad_id).status(), "map_id");
+  auto bad_lat = t::MapRequest("m2");
+  bad_lat.mutable_projection()->set_origin_latitude_deg(95);
+  expect_invalid(admin_->CreateMap(bad_lat).status(), "projection");
+  auto nan_lon = t::MapRequest("m3");
+  nan_lon.mutable_projection()->set_origin_longitude_deg(std::nan(""));
+  expect_invalid(admin_->CreateMap(nan_lon).status(), "projection.origin_longitude_deg");
+  auto bad_res = t::MapRequest("m4");
+  bad_res.mutable_tile_layout()->set_ndt_resolutions_m(0, 3.0);  // does not divide 32 m
+  expect_invalid(admin_->CreateMap(bad_res).status(), "tile_layout");
+  auto bad_type = t::MapRequest("m5");
+  bad_type.mutable_projection()->set_projector_type(v1::PROJECTOR_TYPE_UNSPECIFIED);
+  expect_invalid(admin_->CreateMap(bad_type).status(), "projection.projector_type");
+  EXPECT_EQ(admin_->GetMapInfo("m2").status().code(), StatusCode::kNotFound) << "nothing was created";
+
+  v1::ListTilesRequest lt;
+  lt.set_map_id("city");
+  lt.mutable_region()->mutable_lat_lon_box()->set_min_lat_deg(std::nan(""));
+  expect_invalid(reader_->ListTiles(lt).status(), "region.lat_lon_box.min_lat_deg");
+  auto* ll = lt.mutable_region()->mutable_lat_lon_box();
+  ll->set_min_lat_deg(35);
+  ll->set_max_lat_deg(36);
+  ll->set_min_lon_deg(139);
+  ll->set_max_lon_deg(200);
+  expect_invalid(reader_->ListTiles(lt).status(), "region.lat_lon_box.max_lon_deg");
+  auto* mb = lt.mutable_region()->mutable_map_box();
+  mb->set_min_x(10);
+  mb->set_max_x(-10);
+  expect_invalid(reader_->ListTiles(lt).status(), "region.map_box.min_x");
+  mb->set_min_x(-std::numeric_limits<double>::infinity());
+  expect_invalid(reader_->ListTiles(lt).status(), "region.map_box.min_x");
+  lt.clear_region();
+  lt.set_map_id("nowhere");
+  auto unknown = reader_->ListTiles(lt);
+  EXPECT_EQ(unknown.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(unknown.status().message().find("map_id"), std::string::npos);
+  v1::GetTileRequest gt;
+  gt.set_map_id("city");
+  gt.mutable_key()->set_ix(7);
+  EXPECT_EQ(reader_->GetTile(gt).status().code(), StatusCode::kNotFound);
+  v1::ListChangeReportsRequest lc;
+  lc.set_map_id("city");
+  lc.set_min_confidence(2);
+  expect_invalid(engineer_->ListChangeReports(lc).status(), "min_confidence");
+  lc.set_min_confidence(0);
+  lc.set_since_ns(5);
+  expect_invalid(engineer_->ListChangeReports(lc).status(), "since_ns");
+  v1::ReviewChangeRequest rv;
+  rv.set_map_id("city");
+  rv.set_region_id("r");
+  expect_invalid(engineer_->ReviewChange(rv).status(), "decision");
+
+  // An import with a tile of the wrong layout applies nothing.
+  std::vector<std::string> blobs = {t::ExactBlob(t::MakeTile({3, 3}, 1), "x"), std::string("garbage")};
+  auto imp = admin_->ImportBaseMap("city", "broken", false, blobs);
+  EXPECT_FALSE(imp.ok());
+  v1::ListTilesRequest all;
+  all.set_map_id("city");
+  EXPECT_EQ(reader_->ListTiles(all)->tiles_size(), 4) << "nothing of the failed import is visible";
+}
+
+TEST_F(ServiceTest, UploadValidationAppliesNothingInvalid) {
+  CreateMapWithBase();
+  // A log whose frame 5 has a NaN latitude: rejected naming the field; the durable prefix stops
+  // before that frame, and no job exists.
+  const std::string bad = LogPath("bad");
+  t::WriteDriveLog(bad, t::LogHeader("bad-log", "veh-7", "city"), 10, 500, 1, [](v1::DriveLogFrame& f) {
+    if (f.index() == 5) f.mutable_gnss()->set_latitude_deg(std::nan(""));
+  });
+  hdmap::client::UploadOptions small;
+  small.chunk_bytes = 4096;
+  small.window_bytes = 4096;
+  auto r = vehicle_->UploadLog(bad, small);
+  ASSERT_EQ(r.status().code(), StatusCode::kInvalidArgument) << r.status().ToString();
+  EXPECT_NE(r.status().message().find("gnss.latitude_deg"), std::string::npos) << r.status().message();
+  auto info = hdmap::client::InspectLogFile(bad);
+  ASSERT_TRUE(info.ok());
+  uint64_t frame5_begin = 0, frame5_end = 0;
+  {
+    auto reader = hdmap::storage::LogReader::Open(bad);
+    ASSERT_TRUE(reader.ok());
+    ASSERT_TRUE((*reader)->ReadHeader().ok());
+    v1::DriveLogFrame f;
+    for (int i = 0; i <= 5; ++i) {
+      frame5_begin = (*reader)->offset();
+      ASSERT_TRUE(*(*reader)->Next(&f));
+    }
+    frame5_end = (*reader)->offset();
+  }
+  auto raw_info = stores_.logs->BeginUpload({"bad-log", "veh-7", "city", info->size_bytes, info->sha256_hex});
+  ASSERT_TRUE(raw_info.ok()) << raw_info.status().ToString();
+  EXPECT_LT(raw_info->durable_offset, frame5_end) << "the invalid frame was never completely stored";
+  EXPECT_GE(raw_info->durable_offset + small.chunk_bytes, frame5_begin) << "the valid prefix was kept";
+  v1::ListJobsRequest lj;
+  lj.set_map_id("city");
+  EXPECT_TRUE(engineer_->ListJobs(lj)->empty());
+
+  // Absurd timestamps and frames over the points limit.
+  const std::string old = LogPath("old");
+  t::WriteDriveLog(old, t::LogHeader("old-log", "veh-7", "city"), 3, 100, 1,
+                   [](v1::DriveLogFrame& f) { f.set_timestamp_ns(42); });
+  auto o = vehicle_->UploadLog(old);
+  EXPECT_EQ(o.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(o.status().message().find("timestamp_ns"), std::string::npos) << o.status().message();
+
+  // A vehicle token may only upload its own logs, even when begin claims otherwise.
+  const std::string foreign = LogPath("foreign");
+  t::WriteDriveLog(foreign, t::LogHeader("foreign-log", "veh-9", "city"), 3, 100);
+  EXPECT_EQ(vehicle_->UploadLog(foreign).status().code(), StatusCode::kPermissionDenied);
+  auto finfo = hdmap::client::InspectLogFile(foreign);
+  ASSERT_TRUE(finfo.ok());
+  {
+    RawUpload raw(server_->port(), t::kVehicleToken);
+    auto begin = Begin(*finfo);
+    begin.mutable_begin()->set_vehicle_id("veh-7");  // lies about the vehicle
+    auto [resp, st] = raw.Send(begin);
+    ASSERT_TRUE(resp.has_value()) << st.error_message();
+    const std::string bytes = t::ReadFileBytes(foreign);
+    auto [r2, st2] = raw.Send(Chunk(0, bytes.substr(0, 4096)));
+    EXPECT_FALSE(r2.has_value());
+    EXPECT_EQ(st2.error_code(), grpc::StatusCode::PERMISSION_DENIED) << st2.error_message();
+  }
+
+  // Malformed streams.
+  const std::string good = LogPath("good");
+  t::WriteDriveLog(good, t::LogHeader("good-log", "veh-7", "city"), 4, 100);
+  auto ginfo = hdmap::client::InspectLogFile(good);
+  ASSERT_TRUE(ginfo.ok());
+  const std::string gbytes = t::ReadFileBytes(good);
+  auto expect_end = [](const grpc::Status& st, grpc::StatusCode code, const std::string& needle) {
+    EXPECT_EQ(st.error_code(), code) << st.error_message();
+    EXPECT_NE(st.error_message().find(needle), std::string::npos) << st.error_message();
+  };
+  {
+    RawUpload raw(server_->port(), t::kVehicleToken);
+    auto b = Begin(*ginfo);
+    b.mutable_begin()->set_size_bytes(0);
+    expect_end(raw.Send(b).second, grpc::StatusCode::INVALID_ARGUMENT, "begin.size_bytes");
+  }
+  {
+    RawUpload raw(server_->port(), t::kVehicleToken);
+    auto b = Begin(*ginfo);
+    b.mutable_begin()->set_sha256_hex("abc");
+    expect_end(raw.Send(b).second, grpc::StatusCode::INVALID_ARGUMENT, "begin.sha256_hex");
+  }
+  {
+    RawUpload raw(server_->port(), t::kVehicleToken);
+    auto b = Begin(*ginfo);
+    b.mutable_begin()->set_map_id("atlantis");
+    expect_end(raw.Send(b).second, grpc::StatusCode::NOT_FOUND, "begin.map_id");
+  }
+  {
+    RawUpload raw(server_->port(), t::kVehicleToken);
+    ASSERT_TRUE(raw.Send(Begin(*ginfo)).first.has_value());
+    expect_end(raw.Send(Chunk(0, "")).second, grpc::StatusCode::INVALID_ARGUMENT, "chunk.data");
+  }
+  {
+    RawUpload raw(server_->port(), t::kVehicleToken);
+    ASSERT_TRUE(raw.Send(Begin(*ginfo)).first.has_value());
+    expect_end(raw.Send(Chunk(0, std::string(config_.limits.max_chunk_bytes + 1, 'x'))).second,
+               grpc::StatusCode::INVALID_ARGUMENT, "limits.max_chunk_bytes");
+  }
+  {
+    RawUpload raw(server_->port(), t::kVehicleToken);
+    ASSERT_TRUE(raw.Send(Begin(*ginfo)).first.has_value());
+    expect_end(raw.Send(Chunk(100, gbytes.substr(100, 10))).second, grpc::StatusCode::FAILED_PRECONDITION,
+               "chunk.offset");
+  }
+  {
+    RawUpload raw(server_->port(), t::kVehicleToken);
+    ASSERT_TRUE(raw.Send(Begin(*ginfo)).first.has_value());
+    auto [ack, st] = raw.Send(Chunk(0, gbytes.substr(0, 1000)));
+    ASSERT_TRUE(ack.has_value()) << st.error_message();
+    EXPECT_EQ(ack->durable_offset(), 1000u);
+    // A retried chunk is idempotent; conflicting bytes are refused.
+    auto [ack2, st2] = raw.Send(Chunk(0, gbytes.substr(0, 1000)));
+    ASSERT_TRUE(ack2.has_value()) << st2.error_message();
+    EXPECT_EQ(ack2->durable_offset(), 1000u);
+    v1::UploadDriveLogRequest commit;
+    commit.mutable_commit();
+    expect_end(raw.Send(commit).second, grpc::StatusCode::FAILED_PRECONDITION, "incomplete");
+  }
+  {
+    RawUpload raw(server_->port(), t::kVehicleToken);
+    ASSERT_TRUE(raw.Send(Begin(*ginfo)).first.has_value());
+    std::string conflicting = gbytes.substr(0, 1000);
+    conflicting[500] ^= 1;
+    EXPECT_EQ(raw.Send(Chunk(0, conflicting)).second.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  }
+  // A whole-log hash that does not match the bytes: DATA_LOSS at commit, no job.
+  const std::string other = LogPath("other");
+  t::WriteDriveLog(other, t::LogHeader("hash-log", "veh-7", "city"), 3, 100);
+  auto oinfo = hdmap::client::InspectLogFile(other);
+  ASSERT_TRUE(oinfo.ok());
+  {
+    RawUpload raw(server_->port(), t::kVehicleToken);
+    auto b = Begin(*oinfo);
+    b.mutable_begin()->set_sha256_hex(std::string(64, 'a'));
+    ASSERT_TRUE(raw.Send(b).first.has_value());
+    const std::string bytes = t::ReadFileBytes(other);
+    ASSERT_TRUE(raw.Send(Chunk(0, bytes)).first.has_value());
+    v1::UploadDriveLogRequest commit;
+    commit.mutable_commit();
+    EXPECT_EQ(raw.Send(commit).second.error_code(), grpc::StatusCode::DATA_LOSS);
+  }
+  EXPECT_TRUE(engineer_->ListJobs(lj)->empty());
+  // The good log still uploads after all that.
+  auto ok = vehicle_->UploadLog(good);
+  ASSERT_TRUE(ok.ok()) << ok.status().ToString();
+  EXPECT_EQ(engineer_->ListJobs(lj)->size(), 1u);
+}
+
+TEST_F(ServiceTest, PointsPerFrameLimitIsConfigurable) {
+  Stop();
+  Start([](hdmap::server::ServerConfig& c) { c.limits.max_points_per_frame = 100; });
+  CreateMapWithBase();
+  const std::string log = LogPath("dense");
+  t::WriteDriveLog(log, t::LogHeader("dense", "veh-7", "city"), 3, 101);
+  auto r = vehicle_->UploadLog(log);
+  ASSERT_EQ(r.status().code(), StatusCode::kInvalidArgument) << r.status().ToString();
+  EXPECT_NE(r.status().message().find("points"), std::string::npos) << r.status().message();
+}
+
+TEST_F(ServiceTest, GracefulShutdownCheckpointsAnUploadThatResumesAfterRestart) {
+  CreateMapWithBase();
+  const std::string log = LogPath("long");
+  const uint64_t size = t::WriteDriveLog(log, t::LogHeader("long", "veh-7", "city"), 30, 2000);
+  auto info = hdmap::client::InspectLogFile(log);
+  ASSERT_TRUE(info.ok());
+  const std::string bytes = t::ReadFileBytes(log);
+  uint64_t acked = 0;
+  std::string upload_id;
+  {
+    RawUpload raw(server_->port(), t::kVehicleToken);
+    auto [b, st] = raw.Send(Begin(*info));
+    ASSERT_TRUE(b.has_value()) << st.error_message();
+    upload_id = b->upload_id();
+    for (uint64_t off = 0; off < size / 2; off += 50000) {
+      auto [a, s] = raw.Send(Chunk(off, bytes.substr(off, 50000)));
+      ASSERT_TRUE(a.has_value()) << s.error_message();
+      acked = a->durable_offset();
+    }
+    // SIGTERM path: the idle stream is ended with UNAVAILABLE and its checkpoint written.
+    server_->Shutdown();
+    const grpc::Status end = raw.Close();
+    EXPECT_EQ(end.error_code(), grpc::StatusCode::UNAVAILABLE) << end.error_message();
+  }
+  ASSERT_GT(acked, 0u);
+  EXPECT_TRUE(std::filesystem::exists(config_.storage.root + "/server-checkpoints/" + upload_id + ".ckpt"));
+  server_.reset();
+  stores_ = {};
+  Start();
+  auto u = engineer_->GetUpload(upload_id);
+  ASSERT_TRUE(u.ok()) << u.status().ToString();
+  EXPECT_EQ(u->durable_offset(), acked) << "nothing acknowledged was lost";
+  std::vector<hdmap::client::UploadProgress> progress;
+  hdmap::client::UploadOptions uo;
+  uo.on_progress = [&](const hdmap::client::UploadProgress& p) { progress.push_back(p); };
+  auto up = vehicle_->UploadLog(log, uo);
+  ASSERT_TRUE(up.ok()) << up.status().ToString();
+  EXPECT_EQ(up->upload_id, upload_id);
+  ASSERT_FALSE(progress.empty());
+  // Resumed at the checkpointed chunk boundary: at most one frame before the durable offset.
+  EXPECT_GT(progress.front().resumed_from, 0u);
+  EXPECT_LE(progress.front().resumed_from, acked);
+  EXPECT_GT(progress.front().resumed_from + 100000, acked);
+  EXPECT_LT(up->bytes_sent, size - progress.front().resumed_from + 1);
+  auto job = engineer_->GetJob(up->job_id);
+  ASSERT_TRUE(job.ok());
+  EXPECT_EQ(job->state(), v1::JOB_QUEUED);
+}
+
+TEST_F(ServiceTest, AbandonedUploadsExpire) {
+  Stop();
+  // The store's clock runs years behind: every upload it records looks abandoned to the sweep.
+  clock_ = [] { return hdmap::server::ServerConfig{}.limits.min_timestamp_ns + 1000000000LL * 86400 * 365 * 30; };
+  Start([](hdmap::server::ServerConfig& c) { c.uploads.expire_after_s = 3600; });
+  CreateMapWithBase();
+  const std::string log = LogPath("abandoned");
+  t::WriteDriveLog(log, t::LogHeader("abandoned", "veh-7", "city"), 3, 100);
+  auto info = hdmap::client::InspectLogFile(log);
+  ASSERT_TRUE(info.ok());
+  std::string upload_id;
+  {
+    RawUpload raw(server_->port(), t::kVehicleToken);
+    auto [b, st] = raw.Send(Begin(*info));
+    ASSERT_TRUE(b.has_value()) << st.error_message();
+    upload_id = b->upload_id();
+    ASSERT_TRUE(raw.Send(Chunk(0, t::ReadFileBytes(log).substr(0, 500))).first.has_value());
+    EXPECT_TRUE(raw.Close().ok());
+  }
+  server_->RunMaintenance();
+  auto u = engineer_->GetUpload(upload_id);
+  ASSERT_TRUE(u.ok()) << u.status().ToString();
+  EXPECT_EQ(u->state(), v1::UPLOAD_EXPIRED);
+  RawUpload raw(server_->port(), t::kVehicleToken);
+  v1::UploadDriveLogRequest resume;
+  resume.mutable_begin()->set_upload_id(upload_id);
+  const auto st = raw.Send(resume).second;
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::FAILED_PRECONDITION) << st.error_message();
+  EXPECT_NE(st.error_message().find("expired"), std::string::npos);
+}
+
+}  // namespace

@@ -1,0 +1,49 @@
+// LogEmitter: writes an importer's drive log, validating every message first (not installed).
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "hdmap/core/geometry/pose.hpp"
+#include "hdmap/core/status.hpp"
+#include "hdmap/storage/log/log_validation.hpp"
+#include "hdmap/storage/log/log_writer.hpp"
+#include "hdmap/tools/import/importers.hpp"
+#include "hdmap/v1/drive_log.pb.h"
+
+namespace hdmap::tools::internal {
+
+/// Writes `T` into a Transform message (4x4 row-major).
+void SetTransform(const core::Pose& T, hdmap::v1::Transform* out);
+
+/// A header with one LiDAR sensor from `o` (log id defaulting to the file stem of `out_log`).
+hdmap::v1::DriveLogHeader MakeImportHeader(const ImportLogOptions& o, const std::string& out_log,
+                                           const std::string& default_model, uint32_t default_beams,
+                                           const core::Pose& T_vehicle_sensor);
+
+/// Packs xyz (+ intensity) into `frame->points`, dropping non-finite points (counted in *dropped).
+/// Returns the number kept.
+size_t PackPoints(const std::vector<float>& xyzi, size_t stride, hdmap::v1::DriveLogFrame* frame, uint64_t* dropped);
+
+class LogEmitter {
+ public:
+  /// Opens the writer; the header is validated and written at once.
+  static Result<std::unique_ptr<LogEmitter>> Open(const std::string& out_log, const hdmap::v1::DriveLogHeader& header,
+                                                  const ImportLogOptions& o);
+  /// Sets frame->index, validates the frame (naming `what`, e.g. the scan file, on error), writes it.
+  Status Emit(hdmap::v1::DriveLogFrame* frame, const std::string& what);
+  Status Close();
+  uint64_t frames() const { return frames_; }
+
+ private:
+  std::unique_ptr<storage::LogWriter> writer_;
+  storage::DriveLogValidator validator_;
+  uint64_t frames_ = 0;
+};
+
+/// Reads a .bin scan as float records (x y z i or x y z): *stride is 4 or 3. kAuto picks 16-byte
+/// records unless the size only fits 12; *ambiguous tells when it fits both.
+Status ReadBinScan(const std::string& path, BinFields fields, std::vector<float>* values, size_t* stride,
+                   bool* ambiguous);
+
+}  // namespace hdmap::tools::internal

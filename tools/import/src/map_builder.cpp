@@ -1,0 +1,442 @@
+#include "hdmap/tools/import/map_builder.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <deque>
+#include <map>
+
+#include "file_util.hpp"
+#include "hdmap/core/geo/map_projector.hpp"
+#include "hdmap/core/geometry/voxel_filter.hpp"
+#include "hdmap/storage/log/lidar_points.hpp"
+#include "hdmap/storage/log/log_reader.hpp"
+#include "hdmap/storage/log/log_validation.hpp"
+#include "hdmap/tools/geoid_file.hpp"
+#include "hdmap/tools/import/map_dir.hpp"
+#include "hdmap/tools/import/tile_accumulator.hpp"
+
+namespace hdmap::tools {
+namespace {
+
+using core::Pose;
+using core::Vec3;
+constexpr double kDeg = M_PI / 180.0;
+constexpr double kMinMotionDt = 0.02;  // s: shorter spans between frames give no motion estimate
+
+Pose FromTransform(const hdmap::v1::Transform& t) {
+  Eigen::Matrix4d m;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) m(r, c) = t.m(r * 4 + c);
+  Pose T = Pose::Identity();
+  T.linear() = Eigen::Quaterniond(m.block<3, 3>(0, 0)).normalized().toRotationMatrix();
+  T.translation() = m.block<3, 1>(0, 3);
+  return T;
+}
+
+// Motion of the vehicle over `dt` seconds, as T_vehicle(t0)_vehicle(t0 + dt).
+struct Motion {
+  Pose delta = Pose::Identity();
+  double dt = 0.0;
+  bool valid = false;
+};
+
+// T_v(0)_v(s·dt) for a fraction s (any real: extrapolates linearly on SE(3) in this approximation).
+Pose Interpolate(const Motion& m, double s) {
+  const Eigen::AngleAxisd aa(m.delta.linear());
+  Pose T = Pose::Identity();
+  T.linear() = Eigen::AngleAxisd(aa.angle() * s, aa.axis()).toRotationMatrix();
+  T.translation() = m.delta.translation() * s;
+  return T;
+}
+
+Motion MotionFromOdometry(const hdmap::v1::DriveLogFrame& f, double dt) {
+  Motion m;
+  if (!f.has_odometry() || !(dt > 0)) return m;
+  const double v = f.odometry().speed_mps(), w = f.odometry().yaw_rate_rps();
+  const double yaw = w * dt;
+  m.delta.linear() = core::RotationFromRpy(0, 0, yaw);
+  m.delta.translation() = Vec3(v * dt * std::cos(yaw / 2), v * dt * std::sin(yaw / 2), 0.0);
+  m.dt = dt;
+  m.valid = true;
+  return m;
+}
+
+bool HasFix(const hdmap::v1::DriveLogFrame& f) {
+  return f.has_gnss() && f.gnss().fix_type() != hdmap::v1::GNSS_FIX_NONE && f.has_ins();
+}
+
+class Builder {
+ public:
+  Builder(const MapBuildConfig& c, std::string out_dir) : cfg_(c), out_dir_(std::move(out_dir)) {}
+
+  Result<MapBuildSummary> Run(const std::string& log_path);
+
+ private:
+  Status Setup(const hdmap::v1::DriveLogHeader& header, const hdmap::v1::DriveLogFrame& first);
+  // The prior T_map_vehicle of a frame; nullopt if it has none (GNSS mode without a fix).
+  Result<std::optional<Pose>> Prior(const hdmap::v1::DriveLogFrame& f) const;
+  Status Process(const hdmap::v1::DriveLogFrame& f, const Pose& prior, const Motion& motion);
+
+  MapBuildConfig cfg_;
+  std::string out_dir_;
+  MapBuildSummary sum_;
+  std::map<std::string, Pose, std::less<>> sensors_;
+  Pose T_vehicle_gnss_ = Pose::Identity();
+  std::optional<core::MapProjector> projector_;
+  std::unique_ptr<MapDirWriter> writer_;
+  std::unique_ptr<TileAccumulator> acc_;
+  Pose T_corr_ = Pose::Identity();  // refined · prior⁻¹ of the last accepted refinement
+  storage::LidarScan scan_;
+  // Refinement state: the last used poses (GNSS prediction) and the cached NDT target.
+  std::optional<Pose> last_pose_, before_last_pose_;
+  static constexpr size_t kGnssOffsetWindow = 20;
+  std::deque<Vec3> gnss_offsets_;  // fix − prediction of the last frames (GNSS refinement)
+  int64_t last_t_ns_ = 0, before_last_t_ns_ = 0;
+  struct Target {
+    std::vector<core::TileKey> keys;
+    std::optional<core::NdtPyramid> pyramid;
+    Vec3 built_at = Vec3::Zero();
+    uint64_t built_frame = 0;
+    size_t fine_cells = 0;
+  } target_;
+  Pose Predict(const hdmap::v1::DriveLogFrame& f, const Pose& prior);
+  // The NDT target around `predicted` (nullptr if the map there is too thin).
+  Result<const core::NdtPyramid*> TargetFor(const Pose& predicted, const core::Points& source);
+};
+
+Pose Builder::Predict(const hdmap::v1::DriveLogFrame& f, const Pose& prior) {
+  if (sum_.pose_source != PoseSource::kGnss || !last_pose_) return T_corr_ * prior;
+  const double dt = static_cast<double>(f.timestamp_ns() - last_t_ns_) * 1e-9;
+  Pose predicted = prior;
+  if (f.has_odometry() && dt > 0) {
+    predicted = *last_pose_ * MotionFromOdometry(f, dt).delta;
+  } else if (before_last_pose_ && last_t_ns_ > before_last_t_ns_ && dt > 0) {
+    // Constant velocity: the last motion, scaled to this interval.
+    Motion m;
+    m.delta = before_last_pose_->inverse() * *last_pose_;
+    m.dt = static_cast<double>(last_t_ns_ - before_last_t_ns_) * 1e-9;
+    predicted = *last_pose_ * Interpolate(m, dt / m.dt);
+  }
+  // Drift against GNSS, averaged over the last fixes so their white noise does not trigger it.
+  gnss_offsets_.push_back(prior.translation() - predicted.translation());
+  if (gnss_offsets_.size() > kGnssOffsetWindow) gnss_offsets_.pop_front();
+  Vec3 mean = Vec3::Zero();
+  for (const Vec3& o : gnss_offsets_) mean += o;
+  mean /= static_cast<double>(gnss_offsets_.size());
+  if (mean.norm() > cfg_.refine_config.max_gnss_deviation_m) {
+    ++sum_.refine_reanchored;
+    predicted.translation() += mean;  // by the average offset, not to one noisy fix
+    gnss_offsets_.clear();
+  }
+  return predicted;
+}
+
+Result<const core::NdtPyramid*> Builder::TargetFor(const Pose& predicted, const core::Points& source) {
+  const RefineConfig& rc = cfg_.refine_config;
+  double min_x = INFINITY, min_y = INFINITY, max_x = -INFINITY, max_y = -INFINITY;
+  for (const auto& p : source) {
+    const Vec3 q = predicted * p;
+    min_x = std::min(min_x, q.x()), max_x = std::max(max_x, q.x());
+    min_y = std::min(min_y, q.y()), max_y = std::max(max_y, q.y());
+  }
+  const Vec3 c = predicted.translation();
+  const double m = rc.map_margin_m, r = rc.map_radius_m;
+  min_x = std::max(min_x - m, c.x() - r), max_x = std::min(max_x + m, c.x() + r);
+  min_y = std::max(min_y - m, c.y() - r), max_y = std::min(max_y + m, c.y() + r);
+  if (!(min_x <= max_x) || !(min_y <= max_y)) return static_cast<const core::NdtPyramid*>(nullptr);
+  std::vector<core::TileKey> keys;
+  for (const auto& k : core::TileGrid(cfg_.tiles.tile_size).KeysInBox(min_x, min_y, max_x, max_y)) {
+    if (acc_->Exists(k)) keys.push_back(k);
+  }
+  if (keys.empty()) return static_cast<const core::NdtPyramid*>(nullptr);
+  const bool fresh = target_.pyramid && keys == target_.keys && (c - target_.built_at).norm() < rc.rebuild_distance_m &&
+                     sum_.frames_used - target_.built_frame < static_cast<uint64_t>(std::max(1, rc.rebuild_frames));
+  if (!fresh) {
+    HDMAP_ASSIGN_OR_RETURN(std::vector<const core::Tile*> tiles, acc_->TilesInBox(min_x, min_y, max_x, max_y));
+    size_t finest = 0;
+    for (size_t l = 1; l < cfg_.tiles.ndt_resolutions.size(); ++l) {
+      if (cfg_.tiles.ndt_resolutions[l] < cfg_.tiles.ndt_resolutions[finest]) finest = l;
+    }
+    target_.fine_cells = 0;
+    for (const auto* t : tiles) target_.fine_cells += t->NumCells(finest);
+    target_.keys = keys;
+    target_.built_at = c;
+    target_.built_frame = sum_.frames_used;
+    target_.pyramid.reset();
+    if (target_.fine_cells >= rc.min_map_cells) {
+      auto pyramid = PyramidFromTiles(tiles);
+      if (pyramid.ok()) target_.pyramid = std::move(*pyramid);  // else: no voxel has enough points yet
+    }
+    ++sum_.refine_target_builds;
+  }
+  return target_.pyramid ? &*target_.pyramid : nullptr;
+}
+
+Status CheckConfig(const MapBuildConfig& c) {
+  HDMAP_RETURN_IF_ERROR(c.tiles.Validate().WithContext("tile config"));
+  auto nonneg = [](double v) { return v >= 0 && std::isfinite(v); };
+  if (!nonneg(c.min_range_m) || !nonneg(c.max_range_m) || !nonneg(c.voxel_m)) {
+    return Status::InvalidArgument("ranges and voxel size must be finite and >= 0");
+  }
+  if (c.max_range_m > 0 && c.max_range_m <= c.min_range_m)
+    return Status::InvalidArgument("max range must exceed min range");
+  if (c.max_resident_tiles < 1) return Status::InvalidArgument("max resident tiles must be >= 1");
+  if (c.max_frames == 0 || c.max_frames < -1) return Status::InvalidArgument("max frames must be -1 or > 0");
+  const RefineConfig& r = c.refine_config;
+  if (!(r.source_voxel > 0) || !std::isfinite(r.source_voxel))
+    return Status::InvalidArgument("refine voxel must be > 0");
+  if (!(r.max_correction_m > 0) || !(r.max_correction_deg > 0) || !nonneg(r.map_margin_m)) {
+    return Status::InvalidArgument("refine gate and margin must be > 0");
+  }
+  return Status::Ok();
+}
+
+Status Builder::Setup(const hdmap::v1::DriveLogHeader& header, const hdmap::v1::DriveLogFrame& first) {
+  for (const auto& s : header.sensors()) sensors_[s.id()] = FromTransform(s.t_vehicle_sensor());
+  if (header.has_t_vehicle_gnss() && header.t_vehicle_gnss().m_size() == 16) {
+    T_vehicle_gnss_ = FromTransform(header.t_vehicle_gnss());
+  }
+  PoseSource src = cfg_.pose_source;
+  if (src == PoseSource::kAuto) src = first.has_t_local_vehicle() ? PoseSource::kLog : PoseSource::kGnss;
+  sum_.pose_source = src;
+  core::ProjectorInfo info;  // Local
+  if (src == PoseSource::kGnss) {
+    if (cfg_.projector) {
+      info = *cfg_.projector;
+      if (info.projector_type == core::ProjectorType::kLocal) {
+        return Status::InvalidArgument("GNSS poses need a geo-referenced projector, not Local");
+      }
+    } else {
+      if (!HasFix(first)) {
+        return Status::InvalidArgument(
+            "the first frame has no GNSS fix and INS attitude (and no T_local_vehicle); give a projector or a log with "
+            "poses");
+      }
+      info.projector_type = core::ProjectorType::kLocalCartesian;
+      info.map_origin = {first.gnss().latitude_deg(), first.gnss().longitude_deg(), first.gnss().height_m()};
+    }
+    HDMAP_ASSIGN_OR_RETURN(core::MapProjector p, CreateMapProjector(info, cfg_.geoid_pgm));
+    projector_ = p;
+    sum_.frame = "map (" + std::string(core::ProjectorTypeName(info.projector_type)) + ")";
+  } else {
+    if (cfg_.projector) info = *cfg_.projector;
+    sum_.frame = header.local_frame();
+  }
+  sum_.projector = info;
+  sum_.map_id = !cfg_.map_id.empty() ? cfg_.map_id : (!header.map_id().empty() ? header.map_id() : header.log_id());
+  sum_.job_id = cfg_.job_id.empty() ? header.log_id() : cfg_.job_id;
+  MapDirInfo mi;
+  mi.map_id = sum_.map_id;
+  mi.tiles = cfg_.tiles;
+  mi.projector = info;
+  mi.frame = sum_.frame;
+  mi.source = !cfg_.source_text.empty() ? cfg_.source_text
+                                        : "map build from log " + header.log_id() + " (" + PoseSourceName(src) +
+                                              " poses" + (cfg_.refine ? ", NDT-refined" : "") + ")";
+  MapDirWriterOptions wo;
+  wo.overwrite = cfg_.overwrite;
+  wo.sync = cfg_.sync;
+  HDMAP_ASSIGN_OR_RETURN(writer_, MapDirWriter::Create(out_dir_, mi, wo));
+  acc_ = std::make_unique<TileAccumulator>(writer_.get(), cfg_.max_resident_tiles);
+  return Status::Ok();
+}
+
+Result<std::optional<Pose>> Builder::Prior(const hdmap::v1::DriveLogFrame& f) const {
+  if (sum_.pose_source == PoseSource::kLog) {
+    if (!f.has_t_local_vehicle()) {
+      return Status::InvalidArgument("frame " + std::to_string(f.index()) +
+                                     " has no T_local_vehicle (log poses were chosen from the first frame)");
+    }
+    return std::optional<Pose>(FromTransform(f.t_local_vehicle()));
+  }
+  if (!HasFix(f)) return std::optional<Pose>();
+  const auto& g = f.gnss();
+  HDMAP_ASSIGN_OR_RETURN(Vec3 p_antenna, projector_->Forward(g.latitude_deg(), g.longitude_deg(), g.height_m()));
+  HDMAP_ASSIGN_OR_RETURN(core::Mat3 R_map_enu, projector_->RotationMapFromEnu(g.latitude_deg(), g.longitude_deg()));
+  const Eigen::Quaterniond q(f.ins().qw(), f.ins().qx(), f.ins().qy(), f.ins().qz());
+  Pose T = Pose::Identity();
+  T.linear() = R_map_enu * q.normalized().toRotationMatrix();
+  T.translation() = p_antenna - T.linear() * T_vehicle_gnss_.translation();
+  return std::optional<Pose>(T);
+}
+
+Status Builder::Process(const hdmap::v1::DriveLogFrame& f, const Pose& prior, const Motion& motion) {
+  auto sit = sensors_.find(f.sensor_id());
+  if (sit == sensors_.end()) return Status::InvalidArgument("frame " + std::to_string(f.index()) + ": unknown sensor");
+  const Pose& T_vs = sit->second;
+  HDMAP_RETURN_IF_ERROR(storage::UnpackLidarScan(f.points(), &scan_));
+  sum_.points_read += scan_.size();
+  const bool deskew = cfg_.deskew && motion.valid && !scan_.time_offset.empty();
+  if (deskew) ++sum_.frames_deskewed;
+  // Points in the vehicle frame at the frame timestamp.
+  core::Points pts;
+  pts.reserve(scan_.size());
+  const double rmin2 = cfg_.min_range_m * cfg_.min_range_m, rmax2 = cfg_.max_range_m * cfg_.max_range_m;
+  for (size_t i = 0; i < scan_.size(); ++i) {
+    const Vec3 ps = scan_.xyz[i].cast<double>();
+    const double r2 = ps.squaredNorm();
+    if (r2 < rmin2 || (rmax2 > 0 && r2 > rmax2)) continue;
+    Vec3 pv = T_vs * ps;
+    if (deskew) pv = Interpolate(motion, scan_.time_offset[i] / motion.dt) * pv;
+    pts.push_back(pv);
+  }
+  if (cfg_.voxel_m > 0) pts = core::VoxelDownsample(pts, cfg_.voxel_m);
+
+  FramePose fp;
+  fp.index = f.index();
+  fp.timestamp_ns = f.timestamp_ns();
+  fp.prior = prior;
+  const Pose predicted = cfg_.refine ? Predict(f, prior) : prior;
+  fp.pose = predicted;
+  if (cfg_.refine && sum_.frames_used > 0 && !pts.empty()) {
+    const RefineConfig& rc = cfg_.refine_config;
+    const core::Points source = core::VoxelDownsample(pts, rc.source_voxel);
+    HDMAP_ASSIGN_OR_RETURN(const core::NdtPyramid* target, TargetFor(predicted, source));
+    if (target) {
+      ++sum_.refine_attempted;
+      fp.refined = true;
+      HDMAP_ASSIGN_OR_RETURN(core::Alignment a, core::Align(*target, source, predicted, rc.ndt));
+      fp.iterations = a.iterations;
+      fp.nvtl = a.nvtl;
+      const Pose corr = a.transform * predicted.inverse();
+      const bool gate = corr.translation().norm() <= rc.max_correction_m &&
+                        Eigen::AngleAxisd(corr.linear()).angle() <= rc.max_correction_deg * kDeg;
+      if (a.converged && gate) {
+        fp.pose = a.transform;
+        fp.accepted = true;
+        T_corr_ = a.transform * prior.inverse();
+        ++sum_.refine_accepted;
+      } else {
+        ++sum_.refine_rejected;
+      }
+    }
+  }
+  before_last_pose_ = last_pose_;
+  before_last_t_ns_ = last_t_ns_;
+  last_pose_ = fp.pose;
+  last_t_ns_ = f.timestamp_ns();
+  sum_.max_prior_deviation_m =
+      std::max(sum_.max_prior_deviation_m, (fp.pose.translation() - prior.translation()).norm());
+  HDMAP_ASSIGN_OR_RETURN(size_t inserted, acc_->Insert(core::Transformed(fp.pose, pts), sum_.job_id));
+  sum_.points_inserted += inserted;
+  ++sum_.frames_used;
+  if (cfg_.keep_poses) sum_.poses.push_back(fp);
+  return Status::Ok();
+}
+
+Result<MapBuildSummary> Builder::Run(const std::string& log_path) {
+  const auto t0 = std::chrono::steady_clock::now();
+  HDMAP_RETURN_IF_ERROR(CheckConfig(cfg_));
+  HDMAP_ASSIGN_OR_RETURN(auto reader, storage::LogReader::Open(log_path));
+  HDMAP_ASSIGN_OR_RETURN(hdmap::v1::DriveLogHeader header, reader->ReadHeader());
+  storage::DriveLogValidator validator;
+  HDMAP_RETURN_IF_ERROR(validator.CheckHeader(header).WithContext(log_path));
+  sum_.map_dir = out_dir_;
+
+  // Frames are processed one behind the reader, so the next frame's pose can deskew this one.
+  hdmap::v1::DriveLogFrame cur, next;
+  HDMAP_ASSIGN_OR_RETURN(bool have, reader->Next(&cur));
+  if (!have) return Status::InvalidArgument(log_path + ": the log has no frames");
+  HDMAP_RETURN_IF_ERROR(validator.CheckFrame(cur).WithContext(log_path));
+  HDMAP_RETURN_IF_ERROR(Setup(header, cur));
+  HDMAP_ASSIGN_OR_RETURN(std::optional<Pose> cur_prior, Prior(cur));
+  Motion last_motion;
+  const uint64_t limit = cfg_.max_frames < 0 ? UINT64_MAX : static_cast<uint64_t>(cfg_.max_frames);
+  while (have && sum_.frames_read < limit) {
+    ++sum_.frames_read;
+    HDMAP_ASSIGN_OR_RETURN(bool have_next, reader->Next(&next));
+    std::optional<Pose> next_prior;
+    if (have_next) {
+      HDMAP_RETURN_IF_ERROR(validator.CheckFrame(next).WithContext(log_path));
+      HDMAP_ASSIGN_OR_RETURN(next_prior, Prior(next));
+    }
+    if (!cur_prior) {
+      ++sum_.frames_skipped;
+    } else {
+      // The vehicle's motion during this frame: log poses → towards the next frame (if it is far
+      // enough in time), else the last estimate; GNSS poses → wheel odometry (GNSS noise would
+      // dominate a pose difference).
+      Motion motion;
+      const double dt = have_next ? static_cast<double>(next.timestamp_ns() - cur.timestamp_ns()) * 1e-9 : 0.0;
+      if (sum_.pose_source == PoseSource::kLog) {
+        if (next_prior && dt >= kMinMotionDt) {
+          motion.delta = cur_prior->inverse() * *next_prior;
+          motion.dt = dt;
+          motion.valid = true;
+          last_motion = motion;
+        } else {
+          motion = last_motion;
+        }
+      } else {
+        motion = MotionFromOdometry(cur, dt >= kMinMotionDt ? dt : 0.1);
+      }
+      HDMAP_RETURN_IF_ERROR(Process(cur, *cur_prior, motion));
+    }
+    if (!have_next) break;
+    std::swap(cur, next);
+    cur_prior = next_prior;
+    have = true;
+  }
+  if (sum_.frames_used == 0) return Status::InvalidArgument(log_path + ": no frame had a usable pose (no GNSS fix)");
+  HDMAP_RETURN_IF_ERROR(acc_->Flush());
+  // Cell counts per layer, reading tiles back as needed (bounded memory).
+  sum_.cells_per_layer.assign(cfg_.tiles.ndt_resolutions.size(), 0);
+  sum_.peak_resident_tiles = acc_->peak_resident_tiles();
+  sum_.tile_spills = acc_->spills();
+  sum_.tile_reloads = acc_->reloads();
+  acc_.reset();  // drops the resident tiles
+  HDMAP_RETURN_IF_ERROR(writer_->Finish());
+  HDMAP_ASSIGN_OR_RETURN(MapDir dir, MapDir::Open(out_dir_));
+  for (const auto& e : dir.tiles()) {
+    HDMAP_ASSIGN_OR_RETURN(core::Tile t, dir.LoadTile(e.key));
+    for (size_t l = 0; l < t.num_layers(); ++l) sum_.cells_per_layer[l] += t.NumCells(l);
+    sum_.tile_bytes += e.bytes;
+  }
+  sum_.tiles = dir.tiles().size();
+  sum_.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return std::move(sum_);
+}
+
+}  // namespace
+
+Result<PoseSource> ParsePoseSource(const std::string& name) {
+  if (name == "auto") return PoseSource::kAuto;
+  if (name == "log") return PoseSource::kLog;
+  if (name == "gnss") return PoseSource::kGnss;
+  return Status::InvalidArgument("pose source must be auto, log or gnss, not '" + name + "'");
+}
+
+const char* PoseSourceName(PoseSource s) {
+  switch (s) {
+    case PoseSource::kAuto:
+      return "auto";
+    case PoseSource::kLog:
+      return "log";
+    case PoseSource::kGnss:
+      return "gnss";
+  }
+  return "?";
+}
+
+Result<MapBuildSummary> BuildMapFromLog(const std::string& log_path, const std::string& out_dir,
+                                        const MapBuildConfig& config) {
+  Builder b(config, out_dir);
+  return b.Run(log_path);
+}
+
+std::vector<StampedPose> UsedPoses(const MapBuildSummary& summary) {
+  std::vector<StampedPose> out;
+  out.reserve(summary.poses.size());
+  for (const auto& p : summary.poses) {
+    StampedPose s;
+    s.has_time = true;
+    s.t_ns = p.timestamp_ns;
+    s.t_s = static_cast<double>(p.timestamp_ns) * 1e-9;
+    s.T = p.pose;
+    out.push_back(s);
+  }
+  return out;
+}
+
+}  // namespace hdmap::tools
