@@ -5,6 +5,7 @@
 
 #include "hdmap/client/tile_cache.hpp"
 #include "service_common.hpp"
+#include "tile_file_cmd.hpp"
 
 namespace hdmap::cli {
 namespace {
@@ -91,6 +92,7 @@ void AddTilesCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
   fetch->add_option("--cache", f->cache, "cache directory (tiles under DIR/<map>)")->required();
   fetch->add_flag("--exact", f->exact, "cache the exact profile instead of compact");
   fetch->callback([f, &g, exit_code] { *exit_code = RunFetch(*f, g); });
+  AddTileFileCommands(tiles, g, exit_code);  // inspect, export: local tile files
 }
 
 }  // namespace hdmap::cli

@@ -8,5 +8,6 @@ hdmap_add_library(hdmap_logio
     src/log_reader.cpp
     src/lidar_points.cpp
     src/log_validation.cpp
-  PUBLIC_DEPS hdmap::proto hdmap::core Eigen3::Eigen
+    src/frame_geometry.cpp
+  PUBLIC_DEPS hdmap::proto hdmap::core hdmap::geo Eigen3::Eigen
   PRIVATE_DEPS ZLIB::ZLIB)

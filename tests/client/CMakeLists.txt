@@ -3,3 +3,9 @@ hdmap_add_test(hdmapctl_register_test
   DEPS hdmap::core hdmap::cloud_io nlohmann_json::nlohmann_json
   LABELS integration)
 add_dependencies(hdmapctl_register_test hdmapctl)
+
+hdmap_add_test(hdmapctl_tiles_file_test
+  SOURCES hdmapctl_tiles_file_test.cpp
+  DEPS hdmap::codec hdmap::core hdmap::pcl nlohmann_json::nlohmann_json
+  LABELS integration)
+add_dependencies(hdmapctl_tiles_file_test hdmapctl)

@@ -11,30 +11,13 @@
 #include "hdmap/core/geometry/voxel_filter.hpp"
 #include "hdmap/tools/cloud_io.hpp"
 #include "testing/scenes.hpp"
+#include "testing/cli_run.hpp"
 #include "testing/temp_dir.hpp"
 
 namespace {
 
-struct CliRun {
-  int exit_code;
-  std::string out, err;
-};
-
-CliRun Hdmapctl(const std::string& args, const std::string& dir) {
-  const std::string err_path = dir + "/stderr.txt";
-  const std::string cmd = std::string(HDMAP_BINARY_DIR) + "/client/hdmapctl " + args + " 2>" + err_path;
-  CliRun r{-1, "", ""};
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return r;
-  std::array<char, 4096> buf;
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
-  const int status = pclose(p);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  std::ifstream e(err_path);
-  r.err.assign(std::istreambuf_iterator<char>(e), {});
-  return r;
-}
+using hdmap::testing::CliRun;
+using hdmap::testing::Hdmapctl;
 
 class RegisterCli : public ::testing::Test {
  protected:

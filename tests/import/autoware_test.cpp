@@ -299,7 +299,7 @@ TEST(AutowareExport, SigmaPointsRoundTripTheCells) {
   auto pyramid = [](const std::map<core::TileKey, core::Tile>& m) {
     std::vector<const core::Tile*> v;
     for (const auto& [k, t] : m) v.push_back(&t);
-    return PyramidFromTiles(v);
+    return NdtPyramidFromTiles(v);
   };
   auto p0 = pyramid(tiles), p1 = pyramid(back);
   ASSERT_TRUE(p0.ok() && p1.ok());

@@ -11,6 +11,7 @@
 
 #include "hdmap/tools/import/pose_file.hpp"
 #include "kitti_fixture.hpp"
+#include "testing/cli_run.hpp"
 #include "testing/temp_dir.hpp"
 
 namespace {
@@ -18,25 +19,8 @@ namespace fs = std::filesystem;
 using namespace hdmap;
 namespace testing = hdmap::testing;
 
-struct CliRun {
-  int exit_code;
-  std::string out, err;
-};
-
-CliRun Hdmapctl(const std::string& args, const std::string& dir) {
-  const std::string err_path = dir + "/stderr.txt";
-  const std::string cmd = std::string(HDMAP_BINARY_DIR) + "/client/hdmapctl " + args + " 2>" + err_path;
-  CliRun r{-1, "", ""};
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return r;
-  std::array<char, 4096> buf;
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
-  const int status = pclose(p);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  r.err = testing::ReadFileText(err_path);
-  return r;
-}
+using hdmap::testing::CliRun;
+using hdmap::testing::Hdmapctl;
 
 class ImportCli : public ::testing::Test {
  protected:

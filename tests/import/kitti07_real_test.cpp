@@ -109,7 +109,7 @@ std::vector<std::vector<Registered>> RegisterBack(const Keyframes& k, const std:
   EXPECT_TRUE(tiles.ok());
   std::vector<const core::Tile*> ptrs;
   for (const auto& t : *tiles) ptrs.push_back(&t);
-  auto pyramid = PyramidFromTiles(ptrs);
+  auto pyramid = NdtPyramidFromTiles(ptrs);
   EXPECT_TRUE(pyramid.ok()) << pyramid.status().ToString();
   std::vector<std::vector<Registered>> out;
   CloudReadOptions ro;

@@ -79,7 +79,7 @@ TEST(MapDir, PyramidFromTilesMatchesAPyramidFromThePoints) {
   const auto tiles = StreetTiles(config);
   std::vector<const core::Tile*> ptrs;
   for (const auto& [k, t] : tiles) ptrs.push_back(&t);
-  auto pyr = PyramidFromTiles(ptrs);
+  auto pyr = NdtPyramidFromTiles(ptrs);
   ASSERT_TRUE(pyr.ok());
   ASSERT_EQ(pyr->levels().size(), 2u);
   EXPECT_EQ(pyr->levels()[0].resolution(), 2.0);

@@ -9,30 +9,13 @@
 #include <sstream>
 
 #include "hdmap/storage/log/log_reader.hpp"
+#include "testing/cli_run.hpp"
 #include "testing/temp_dir.hpp"
 
 namespace {
 
-struct CliRun {
-  int exit_code;
-  std::string out, err;
-};
-
-CliRun Hdmapctl(const std::string& args, const std::string& dir) {
-  const std::string err_path = dir + "/stderr.txt";
-  const std::string cmd = std::string(HDMAP_BINARY_DIR) + "/client/hdmapctl " + args + " 2>" + err_path;
-  CliRun r{-1, "", ""};
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return r;
-  std::array<char, 4096> buf;
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
-  const int status = pclose(p);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  std::ifstream e(err_path);
-  r.err.assign(std::istreambuf_iterator<char>(e), {});
-  return r;
-}
+using hdmap::testing::CliRun;
+using hdmap::testing::Hdmapctl;
 
 std::string ReadFile(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
@@ -66,7 +49,7 @@ TEST(SimCli, WritesTheLogAndTruthFilesAndReportsJson) {
   ASSERT_TRUE(reader.ok());
   auto header = (*reader)->ReadHeader();
   ASSERT_TRUE(header.ok());
-  EXPECT_EQ(header->log_id(), "sim-changed+dynamic-s5-d5");
+  EXPECT_EQ(header->log_id(), "sim-changed-dynamic-s5-d5");
   const auto world = nlohmann::json::parse(ReadFile(out + "/world.json"));
   EXPECT_EQ(world["summary"]["frames"], j["frames"]);
   EXPECT_EQ(world["lidar"]["beams"], 16);

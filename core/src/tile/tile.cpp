@@ -354,4 +354,19 @@ Result<NdtMap> NdtMapFromTiles(const std::vector<const Tile*>& tiles, size_t lay
   return NdtMap::FromStats(all, c);
 }
 
+Result<NdtPyramid> NdtPyramidFromTiles(const std::vector<const Tile*>& tiles, const NdtMapConfig& base) {
+  if (tiles.empty()) return Status::InvalidArgument("no tiles");
+  const auto& res = tiles.front()->config().ndt_resolutions;
+  std::vector<size_t> order(res.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return res[a] > res[b]; });
+  std::vector<NdtMap> levels;
+  levels.reserve(order.size());
+  for (size_t layer : order) {
+    HDMAP_ASSIGN_OR_RETURN(NdtMap m, NdtMapFromTiles(tiles, layer, base));
+    levels.push_back(std::move(m));
+  }
+  return NdtPyramid(std::move(levels));
+}
+
 }  // namespace hdmap::core

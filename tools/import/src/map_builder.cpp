@@ -9,6 +9,7 @@
 #include "file_util.hpp"
 #include "hdmap/core/geo/map_projector.hpp"
 #include "hdmap/core/geometry/voxel_filter.hpp"
+#include "hdmap/storage/log/frame_geometry.hpp"
 #include "hdmap/storage/log/lidar_points.hpp"
 #include "hdmap/storage/log/log_reader.hpp"
 #include "hdmap/storage/log/log_validation.hpp"
@@ -24,47 +25,9 @@ using core::Vec3;
 constexpr double kDeg = M_PI / 180.0;
 constexpr double kMinMotionDt = 0.02;  // s: shorter spans between frames give no motion estimate
 
-Pose FromTransform(const hdmap::v1::Transform& t) {
-  Eigen::Matrix4d m;
-  for (int r = 0; r < 4; ++r)
-    for (int c = 0; c < 4; ++c) m(r, c) = t.m(r * 4 + c);
-  Pose T = Pose::Identity();
-  T.linear() = Eigen::Quaterniond(m.block<3, 3>(0, 0)).normalized().toRotationMatrix();
-  T.translation() = m.block<3, 1>(0, 3);
-  return T;
-}
-
-// Motion of the vehicle over `dt` seconds, as T_vehicle(t0)_vehicle(t0 + dt).
-struct Motion {
-  Pose delta = Pose::Identity();
-  double dt = 0.0;
-  bool valid = false;
-};
-
-// T_v(0)_v(s·dt) for a fraction s (any real: extrapolates linearly on SE(3) in this approximation).
-Pose Interpolate(const Motion& m, double s) {
-  const Eigen::AngleAxisd aa(m.delta.linear());
-  Pose T = Pose::Identity();
-  T.linear() = Eigen::AngleAxisd(aa.angle() * s, aa.axis()).toRotationMatrix();
-  T.translation() = m.delta.translation() * s;
-  return T;
-}
-
-Motion MotionFromOdometry(const hdmap::v1::DriveLogFrame& f, double dt) {
-  Motion m;
-  if (!f.has_odometry() || !(dt > 0)) return m;
-  const double v = f.odometry().speed_mps(), w = f.odometry().yaw_rate_rps();
-  const double yaw = w * dt;
-  m.delta.linear() = core::RotationFromRpy(0, 0, yaw);
-  m.delta.translation() = Vec3(v * dt * std::cos(yaw / 2), v * dt * std::sin(yaw / 2), 0.0);
-  m.dt = dt;
-  m.valid = true;
-  return m;
-}
-
-bool HasFix(const hdmap::v1::DriveLogFrame& f) {
-  return f.has_gnss() && f.gnss().fix_type() != hdmap::v1::GNSS_FIX_NONE && f.has_ins();
-}
+using Motion = storage::VehicleMotion;
+using storage::HasGnssFix;
+using storage::MotionFromOdometry;
 
 class Builder {
  public:
@@ -81,8 +44,7 @@ class Builder {
   MapBuildConfig cfg_;
   std::string out_dir_;
   MapBuildSummary sum_;
-  std::map<std::string, Pose, std::less<>> sensors_;
-  Pose T_vehicle_gnss_ = Pose::Identity();
+  storage::SensorRig rig_;
   std::optional<core::MapProjector> projector_;
   std::unique_ptr<MapDirWriter> writer_;
   std::unique_ptr<TileAccumulator> acc_;
@@ -113,10 +75,9 @@ Pose Builder::Predict(const hdmap::v1::DriveLogFrame& f, const Pose& prior) {
     predicted = *last_pose_ * MotionFromOdometry(f, dt).delta;
   } else if (before_last_pose_ && last_t_ns_ > before_last_t_ns_ && dt > 0) {
     // Constant velocity: the last motion, scaled to this interval.
-    Motion m;
-    m.delta = before_last_pose_->inverse() * *last_pose_;
-    m.dt = static_cast<double>(last_t_ns_ - before_last_t_ns_) * 1e-9;
-    predicted = *last_pose_ * Interpolate(m, dt / m.dt);
+    const Motion m = storage::MotionBetween(*before_last_pose_, *last_pose_,
+                                            static_cast<double>(last_t_ns_ - before_last_t_ns_) * 1e-9);
+    predicted = *last_pose_ * storage::InterpolateMotion(m, dt / m.dt);
   }
   // Drift against GNSS, averaged over the last fixes so their white noise does not trigger it.
   gnss_offsets_.push_back(prior.translation() - predicted.translation());
@@ -165,7 +126,7 @@ Result<const core::NdtPyramid*> Builder::TargetFor(const Pose& predicted, const 
     target_.built_frame = sum_.frames_used;
     target_.pyramid.reset();
     if (target_.fine_cells >= rc.min_map_cells) {
-      auto pyramid = PyramidFromTiles(tiles);
+      auto pyramid = NdtPyramidFromTiles(tiles);
       if (pyramid.ok()) target_.pyramid = std::move(*pyramid);  // else: no voxel has enough points yet
     }
     ++sum_.refine_target_builds;
@@ -193,10 +154,7 @@ Status CheckConfig(const MapBuildConfig& c) {
 }
 
 Status Builder::Setup(const hdmap::v1::DriveLogHeader& header, const hdmap::v1::DriveLogFrame& first) {
-  for (const auto& s : header.sensors()) sensors_[s.id()] = FromTransform(s.t_vehicle_sensor());
-  if (header.has_t_vehicle_gnss() && header.t_vehicle_gnss().m_size() == 16) {
-    T_vehicle_gnss_ = FromTransform(header.t_vehicle_gnss());
-  }
+  rig_ = storage::SensorRig::FromHeader(header);
   PoseSource src = cfg_.pose_source;
   if (src == PoseSource::kAuto) src = first.has_t_local_vehicle() ? PoseSource::kLog : PoseSource::kGnss;
   sum_.pose_source = src;
@@ -208,7 +166,7 @@ Status Builder::Setup(const hdmap::v1::DriveLogHeader& header, const hdmap::v1::
         return Status::InvalidArgument("GNSS poses need a geo-referenced projector, not Local");
       }
     } else {
-      if (!HasFix(first)) {
+      if (!HasGnssFix(first)) {
         return Status::InvalidArgument(
             "the first frame has no GNSS fix and INS attitude (and no T_local_vehicle); give a projector or a log with "
             "poses");
@@ -248,39 +206,22 @@ Result<std::optional<Pose>> Builder::Prior(const hdmap::v1::DriveLogFrame& f) co
       return Status::InvalidArgument("frame " + std::to_string(f.index()) +
                                      " has no T_local_vehicle (log poses were chosen from the first frame)");
     }
-    return std::optional<Pose>(FromTransform(f.t_local_vehicle()));
+    return std::optional<Pose>(storage::PoseFromTransform(f.t_local_vehicle()));
   }
-  if (!HasFix(f)) return std::optional<Pose>();
-  const auto& g = f.gnss();
-  HDMAP_ASSIGN_OR_RETURN(Vec3 p_antenna, projector_->Forward(g.latitude_deg(), g.longitude_deg(), g.height_m()));
-  HDMAP_ASSIGN_OR_RETURN(core::Mat3 R_map_enu, projector_->RotationMapFromEnu(g.latitude_deg(), g.longitude_deg()));
-  const Eigen::Quaterniond q(f.ins().qw(), f.ins().qx(), f.ins().qy(), f.ins().qz());
-  Pose T = Pose::Identity();
-  T.linear() = R_map_enu * q.normalized().toRotationMatrix();
-  T.translation() = p_antenna - T.linear() * T_vehicle_gnss_.translation();
+  if (!HasGnssFix(f)) return std::optional<Pose>();
+  HDMAP_ASSIGN_OR_RETURN(Pose T, storage::GnssInsPose(f, *projector_, rig_));
   return std::optional<Pose>(T);
 }
 
 Status Builder::Process(const hdmap::v1::DriveLogFrame& f, const Pose& prior, const Motion& motion) {
-  auto sit = sensors_.find(f.sensor_id());
-  if (sit == sensors_.end()) return Status::InvalidArgument("frame " + std::to_string(f.index()) + ": unknown sensor");
-  const Pose& T_vs = sit->second;
-  HDMAP_RETURN_IF_ERROR(storage::UnpackLidarScan(f.points(), &scan_));
-  sum_.points_read += scan_.size();
-  const bool deskew = cfg_.deskew && motion.valid && !scan_.time_offset.empty();
-  if (deskew) ++sum_.frames_deskewed;
-  // Points in the vehicle frame at the frame timestamp.
+  storage::FramePointOptions po;
+  po.min_range_m = cfg_.min_range_m;
+  po.max_range_m = cfg_.max_range_m;
+  po.deskew = cfg_.deskew;
   core::Points pts;
-  pts.reserve(scan_.size());
-  const double rmin2 = cfg_.min_range_m * cfg_.min_range_m, rmax2 = cfg_.max_range_m * cfg_.max_range_m;
-  for (size_t i = 0; i < scan_.size(); ++i) {
-    const Vec3 ps = scan_.xyz[i].cast<double>();
-    const double r2 = ps.squaredNorm();
-    if (r2 < rmin2 || (rmax2 > 0 && r2 > rmax2)) continue;
-    Vec3 pv = T_vs * ps;
-    if (deskew) pv = Interpolate(motion, scan_.time_offset[i] / motion.dt) * pv;
-    pts.push_back(pv);
-  }
+  HDMAP_ASSIGN_OR_RETURN(storage::FramePointStats fs, storage::FramePoints(f, rig_, po, motion, &pts, &scan_));
+  sum_.points_read += fs.read;
+  if (fs.deskewed) ++sum_.frames_deskewed;
   if (cfg_.voxel_m > 0) pts = core::VoxelDownsample(pts, cfg_.voxel_m);
 
   FramePose fp;

@@ -407,18 +407,4 @@ Result<std::vector<core::Tile>> MapDir::LoadAllTiles() const {
   return out;
 }
 
-Result<core::NdtPyramid> PyramidFromTiles(const std::vector<const core::Tile*>& tiles, const core::NdtMapConfig& base) {
-  if (tiles.empty()) return Status::InvalidArgument("no tiles");
-  const auto& res = tiles.front()->config().ndt_resolutions;
-  std::vector<size_t> order(res.size());
-  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return res[a] > res[b]; });
-  std::vector<core::NdtMap> levels;
-  for (size_t layer : order) {
-    HDMAP_ASSIGN_OR_RETURN(core::NdtMap m, core::NdtMapFromTiles(tiles, layer, base));
-    levels.push_back(std::move(m));
-  }
-  return core::NdtPyramid(std::move(levels));
-}
-
 }  // namespace hdmap::tools

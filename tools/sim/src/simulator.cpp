@@ -223,7 +223,9 @@ void Simulator::ToGeodetic(const Vec3& w, double* lat, double* lon, double* h, c
 hdmap::v1::DriveLogHeader Simulator::MakeHeader() const {
   hdmap::v1::DriveLogHeader h;
   h.set_format_version(1);
-  const std::string scen = ScenarioName(config_.scenario);
+  // Ids allow [A-Za-z0-9_.:-]: "changed+dynamic" becomes "changed-dynamic".
+  std::string scen = ScenarioName(config_.scenario);
+  std::replace(scen.begin(), scen.end(), '+', '-');
   h.set_log_id(!config_.log_id.empty()
                    ? config_.log_id
                    : "sim-" + scen + "-s" + std::to_string(config_.seed) + "-d" + std::to_string(drive_seed_));

@@ -145,4 +145,9 @@ void InsertIntoTiles(const Points& map_points, const std::string& job_id, const 
 /// An NdtMap at `layer` over several tiles (e.g. the tiles around a predicted pose).
 Result<NdtMap> NdtMapFromTiles(const std::vector<const Tile*>& tiles, size_t layer, const NdtMapConfig& base = {});
 
+/// A multi-resolution NDT target over `tiles`: one level per NDT layer, coarse to fine (the layers
+/// of TileConfig::ndt_resolutions sorted coarse first). Errors as NdtMapFromTiles; INVALID_ARGUMENT
+/// for no tiles.
+Result<NdtPyramid> NdtPyramidFromTiles(const std::vector<const Tile*>& tiles, const NdtMapConfig& base = {});
+
 }  // namespace hdmap::core

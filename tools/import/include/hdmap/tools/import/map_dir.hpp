@@ -152,10 +152,8 @@ class MapDir {
   MapDirReadOptions options_;
 };
 
-/// A multi-resolution NDT target over `tiles`: one level per NDT layer, coarse to fine (layer
-/// order of TileConfig::ndt_resolutions, sorted coarse first). Errors as core::NdtMapFromTiles.
-Result<core::NdtPyramid> PyramidFromTiles(const std::vector<const core::Tile*>& tiles,
-                                          const core::NdtMapConfig& base = {});
+/// The multi-resolution NDT target over tiles lives in core (core::NdtPyramidFromTiles).
+using core::NdtPyramidFromTiles;
 
 /// The map.yaml text for `info` and `tiles` (exposed for tests and tools). Deterministic.
 std::string MapYamlText(const MapDirInfo& info, const std::vector<MapTileEntry>& tiles);

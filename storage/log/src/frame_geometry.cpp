@@ -1,0 +1,118 @@
+#include "hdmap/storage/log/frame_geometry.hpp"
+
+#include <Eigen/Geometry>
+#include <cmath>
+
+namespace hdmap::storage {
+
+using core::Pose;
+using core::Vec3;
+
+Pose PoseFromTransform(const hdmap::v1::Transform& t) {
+  Pose T = Pose::Identity();
+  if (t.m_size() != 16) return T;
+  Eigen::Matrix4d m;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) m(r, c) = t.m(r * 4 + c);
+  T.linear() = Eigen::Quaterniond(m.block<3, 3>(0, 0)).normalized().toRotationMatrix();
+  T.translation() = m.block<3, 1>(0, 3);
+  return T;
+}
+
+Pose InterpolateMotion(const VehicleMotion& m, double s) {
+  const Eigen::AngleAxisd aa(m.delta.linear());
+  Pose T = Pose::Identity();
+  T.linear() = Eigen::AngleAxisd(aa.angle() * s, aa.axis()).toRotationMatrix();
+  T.translation() = m.delta.translation() * s;
+  return T;
+}
+
+VehicleMotion MotionFromOdometry(const hdmap::v1::DriveLogFrame& f, double dt) {
+  VehicleMotion m;
+  if (!f.has_odometry() || !(dt > 0)) return m;
+  const double v = f.odometry().speed_mps(), w = f.odometry().yaw_rate_rps();
+  if (!std::isfinite(v) || !std::isfinite(w)) return m;
+  const double yaw = w * dt;
+  m.delta.linear() = core::RotationFromRpy(0, 0, yaw);
+  m.delta.translation() = Vec3(v * dt * std::cos(yaw / 2), v * dt * std::sin(yaw / 2), 0.0);
+  m.dt = dt;
+  m.valid = true;
+  return m;
+}
+
+VehicleMotion MotionBetween(const Pose& a, const Pose& b, double dt_ab) {
+  VehicleMotion m;
+  if (!(dt_ab > 0)) return m;
+  m.delta = a.inverse() * b;
+  m.dt = dt_ab;
+  m.valid = true;
+  return m;
+}
+
+bool HasGnssFix(const hdmap::v1::DriveLogFrame& f) {
+  return f.has_gnss() && f.gnss().fix_type() != hdmap::v1::GNSS_FIX_NONE && f.has_ins();
+}
+
+SensorRig SensorRig::FromHeader(const hdmap::v1::DriveLogHeader& header) {
+  SensorRig rig;
+  for (const auto& s : header.sensors()) rig.T_vehicle_sensor[s.id()] = PoseFromTransform(s.t_vehicle_sensor());
+  if (header.has_t_vehicle_gnss() && header.t_vehicle_gnss().m_size() == 16) {
+    rig.T_vehicle_gnss = PoseFromTransform(header.t_vehicle_gnss());
+  }
+  return rig;
+}
+
+Result<Pose> GnssInsPose(const hdmap::v1::DriveLogFrame& f, const core::MapProjector& projector,
+                         const SensorRig& rig) {
+  if (!HasGnssFix(f)) {
+    return Status::FailedPrecondition("frame " + std::to_string(f.index()) + " has no GNSS fix and INS attitude");
+  }
+  const auto& g = f.gnss();
+  HDMAP_ASSIGN_OR_RETURN(Vec3 p_antenna, projector.Forward(g.latitude_deg(), g.longitude_deg(), g.height_m()));
+  HDMAP_ASSIGN_OR_RETURN(core::Mat3 R_map_enu, projector.RotationMapFromEnu(g.latitude_deg(), g.longitude_deg()));
+  const Eigen::Quaterniond q(f.ins().qw(), f.ins().qx(), f.ins().qy(), f.ins().qz());
+  if (!(q.norm() > 0.5)) {
+    return Status::InvalidArgument("frame " + std::to_string(f.index()) + ": INS quaternion is not a rotation");
+  }
+  Pose T = Pose::Identity();
+  T.linear() = R_map_enu * q.normalized().toRotationMatrix();
+  T.translation() = p_antenna - T.linear() * rig.T_vehicle_gnss.translation();
+  return T;
+}
+
+Result<FramePointStats> FramePoints(const hdmap::v1::DriveLogFrame& f, const SensorRig& rig,
+                                    const FramePointOptions& options, const VehicleMotion& motion,
+                                    core::Points* out, LidarScan* scratch, std::vector<uint8_t>* labels) {
+  auto sit = rig.T_vehicle_sensor.find(f.sensor_id());
+  if (sit == rig.T_vehicle_sensor.end()) {
+    return Status::InvalidArgument("frame " + std::to_string(f.index()) + ": unknown sensor '" + f.sensor_id() + "'");
+  }
+  const Pose& T_vs = sit->second;
+  HDMAP_RETURN_IF_ERROR(UnpackLidarScan(f.points(), scratch));
+  FramePointStats st;
+  st.read = scratch->size();
+  st.deskewed = options.deskew && motion.valid && motion.dt > 0 && !scratch->time_offset.empty();
+  out->clear();
+  out->reserve(scratch->size());
+  if (labels) labels->clear();
+  const bool have_labels = scratch->label.size() == scratch->size();
+  const double rmin2 = options.min_range_m * options.min_range_m;
+  const double rmax2 = options.max_range_m * options.max_range_m;
+  for (size_t i = 0; i < scratch->size(); ++i) {
+    const Vec3 ps = scratch->xyz[i].cast<double>();
+    if (!ps.allFinite()) continue;
+    const double r2 = ps.squaredNorm();
+    if (r2 < rmin2 || (rmax2 > 0 && r2 > rmax2)) continue;
+    Vec3 pv = T_vs * ps;
+    if (st.deskewed) {
+      const double o = scratch->time_offset[i];
+      if (std::isfinite(o)) pv = InterpolateMotion(motion, o / motion.dt) * pv;
+    }
+    out->push_back(pv);
+    if (labels) labels->push_back(have_labels ? scratch->label[i] : 0);
+  }
+  st.kept = out->size();
+  return st;
+}
+
+}  // namespace hdmap::storage
