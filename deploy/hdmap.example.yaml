@@ -40,3 +40,8 @@ uploads:
 
 watch:
   poll_interval_ms: 200          # WatchJob / WatchTiles poll the store this often [10, 60000]
+workers:                         # in-process job workers (workers/: register, dynamic, change, update)
+  threads: 1                     # workers in this process [0 (none: a separate worker process), 64]
+  pipeline_threads: 0            # TBB threads per job (0 = all cores) [0, 256]
+  lease_ms: 120000               # a job's lease without heartbeat [1000, 86400000]
+  tile_cache_bytes: 536870912    # decoded map tiles per job [1048576, 1099511627776]

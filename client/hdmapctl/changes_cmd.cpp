@@ -13,6 +13,7 @@
 #include <iomanip>
 #include <iostream>
 
+#include "changes_score_cmd.hpp"
 #include "hdmap/codec/tile_codec.hpp"
 #include "hdmap/core/geo/map_projector.hpp"
 #include "service_common.hpp"
@@ -384,8 +385,9 @@ int RunRender(const std::string& map, const std::string& id, const std::string& 
 }  // namespace
 
 void AddChangesCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
-  auto* changes = app.add_subcommand("changes", "change reports: list, review, export, render");
+  auto* changes = app.add_subcommand("changes", "change reports: list, review, export, render, score");
   changes->require_subcommand(1);
+  AddChangesScoreCommand(changes, g, exit_code);
   auto f = std::make_shared<Filters>();
   auto filters = [f](CLI::App* c) {
     c->add_option("--map", f->map, "map id")->required();

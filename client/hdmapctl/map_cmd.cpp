@@ -5,6 +5,7 @@
 #include <memory>
 
 #include "cli_common.hpp"
+#include "map_push_cmd.hpp"
 #include "hdmap/core/geo/projector_info.hpp"
 #include "hdmap/tools/import/autoware.hpp"
 #include "hdmap/tools/import/map_builder.hpp"
@@ -245,6 +246,8 @@ void AddMapCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
   auto* ic = map->add_subcommand("info", "describe a map directory (reads and checks every tile)");
   ic->add_option("--map", *dir, "map directory")->required();
   ic->callback([dir, &g, exit_code] { *exit_code = RunInfo(*dir, g); });
+
+  AddMapPushCommand(map, g, exit_code);
 }
 
 }  // namespace hdmap::cli

@@ -14,6 +14,8 @@
 
 #include "convert.hpp"
 #include "hdmap/version.hpp"
+#include "hdmap/workers/worker.hpp"
+#include "projection.hpp"
 #include "service.hpp"
 
 namespace hdmap::server {
@@ -619,6 +621,7 @@ struct MapServer::State {
   std::unique_ptr<MapServiceImpl> service;
   std::unique_ptr<grpc::Server> server;
   std::shared_ptr<std::function<void()>> sweep_keepalive;  // the periodic upload-expiry task
+  std::vector<std::unique_ptr<workers::Worker>> workers;  // in-process job workers
   std::mutex shutdown_mu;
   bool shut_down = false;
 };
@@ -726,6 +729,21 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
     };
     s->state_->sweep_keepalive = sweep;
     ctx.executor->PostAfter(interval, *sweep);
+    // In-process workers: the map's geo-referencing comes from its stored projector YAML.
+    workers::ProjectorFn projector = [](const storage::MapInfo& m) -> Result<core::MapProjector> {
+      HDMAP_ASSIGN_OR_RETURN(core::ProjectorInfo info, ProjectorInfoFromYamlText(m.projector_yaml));
+      return core::MapProjector::Create(info);
+    };
+    for (int i = 0; i < config.workers.threads; ++i) {
+      workers::WorkerConfig wc;
+      wc.worker_id = "hdmapd-" + std::to_string(::getpid()) + "-" + std::to_string(i);
+      wc.lease_ms = config.workers.lease_ms;
+      wc.pipeline.num_threads = config.workers.pipeline_threads;
+      wc.pipeline.tile_cache_bytes = config.workers.tile_cache_bytes;
+      auto w = std::make_unique<workers::Worker>(*ctx.stores, projector, wc);
+      w->Start();
+      s->state_->workers.push_back(std::move(w));
+    }
   }
   ctx.log->info("event=listening port={} tls={} auth={} store={} version={}", s->port_,
                 config.tls.cert_file.empty() ? "off" : "on", config.auth.enabled ? "on" : "off",
@@ -752,6 +770,10 @@ void MapServer::Shutdown(int64_t deadline_ms) {
     state_->server->Wait();
     state_->server.reset();
   }
+  // Workers stop at their job's next progress report; an interrupted job's lease expires and it
+  // runs again (its commit is atomic, so nothing half-done is left).
+  for (auto& w : state_->workers) w->Stop();
+  state_->workers.clear();
   if (ctx.executor) ctx.executor->Stop();
   if (ctx.log) {
     ctx.log->info("event=shutdown_done");

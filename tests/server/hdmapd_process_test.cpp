@@ -11,6 +11,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include "testing/cli_run.hpp"
 #include "service_fixtures.hpp"
 #include "testing/server_process.hpp"
 
@@ -39,16 +40,11 @@ CliRun Cli(const std::string& env_and_args, const std::string& dir) {
   const std::string err_path = dir + "/cli_stderr.txt";
   const std::string cmd = env_and_args.substr(0, env_and_args.find("@@")) + " " + kHdmapctl + " " +
                           env_and_args.substr(env_and_args.find("@@") + 2) + " 2>" + err_path;
+  const auto run = hdmap::testing::RunCommand(cmd, err_path);
   CliRun r;
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return r;
-  std::array<char, 4096> buf;
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
-  const int status = pclose(p);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  std::ifstream e(err_path);
-  r.err.assign(std::istreambuf_iterator<char>(e), {});
+  r.exit_code = run.exit_code;
+  r.out = run.out;
+  r.err = run.err;
   return r;
 }
 
@@ -58,7 +54,8 @@ std::string WriteConfig(const std::string& dir, const std::string& extra = "") {
                       "server:\n  listen: 127.0.0.1:1\n  worker_threads: 4\n  log_level: info\n"
                       "storage:\n  root: store\n"
                       "auth:\n  tokens_file: tokens.yaml\n"
-                      "watch:\n  poll_interval_ms: 20\n" +
+                      "watch:\n  poll_interval_ms: 20\n"
+                      "workers:\n  threads: 0\n" +  // these tests play the worker themselves
                           extra);
 }
 

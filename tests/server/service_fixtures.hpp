@@ -65,6 +65,7 @@ inline server::ServerConfig TestConfig(const std::string& dir) {
   c.watch.poll_interval_ms = 20;
   c.log_level = "warn";
   c.shutdown_grace_ms = 2000;
+  c.workers.threads = 0;  // the API tests lease and finish jobs themselves (workers: tests/workers)
   return c;
 }
 

@@ -4,3 +4,10 @@ hdmap_add_test(change_test
   SOURCES dynamic_filter_test.cpp change_detector_test.cpp change_regions_test.cpp
   DEPS hdmap::core
   LABELS unit)
+
+# The pipeline end to end: simulator logs, a base map built like `hdmapctl map build`, a real
+# embedded store (docs/workers.md).
+hdmap_add_test(pipeline_test
+  SOURCES pipeline_test.cpp
+  DEPS hdmap::workers hdmap::sim hdmap::import hdmap::codec OpenSSL::Crypto
+  LABELS integration)

@@ -14,5 +14,6 @@ hdmap_add_library(hdmap_sim
     src/sensors.cpp
     src/simulator.cpp
     src/output.cpp
+    src/evaluate.cpp
   PUBLIC_DEPS hdmap::core hdmap::proto GeographicLib::GeographicLib
   PRIVATE_DEPS hdmap::logio TBB::tbb nlohmann_json::nlohmann_json)

@@ -68,6 +68,14 @@ struct WatchConfig {
   int64_t poll_interval_ms = 200;  ///< WatchJob / WatchTiles poll the store this often, [10, 60000]
 };
 
+/// In-process workers (workers/): each leases jobs from the store's queue and runs the pipeline.
+struct WorkersConfig {
+  int threads = 1;                           ///< workers in this process, [0 (none: a separate worker process), 64]
+  int pipeline_threads = 0;                  ///< TBB threads per job for NDT, rays, change (0 = all cores), [0, 256]
+  int64_t lease_ms = 120000;                 ///< a job's lease without heartbeat, [1000, 86400000]
+  uint64_t tile_cache_bytes = 512ull << 20;  ///< decoded map tiles per job, [1 MiB, 1 TiB]
+};
+
 struct ServerConfig {
   std::string listen_address = "127.0.0.1:50051";  ///< host:port; port 0 picks a free port
   int worker_threads = 8;                          ///< threads for blocking storage work, [1, 256]
@@ -80,6 +88,7 @@ struct ServerConfig {
   LimitsConfig limits;
   UploadsConfig uploads;
   WatchConfig watch;
+  WorkersConfig workers;
 };
 
 /// Parses YAML text (`source` names it in messages). Errors: INVALID_ARGUMENT naming the key.

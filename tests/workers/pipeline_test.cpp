@@ -1,0 +1,311 @@
+// The worker pipeline end to end on a real embedded store: a base map built from a simulated
+// drive with true poses, then a simulated drive of the changed world with moving actors and
+// GNSS/INS noise, uploaded into the log store and processed by RunPipeline / Worker.
+#include <gtest/gtest.h>
+#include <openssl/sha.h>
+
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+
+#include "hdmap/codec/tile_codec.hpp"
+#include "hdmap/core/geo/map_projector.hpp"
+#include "hdmap/storage/log/log_writer.hpp"
+#include "hdmap/storage/stores.hpp"
+#include "hdmap/tools/import/map_builder.hpp"
+#include "hdmap/tools/import/map_dir.hpp"
+#include "hdmap/tools/sim/evaluate.hpp"
+#include "hdmap/tools/sim/simulator.hpp"
+#include "hdmap/workers/pipeline.hpp"
+#include "hdmap/workers/tile_cache.hpp"
+#include "hdmap/workers/worker.hpp"
+
+namespace hdmap::workers {
+namespace {
+
+namespace fs = std::filesystem;
+using core::Pose;
+using core::Vec3;
+
+std::string ReadAll(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+std::string Sha256Hex(const std::string& data) {
+  unsigned char d[SHA256_DIGEST_LENGTH];
+  SHA256(reinterpret_cast<const unsigned char*>(data.data()), data.size(), d);
+  static const char* hex = "0123456789abcdef";
+  std::string out;
+  for (unsigned char c : d) out += hex[c >> 4], out += hex[c & 15];
+  return out;
+}
+
+tools::sim::SimConfig SimBase(uint64_t seed) {
+  tools::sim::SimConfig c;
+  c.seed = seed;
+  c.route.length_m = 120;
+  c.route.margin_m = 60;
+  c.lidar.beams = 32;
+  c.threads = 2;
+  return c;
+}
+
+core::ProjectorInfo ProjectorOf(const tools::sim::SimConfig& c) {
+  core::ProjectorInfo info;
+  info.projector_type = core::ProjectorType::kLocalCartesian;
+  info.map_origin = {c.origin.latitude_deg, c.origin.longitude_deg, c.origin.height_m};
+  return info;
+}
+
+struct DriveTruth {
+  std::map<uint64_t, Pose> T_world_vehicle;
+  std::vector<tools::sim::ChangeRecord> changes;
+  uint64_t frames = 0, dynamic_points = 0;
+  tools::sim::ChangeMask mask;
+};
+
+std::string Fmt(const Vec3& v) {
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "(%.2f, %.2f, %.2f)", v.x(), v.y(), v.z());
+  return buf;
+}
+
+// Simulates a drive into `path`, returning its truth.
+DriveTruth Simulate(const tools::sim::SimConfig& cfg, const std::string& path) {
+  DriveTruth truth;
+  auto sim = tools::sim::Simulator::Create(cfg);
+  EXPECT_TRUE(sim.ok()) << sim.status().ToString();
+  auto writer = storage::LogWriter::Open(path);
+  EXPECT_TRUE(writer.ok()) << writer.status().ToString();
+  auto summary = (*sim)->Run([&](const hdmap::v1::DriveLogHeader& h) { return (*writer)->WriteHeader(h); },
+                             [&](const hdmap::v1::DriveLogFrame& f, const tools::sim::FrameTruth& t) {
+                               truth.T_world_vehicle[f.index()] = t.T_world_vehicle;
+                               return (*writer)->WriteFrame(f);
+                             });
+  EXPECT_TRUE(summary.ok()) << summary.status().ToString();
+  EXPECT_TRUE((*writer)->Close().ok());
+  truth.changes = (*sim)->changes();
+  truth.frames = summary->frames;
+  truth.dynamic_points = summary->dynamic_points;
+  truth.mask = summary->mask;
+  return truth;
+}
+
+class PipelineTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new std::string(fs::temp_directory_path() / ("hdmap-pipeline-" + std::to_string(::getpid())));
+    fs::remove_all(*dir_);
+    fs::create_directories(*dir_);
+    // The base map: a drive of the static world with its true poses, built as `hdmapctl map build`.
+    tools::sim::SimConfig base = SimBase(7);
+    base.log_true_poses = true;
+    Simulate(base, *dir_ + "/base.hdlog");
+    tools::MapBuildConfig mb;
+    mb.map_id = "sim";
+    mb.pose_source = tools::PoseSource::kLog;
+    mb.projector = ProjectorOf(base);
+    mb.min_range_m = 2.0;
+    mb.voxel_m = 0.1;
+    auto built = tools::BuildMapFromLog(*dir_ + "/base.hdlog", *dir_ + "/basemap", mb);
+    ASSERT_TRUE(built.ok()) << built.status().ToString();
+  }
+  static void TearDownTestSuite() {
+    fs::remove_all(*dir_);
+    delete dir_;
+  }
+
+  // A fresh store holding the base map; `k` confirmations.
+  storage::Stores OpenStoreWithBaseMap(const std::string& name, uint32_t k) {
+    storage::EmbeddedStoreConfig sc;
+    sc.root = *dir_ + "/" + name;
+    sc.fsync = false;  // a test store; durability is tested in tests/storage
+    auto stores = storage::OpenEmbeddedStore(sc);
+    EXPECT_TRUE(stores.ok()) << stores.status().ToString();
+    auto mapdir = tools::MapDir::Open(*dir_ + "/basemap");
+    EXPECT_TRUE(mapdir.ok());
+    storage::MapInfo mi;
+    mi.map_id = "sim";
+    mi.projector_yaml = "projector_type: LocalCartesian\n";
+    mi.tile_config = mapdir->info().tiles;
+    mi.confirmations_k = k;
+    EXPECT_TRUE(stores->tiles->CreateMap(mi).ok());
+    storage::JobCommit commit;
+    commit.map_id = "sim";
+    commit.job_id = "import-base";
+    for (const auto& e : mapdir->tiles()) {
+      auto t = mapdir->LoadTile(e.key);
+      EXPECT_TRUE(t.ok());
+      storage::TileWrite w;
+      w.key = e.key;
+      codec::EncodeOptions eo;
+      eo.map_id = "sim";
+      w.exact_blob = codec::EncodeTile(*t, eo).value();
+      eo.profile = codec::Profile::kCompact;
+      w.compact_blob = codec::EncodeTile(*t, eo).value();
+      commit.tiles.push_back(std::move(w));
+    }
+    EXPECT_TRUE(stores->tiles->CommitJob(commit).ok());
+    return *stores;
+  }
+
+  // Puts a log file into the log store as a committed upload; returns its log id.
+  static std::string Upload(storage::Stores& s, const std::string& path, const std::string& log_id) {
+    const std::string bytes = ReadAll(path);
+    storage::UploadRequest r;
+    r.log_id = log_id;
+    r.vehicle_id = "sim-vehicle-1";
+    r.map_id = "sim";
+    r.size_bytes = bytes.size();
+    r.sha256_hex = Sha256Hex(bytes);
+    auto u = s.logs->BeginUpload(r);
+    EXPECT_TRUE(u.ok()) << u.status().ToString();
+    EXPECT_TRUE(s.logs->AppendChunk(u->upload_id, 0, bytes).ok());
+    EXPECT_TRUE(s.logs->CommitUpload(u->upload_id).ok());
+    return log_id;
+  }
+
+  static core::MapProjector Projector() {
+    return core::MapProjector::Create(ProjectorOf(SimBase(7))).value();
+  }
+
+  static std::string* dir_;
+};
+std::string* PipelineTest::dir_ = nullptr;
+
+TEST_F(PipelineTest, RegistersRemovesActorsFindsChangesAndCommitsOnce) {
+  storage::Stores s = OpenStoreWithBaseMap("store1", 1);
+  tools::sim::SimConfig drive = SimBase(7);
+  drive.scenario = {.changed = true, .dynamic = true};
+  drive.drive_seed = 11;
+  const DriveTruth truth = Simulate(drive, *dir_ + "/changed.hdlog");
+  ASSERT_GT(truth.frames, 50u);
+  const std::string log_id = Upload(s, *dir_ + "/changed.hdlog", "changed-1");
+  PipelineInput in{s, s.tiles->GetMap("sim").value(), Projector(), "job-1", log_id};
+  PipelineConfig cfg;
+  cfg.num_threads = 2;
+  if (getenv("HDMAP_NO_DYN")) cfg.remove_dynamic = false;
+  std::vector<std::string> stages;
+  auto out = RunPipeline(in, cfg, [&](const storage::JobProgress& p) {
+    if (stages.empty() || stages.back() != p.stage) stages.push_back(p.stage);
+    return Status::Ok();
+  });
+  ASSERT_TRUE(out.ok()) << out.status().ToString();
+  std::printf("[pipeline] %s\n", out->stats.ToJson().c_str());
+  EXPECT_EQ(stages, (std::vector<std::string>{"register", "dynamic", "change", "update"}));
+
+  // Registration: most frames accepted, each within 15 cm / 0.3° of the truth (GNSS noise ~1 m).
+  const auto& r = out->result;
+  EXPECT_EQ(r.frames_total(), truth.frames);
+  EXPECT_GE(r.frames_accepted(), r.frames_total() * 9 / 10);
+  size_t checked = 0;
+  for (const auto& q : r.frames()) {
+    if (!q.accepted()) continue;
+    Eigen::Matrix4d m;
+    for (int i = 0; i < 16; ++i) m(i / 4, i % 4) = q.t_map_vehicle().m(i);
+    const Pose est(m);
+    const Pose err = truth.T_world_vehicle.at(q.index()).inverse() * est;
+    EXPECT_LT(err.translation().norm(), 0.15) << "frame " << q.index();
+    EXPECT_LT(Eigen::AngleAxisd(err.linear()).angle(), 0.3 * M_PI / 180) << "frame " << q.index();
+    ++checked;
+  }
+  EXPECT_GT(checked, 0u);
+  // Dynamic removal removed points (the actors), and the commit wrote tiles and a report.
+  EXPECT_GT(out->stats.points_dynamic, 0u);
+  EXPECT_GT(out->stats.tiles_updated, 0u);
+  EXPECT_GT(out->result.map_version(), 1u);
+  auto report = s.reports->GetReport(out->result.report_id());
+  ASSERT_TRUE(report.ok()) << report.status().ToString();
+  // Regions against the truth (docs/benchmarks.md matching rule; K = 1: all confirmed).
+  std::vector<tools::sim::DetectedBox> boxes;
+  for (const auto& reg : out->regions) {
+    boxes.push_back({reg.bbox_min, reg.bbox_max});
+    EXPECT_EQ(reg.state, storage::RegionState::kConfirmed);
+    EXPECT_EQ(reg.job_ids, std::vector<std::string>{"job-1"});
+  }
+  const auto m = tools::sim::MatchRegions(tools::sim::TruthFromRecords(truth.changes, truth.mask), boxes);
+  std::printf("[pipeline] regions %zu, matched %zu, observable changes %zu, found %zu: precision %.2f recall %.2f\n",
+              m.regions, m.matched_regions, m.observable_truths, m.matched_observable_truths, m.precision, m.recall);
+  for (size_t i = 0; i < boxes.size(); ++i) {
+    const auto& reg = out->regions[i];
+    std::printf("[pipeline]   %s region type %d at %s size %s volume %.2f conf %.2f frames %u\n",
+                m.region_truth[i] < 0 ? "UNMATCHED" : "matched", static_cast<int>(reg.type),
+                Fmt(0.5 * (boxes[i].min + boxes[i].max)).c_str(), Fmt(boxes[i].max - boxes[i].min).c_str(),
+                reg.volume_m3, reg.confidence, reg.supporting_frames);
+  }
+  // Measured here: recall 1.00, precision 0.24 (false "removed" regions along facades and trees);
+  // the goal (issue 7) is 0.95 for both. These floors guard against regressions until then.
+  EXPECT_GE(m.recall, 0.8);
+  EXPECT_GE(m.precision, 0.2);
+  // Every tile of the new map version decodes.
+  storage::TileQuery q;
+  q.map_id = "sim";
+  const auto listed = s.tiles->ListTiles(q);
+  ASSERT_TRUE(listed.ok());
+  for (const auto& t : *listed) {
+    auto blob = s.tiles->ReadTileBlob("sim", t.key, t.version, 2);
+    ASSERT_TRUE(blob.ok());
+    EXPECT_TRUE(codec::DecodeTile(*blob).ok());
+  }
+  // Idempotent: the same job again commits nothing.
+  const uint64_t version = s.tiles->GetMap("sim").value().map_version;
+  auto again = RunPipeline(in, cfg);
+  ASSERT_TRUE(again.ok());
+  EXPECT_TRUE(again->stats.already_applied);
+  EXPECT_EQ(s.tiles->GetMap("sim").value().map_version, version);
+}
+
+TEST_F(PipelineTest, GarbageGnssFailsTheJobAndCommitsNothing) {
+  storage::Stores s = OpenStoreWithBaseMap("store2", 1);
+  tools::sim::SimConfig drive = SimBase(7);
+  drive.max_frames = 30;
+  drive.origin.latitude_deg += 0.01;  // GNSS 1.1 km north of the map: no overlap
+  Simulate(drive, *dir_ + "/far.hdlog");
+  const std::string log_id = Upload(s, *dir_ + "/far.hdlog", "far-1");
+  const uint64_t version = s.tiles->GetMap("sim").value().map_version;
+  // Through the Worker: the job fails with the reason, the map is unchanged.
+  ASSERT_TRUE(s.jobs->Enqueue("sim", log_id, "sim-vehicle-1").ok());
+  WorkerConfig wc;
+  wc.pipeline.num_threads = 2;
+  Worker w(s, [](const storage::MapInfo&) { return Projector(); }, wc);
+  auto run = w.RunOnce();
+  ASSERT_TRUE(run.ok()) << run.status().ToString();
+  ASSERT_TRUE(run->leased);
+  EXPECT_EQ(run->final_state, storage::JobState::kFailed);
+  auto job = s.jobs->Get(run->job_id).value();
+  EXPECT_EQ(job.state, storage::JobState::kFailed);
+  EXPECT_NE(job.error.find("no_map"), std::string::npos) << job.error;
+  EXPECT_EQ(s.tiles->GetMap("sim").value().map_version, version);
+  auto none = w.RunOnce();
+  ASSERT_TRUE(none.ok());
+  EXPECT_FALSE(none->leased);
+}
+
+TEST_F(PipelineTest, TileCacheStaysWithinItsBound) {
+  storage::Stores s = OpenStoreWithBaseMap("store3", 1);
+  auto map = s.tiles->GetMap("sim").value();
+  auto cache = TileCache::Open(s.tiles, map, 1);  // smaller than any tile: one resident at a time
+  ASSERT_TRUE(cache.ok());
+  ASSERT_GE(cache->versions().size(), 2u);
+  size_t largest = 0;
+  for (const auto& [k, v] : cache->versions()) {
+    auto t = cache->Get(k);
+    ASSERT_TRUE(t.ok());
+    ASSERT_TRUE(*t);
+    largest = std::max(largest, EstimateTileBytes(**t));
+    EXPECT_LE(cache->resident_bytes(), EstimateTileBytes(**t));
+  }
+  EXPECT_EQ(cache->loads(), cache->versions().size());
+  EXPECT_EQ(cache->evictions(), cache->versions().size() - 1);
+  EXPECT_LE(cache->peak_bytes(), largest);
+  auto missing = cache->Get(core::TileKey{10000, 10000});
+  ASSERT_TRUE(missing.ok());
+  EXPECT_FALSE(*missing);
+}
+
+}  // namespace
+}  // namespace hdmap::workers

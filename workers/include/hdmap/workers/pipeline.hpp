@@ -1,0 +1,128 @@
+/// @file pipeline.hpp
+/// @brief One job = one drive log: register it against the tiled map, remove dynamic voxels,
+/// compute the change mask and regions, and publish new tile versions and a change report in one
+/// atomic commit (storage::TileStore::CommitJob).
+///
+/// **Passes over the log** (streamed from the log store, one frame in memory at a time):
+///  1. *register*: per frame, the GNSS/INS prior (storage/log frame_geometry) → a prediction
+///     (the previous registered pose moved by wheel odometry or constant velocity; the GNSS prior
+///     when there is no previous pose or the prediction drifted more than max_gnss_deviation_m
+///     from it) → multi-resolution scan-to-map NDT against the tiles around the prediction,
+///     loaded through a bounded LRU tile cache (TileCache). A frame is accepted when the
+///     alignment converged, its correction is within the gate, and its NVTL is at least
+///     min_nvtl; otherwise it is listed with its reason and excluded from everything after.
+///     Accepted frames feed the dynamic filter's surfaces (DynamicAccumulator phase 1).
+///     A log whose accepted share is below min_accepted_ratio fails with that reason and commits
+///     nothing.
+///  2. *dynamic*: the accepted frames again, ray cast (phase 2), then classified.
+///  3. *change + merge*: the accepted frames a third time: dynamic points removed; the static
+///     points feed the change detector (gated per frame by its registration covariance) and the
+///     log's delta tiles.
+///  4. *update*: the change mask is clustered into regions and matched with the regions already
+///     tracked for the map (ChangeLedger, rebuilt from the report store: `held_evidence` keeps
+///     each region's cells and status). Static points inside an unconfirmed region are held aside
+///     (in the region's held_evidence), so later drives keep comparing against the old map;
+///     everything else is merged into the tiles, with the log's evidence counts. A region that is
+///     confirmed (K logs) under the auto-merge policy is applied: its held points are merged and
+///     the old map surface in its cells is removed (removed/changed regions). Under the review
+///     policy confirmed regions wait for ReviewChange (applying reviewed regions is the server's
+///     follow-up; not done yet). Tiles and the report commit atomically; a job already applied
+///     commits nothing (idempotent).
+///
+/// Memory: the tile cache bound (tile_cache_bytes) + the dynamic and change accumulators (one
+/// record per surface voxel of the log) + the log's delta tiles. Units: metres, radians, ns.
+#pragma once
+
+#include <atomic>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "hdmap/core/change/change_detector.hpp"
+#include "hdmap/core/change/change_regions.hpp"
+#include "hdmap/core/dynamic/dynamic_filter.hpp"
+#include "hdmap/core/geo/map_projector.hpp"
+#include "hdmap/core/ndt/ndt_matcher.hpp"
+#include "hdmap/core/status.hpp"
+#include "hdmap/storage/stores.hpp"
+#include "hdmap/v1/jobs.pb.h"
+
+namespace hdmap::workers {
+
+struct RegistrationConfig {
+  core::NdtConfig ndt;                ///< the engine's defaults (DIRECT7), multi-resolution over the tile layers
+  double source_voxel_m = 0.5;        ///< scan downsampling for the alignment
+  double min_range_m = 2.0;           ///< points closer to the sensor are dropped (the ego vehicle)
+  double max_range_m = 80.0;          ///< and farther ones
+  double map_radius_m = 60.0;         ///< tiles within this x/y distance of the prediction form the target
+  size_t min_map_cells = 50;          ///< fewer finest-layer cells there: the frame is rejected ("no_map")
+  double max_correction_m = 3.0;      ///< |registered − predicted| gate (GNSS noise 1–2 m plus bias)
+  double max_correction_deg = 5.0;    ///< rotation gate
+  double max_gnss_deviation_m = 8.0;  ///< a prediction farther than this from the GNSS prior is replaced by it
+  double min_nvtl = 0.5;              ///< accepted frames need at least this NVTL
+  double min_accepted_ratio = 0.5;    ///< a log with fewer accepted frames fails
+  Status Validate() const;
+};
+
+struct PipelineConfig {
+  RegistrationConfig registration;
+  /// Accepted frames' points are voxel-downsampled at this size (m) before dynamic removal,
+  /// change detection and merging (0 = all points): a 64-beam scan holds ~100k points, most of
+  /// them on the road near the vehicle.
+  double work_voxel_m = 0.1;
+  core::DynamicConfig dynamic;
+  bool remove_dynamic = true;  ///< false: skip dynamic removal (ablation in hdmap-bench pipeline)
+  core::ChangeConfig change;
+  core::ClusterConfig cluster;
+  core::LedgerConfig ledger;             ///< confirm_logs is taken from the map's confirmations_k
+  size_t tile_cache_bytes = 512u << 20;  ///< decoded map tiles held in memory
+  int num_threads = 0;                   ///< TBB threads for NDT, rays, change (0 = all cores)
+  bool fsync = true;                     ///< (reserved for file outputs; the store fsyncs itself)
+  Status Validate() const;
+};
+
+/// Progress callback: called at stage changes and every few frames. A non-OK return stops the
+/// job with that status (CANCELLED for a cancel request, ABORTED for a lost lease).
+using ProgressFn = std::function<Status(const storage::JobProgress&)>;
+
+struct PipelineInput {
+  storage::Stores stores;
+  storage::MapInfo map;
+  core::MapProjector projector;  ///< the map's geo-referencing (from map.projector_yaml)
+  std::string job_id;
+  std::string log_id;
+};
+
+/// Stage timings and counts of a run (also in JobResult.summary_json).
+struct PipelineStats {
+  uint64_t frames_total = 0, frames_accepted = 0, frames_rejected = 0;
+  uint64_t points_read = 0, points_dynamic = 0, points_merged = 0, points_held = 0;
+  uint64_t tiles_updated = 0;
+  uint64_t regions_created = 0, regions_updated = 0, regions_confirmed = 0, regions_applied = 0;
+  uint64_t tile_cache_loads = 0, tile_cache_evictions = 0, tile_cache_peak_bytes = 0;
+  /// When the log carries per-point truth labels (simulator logs: 1 static, 2 dynamic), the
+  /// dynamic filter is scored against them at full resolution (the labels never influence it):
+  /// SA = static points kept / static, DA = dynamic points removed / dynamic. -1: no labels.
+  uint64_t labelled_static = 0, labelled_dynamic = 0, static_kept = 0, dynamic_removed = 0;
+  double dynamic_sa = -1, dynamic_da = -1;
+  double ms_register = 0, ms_dynamic = 0, ms_change = 0, ms_update = 0;
+  bool already_applied = false;  ///< the job had been committed before: nothing was done
+  uint64_t map_version = 0;      ///< of the commit (0: nothing committed)
+  std::string report_id;
+  std::string ToJson() const;
+};
+
+struct PipelineOutput {
+  hdmap::v1::JobResult result;  ///< per-frame quality, counts, report id, map version
+  PipelineStats stats;
+  std::vector<storage::ChangeRegion> regions;  ///< as committed in the report
+};
+
+/// Runs the whole job. Errors: the log or map cannot be read (NOT_FOUND, DATA_LOSS), the log is
+/// unusable (FAILED_PRECONDITION with the reason: too few frames registered, no overlap with
+/// the map, no GNSS), the progress callback's status, the store's commit errors. On error
+/// nothing is committed.
+Result<PipelineOutput> RunPipeline(const PipelineInput& input, const PipelineConfig& config,
+                                   const ProgressFn& progress = {});
+
+}  // namespace hdmap::workers

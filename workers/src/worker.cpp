@@ -1,0 +1,100 @@
+#include "hdmap/workers/worker.hpp"
+
+#include <chrono>
+
+namespace hdmap::workers {
+namespace {
+
+int64_t NowMs() {
+  return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+
+}  // namespace
+
+Worker::Worker(storage::Stores stores, ProjectorFn projector, WorkerConfig config)
+    : stores_(std::move(stores)), projector_(std::move(projector)), config_(std::move(config)) {}
+
+Worker::~Worker() { Stop(); }
+
+Result<WorkerRun> Worker::RunOnce() {
+  WorkerRun run;
+  HDMAP_ASSIGN_OR_RETURN(std::optional<storage::Job> leased, stores_.jobs->Lease(config_.worker_id, config_.lease_ms));
+  if (!leased) return run;
+  const storage::Job job = *leased;
+  run.leased = true;
+  run.job_id = job.job_id;
+
+  int64_t last_beat = 0;
+  Status stop_reason = Status::Ok();
+  ProgressFn progress = [&](const storage::JobProgress& p) -> Status {
+    if (stopping_.load()) return Status(StatusCode::kAborted, "worker stopping");
+    const int64_t now = NowMs();
+    if (now - last_beat < config_.heartbeat_ms && p.stage == "register" && p.frames_done > 0) return Status::Ok();
+    last_beat = now;
+    Status s = stores_.jobs->Heartbeat(job.job_id, config_.worker_id, config_.lease_ms, p);
+    if (!s.ok()) stop_reason = s;
+    return s;
+  };
+
+  Result<PipelineOutput> out = Status::Internal("not run");
+  auto map = stores_.tiles->GetMap(job.map_id);
+  if (!map.ok()) {
+    out = map.status().WithContext("map " + job.map_id);
+  } else {
+    auto projector = projector_(*map);
+    if (!projector.ok()) {
+      out = projector.status().WithContext("map " + job.map_id + " geo-referencing");
+    } else {
+      PipelineInput in{stores_, *map, *projector, job.job_id, job.log_id};
+      out = RunPipeline(in, config_.pipeline, progress);
+    }
+  }
+  if (out.ok()) {
+    std::string bytes;
+    out->result.SerializeToString(&bytes);
+    HDMAP_RETURN_IF_ERROR(
+        stores_.jobs->Finish(job.job_id, config_.worker_id, storage::JobState::kSucceeded, bytes, ""));
+    run.final_state = storage::JobState::kSucceeded;
+    return run;
+  }
+  const Status& err = out.status();
+  run.error = err.ToString();
+  if (err.code() == StatusCode::kAborted) {
+    run.final_state = storage::JobState::kRunning;  // lease lost or stopping: someone else finishes it
+    return run;
+  }
+  if (err.code() == StatusCode::kCancelled) {
+    HDMAP_RETURN_IF_ERROR(stores_.jobs->Finish(job.job_id, config_.worker_id, storage::JobState::kCancelled, "",
+                                               "cancelled by request"));
+    run.final_state = storage::JobState::kCancelled;
+    return run;
+  }
+  HDMAP_RETURN_IF_ERROR(
+      stores_.jobs->Finish(job.job_id, config_.worker_id, storage::JobState::kFailed, "", err.message()));
+  run.final_state = storage::JobState::kFailed;
+  return run;
+}
+
+void Worker::Start() {
+  if (thread_.joinable()) return;
+  stopping_ = false;
+  thread_ = std::thread([this] { Loop(); });
+}
+
+void Worker::Stop() {
+  stopping_ = true;
+  cv_.notify_all();
+  if (thread_.joinable()) thread_.join();
+}
+
+void Worker::Loop() {
+  while (!stopping_.load()) {
+    auto r = RunOnce();
+    if (r.ok() && r->leased) continue;
+    std::unique_lock<std::mutex> lock(mu_);
+    cv_.wait_for(lock, std::chrono::milliseconds(config_.idle_poll_ms), [this] { return stopping_.load(); });
+  }
+}
+
+}  // namespace hdmap::workers
