@@ -9,5 +9,5 @@ hdmap_add_test(change_test
 # embedded store (docs/workers.md).
 hdmap_add_test(pipeline_test
   SOURCES pipeline_test.cpp
-  DEPS hdmap::workers hdmap::sim hdmap::import hdmap::codec OpenSSL::Crypto
+  DEPS hdmap::workers hdmap::sim hdmap::import hdmap::codec
   LABELS integration)

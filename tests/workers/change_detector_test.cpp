@@ -211,6 +211,49 @@ TEST(ChangeDetector, FindsRemovedPoleAddedParcelAndMovedParcel) {
   EXPECT_GT(misses, 0u);
 }
 
+TEST(ChangeDetector, SurfacesUncoveredByARemovedScreenAreNotAdded) {
+  // A 2.5 m screen along the street hides a box and the pavement behind it from the mapping
+  // drive; the screen is gone in the new drive. The box and the pavement are new visibility,
+  // not added surface: only the screen's removal is a change.
+  Scene base = testing::StreetBlock();
+  base.boxes.push_back({Vec3(-12, 4.0, 0), Vec3(8, 4.3, 2.5), Vec3::Zero(), false, "screen"});
+  base.boxes.push_back({Vec3(-3, 5.5, 0), Vec3(1, 6.5, 1.2), Vec3::Zero(), false, "hidden_box"});
+  Scene changed = base;
+  changed.boxes.pop_back();
+  changed.boxes.pop_back();
+  changed.boxes.push_back({Vec3(-3, 5.5, 0), Vec3(1, 6.5, 1.2), Vec3::Zero(), false, "hidden_box"});
+  const auto map = BuildMap(DriveOf(base, 1));
+  const auto drive = DriveOf(changed, 2);
+  auto count_added_behind = [](const ChangeMask& mask) {
+    size_t n = 0;
+    for (const ChangeCell& c : mask.Changes()) {
+      const double y = (c.key.y() + 0.5) * mask.resolution();
+      n += c.type == ChangeType::kAdded && y > 4.3 && y < 9.0;
+    }
+    return n;
+  };
+  const ChangeMask mask = RunChange(map, drive);
+  const auto regions = Regions(mask);
+  PrintRegions("uncovered", regions);
+  ChangeConfig counted;
+  counted.ignore_disoccluded = false;
+  const ChangeMask naive = RunChange(map, drive, counted);
+  const auto naive_regions = Regions(naive);
+  PrintRegions("uncovered-naive", naive_regions);
+  std::printf("[uncovered] added cells behind the screen: %zu (counting disoccluded hits: %zu)\n",
+              count_added_behind(mask), count_added_behind(naive));
+  // Measured (seeds 1, 2): 55 added cells behind the screen with the rule, 304 without. The rest
+  // are pavement cells whose rays met the screen's map surface only in cells this frame hit
+  // (its foot, now road).
+  EXPECT_GT(count_added_behind(naive), 200u);
+  EXPECT_LT(count_added_behind(mask) * 4, count_added_behind(naive));
+  // One region (the pieces merge), and it is the screen's: its centroid lies in the screen's box.
+  ASSERT_EQ(regions.size(), 1u);
+  EXPECT_GE(regions[0].cells_removed, 200u);
+  EXPECT_LT(regions[0].centroid.y(), 4.3 + 0.5);
+  EXPECT_GT(regions[0].centroid.y(), 4.0 - 0.5);
+}
+
 TEST(ChangeDetector, TurnedPanelIsChanged) {
   // A sign panel turned by 40 degrees about its vertical axis: same place, other orientation.
   Scene base = BaseWorld(), turned = BaseWorld();

@@ -19,7 +19,7 @@ using testing::LidarModel;
 using testing::Scan;
 using testing::Scene;
 
-ChangeCell Cell(int x, int y, int z, ChangeType type, uint32_t support = 5) {
+ChangeCell Cell(int x, int y, int z, ChangeType type, uint32_t support = 12) {
   ChangeCell c;
   c.key = VoxelKey(x, y, z);
   c.type = type;
@@ -43,7 +43,7 @@ TEST(ClusterChanges, ConnectsTouchingCellsAndDescribesRegions) {
   std::vector<ChangeCell> cells;
   for (int x = 127; x <= 128; ++x)
     for (int y = 0; y <= 1; ++y)
-      for (int z = 0; z <= 1; ++z) cells.push_back(Cell(x, y, z, ChangeType::kAdded, x == 127 ? 4 : 9));
+      for (int z = 0; z <= 1; ++z) cells.push_back(Cell(x, y, z, ChangeType::kAdded, x == 127 ? 4 : 14));
   cells.push_back(Cell(10, 10, 0, ChangeType::kRemoved));
   for (int i = 0; i < 3; ++i) cells.push_back(Cell(20 + i, 20 + i, 0, ChangeType::kRemoved));
   cells.push_back(Cell(0, 0, 0, ChangeType::kNone, 0));
@@ -65,7 +65,7 @@ TEST(ClusterChanges, ConnectsTouchingCellsAndDescribesRegions) {
   ASSERT_EQ(block.tiles.size(), 2u);  // both sides of the tile border
   EXPECT_EQ(block.tiles[0], (TileKey{0, 0}));
   EXPECT_EQ(block.tiles[1], (TileKey{1, 0}));
-  EXPECT_EQ(block.supporting_frames, 9u);
+  EXPECT_EQ(block.supporting_frames, 14u);
   EXPECT_EQ(block.first_seen_ns, 100 + 127);
   EXPECT_EQ(block.last_seen_ns, 200 + 128);
 
@@ -89,6 +89,47 @@ TEST(ClusterChanges, MixedRegionsAreChanged) {
   r = ClusterChanges(MaskOf(cells));
   ASSERT_TRUE(r.ok());
   EXPECT_EQ((*r)[0].type, ChangeType::kAdded);
+}
+
+TEST(ClusterChanges, NearbyRegionsMergeAndWeaklySupportedOnesAreDropped) {
+  // Two removed columns of 3 cells with 3 empty cells (1.5 m) between them (a sign's post and
+  // plate), a third column 5 empty cells (2.5 m) further, an added patch seen in 6 frames only.
+  std::vector<ChangeCell> cells;
+  for (int z = 0; z < 3; ++z) {
+    cells.push_back(Cell(0, 0, z, ChangeType::kRemoved));
+    cells.push_back(Cell(0, 0, z + 6, ChangeType::kRemoved));
+    cells.push_back(Cell(0, 0, z + 14, ChangeType::kRemoved));
+    cells.push_back(Cell(40, 0, z, ChangeType::kAdded, 6));
+  }
+  const ChangeMask mask = MaskOf(cells);
+  auto r = ClusterChanges(mask);  // defaults: merge_gap_m 2.0 (4 cells), min_supporting_frames 10
+  ASSERT_TRUE(r.ok());
+  ASSERT_EQ(r->size(), 2u);
+  EXPECT_EQ((*r)[0].num_cells(), 6u);  // post and plate: one region
+  EXPECT_TRUE((*r)[0].bbox_min.isApprox(Vec3(0, 0, 0)));
+  EXPECT_TRUE((*r)[0].bbox_max.isApprox(Vec3(0.5, 0.5, 4.5)));
+  EXPECT_EQ((*r)[0].type, ChangeType::kRemoved);
+  EXPECT_EQ((*r)[1].num_cells(), 3u);  // 2.5 m away: its own region
+  EXPECT_TRUE((*r)[1].bbox_min.isApprox(Vec3(0, 0, 7)));
+  // Merging is transitive: with a 2.5 m gap all three columns are one region.
+  ClusterConfig wide;
+  wide.merge_gap_m = 2.5;
+  r = ClusterChanges(mask, wide);
+  ASSERT_TRUE(r.ok());
+  ASSERT_EQ(r->size(), 1u);
+  EXPECT_EQ((*r)[0].num_cells(), 9u);
+  // Without merging and support floor: four regions (the 6-frame patch included).
+  ClusterConfig plain;
+  plain.merge_gap_m = 0.0;
+  plain.min_supporting_frames = 0;
+  r = ClusterChanges(mask, plain);
+  ASSERT_TRUE(r.ok());
+  ASSERT_EQ(r->size(), 4u);
+  EXPECT_EQ((*r)[3].type, ChangeType::kAdded);
+  EXPECT_EQ((*r)[3].supporting_frames, 6u);
+  ClusterConfig bad;
+  bad.merge_gap_m = -1.0;
+  EXPECT_FALSE(ClusterChanges(mask, bad).ok());
 }
 
 // --- Persistence over real drives ----------------------------------------------------------

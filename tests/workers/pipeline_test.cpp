@@ -2,7 +2,6 @@
 // drive with true poses, then a simulated drive of the changed world with moving actors and
 // GNSS/INS noise, uploaded into the log store and processed by RunPipeline / Worker.
 #include <gtest/gtest.h>
-#include <openssl/sha.h>
 
 #include <filesystem>
 #include <fstream>
@@ -15,6 +14,7 @@
 #include "hdmap/storage/stores.hpp"
 #include "hdmap/tools/import/map_builder.hpp"
 #include "hdmap/tools/import/map_dir.hpp"
+#include "hdmap/tools/import/store_import.hpp"
 #include "hdmap/tools/sim/evaluate.hpp"
 #include "hdmap/tools/sim/simulator.hpp"
 #include "hdmap/workers/pipeline.hpp"
@@ -27,22 +27,6 @@ namespace {
 namespace fs = std::filesystem;
 using core::Pose;
 using core::Vec3;
-
-std::string ReadAll(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-std::string Sha256Hex(const std::string& data) {
-  unsigned char d[SHA256_DIGEST_LENGTH];
-  SHA256(reinterpret_cast<const unsigned char*>(data.data()), data.size(), d);
-  static const char* hex = "0123456789abcdef";
-  std::string out;
-  for (unsigned char c : d) out += hex[c >> 4], out += hex[c & 15];
-  return out;
-}
 
 tools::sim::SimConfig SimBase(uint64_t seed) {
   tools::sim::SimConfig c;
@@ -126,46 +110,18 @@ class PipelineTest : public ::testing::Test {
     sc.fsync = false;  // a test store; durability is tested in tests/storage
     auto stores = storage::OpenEmbeddedStore(sc);
     EXPECT_TRUE(stores.ok()) << stores.status().ToString();
-    auto mapdir = tools::MapDir::Open(*dir_ + "/basemap");
-    EXPECT_TRUE(mapdir.ok());
-    storage::MapInfo mi;
-    mi.map_id = "sim";
-    mi.projector_yaml = "projector_type: LocalCartesian\n";
-    mi.tile_config = mapdir->info().tiles;
-    mi.confirmations_k = k;
-    EXPECT_TRUE(stores->tiles->CreateMap(mi).ok());
-    storage::JobCommit commit;
-    commit.map_id = "sim";
-    commit.job_id = "import-base";
-    for (const auto& e : mapdir->tiles()) {
-      auto t = mapdir->LoadTile(e.key);
-      EXPECT_TRUE(t.ok());
-      storage::TileWrite w;
-      w.key = e.key;
-      codec::EncodeOptions eo;
-      eo.map_id = "sim";
-      w.exact_blob = codec::EncodeTile(*t, eo).value();
-      eo.profile = codec::Profile::kCompact;
-      w.compact_blob = codec::EncodeTile(*t, eo).value();
-      commit.tiles.push_back(std::move(w));
-    }
-    EXPECT_TRUE(stores->tiles->CommitJob(commit).ok());
+    tools::StoreImportOptions io;
+    io.map_id = "sim";
+    io.confirmations_k = k;
+    auto imported = tools::ImportMapDirIntoStore(*dir_ + "/basemap", *stores, io);
+    EXPECT_TRUE(imported.ok()) << imported.status().ToString();
     return *stores;
   }
 
   // Puts a log file into the log store as a committed upload; returns its log id.
   static std::string Upload(storage::Stores& s, const std::string& path, const std::string& log_id) {
-    const std::string bytes = ReadAll(path);
-    storage::UploadRequest r;
-    r.log_id = log_id;
-    r.vehicle_id = "sim-vehicle-1";
-    r.map_id = "sim";
-    r.size_bytes = bytes.size();
-    r.sha256_hex = Sha256Hex(bytes);
-    auto u = s.logs->BeginUpload(r);
+    auto u = tools::PutLogIntoStore(s, path, log_id, "sim-vehicle-1", "sim");
     EXPECT_TRUE(u.ok()) << u.status().ToString();
-    EXPECT_TRUE(s.logs->AppendChunk(u->upload_id, 0, bytes).ok());
-    EXPECT_TRUE(s.logs->CommitUpload(u->upload_id).ok());
     return log_id;
   }
 
@@ -237,10 +193,12 @@ TEST_F(PipelineTest, RegistersRemovesActorsFindsChangesAndCommitsOnce) {
                 Fmt(0.5 * (boxes[i].min + boxes[i].max)).c_str(), Fmt(boxes[i].max - boxes[i].min).c_str(),
                 reg.volume_m3, reg.confidence, reg.supporting_frames);
   }
-  // Measured here: recall 1.00, precision 0.24 (false "removed" regions along facades and trees);
-  // the goal (issue 7) is 0.95 for both. These floors guard against regressions until then.
-  EXPECT_GE(m.recall, 0.8);
-  EXPECT_GE(m.precision, 0.2);
+  // Measured here: recall 1.00, precision 0.86 (7 regions for 6 changes; was 0.24 with 25). The
+  // one unmatched region is the moved parked car's new place: MatchRegions lets a moved change
+  // match one region only, so a moved object found at both places costs a false region. The goal
+  // (issue 7) is 0.95 for both. These floors guard against regressions until then.
+  EXPECT_GE(m.recall, 0.95);
+  EXPECT_GE(m.precision, 0.8);
   // Every tile of the new map version decodes.
   storage::TileQuery q;
   q.map_id = "sim";

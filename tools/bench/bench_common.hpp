@@ -30,5 +30,9 @@ void AddLogioBench(CLI::App& app);
 void AddCodecBench(CLI::App& app);
 void AddLayoutBench(CLI::App& app);
 void AddServiceBench(CLI::App& app);
+/// `hdmap-bench pipeline ARGS...`: runs the sibling executable hdmap-bench-pipeline with ARGS.
+void AddPipelineBench(CLI::App& app, const char* argv0);
+/// The options of hdmap-bench-pipeline (pipeline_bench.cpp).
+void AddPipelineOptions(CLI::App* cmd);
 
 }  // namespace hdmap::bench

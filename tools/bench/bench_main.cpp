@@ -1,8 +1,37 @@
 // hdmap-bench: benchmarks measured side by side with their baselines in one run, reported as
 // ratios (docs/benchmarks.md). One subcommand per area; each prints a table, or JSON with --json.
+#include <unistd.h>
+
 #include <CLI/CLI.hpp>
+#include <cstdio>
+#include <string>
+#include <vector>
 
 #include "bench_common.hpp"
+
+namespace hdmap::bench {
+
+void AddPipelineBench(CLI::App& app, const char* argv0) {
+  auto* cmd = app.add_subcommand("pipeline", "worker pipeline on the simulator scenario suite (runs hdmap-bench-pipeline)");
+  cmd->allow_extras();
+  cmd->set_help_flag();  // --help goes to hdmap-bench-pipeline
+  cmd->callback([cmd, argv0] {
+    std::string self(argv0);
+    const size_t slash = self.rfind('/');
+    const std::string exe = (slash == std::string::npos ? std::string() : self.substr(0, slash + 1)) +
+                            "hdmap-bench-pipeline";
+    std::vector<std::string> args = {exe};
+    for (const auto& a : cmd->remaining()) args.push_back(a);
+    std::vector<char*> av;
+    for (auto& a : args) av.push_back(a.data());
+    av.push_back(nullptr);
+    ::execv(exe.c_str(), av.data());
+    std::perror(("hdmap-bench: cannot run " + exe).c_str());
+    g_exit_code = 5;
+  });
+}
+
+}  // namespace hdmap::bench
 
 int main(int argc, char** argv) {
   CLI::App app{"hdmap-bench: benchmarks against their baselines"};
@@ -12,6 +41,7 @@ int main(int argc, char** argv) {
   hdmap::bench::AddCodecBench(app);
   hdmap::bench::AddLayoutBench(app);
   hdmap::bench::AddServiceBench(app);
+  hdmap::bench::AddPipelineBench(app, argv[0]);
   CLI11_PARSE(app, argc, argv);
   return hdmap::bench::g_exit_code;
 }

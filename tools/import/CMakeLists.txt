@@ -16,5 +16,6 @@ hdmap_add_library(hdmap_import
     src/importers.cpp
     src/map_builder.cpp
     src/autoware.cpp
-  PUBLIC_DEPS hdmap::mapdir hdmap::cloud_io hdmap::logio hdmap::core
-  PRIVATE_DEPS hdmap::mapmeta yaml-cpp)
+    src/store_import.cpp
+  PUBLIC_DEPS hdmap::mapdir hdmap::cloud_io hdmap::logio hdmap::core hdmap::storage
+  PRIVATE_DEPS hdmap::mapmeta yaml-cpp OpenSSL::Crypto)

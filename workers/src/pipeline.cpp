@@ -393,7 +393,9 @@ Status Pipeline::PassChange() {
     const core::Points map_pts = core::Transformed(af.pose, pts);
     const core::Points kept = cfg_.remove_dynamic ? dynamic_->RemoveDynamic(map_pts, &removed) : map_pts;
     st_.points_dynamic += removed.size();
-    HDMAP_RETURN_IF_ERROR(change_->AddFrame(kept, SensorOrigin(f, rig, af.pose), af.stamp_ns, af.quality).status());
+    // The points dynamic removal took out still mark their cells as occupied (not as evidence).
+    HDMAP_RETURN_IF_ERROR(
+        change_->AddFrame(kept, SensorOrigin(f, rig, af.pose), af.stamp_ns, af.quality, &removed).status());
     core::InsertIntoTiles(kept, in_.job_id, in_.map.tile_config, &delta_);
     return Status::Ok();
   }));
@@ -642,6 +644,7 @@ Result<PipelineOutput> Pipeline::Update() {
                           std::chrono::system_clock::now().time_since_epoch())
                           .count();
   const double cell_volume = eres * eres * eres;
+  std::vector<core::VoxelKey> changed_cells;
   for (uint64_t id : touched) {
     const core::TrackedRegion* r = ledger_->Find(id);
     if (!r) continue;
@@ -679,6 +682,9 @@ Result<PipelineOutput> Pipeline::Update() {
     cr.first_seen_ns = r->first_seen_ns;
     cr.last_seen_ns = r->last_seen_ns;
     cr.held_evidence = EncodeRegionPayload(payloads_[id]);
+    if (det != detection_of.end()) {
+      for (const auto& c : r->cells) changed_cells.push_back(c.key);
+    }
     report.regions.push_back(std::move(cr));
   }
   st_.ms_update = MsSince(t0);
@@ -688,6 +694,12 @@ Result<PipelineOutput> Pipeline::Update() {
   report.summary_json = st_.ToJson();
   PipelineOutput out;
   out.regions = report.regions;
+  auto key_less = [](const core::VoxelKey& a, const core::VoxelKey& b) {
+    return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
+  };
+  std::sort(changed_cells.begin(), changed_cells.end(), key_less);
+  changed_cells.erase(std::unique(changed_cells.begin(), changed_cells.end()), changed_cells.end());
+  out.changed_cells = std::move(changed_cells);
   commit.report = std::move(report);
   HDMAP_ASSIGN_OR_RETURN(uint64_t map_version, in_.stores.tiles->CommitJob(commit));
   st_.map_version = map_version;

@@ -93,6 +93,9 @@ Status ChangeConfig::Validate() const {
   if (!(surface_margin >= 0.0) || !(max_grazing_skip >= 0.0) || !std::isfinite(max_grazing_skip)) {
     return Status::InvalidArgument("change: surface_margin and max_grazing_skip must be >= 0");
   }
+  if (!(hit_clearance >= 0.0 && hit_clearance <= 10.0)) {
+    return Status::InvalidArgument("change: hit_clearance must be in [0, 10]");
+  }
   if (!Positive(max_position_sigma) || !Positive(max_rotation_sigma)) {
     return Status::InvalidArgument("change: max_position_sigma and max_rotation_sigma must be > 0");
   }
@@ -174,7 +177,10 @@ struct ChangeAccumulator::Impl {
     uint32_t map_hits = 0, map_misses = 0;  // the map's evidence layer (earlier logs)
     uint32_t hit_frames = 0, unexplained_frames = 0, crossed_frames = 0;
     uint32_t last_hit_frame = 0, last_ray_frame = 0;   // frame ids start at 1
+    uint32_t last_disoccluded_frame = 0;               // its ray crossed map surface before it
+    uint32_t last_occupied_frame = 0;                  // the frame had dynamic-labelled points in it
     uint32_t frame_points = 0, frame_unexplained = 0;  // scratch of the current frame
+    Vec3 frame_sum = Vec3::Zero();                     // scratch: sum of the frame's points in the cell
     int64_t first_support_ns = 0, last_support_ns = 0, last_observed_ns = 0;
   };
   enum Outcome : uint8_t { kSkip = 0, kExplained, kUnexplained, kUnknown };
@@ -360,7 +366,7 @@ Status ChangeAccumulator::SeedCells(const Points& centres) {
 }
 
 Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Vec3& origin, int64_t stamp_ns,
-                                                     const FrameQuality& q) {
+                                                     const FrameQuality& q, const Points* dynamic_points) {
   Impl& m = *impl_;
   const ChangeConfig& cfg = m.config;
   if (!origin.allFinite()) return Status::InvalidArgument("change: non-finite sensor origin");
@@ -472,9 +478,11 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
       if (c.last_hit_frame != f) {
         c.last_hit_frame = f;
         c.frame_points = c.frame_unexplained = 0;
+        c.frame_sum.setZero();
         touched.push_back(ci);
       }
       ++c.frame_points;
+      c.frame_sum += p;
       c.frame_unexplained += outcome[i] == Impl::kUnexplained;
       if (explainer[i] >= 0) m.gauss[static_cast<size_t>(explainer[i])].last_explained_frame = f;
       const VoxelKey nk = m.NdtKey(p);
@@ -493,10 +501,36 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
     Impl::Cell& c = m.cells[static_cast<size_t>(ci)];
     ++c.hit_frames;
     c.last_observed_ns = std::max(c.last_observed_ns, stamp_ns);
-    if (2 * c.frame_unexplained > c.frame_points) {
-      ++c.unexplained_frames;
-      if (c.first_support_ns == 0 || stamp_ns < c.first_support_ns) c.first_support_ns = stamp_ns;
-      c.last_support_ns = std::max(c.last_support_ns, stamp_ns);
+  }
+
+  // 2b. Dynamic-labelled points are no evidence, but they show that their cells were occupied in
+  // this frame and which map surfaces it saw: rays through them cross nothing.
+  if (dynamic_points != nullptr) {
+    auto cacc = m.cell_index->getConstAccessor();
+    auto gacc = m.gauss_index->getConstAccessor();
+    TileKey tk{INT32_MIN, INT32_MIN};
+    bool loaded = false;
+    for (const Vec3& p : *dynamic_points) {
+      if (!p.allFinite()) continue;
+      const double r2 = (p - origin).squaredNorm();
+      if (r2 < min_sq || r2 > max_sq || (p / res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) continue;
+      if (!m.Loaded(p, &tk, &loaded)) continue;
+      ++st.dynamic_points;
+      const int32_t ci = cacc.getValue(ToCoord(KeyOfPoint(p, res)));
+      if (ci >= 0) m.cells[static_cast<size_t>(ci)].last_occupied_frame = f;
+      const VoxelKey nk = m.NdtKey(p);
+      for (int dx = -1; dx <= 1; ++dx)
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dz = -1; dz <= 1; ++dz) {
+            const VoxelKey k = nk + VoxelKey(dx, dy, dz);
+            const int32_t gi = gacc.getValue(ToCoord(k));
+            if (gi < 0) continue;
+            Impl::MapGauss& g = m.gauss[static_cast<size_t>(gi)];
+            if (!g.surf.valid) continue;
+            if (internal::MahalanobisSq(p - m.NdtCentre(k) - g.surf.Mean(), g.surf.A()) <= explain_sq) {
+              g.last_explained_frame = f;
+            }
+          }
     }
   }
 
@@ -510,6 +544,7 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
   st.rays = rays.size();
   const size_t n_rchunks = internal::NumChunks(rays.size(), kRayChunk);
   std::vector<std::vector<int32_t>> chunk_cells(n_rchunks);
+  std::vector<std::vector<int32_t>> chunk_disoccluded(n_rchunks);  // end cells of rays that crossed map surface
   const double crossing_sq = cfg.crossing_sigma * cfg.crossing_sigma;
   const double sin_min = std::sin(cfg.min_incidence_deg * M_PI / 180.0);
   internal::ForEachChunk(n_rchunks, cfg.num_threads, [&](size_t ci) {
@@ -521,6 +556,25 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
     };
     std::vector<Step> steps;
     std::vector<int32_t>& out = chunk_cells[ci];
+    // Occupied neighbours win (as in dynamic removal): a ray passing within hit_clearance of the
+    // centroid of this frame's points in a neighbouring cell skims the edge of a surface that is
+    // still there (a pole or a pillar whose map Gaussian reaches into the next cell).
+    const double clear_sq = cfg.hit_clearance * cfg.hit_clearance;
+    auto near_own_hit = [&](const VoxelKey& key, const Vec3& u) {
+      if (!(cfg.hit_clearance > 0.0)) return false;
+      for (int dx = -1; dx <= 1; ++dx)
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dz = -1; dz <= 1; ++dz) {
+            if (dx == 0 && dy == 0 && dz == 0) continue;
+            const int32_t ni = cacc.getValue(ToCoord(key + VoxelKey(dx, dy, dz)));
+            if (ni < 0) continue;
+            const Impl::Cell& nc = m.cells[static_cast<size_t>(ni)];
+            if (nc.last_hit_frame != f || nc.frame_points == 0) continue;
+            const Vec3 q = nc.frame_sum / static_cast<double>(nc.frame_points) - origin;
+            if ((q - u * q.dot(u)).squaredNorm() <= clear_sq) return true;
+          }
+      return false;
+    };
     const size_t end = std::min(rays.size(), (ci + 1) * kRayChunk);
     for (size_t r = ci * kRayChunk; r < end; ++r) {
       const ScanRay& ray = rays[r];
@@ -543,13 +597,14 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
         return true;
       });
       const size_t n = ray.truncated ? steps.size() : (steps.empty() ? 0 : steps.size() - 1);  // not the end cell
+      bool crossed_surface = false, occluded = false;
       for (size_t s = 0; s < n; ++s) {
         const Step& step = steps[s];
         if (step.t_in >= usable) break;
         const int32_t cell_i = cacc.getValue(ToCoord(step.key));
         if (cell_i < 0) continue;
         const Impl::Cell& c = m.cells[static_cast<size_t>(cell_i)];
-        if (c.last_hit_frame == f) continue;  // hit by this frame: occupied wins
+        if (c.last_hit_frame == f || c.last_occupied_frame == f) continue;  // hit by this frame: occupied wins
         const double len = std::min(step.t_out, usable) - step.t_in;
         if (!c.map_surface) {
           if (len >= res / 4) out.push_back(cell_i);  // passed through a cell only this log saw
@@ -560,9 +615,13 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
           continue;
         }
         const Impl::MapGauss& g = m.gauss[static_cast<size_t>(c.gauss)];
-        if (!g.removable) continue;                 // a mixture of surfaces: crossing it proves little
-        if (g.last_explained_frame == f) continue;  // this frame saw that surface
         const Vec3 start = (origin - m.NdtCentre(g.key)) + u * step.t_in - g.surf.Mean();
+        // Occlusion (any shape): the ray went through the core of map surface, in a cell this
+        // frame did not hit: in the map, what lies beyond was hidden from here.
+        if (!occluded && internal::MinMahalanobisSq(start, u, g.surf.A(), len) <= crossing_sq) occluded = true;
+        if (g.last_explained_frame == f) continue;  // this frame saw that surface
+        if (near_own_hit(step.key, u)) continue;    // slipping past the silhouette of a surface still there
+        if (!g.removable) continue;                 // a mixture of surfaces: crossing it proves little
         if (g.surf.planar) {
           // A plane is crossed when the segment goes from one side to the other inside the cell,
           // steeply enough, where the plane has extent.
@@ -575,9 +634,29 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
           continue;  // a pole: the ray must pass through its core
         }
         out.push_back(cell_i);
+        crossed_surface = true;
+      }
+      if ((crossed_surface || occluded) && !ray.truncated && cfg.ignore_disoccluded) {
+        const int32_t end_i = cacc.getValue(ToCoord(ray.end_key));
+        if (end_i >= 0) chunk_disoccluded[ci].push_back(end_i);
       }
     }
   });
+  for (const auto& chunk : chunk_disoccluded)
+    for (int32_t ci : chunk) m.cells[static_cast<size_t>(ci)].last_disoccluded_frame = f;
+  // Unexplained hits, now that the rays tell which ones the frame sees only through map surface
+  // (new visibility behind a removed object, not new surface).
+  for (int32_t ci : touched) {
+    Impl::Cell& c = m.cells[static_cast<size_t>(ci)];
+    if (2 * c.frame_unexplained <= c.frame_points) continue;
+    if (c.last_disoccluded_frame == f) {
+      ++st.disoccluded_cells;
+      continue;
+    }
+    ++c.unexplained_frames;
+    if (c.first_support_ns == 0 || stamp_ns < c.first_support_ns) c.first_support_ns = stamp_ns;
+    c.last_support_ns = std::max(c.last_support_ns, stamp_ns);
+  }
   for (const auto& chunk : chunk_cells) {
     for (int32_t ci : chunk) {
       Impl::Cell& c = m.cells[static_cast<size_t>(ci)];

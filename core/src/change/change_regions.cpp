@@ -76,6 +76,9 @@ Result<std::vector<ChangeRegion>> ClusterChanges(const ChangeMask& mask, const C
   if (!(config.pure_type_share > 0.0 && config.pure_type_share <= 1.0)) {
     return Status::InvalidArgument("cluster: pure_type_share must be in (0, 1]");
   }
+  if (!(config.merge_gap_m >= 0.0 && config.merge_gap_m <= 100.0)) {
+    return Status::InvalidArgument("cluster: merge_gap_m must be in [0, 100]");
+  }
   const std::vector<ChangeCell> changes = mask.Changes();  // sorted by key
   const double res = mask.resolution();
   const TileGrid grid(mask.tile_size());
@@ -86,7 +89,12 @@ Result<std::vector<ChangeRegion>> ClusterChanges(const ChangeMask& mask, const C
     return it != changes.end() && it->key == k ? it - changes.begin() : -1;
   };
   std::vector<uint8_t> seen(changes.size(), 0);
-  std::vector<ChangeRegion> regions;
+  // 1. Connected components of touching cells, each with its cell box (in cell keys).
+  struct Component {
+    std::vector<size_t> members;
+    VoxelKey lo, hi;
+  };
+  std::vector<Component> comps;
   for (size_t seed = 0; seed < changes.size(); ++seed) {
     if (seen[seed]) continue;
     std::vector<size_t> members;
@@ -105,7 +113,43 @@ Result<std::vector<ChangeRegion>> ClusterChanges(const ChangeMask& mask, const C
       }
     }
     if (members.size() < config.min_cells) continue;
-    std::sort(members.begin(), members.end());  // key order
+    Component c{std::move(members), changes[seed].key, changes[seed].key};
+    for (size_t i : c.members) c.lo = c.lo.cwiseMin(changes[i].key), c.hi = c.hi.cwiseMax(changes[i].key);
+    comps.push_back(std::move(c));
+  }
+  // 2. Components whose boxes are at most merge_gap apart (on every axis) are one change event
+  // (the walls of a removed building, a sign's plate and post): merged until no two are that close.
+  const int gap_cells = static_cast<int>(std::floor(config.merge_gap_m / res + 1e-9));
+  if (config.merge_gap_m > 0.0) {
+    auto close = [&](const Component& a, const Component& b) {
+      for (int ax = 0; ax < 3; ++ax) {
+        const int sep = std::max(a.lo[ax] - b.hi[ax], b.lo[ax] - a.hi[ax]) - 1;  // empty cells between
+        if (sep > gap_cells) return false;
+      }
+      return true;
+    };
+    for (bool merged = true; merged;) {
+      merged = false;
+      for (size_t a = 0; a < comps.size(); ++a) {
+        for (size_t b = a + 1; b < comps.size(); ++b) {
+          if (!close(comps[a], comps[b])) continue;
+          comps[a].members.insert(comps[a].members.end(), comps[b].members.begin(), comps[b].members.end());
+          comps[a].lo = comps[a].lo.cwiseMin(comps[b].lo);
+          comps[a].hi = comps[a].hi.cwiseMax(comps[b].hi);
+          comps.erase(comps.begin() + static_cast<std::ptrdiff_t>(b));
+          merged = true;
+          --b;
+        }
+      }
+    }
+  }
+  // Deterministic order: by smallest cell key.
+  for (Component& c : comps) std::sort(c.members.begin(), c.members.end());  // key order
+  std::sort(comps.begin(), comps.end(),
+            [](const Component& a, const Component& b) { return a.members.front() < b.members.front(); });
+  std::vector<ChangeRegion> regions;
+  for (Component& comp : comps) {
+    const std::vector<size_t>& members = comp.members;
     ChangeRegion r;
     r.bbox_min = Vec3::Constant(std::numeric_limits<double>::infinity());
     r.bbox_max = -r.bbox_min;
@@ -148,6 +192,7 @@ Result<std::vector<ChangeRegion>> ClusterChanges(const ChangeMask& mask, const C
                    ? (best == r.cells_added ? ChangeType::kAdded : ChangeType::kRemoved)
                    : ChangeType::kChanged;
     }
+    if (r.supporting_frames < config.min_supporting_frames) continue;
     regions.push_back(std::move(r));
   }
   return regions;

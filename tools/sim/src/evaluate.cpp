@@ -22,6 +22,21 @@ bool Inside(const Vec3& p, const DetectedBox& b, double d) {
   return (p.array() >= b.min.array() - d).all() && (p.array() <= b.max.array() + d).all();
 }
 
+// A moved object: two truths (old place, new place), each with the change's observation count.
+void SplitMoved(TruthChange t, std::vector<TruthChange>* out) {
+  if (t.type != "moved" || t.boxes.size() != 2) {
+    out->push_back(std::move(t));
+    return;
+  }
+  TruthChange before = t, after = t;
+  before.type = "moved-from";
+  before.boxes = {t.boxes[0]};
+  after.type = "moved-to";
+  after.boxes = {t.boxes[1]};
+  out->push_back(std::move(before));
+  out->push_back(std::move(after));
+}
+
 }  // namespace
 
 double BoxIoU(const DetectedBox& a, const DetectedBox& b) {
@@ -45,7 +60,7 @@ std::vector<TruthChange> TruthFromRecords(const std::vector<ChangeRecord>& chang
     if (c.has_before) t.boxes.push_back(AabbOf(c.before));
     if (c.has_after) t.boxes.push_back(AabbOf(c.after));
     t.observed_voxels = observed[c.id];
-    out.push_back(std::move(t));
+    SplitMoved(std::move(t), &out);
   }
   return out;
 }
@@ -82,7 +97,7 @@ Result<std::vector<TruthChange>> ReadTruthChanges(const std::string& path) {
       }
       const auto& m = c.at("mask");
       t.observed_voxels = m.value("observed_added_voxels", 0u) + m.value("observed_removed_voxels", 0u);
-      out.push_back(std::move(t));
+      SplitMoved(std::move(t), &out);
     }
   } catch (const std::exception& e) {
     return Status::InvalidArgument(path + ": malformed change record: " + e.what());

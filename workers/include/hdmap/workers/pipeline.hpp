@@ -116,6 +116,9 @@ struct PipelineOutput {
   hdmap::v1::JobResult result;  ///< per-frame quality, counts, report id, map version
   PipelineStats stats;
   std::vector<storage::ChangeRegion> regions;  ///< as committed in the report
+  /// The evidence cells (keys at the evidence resolution, sorted, unique) of the reported regions
+  /// this log supported: its change mask as reported, for cell-level scoring.
+  std::vector<core::VoxelKey> changed_cells;
 };
 
 /// Runs the whole job. Errors: the log or map cannot be read (NOT_FOUND, DATA_LOSS), the log is

@@ -19,11 +19,16 @@
 /// **Evidence per frame** (each counted at most once per cell per frame):
 ///  - *hit*: the frame has static points in the cell;
 ///  - *unexplained*: most of those points are further than `explain_sigma` (Mahalanobis) from
-///    every map Gaussian in the 3×3×3 NDT neighbourhood, in covered, known places;
+///    every map Gaussian in the 3×3×3 NDT neighbourhood, in covered, known places, and the ray
+///    to the cell did not pass through map surface the frame did not see (`ignore_disoccluded`:
+///    a place seen only because a mapped surface in front of it is gone is new visibility, not
+///    new surface: the facades and ground behind a removed building);
 ///  - *crossed*: a ray of the frame (downsampled, one per end cell) went through the cell's map
 ///    surface, outside the grazing zone before its own end (as dynamic removal), while the frame
 ///    neither hit the cell nor had points explained by that Gaussian (then the surface is still
-///    there: a ray slipping past a pole beside it proves nothing). Only two shapes can be seen
+///    there: a ray slipping past a pole beside it proves nothing), nor passed within
+///    `hit_clearance` of the centroid of its own points in a neighbouring cell (the ray skims the
+///    silhouette of a pole, pillar or car corner whose Gaussian reaches into the next cell). Only two shapes can be seen
 ///    through: planes (λmin ≤ plane_thin_ratio·λmid; the segment changes side inside the cell, at
 ///    least `min_incidence_deg` to the plane, within `crossing_sigma` of the Gaussian where it
 ///    crosses) and near-vertical poles (λmid ≤ pole_thin_ratio·λmax, axis within
@@ -122,6 +127,15 @@ struct ChangeConfig {
   double min_incidence_deg = 6.0;  ///< shallower crossings are ignored (grazing)
   double surface_margin = 0.15;    ///< grazing zone before a ray's end: margin / sin(incidence) (m)
   double max_grazing_skip = 10.0;  ///< cap of that zone (m)
+  /// Disocclusion: an unexplained hit whose ray crossed map surface on its way (the frame sees
+  /// that place only because a surface the map has in front of it is gone: the ground and the
+  /// facades behind a removed building) is new visibility, not new surface. It still counts as
+  /// observed, never as unexplained. false: count it (an object added behind a removed one).
+  bool ignore_disoccluded = true;
+  /// A ray passing within this distance (m) of the centroid of the frame's own points in a
+  /// neighbouring cell crosses nothing there: it skims the silhouette of a surface that is still
+  /// there (a pole's or pillar's Gaussian reaching into the next cell). 0 disables.
+  double hit_clearance = 0.4;
 
   // Frame gating.
   bool require_converged = true;
@@ -157,6 +171,8 @@ struct FrameChangeStats {
   double explained_ratio = 1.0;
   size_t rays = 0;
   size_t crossed_cells = 0;  ///< map-surface cells this frame saw through
+  size_t disoccluded_cells = 0;  ///< unexplained cells seen only through map surface (not counted)
+  size_t dynamic_points = 0;     ///< dynamic-labelled points used as occupancy (in range, in added tiles)
 };
 
 /// One observed cell of a change mask.
@@ -225,10 +241,15 @@ class ChangeAccumulator {
   /// DynamicMap::StaticVoxelCentres() (same resolution). Errors: FAILED_PRECONDITION before any
   /// tile was added.
   Status SeedCells(const Points& centres);
-  /// Adds one registered frame (see the file comment). Errors: INVALID_ARGUMENT for a
-  /// non-finite origin; FAILED_PRECONDITION before any tile was added.
+  /// Adds one registered frame (see the file comment). `dynamic_points` (optional, map frame:
+  /// the points dynamic removal took out of this frame, DynamicMap::RemoveDynamic's `removed`)
+  /// are no evidence, but their cells count as occupied in this frame and the map Gaussians
+  /// they lie on as seen, so rays through them cross nothing: dynamic removal also takes some
+  /// points of static thin structures (tree crowns, car roofs, edges), and without them the map
+  /// surface there looks seen through. Errors: INVALID_ARGUMENT for a non-finite origin;
+  /// FAILED_PRECONDITION before any tile was added.
   Result<FrameChangeStats> AddFrame(const Points& static_points, const Vec3& sensor_origin, int64_t stamp_ns,
-                                    const FrameQuality& quality);
+                                    const FrameQuality& quality, const Points* dynamic_points = nullptr);
   /// The change mask of the evidence so far.
   ChangeMask Finish() const;
 

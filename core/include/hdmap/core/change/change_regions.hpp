@@ -8,7 +8,10 @@
 /// added ones (a new box on the road: its foot is "changed" road), *removed* symmetrically,
 /// else the type of at least `pure_type_share` of its cells, else *changed* (an object that
 /// moved a little or turned: removed, added and changed cells side by side). Regions with fewer than `min_cells`
-/// cells are dropped (isolated cells are noise more often than change). Geometry is in the map
+/// cells are dropped (isolated cells are noise more often than change). Regions whose boxes are
+/// at most `merge_gap_m` apart are then merged (one change event seen in pieces: the walls of a
+/// removed building, a sign's plate and post), and regions whose best cell has fewer than
+/// `min_supporting_frames` supporting frames are dropped (glimpses). Geometry is in the map
 /// frame: the axis-aligned box of the cells, the mean of the cell centres (the worker turns it
 /// into lat/lon with the map projector), the volume of the cells (cells × resolution³: the
 /// observed, surface-bearing volume, not the box's), and the map tiles the cells lie in.
@@ -46,6 +49,15 @@ struct ClusterConfig {
   int connectivity = 26;         ///< 6, 18 or 26
   uint32_t min_cells = 3;        ///< smaller clusters are dropped
   double pure_type_share = 0.8;  ///< share of cells that names a region's type; else kChanged
+  /// Regions (after the min_cells drop) whose cell boxes are separated by at most this many
+  /// metres of empty cells on every axis are merged into one (repeatedly): one change event
+  /// seen as several pieces (the walls of a removed building and the ground they uncovered, a
+  /// sign's plate and post). 0 disables. Rounded down to whole cells.
+  double merge_gap_m = 2.0;
+  /// Regions whose best-supported cell has fewer supporting frames are dropped (after merging):
+  /// a surface glimpsed in a handful of frames through a gap is weaker evidence than the cells'
+  /// min_observations alone can tell. 0 keeps all.
+  uint32_t min_supporting_frames = 10;
 };
 
 /// One change region of one log.

@@ -3,10 +3,13 @@
 /// matching rule fixed in docs/benchmarks.md ("Pipeline"):
 ///  - a detected region matches a true change when their 3D axis-aligned boxes overlap with
 ///    IoU ≥ `min_iou`, or the region's centroid lies inside the true box dilated by `dilation_m`;
-///    a change's boxes are its `before` and `after` boxes (a moved car has both, matched
-///    separately: either place counts for that change);
-///  - each true change matches at most one region (the best IoU, then the nearest centroid), and
-///    each region at most one change;
+///    a change's boxes are its `before` and `after` boxes;
+///  - a *moved* object is two truths: its removal at the old place (`before`) and its addition at
+///    the new one (`after`), since they are two places where the map is wrong, 8–60 m apart (the
+///    simulator's rule); every other change is one truth (an extension: `after`; a removal:
+///    `before`; an addition: `after`);
+///  - each truth matches at most one region (the best IoU, then the nearest centroid), and each
+///    region at most one truth;
 ///  - recall counts only *observable* changes: those with at least `min_observed_voxels` mask
 ///    voxels this drive observed (the sim's mask statistics); a change never in view is not
 ///    something the drive could find. Precision counts every region.

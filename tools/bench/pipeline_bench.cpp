@@ -1,0 +1,318 @@
+// hdmap-bench pipeline: the worker pipeline (workers/) on the fixed simulator scenario suite of
+// docs/benchmarks.md ("Pipeline"), scored against the simulator's truth:
+//  - per seed: a base drive with true poses → base map (map build: voxel 0.1 m, min range 2 m)
+//    → an embedded store (fsync off: a throwaway store); a drive of the changed world with moving
+//    actors and GNSS/INS noise (drive seed = seed + 100) → the log store → RunPipeline (timed);
+//  - change regions vs the injected changes (tools/sim/evaluate.hpp matching rule), cell IoU of
+//    the reported regions' cells vs the truth mask's observed voxels, dynamic removal SA/DA/AA
+//    (from the log's per-point truth labels, which the pipeline only scores), per-frame
+//    registration error vs the true poses — beside the GNSS/INS prior's error (the baseline the
+//    registration starts from), realtime factor (drive time / processing time) and per-stage time.
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <set>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "bench_common.hpp"
+#include "hdmap/core/geo/map_projector.hpp"
+#include "hdmap/storage/log/frame_geometry.hpp"
+#include "hdmap/storage/log/log_reader.hpp"
+#include "hdmap/storage/log/log_writer.hpp"
+#include "hdmap/storage/stores.hpp"
+#include "hdmap/tools/import/map_builder.hpp"
+#include "hdmap/tools/import/store_import.hpp"
+#include "hdmap/tools/sim/evaluate.hpp"
+#include "hdmap/tools/sim/simulator.hpp"
+#include "hdmap/workers/pipeline.hpp"
+
+namespace hdmap::bench {
+namespace {
+
+namespace fs = std::filesystem;
+using core::Pose;
+using core::Vec3;
+
+struct PipelineOptions {
+  std::vector<uint64_t> seeds = {3, 5, 7};
+  double length_m = 500;
+  int beams = 64;
+  int threads = 0;
+  std::string dir;
+  bool json = false;
+  bool keep = false;
+};
+
+
+double Percentile(std::vector<double> v, double q) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  const double pos = q * static_cast<double>(v.size() - 1);
+  const size_t i = static_cast<size_t>(std::floor(pos));
+  const double f = pos - static_cast<double>(i);
+  return i + 1 < v.size() ? v[i] * (1 - f) + v[i + 1] * f : v.back();
+}
+
+struct DriveTruth {
+  std::map<uint64_t, Pose> T_world_vehicle;
+  std::vector<tools::sim::ChangeRecord> changes;
+  tools::sim::ChangeMask mask;
+  uint64_t frames = 0;
+  double seconds = 0;
+};
+
+Result<DriveTruth> Simulate(const tools::sim::SimConfig& cfg, const std::string& path) {
+  DriveTruth truth;
+  HDMAP_ASSIGN_OR_RETURN(auto sim, tools::sim::Simulator::Create(cfg));
+  HDMAP_ASSIGN_OR_RETURN(auto writer, storage::LogWriter::Open(path));
+  HDMAP_ASSIGN_OR_RETURN(
+      tools::sim::SimSummary s,
+      sim->Run([&](const hdmap::v1::DriveLogHeader& h) { return writer->WriteHeader(h); },
+               [&](const hdmap::v1::DriveLogFrame& f, const tools::sim::FrameTruth& t) {
+                 truth.T_world_vehicle[f.index()] = t.T_world_vehicle;
+                 return writer->WriteFrame(f);
+               }));
+  HDMAP_RETURN_IF_ERROR(writer->Close());
+  truth.changes = sim->changes();
+  truth.mask = s.mask;
+  truth.frames = s.frames;
+  truth.seconds = s.seconds;
+  return truth;
+}
+
+struct SeedResult {
+  uint64_t seed = 0;
+  uint64_t frames = 0, accepted = 0;
+  size_t injected = 0;
+  tools::sim::MatchResult match;
+  double cell_iou = 0;
+  workers::PipelineStats stats;
+  std::vector<double> err_m, err_deg, prior_err_m, prior_err_deg;
+  double pipeline_s = 0, drive_s = 0;
+};
+
+void PoseError(const Pose& truth, const Pose& est, std::vector<double>* m, std::vector<double>* deg) {
+  const Pose e = truth.inverse() * est;
+  m->push_back(e.translation().norm());
+  deg->push_back(Eigen::AngleAxisd(e.linear()).angle() * 180.0 / M_PI);
+}
+
+Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::string& dir) {
+  SeedResult r;
+  r.seed = seed;
+  tools::sim::SimConfig base;
+  base.seed = seed;
+  base.route.length_m = o.length_m;
+  base.lidar.beams = o.beams;
+  base.threads = o.threads;
+  base.log_true_poses = true;
+  HDMAP_RETURN_IF_ERROR(Simulate(base, dir + "/base.hdlog").status());
+  core::ProjectorInfo proj;
+  proj.projector_type = core::ProjectorType::kLocalCartesian;
+  proj.map_origin = {base.origin.latitude_deg, base.origin.longitude_deg, base.origin.height_m};
+  tools::MapBuildConfig mb;
+  mb.map_id = "bench";
+  mb.pose_source = tools::PoseSource::kLog;
+  mb.projector = proj;
+  mb.min_range_m = 2.0;
+  mb.voxel_m = 0.1;
+  mb.sync = false;
+  HDMAP_RETURN_IF_ERROR(tools::BuildMapFromLog(dir + "/base.hdlog", dir + "/basemap", mb).status());
+  storage::EmbeddedStoreConfig sc;
+  sc.root = dir + "/store";
+  sc.fsync = false;
+  HDMAP_ASSIGN_OR_RETURN(storage::Stores stores, storage::OpenEmbeddedStore(sc));
+  tools::StoreImportOptions io;
+  io.map_id = "bench";
+  HDMAP_RETURN_IF_ERROR(tools::ImportMapDirIntoStore(dir + "/basemap", stores, io).status());
+
+  tools::sim::SimConfig drive = base;
+  drive.log_true_poses = false;
+  drive.scenario = {.changed = true, .dynamic = true};
+  drive.drive_seed = seed + 100;
+  drive.map_id = "bench";
+  HDMAP_ASSIGN_OR_RETURN(DriveTruth truth, Simulate(drive, dir + "/drive.hdlog"));
+  r.injected = truth.changes.size();
+  r.frames = truth.frames;
+  r.drive_s = static_cast<double>(truth.frames) / drive.lidar.rate_hz;
+  HDMAP_RETURN_IF_ERROR(
+      tools::PutLogIntoStore(stores, dir + "/drive.hdlog", "drive", drive.vehicle_id, "bench").status());
+
+  HDMAP_ASSIGN_OR_RETURN(core::MapProjector projector, core::MapProjector::Create(proj));
+  HDMAP_ASSIGN_OR_RETURN(storage::MapInfo map, stores.tiles->GetMap("bench"));
+  workers::PipelineInput in{stores, map, projector, "bench-job", "drive"};
+  workers::PipelineConfig cfg;
+  cfg.num_threads = o.threads;
+  const auto t0 = std::chrono::steady_clock::now();
+  HDMAP_ASSIGN_OR_RETURN(workers::PipelineOutput out, workers::RunPipeline(in, cfg));
+  r.pipeline_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  r.stats = out.stats;
+  r.accepted = out.result.frames_accepted();
+
+  // Registration vs truth, and the GNSS/INS prior (the baseline) vs truth.
+  for (const auto& q : out.result.frames()) {
+    if (!q.accepted()) continue;
+    Eigen::Matrix4d m;
+    for (int i = 0; i < 16; ++i) m(i / 4, i % 4) = q.t_map_vehicle().m(i);
+    PoseError(truth.T_world_vehicle.at(q.index()), Pose(m), &r.err_m, &r.err_deg);
+  }
+  {
+    HDMAP_ASSIGN_OR_RETURN(auto reader, storage::LogReader::Open(dir + "/drive.hdlog"));
+    HDMAP_ASSIGN_OR_RETURN(hdmap::v1::DriveLogHeader h, reader->ReadHeader());
+    const storage::SensorRig rig = storage::SensorRig::FromHeader(h);
+    hdmap::v1::DriveLogFrame f;
+    while (true) {
+      HDMAP_ASSIGN_OR_RETURN(bool have, reader->Next(&f));
+      if (!have) break;
+      auto p = storage::GnssInsPose(f, projector, rig);
+      if (p.ok()) PoseError(truth.T_world_vehicle.at(f.index()), *p, &r.prior_err_m, &r.prior_err_deg);
+    }
+  }
+  // Regions and cells vs truth.
+  std::vector<tools::sim::DetectedBox> boxes;
+  for (const auto& reg : out.regions) boxes.push_back({reg.bbox_min, reg.bbox_max});
+  r.match = tools::sim::MatchRegions(tools::sim::TruthFromRecords(truth.changes, truth.mask), boxes);
+  auto less = [](const Eigen::Vector3i& a, const Eigen::Vector3i& b) {
+    return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
+  };
+  std::set<Eigen::Vector3i, decltype(less)> truth_cells(less), detected(less);
+  for (const auto& v : truth.mask.voxels) {
+    if (v.observations > 0) truth_cells.insert(Eigen::Vector3i(v.ix, v.iy, v.iz));
+  }
+  for (const auto& c : out.changed_cells) detected.insert(c);
+  size_t inter = 0;
+  for (const auto& c : detected) inter += truth_cells.count(c);
+  const size_t uni = truth_cells.size() + detected.size() - inter;
+  r.cell_iou = uni > 0 ? static_cast<double>(inter) / static_cast<double>(uni) : 1.0;
+  return r;
+}
+
+int RunPipelineBench(const PipelineOptions& o) {
+  const std::string root =
+      (fs::path(o.dir.empty() ? fs::temp_directory_path().string() : o.dir) /
+       ("hdmap-bench-pipeline-" + std::to_string(::getpid())))
+          .string();
+  std::vector<SeedResult> results;
+  for (uint64_t seed : o.seeds) {
+    const std::string dir = root + "/seed" + std::to_string(seed);
+    fs::create_directories(dir);
+    auto r = RunSeed(o, seed, dir);
+    if (!o.keep) fs::remove_all(dir);
+    if (!r.ok()) {
+      std::cerr << "hdmap-bench pipeline: seed " << seed << ": " << r.status().ToString() << "\n";
+      return 1;
+    }
+    if (!o.json) {
+      std::printf("seed %llu: %llu/%llu frames registered; regions %zu (%zu at a true change), changes %zu "
+                  "(%zu observable, %zu found); precision %.3f recall %.3f cell IoU %.3f; SA %.4f DA %.4f; "
+                  "err p50 %.3f m %.3f deg (GNSS prior %.2f m %.2f deg); %.1f s for %.1f s of drive\n",
+                  static_cast<unsigned long long>(seed), static_cast<unsigned long long>(r->accepted),
+                  static_cast<unsigned long long>(r->frames), r->match.regions, r->match.matched_regions,
+                  r->match.truths, r->match.observable_truths, r->match.matched_observable_truths, r->match.precision,
+                  r->match.recall, r->cell_iou, r->stats.dynamic_sa, r->stats.dynamic_da, Percentile(r->err_m, 0.5),
+                  Percentile(r->err_deg, 0.5), Percentile(r->prior_err_m, 0.5), Percentile(r->prior_err_deg, 0.5),
+                  r->pipeline_s, r->drive_s);
+      std::fflush(stdout);
+    }
+    results.push_back(std::move(*r));
+  }
+  fs::remove_all(root);
+  // Pooled over the suite: regions and truths summed, points summed, frame errors pooled.
+  size_t regions = 0, matched_regions = 0, observable = 0, found = 0, injected = 0;
+  uint64_t st = 0, sk = 0, dy = 0, dr = 0, frames = 0;
+  double pipeline_s = 0, drive_s = 0, ms_reg = 0, ms_dyn = 0, ms_chg = 0, ms_upd = 0, iou_sum = 0;
+  std::vector<double> em, ed, pm, pd;
+  for (const auto& r : results) {
+    regions += r.match.regions, matched_regions += r.match.matched_regions;
+    observable += r.match.observable_truths, found += r.match.matched_observable_truths;
+    injected += r.injected;
+    st += r.stats.labelled_static, sk += r.stats.static_kept, dy += r.stats.labelled_dynamic,
+        dr += r.stats.dynamic_removed;
+    frames += r.frames;
+    pipeline_s += r.pipeline_s, drive_s += r.drive_s;
+    ms_reg += r.stats.ms_register, ms_dyn += r.stats.ms_dynamic, ms_chg += r.stats.ms_change,
+        ms_upd += r.stats.ms_update;
+    iou_sum += r.cell_iou;
+    em.insert(em.end(), r.err_m.begin(), r.err_m.end());
+    ed.insert(ed.end(), r.err_deg.begin(), r.err_deg.end());
+    pm.insert(pm.end(), r.prior_err_m.begin(), r.prior_err_m.end());
+    pd.insert(pd.end(), r.prior_err_deg.begin(), r.prior_err_deg.end());
+  }
+  const double precision = regions ? double(matched_regions) / double(regions) : 1.0;
+  const double recall = observable ? double(found) / double(observable) : 1.0;
+  const double sa = st ? double(sk) / double(st) : 0.0, da = dy ? double(dr) / double(dy) : 0.0;
+  const double fpf = frames ? 1.0 / double(frames) : 0.0;
+  nlohmann::json j = {{"seeds", o.seeds},
+                      {"length_m", o.length_m},
+                      {"beams", o.beams},
+                      {"injected_changes", injected},
+                      {"observable_changes", observable},
+                      {"region_recall", recall},
+                      {"region_precision", precision},
+                      {"cell_iou", results.empty() ? 0.0 : iou_sum / double(results.size())},
+                      {"dynamic_sa", sa},
+                      {"dynamic_da", da},
+                      {"dynamic_aa", std::sqrt(sa * da)},
+                      {"frames", frames},
+                      {"frame_err_m_p50", Percentile(em, 0.5)},
+                      {"frame_err_m_p99", Percentile(em, 0.99)},
+                      {"frame_err_deg_p50", Percentile(ed, 0.5)},
+                      {"frame_err_deg_p99", Percentile(ed, 0.99)},
+                      {"gnss_prior_err_m_p50", Percentile(pm, 0.5)},
+                      {"gnss_prior_err_m_p99", Percentile(pm, 0.99)},
+                      {"gnss_prior_err_deg_p50", Percentile(pd, 0.5)},
+                      {"realtime_factor", pipeline_s > 0 ? drive_s / pipeline_s : 0.0},
+                      {"stage_ms_per_frame",
+                       {{"register", ms_reg * fpf}, {"dynamic", ms_dyn * fpf}, {"change", ms_chg * fpf},
+                        {"update", ms_upd * fpf}}}};
+  if (o.json) {
+    std::cout << j.dump() << "\n";
+  } else {
+    std::printf("suite: precision %.3f recall %.3f cell IoU %.3f; SA %.4f DA %.4f AA %.4f; frame error p50/p99 "
+                "%.3f/%.3f m, %.3f/%.3f deg (GNSS prior p50 %.2f m); realtime factor %.2f\n",
+                precision, recall, j["cell_iou"].get<double>(), sa, da, std::sqrt(sa * da), Percentile(em, 0.5),
+                Percentile(em, 0.99), Percentile(ed, 0.5), Percentile(ed, 0.99), Percentile(pm, 0.5),
+                j["realtime_factor"].get<double>());
+    std::printf("stage ms per frame: register %.1f, dynamic %.1f, change %.1f, update %.1f\n", ms_reg * fpf,
+                ms_dyn * fpf, ms_chg * fpf, ms_upd * fpf);
+  }
+  return 0;
+}
+
+}  // namespace
+
+void AddPipelineOptions(CLI::App* cmd) {
+  auto o = std::make_shared<PipelineOptions>();
+  cmd->add_option("--seeds", o->seeds, "world seeds (drive seed = seed + 100)")->capture_default_str();
+  cmd->add_option("--length-m", o->length_m, "route length per seed (m)")->capture_default_str();
+  cmd->add_option("--beams", o->beams, "LiDAR beams")->capture_default_str();
+  cmd->add_option("--threads", o->threads, "threads (simulator and pipeline; 0 = all cores)")->capture_default_str();
+  cmd->add_option("--dir", o->dir, "directory for the temporary stores (default: the system temp dir)");
+  cmd->add_flag("--keep", o->keep, "keep each seed's logs, map and store");
+  cmd->add_flag("--json", o->json, "print one JSON object");
+  cmd->callback([o] { g_exit_code = RunPipelineBench(*o); });
+}
+
+}  // namespace hdmap::bench
+
+// hdmap-bench-pipeline: `hdmap-bench pipeline` runs this executable (see bench_main.cpp: it links
+// no PCL, whose VTK dependency brings its own TBB scheduler state that crashed task_arena
+// creation after the simulator's arena in the same process).
+int main(int argc, char** argv) {
+  CLI::App app{"hdmap-bench pipeline: the worker pipeline on the simulator scenario suite, scored against truth"};
+  hdmap::bench::AddPipelineOptions(&app);
+  CLI11_PARSE(app, argc, argv);
+  return hdmap::bench::g_exit_code;
+}
+
+namespace hdmap::bench {
+
+}  // namespace hdmap::bench
