@@ -11,3 +11,9 @@ hdmap_add_test(pipeline_test
   SOURCES pipeline_test.cpp
   DEPS hdmap::workers hdmap::sim hdmap::import hdmap::codec
   LABELS integration)
+
+# hdmapd's in-process worker through the real server and client.
+hdmap_add_test(worker_service_test
+  SOURCES worker_service_test.cpp
+  DEPS hdmap::server hdmap::client hdmap::sim hdmap::import hdmap::codec hdmap::proto
+  LABELS integration)
