@@ -546,9 +546,16 @@ class MapServiceImpl final : public MapService::CallbackService {
       HDMAP_RETURN_IF_ERROR(c_->stores->reports->Review(m.map_id, req->region_id(), decision, req->comment(), p.name));
       HDMAP_ASSIGN_OR_RETURN(storage::ChangeRegion r, c_->stores->reports->GetRegion(m.map_id, req->region_id()));
       *resp->mutable_region() = ToProto(r);
-      resp->set_apply_pending(m.review_policy == storage::ReviewPolicy::kReview &&
-                              r.state == storage::RegionState::kConfirmed &&
-                              r.review == storage::ReviewState::kAccepted);
+      const bool apply = m.review_policy == storage::ReviewPolicy::kReview &&
+                         r.state == storage::RegionState::kConfirmed && r.review == storage::ReviewState::kAccepted;
+      resp->set_apply_pending(apply);
+      // A worker applies it (workers::ApplyReviewedRegion). Idempotent per region: Enqueue returns
+      // the existing job for the same (map, "review:<region>").
+      if (apply) {
+        HDMAP_RETURN_IF_ERROR(c_->stores->jobs
+                                  ->Enqueue(m.map_id, std::string(workers::kReviewJobPrefix) + r.region_id, "review")
+                                  .status());
+      }
       return Status::Ok();
     });
   }

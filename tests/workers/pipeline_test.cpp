@@ -104,7 +104,8 @@ class PipelineTest : public ::testing::Test {
   }
 
   // A fresh store holding the base map; `k` confirmations.
-  storage::Stores OpenStoreWithBaseMap(const std::string& name, uint32_t k) {
+  storage::Stores OpenStoreWithBaseMap(const std::string& name, uint32_t k,
+                                       storage::ReviewPolicy policy = storage::ReviewPolicy::kAutoMerge) {
     storage::EmbeddedStoreConfig sc;
     sc.root = *dir_ + "/" + name;
     sc.fsync = false;  // a test store; durability is tested in tests/storage
@@ -113,6 +114,7 @@ class PipelineTest : public ::testing::Test {
     tools::StoreImportOptions io;
     io.map_id = "sim";
     io.confirmations_k = k;
+    io.review_policy = policy;
     auto imported = tools::ImportMapDirIntoStore(*dir_ + "/basemap", *stores, io);
     EXPECT_TRUE(imported.ok()) << imported.status().ToString();
     return *stores;
@@ -215,6 +217,57 @@ TEST_F(PipelineTest, RegistersRemovesActorsFindsChangesAndCommitsOnce) {
   ASSERT_TRUE(again.ok());
   EXPECT_TRUE(again->stats.already_applied);
   EXPECT_EQ(s.tiles->GetMap("sim").value().map_version, version);
+}
+
+TEST_F(PipelineTest, ReviewPolicyHoldsConfirmedChangesUntilAcceptedThenAWorkerAppliesThem) {
+  storage::Stores s = OpenStoreWithBaseMap("store4", 1, storage::ReviewPolicy::kReview);
+  tools::sim::SimConfig drive = SimBase(7);
+  drive.scenario = {.changed = true, .dynamic = false};
+  drive.drive_seed = 12;
+  Simulate(drive, *dir_ + "/review.hdlog");
+  const std::string log_id = Upload(s, *dir_ + "/review.hdlog", "review-1");
+  ASSERT_TRUE(s.jobs->Enqueue("sim", log_id, "sim-vehicle-1").ok());
+  WorkerConfig wc;
+  wc.pipeline.num_threads = 2;
+  Worker w(s, [](const storage::MapInfo&) { return Projector(); }, wc);
+  auto run = w.RunOnce();
+  ASSERT_TRUE(run.ok() && run->leased);
+  ASSERT_EQ(run->final_state, storage::JobState::kSucceeded) << run->error;
+  storage::ReportFilter rf;
+  rf.map_id = "sim";
+  auto regions = s.reports->ListRegions(rf);
+  ASSERT_TRUE(regions.ok());
+  ASSERT_FALSE(regions->empty());
+  // Confirmed (K = 1) but waiting for review: the held evidence is not in the map yet.
+  const storage::ChangeRegion& r = regions->front();
+  EXPECT_EQ(r.state, storage::RegionState::kConfirmed);
+  EXPECT_EQ(r.review, storage::ReviewState::kPending);
+  const uint64_t before = s.tiles->GetMap("sim").value().map_version;
+  // Not accepted yet: applying it is refused and changes nothing.
+  PipelineInput in{s, s.tiles->GetMap("sim").value(), Projector(), "apply-early", ""};
+  EXPECT_EQ(ApplyReviewedRegion(in, r.region_id, {}).status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ(s.tiles->GetMap("sim").value().map_version, before);
+  // Accepted: the apply job (as ReviewChange enqueues it) commits the region's tiles in one commit.
+  ASSERT_TRUE(s.reports->Review("sim", r.region_id, storage::ReviewState::kAccepted, "ok", "engineer").ok());
+  auto job = s.jobs->Enqueue("sim", std::string(kReviewJobPrefix) + r.region_id, "review");
+  ASSERT_TRUE(job.ok());
+  auto applied = w.RunOnce();
+  ASSERT_TRUE(applied.ok() && applied->leased);
+  ASSERT_EQ(applied->final_state, storage::JobState::kSucceeded) << applied->error;
+  EXPECT_EQ(s.tiles->GetMap("sim").value().map_version, before + 1);
+  storage::TileQuery q;
+  q.map_id = "sim";
+  const auto tiles = s.tiles->ListTiles(q);
+  ASSERT_TRUE(tiles.ok());
+  size_t by_apply = 0;
+  for (const auto& t : *tiles) by_apply += t.job_id == job->job_id;
+  EXPECT_GT(by_apply, 0u);
+  // Applying it again (another job id) changes nothing: the region is marked applied.
+  in.job_id = "apply-again";
+  auto again = ApplyReviewedRegion(in, r.region_id, {});
+  ASSERT_TRUE(again.ok()) << again.status().ToString();
+  EXPECT_TRUE(again->stats.already_applied);
+  EXPECT_EQ(s.tiles->GetMap("sim").value().map_version, before + 1);
 }
 
 TEST_F(PipelineTest, GarbageGnssFailsTheJobAndCommitsNothing) {

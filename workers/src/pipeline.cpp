@@ -476,6 +476,87 @@ Result<bool> TakeCells(core::Tile* tile, const std::vector<std::set<core::VoxelK
   return true;
 }
 
+using RemovalMap = std::map<core::TileKey, std::vector<const core::TrackedRegion*>>;
+
+// The tile writes of one commit: for each key, the map tile (from the job's snapshot) minus the
+// old surface in `removals`' cells, plus the `delta` and `added` statistics and the `evidence`
+// counts, encoded in both profiles. `points_merged` grows by the delta's points.
+Result<std::vector<storage::TileWrite>> BuildTileWrites(
+    TileCache& cache, const core::TileConfig& tc, const std::string& map_id, const std::set<core::TileKey>& keys,
+    const std::map<core::TileKey, core::Tile>& delta, const std::map<core::TileKey, core::Tile>& added,
+    const RemovalMap& removals, const std::map<core::TileKey, std::vector<core::KeyedEvidence>>& evidence,
+    uint64_t* points_merged) {
+  const double eres = tc.evidence_resolution;
+  std::vector<storage::TileWrite> out;
+  for (const auto& k : keys) {
+    HDMAP_ASSIGN_OR_RETURN(std::shared_ptr<const core::Tile> base, cache.Get(k));
+    core::Tile t = base ? *base : core::Tile(k, tc);
+    auto rit = removals.find(k);
+    if (rit != removals.end()) {
+      for (const core::TrackedRegion* r : rit->second) {
+        HDMAP_RETURN_IF_ERROR(TakeCells(&t, NdtKeysOfCells(r->cells, eres, tc.ndt_resolutions), nullptr).status());
+      }
+    }
+    auto dit = delta.find(k);
+    if (dit != delta.end()) {
+      for (const auto& c : dit->second.SortedCells(0)) *points_merged += c.stats.count;
+      HDMAP_RETURN_IF_ERROR(t.Merge(dit->second));
+    }
+    auto ait = added.find(k);
+    if (ait != added.end()) HDMAP_RETURN_IF_ERROR(t.Merge(ait->second));
+    auto eit = evidence.find(k);
+    if (eit != evidence.end()) {
+      for (const auto& e : eit->second) {
+        if (t.Owns(e.key, eres)) HDMAP_RETURN_IF_ERROR(t.AddEvidence(e.key, e.cell));
+      }
+    }
+    storage::TileWrite w;
+    w.key = k;
+    codec::EncodeOptions eo;
+    eo.map_id = map_id;
+    eo.profile = codec::Profile::kExact;
+    HDMAP_ASSIGN_OR_RETURN(w.exact_blob, codec::EncodeTile(t, eo));
+    eo.profile = codec::Profile::kCompact;
+    HDMAP_ASSIGN_OR_RETURN(w.compact_blob, codec::EncodeTile(t, eo));
+    out.push_back(std::move(w));
+  }
+  return out;
+}
+
+// Applying a region: its held evidence joins `added` and, unless it is an addition, its cells'
+// old surface is removed. Marks the payload applied and empties its held evidence.
+Status CollectApplication(const core::TrackedRegion& r, std::map<core::TileKey, core::Tile> held, double eres,
+                          const core::TileGrid& grid, RegionPayload* pl, std::map<core::TileKey, core::Tile>* added,
+                          RemovalMap* removals) {
+  for (auto& [k, t] : held) {
+    auto it = added->find(k);
+    if (it == added->end()) {
+      added->emplace(k, std::move(t));
+    } else {
+      HDMAP_RETURN_IF_ERROR(it->second.Merge(t));
+    }
+  }
+  if (r.type != core::ChangeType::kAdded) {
+    for (const auto& c : r.cells) {
+      const Vec3 centre = (c.key.cast<double>() + Vec3::Constant(0.5)) * eres;
+      (*removals)[grid.KeyOf(centre)].push_back(&r);
+    }
+  }
+  pl->applied = true;
+  pl->held_tiles.clear();
+  return Status::Ok();
+}
+
+Result<std::map<core::TileKey, core::Tile>> DecodeHeld(const RegionPayload& pl) {
+  std::map<core::TileKey, core::Tile> held;
+  for (const auto& [k, blob] : pl.held_tiles) {
+    auto d = codec::DecodeTile(blob);
+    if (!d.ok()) return d.status().WithContext("held evidence of region " + std::to_string(pl.region.id));
+    held.emplace(k, std::move(d->tile));
+  }
+  return held;
+}
+
 Status Pipeline::LoadLedger() {
   storage::ReportFilter rf;
   rf.map_id = in_.map.map_id;
@@ -527,7 +608,7 @@ Result<PipelineOutput> Pipeline::Update() {
 
   // Per region the log saw: hold its static evidence aside until the region is applied.
   std::map<core::TileKey, core::Tile> applied_add;                       // held evidence being applied
-  std::map<core::TileKey, std::vector<const core::TrackedRegion*>> removals;  // old surface to remove
+  RemovalMap removals;                                   // old surface to remove
   for (uint64_t id : touched) {
     const core::TrackedRegion* r = ledger_->Find(id);
     if (!r || r->status == core::RegionStatus::kDismissed) continue;
@@ -536,12 +617,7 @@ Result<PipelineOutput> Pipeline::Update() {
     pl.region = *r;
     if (was_applied) continue;  // the map already shows the change: this log's points merge normally
     const auto keys = NdtKeysOfCells(r->cells, eres, tc.ndt_resolutions);
-    std::map<core::TileKey, core::Tile> held;
-    for (const auto& [k, blob] : pl.held_tiles) {
-      auto d = codec::DecodeTile(blob);
-      if (!d.ok()) return d.status().WithContext("held evidence of region " + std::to_string(id));
-      held.emplace(k, std::move(d->tile));
-    }
+    HDMAP_ASSIGN_OR_RETURN(auto held, DecodeHeld(pl));
     for (auto& [k, dt] : delta_) {
       std::optional<core::Tile> taken;
       HDMAP_ASSIGN_OR_RETURN(bool moved, TakeCells(&dt, keys, &taken));
@@ -556,24 +632,12 @@ Result<PipelineOutput> Pipeline::Update() {
         HDMAP_RETURN_IF_ERROR(it->second.Merge(*taken));
       }
     }
-    const bool apply = r->status == core::RegionStatus::kConfirmed && auto_merge;
-    if (apply) {
-      for (auto& [k, t] : held) {
-        auto it = applied_add.find(k);
-        if (it == applied_add.end()) {
-          applied_add.emplace(k, std::move(t));
-        } else {
-          HDMAP_RETURN_IF_ERROR(it->second.Merge(t));
-        }
-      }
+    // Applied once confirmed: at once under auto-merge, or when an engineer accepted it before.
+    auto sit = stored_.find(id);
+    const bool accepted = sit != stored_.end() && sit->second.review == storage::ReviewState::kAccepted;
+    if (r->status == core::RegionStatus::kConfirmed && (auto_merge || accepted)) {
+      HDMAP_RETURN_IF_ERROR(CollectApplication(*r, std::move(held), eres, grid_, &pl, &applied_add, &removals));
       held.clear();
-      if (r->type != core::ChangeType::kAdded) {
-        for (const auto& c : r->cells) {
-          const Vec3 centre = (c.key.cast<double>() + Vec3::Constant(0.5)) * eres;
-          removals[grid_.KeyOf(centre)].push_back(r);
-        }
-      }
-      pl.applied = true;
       ++st_.regions_applied;
     }
     pl.held_tiles.clear();
@@ -602,38 +666,8 @@ Result<PipelineOutput> Pipeline::Update() {
   storage::JobCommit commit;
   commit.map_id = in_.map.map_id;
   commit.job_id = in_.job_id;
-  for (const auto& k : keys) {
-    HDMAP_ASSIGN_OR_RETURN(std::shared_ptr<const core::Tile> base, cache_->Get(k));
-    core::Tile t = base ? *base : core::Tile(k, tc);
-    auto rit = removals.find(k);
-    if (rit != removals.end()) {
-      for (const core::TrackedRegion* r : rit->second) {
-        HDMAP_RETURN_IF_ERROR(TakeCells(&t, NdtKeysOfCells(r->cells, eres, tc.ndt_resolutions), nullptr).status());
-      }
-    }
-    auto dit = delta_.find(k);
-    if (dit != delta_.end()) {
-      for (const auto& c : dit->second.SortedCells(0)) st_.points_merged += c.stats.count;
-      HDMAP_RETURN_IF_ERROR(t.Merge(dit->second));
-    }
-    auto ait = applied_add.find(k);
-    if (ait != applied_add.end()) HDMAP_RETURN_IF_ERROR(t.Merge(ait->second));
-    auto eit = evidence.find(k);
-    if (eit != evidence.end()) {
-      for (const auto& e : eit->second) {
-        if (t.Owns(e.key, eres)) HDMAP_RETURN_IF_ERROR(t.AddEvidence(e.key, e.cell));
-      }
-    }
-    storage::TileWrite w;
-    w.key = k;
-    codec::EncodeOptions eo;
-    eo.map_id = in_.map.map_id;
-    eo.profile = codec::Profile::kExact;
-    HDMAP_ASSIGN_OR_RETURN(w.exact_blob, codec::EncodeTile(t, eo));
-    eo.profile = codec::Profile::kCompact;
-    HDMAP_ASSIGN_OR_RETURN(w.compact_blob, codec::EncodeTile(t, eo));
-    commit.tiles.push_back(std::move(w));
-  }
+  HDMAP_ASSIGN_OR_RETURN(commit.tiles, BuildTileWrites(*cache_, tc, in_.map.map_id, keys, delta_, applied_add,
+                                                       removals, evidence, &st_.points_merged));
   st_.tiles_updated = commit.tiles.size();
 
   // The report: every region this log created, updated, confirmed or contradicted.
@@ -755,6 +789,64 @@ std::string PipelineStats::ToJson() const {
     << (already_applied ? "true" : "false") << ",\"stage_ms\":{\"register\":" << ms_register
     << ",\"dynamic\":" << ms_dynamic << ",\"change\":" << ms_change << ",\"update\":" << ms_update << "}}";
   return o.str();
+}
+
+Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std::string& region_id,
+                                           const PipelineConfig& config) {
+  PipelineOutput out;
+  HDMAP_ASSIGN_OR_RETURN(bool done, input.stores.tiles->IsJobApplied(input.map.map_id, input.job_id));
+  HDMAP_ASSIGN_OR_RETURN(storage::ChangeRegion region, input.stores.reports->GetRegion(input.map.map_id, region_id));
+  if (region.review != storage::ReviewState::kAccepted) {
+    return Status::FailedPrecondition("region " + region_id + " is not accepted");
+  }
+  if (region.state != storage::RegionState::kConfirmed) {
+    return Status::FailedPrecondition("region " + region_id +
+                                      " is accepted but not confirmed yet: the drive that confirms it applies it");
+  }
+  HDMAP_ASSIGN_OR_RETURN(RegionPayload pl, DecodeRegionPayload(region.held_evidence));
+  if (done || pl.applied) {
+    out.stats.already_applied = true;
+    out.result.set_summary_json(out.stats.ToJson());
+    return out;
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  HDMAP_ASSIGN_OR_RETURN(TileCache cache, TileCache::Open(input.stores.tiles, input.map, config.tile_cache_bytes));
+  const core::TileConfig& tc = input.map.tile_config;
+  const core::TileGrid grid(tc.tile_size);
+  HDMAP_ASSIGN_OR_RETURN(auto held, DecodeHeld(pl));
+  const core::TrackedRegion tracked = pl.region;
+  std::map<core::TileKey, core::Tile> added;
+  RemovalMap removals;
+  HDMAP_RETURN_IF_ERROR(CollectApplication(tracked, std::move(held), tc.evidence_resolution, grid, &pl, &added, &removals));
+  std::set<core::TileKey> keys;
+  for (const auto& [k, t] : added) keys.insert(k);
+  for (const auto& [k, r] : removals) keys.insert(k);
+  storage::JobCommit commit;
+  commit.map_id = input.map.map_id;
+  commit.job_id = input.job_id;
+  uint64_t merged = 0;
+  HDMAP_ASSIGN_OR_RETURN(commit.tiles, BuildTileWrites(cache, tc, input.map.map_id, keys, {}, added, removals, {}, &merged));
+  region.held_evidence = EncodeRegionPayload(pl);
+  storage::ChangeReport report;
+  report.map_id = input.map.map_id;
+  report.job_id = input.job_id;
+  report.created_ns =
+      std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+  report.regions.push_back(region);
+  out.stats.regions_applied = 1;
+  out.stats.tiles_updated = commit.tiles.size();
+  out.stats.ms_update = MsSince(t0);
+  report.summary_json = out.stats.ToJson();
+  commit.report = std::move(report);
+  HDMAP_ASSIGN_OR_RETURN(uint64_t map_version, input.stores.tiles->CommitJob(commit));
+  out.stats.map_version = map_version;
+  out.stats.report_id = "rep:" + input.map.map_id + ":" + input.job_id;
+  out.result.set_report_id(out.stats.report_id);
+  out.result.set_map_version(map_version);
+  out.result.set_tiles_updated(static_cast<uint32_t>(out.stats.tiles_updated));
+  out.result.set_summary_json(out.stats.ToJson());
+  out.regions.push_back(region);
+  return out;
 }
 
 Result<PipelineOutput> RunPipeline(const PipelineInput& input, const PipelineConfig& config,

@@ -47,7 +47,12 @@ Result<WorkerRun> Worker::RunOnce() {
       out = projector.status().WithContext("map " + job.map_id + " geo-referencing");
     } else {
       PipelineInput in{stores_, *map, *projector, job.job_id, job.log_id};
-      out = RunPipeline(in, config_.pipeline, progress);
+      const std::string prefix = kReviewJobPrefix;
+      if (job.log_id.rfind(prefix, 0) == 0) {
+        out = ApplyReviewedRegion(in, job.log_id.substr(prefix.size()), config_.pipeline);
+      } else {
+        out = RunPipeline(in, config_.pipeline, progress);
+      }
     }
   }
   if (out.ok()) {

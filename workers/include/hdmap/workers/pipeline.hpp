@@ -128,4 +128,17 @@ struct PipelineOutput {
 Result<PipelineOutput> RunPipeline(const PipelineInput& input, const PipelineConfig& config,
                                    const ProgressFn& progress = {});
 
+/// Jobs whose log id is "review:<region id>" apply a change region an engineer accepted under the
+/// review policy (hdmapd's ReviewChange enqueues them; they carry no drive log).
+inline constexpr char kReviewJobPrefix[] = "review:";
+
+/// Applies an accepted, confirmed region: its held evidence is merged into the tiles and, for
+/// removed and changed regions, the old surface in its cells is removed; the tiles and a report
+/// holding the region (now applied) commit atomically. A region already applied, or a job already
+/// committed, commits nothing (`already_applied`). `input.log_id` is ignored. Errors: NOT_FOUND
+/// (region), FAILED_PRECONDITION (not accepted, or not confirmed yet: it is applied by the job
+/// that confirms it), DATA_LOSS (its payload), the store's.
+Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std::string& region_id,
+                                           const PipelineConfig& config);
+
 }  // namespace hdmap::workers
