@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <set>
 #include <sstream>
 
 #include "hdmap/codec/tile_codec.hpp"
@@ -268,6 +269,70 @@ TEST_F(PipelineTest, ReviewPolicyHoldsConfirmedChangesUntilAcceptedThenAWorkerAp
   ASSERT_TRUE(again.ok()) << again.status().ToString();
   EXPECT_TRUE(again->stats.already_applied);
   EXPECT_EQ(s.tiles->GetMap("sim").value().map_version, before + 1);
+}
+
+TEST_F(PipelineTest, ChangeSeenInOneOfThreeLogsStaysACandidateAndIsNotApplied) {
+  // K = 2: a change seen by one drive (and contradicted by two drives of the unchanged world)
+  // stays a candidate across jobs; its evidence stays held aside; region ids are stable.
+  storage::Stores s = OpenStoreWithBaseMap("store5", 2);
+  WorkerConfig wc;
+  wc.pipeline.num_threads = 2;
+  Worker w(s, [](const storage::MapInfo&) { return Projector(); }, wc);
+  auto run_log = [&](const tools::sim::SimConfig& cfg, const std::string& name) {
+    Simulate(cfg, *dir_ + "/" + name + ".hdlog");
+    const std::string log_id = Upload(s, *dir_ + "/" + name + ".hdlog", name);
+    EXPECT_TRUE(s.jobs->Enqueue("sim", log_id, "sim-vehicle-1").ok());
+    auto run = w.RunOnce();
+    EXPECT_TRUE(run.ok() && run->leased);
+    EXPECT_EQ(run->final_state, storage::JobState::kSucceeded) << run->error;
+  };
+  tools::sim::SimConfig changed = SimBase(7);
+  changed.scenario = {.changed = true, .dynamic = false};
+  changed.drive_seed = 31;
+  run_log(changed, "three-a");
+  storage::ReportFilter rf;
+  rf.map_id = "sim";
+  const auto after_one = s.reports->ListRegions(rf);
+  ASSERT_TRUE(after_one.ok());
+  ASSERT_FALSE(after_one->empty());
+  std::set<std::string> ids;
+  for (const auto& r : *after_one) {
+    EXPECT_EQ(r.state, storage::RegionState::kCandidate) << r.region_id;
+    EXPECT_EQ(r.supporting_logs, 1u);
+    ids.insert(r.region_id);
+  }
+  for (uint64_t d : {32, 33}) {
+    tools::sim::SimConfig unchanged = SimBase(7);
+    unchanged.drive_seed = d;
+    run_log(unchanged, "three-" + std::to_string(d));
+  }
+  const auto after_three = s.reports->ListRegions(rf);
+  ASSERT_TRUE(after_three.ok());
+  size_t kept = 0, others = 0, others_confirmed = 0;
+  for (const auto& r : *after_three) {
+    const Vec3 c = 0.5 * (r.bbox_min + r.bbox_max);
+    std::printf("[three] %s %s type %d state %d logs %u at %s\n", r.region_id.c_str(),
+                ids.count(r.region_id) ? "first-drive" : "later", static_cast<int>(r.type), static_cast<int>(r.state),
+                r.supporting_logs, Fmt(c).c_str());
+    if (!ids.count(r.region_id)) {
+      // Found by the unchanged-world drives themselves: false detections. Measured: one region,
+      // seen by both unchanged drives (so confirmed at K = 2), next to the first drive's
+      // building annex (the annex's weakly supported rim reached the map); before evidence in
+      // held regions was held aside too, three. A regression guard, not the goal (zero).
+      ++others;
+      others_confirmed += r.state == storage::RegionState::kConfirmed;
+      continue;
+    }
+    ++kept;
+    EXPECT_EQ(r.state, storage::RegionState::kCandidate) << r.region_id;
+    EXPECT_EQ(r.supporting_logs, 1u) << r.region_id;
+    EXPECT_EQ(r.job_ids.size(), 1u) << r.region_id;
+  }
+  EXPECT_EQ(kept, ids.size()) << "the first drive's regions keep their ids";
+  EXPECT_LE(others, 1u);
+  EXPECT_LE(others_confirmed, 1u);
+  std::printf("[three] %zu regions of the changed drive stayed candidates; %zu regions came from the unchanged drives\n",
+              kept, others);
 }
 
 TEST_F(PipelineTest, GarbageGnssFailsTheJobAndCommitsNothing) {

@@ -434,7 +434,8 @@ Result<PipelineOutput> Pipeline::Run() {
 
 // The NDT keys (per layer) of the voxels that contain any of `cells` (evidence resolution).
 std::vector<std::set<core::VoxelKey, bool (*)(const core::VoxelKey&, const core::VoxelKey&)>> NdtKeysOfCells(
-    const std::vector<core::TrackedRegion::CellLogs>& cells, double evidence_res, const std::vector<double>& layers) {
+    const std::vector<core::TrackedRegion::CellLogs>& cells, double evidence_res, const std::vector<double>& layers,
+    int margin_cells) {
   auto less = +[](const core::VoxelKey& a, const core::VoxelKey& b) {
     return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
   };
@@ -442,10 +443,13 @@ std::vector<std::set<core::VoxelKey, bool (*)(const core::VoxelKey&, const core:
   for (double r : layers) {
     out.emplace_back(less);
     for (const auto& c : cells) {
-      const Vec3 centre = (c.key.cast<double>() + Vec3::Constant(0.5)) * evidence_res;
-      out.back().insert(core::VoxelKey(static_cast<int>(std::floor(centre.x() / r)),
-                                       static_cast<int>(std::floor(centre.y() / r)),
-                                       static_cast<int>(std::floor(centre.z() / r))));
+      // The cell's box grown by margin_cells on every side, and every NDT voxel it touches.
+      const Vec3 lo = (c.key.cast<double>() - Vec3::Constant(margin_cells)) * evidence_res;
+      const Vec3 hi = (c.key.cast<double>() + Vec3::Constant(margin_cells + 1)) * evidence_res;
+      const Eigen::Vector3i a((lo / r).array().floor().cast<int>()), b(((hi / r).array() - 1e-9).floor().cast<int>());
+      for (int x = a.x(); x <= b.x(); ++x)
+        for (int y = a.y(); y <= b.y(); ++y)
+          for (int z = a.z(); z <= b.z(); ++z) out.back().insert(core::VoxelKey(x, y, z));
     }
   }
   return out;
@@ -485,7 +489,7 @@ Result<std::vector<storage::TileWrite>> BuildTileWrites(
     TileCache& cache, const core::TileConfig& tc, const std::string& map_id, const std::set<core::TileKey>& keys,
     const std::map<core::TileKey, core::Tile>& delta, const std::map<core::TileKey, core::Tile>& added,
     const RemovalMap& removals, const std::map<core::TileKey, std::vector<core::KeyedEvidence>>& evidence,
-    uint64_t* points_merged) {
+    int margin_cells, uint64_t* points_merged) {
   const double eres = tc.evidence_resolution;
   std::vector<storage::TileWrite> out;
   for (const auto& k : keys) {
@@ -494,7 +498,8 @@ Result<std::vector<storage::TileWrite>> BuildTileWrites(
     auto rit = removals.find(k);
     if (rit != removals.end()) {
       for (const core::TrackedRegion* r : rit->second) {
-        HDMAP_RETURN_IF_ERROR(TakeCells(&t, NdtKeysOfCells(r->cells, eres, tc.ndt_resolutions), nullptr).status());
+        HDMAP_RETURN_IF_ERROR(
+            TakeCells(&t, NdtKeysOfCells(r->cells, eres, tc.ndt_resolutions, margin_cells), nullptr).status());
       }
     }
     auto dit = delta.find(k);
@@ -609,6 +614,12 @@ Result<PipelineOutput> Pipeline::Update() {
   // Per region the log saw: hold its static evidence aside until the region is applied.
   std::map<core::TileKey, core::Tile> applied_add;                       // held evidence being applied
   RemovalMap removals;                                   // old surface to remove
+  // Evidence cells of regions that stay held: this log's hit/miss counts there are held aside too
+  // (merged, the map would show the unconfirmed surface to the next drives' change detection).
+  auto key_less = [](const core::VoxelKey& a, const core::VoxelKey& b) {
+    return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
+  };
+  std::set<core::VoxelKey, decltype(key_less)> held_cells(key_less);
   for (uint64_t id : touched) {
     const core::TrackedRegion* r = ledger_->Find(id);
     if (!r || r->status == core::RegionStatus::kDismissed) continue;
@@ -616,7 +627,7 @@ Result<PipelineOutput> Pipeline::Update() {
     const bool was_applied = pl.applied;
     pl.region = *r;
     if (was_applied) continue;  // the map already shows the change: this log's points merge normally
-    const auto keys = NdtKeysOfCells(r->cells, eres, tc.ndt_resolutions);
+    const auto keys = NdtKeysOfCells(r->cells, eres, tc.ndt_resolutions, cfg_.hold_margin_cells);
     HDMAP_ASSIGN_OR_RETURN(auto held, DecodeHeld(pl));
     for (auto& [k, dt] : delta_) {
       std::optional<core::Tile> taken;
@@ -640,6 +651,14 @@ Result<PipelineOutput> Pipeline::Update() {
       held.clear();
       ++st_.regions_applied;
     }
+    if (!pl.applied) {
+      const int m = cfg_.hold_margin_cells;
+      for (const auto& c : r->cells) {
+        for (int x = -m; x <= m; ++x)
+          for (int y = -m; y <= m; ++y)
+            for (int z = -m; z <= m; ++z) held_cells.insert(c.key + core::VoxelKey(x, y, z));
+      }
+    }
     pl.held_tiles.clear();
     for (const auto& [k, t] : held) {
       codec::EncodeOptions eo;
@@ -653,6 +672,7 @@ Result<PipelineOutput> Pipeline::Update() {
   // evidence + the log's evidence counts.
   std::map<core::TileKey, std::vector<core::KeyedEvidence>> evidence;
   for (const auto& e : mask.EvidenceDelta()) {
+    if (held_cells.count(e.key)) continue;
     const Vec3 centre = (e.key.cast<double>() + Vec3::Constant(0.5)) * eres;
     evidence[grid_.KeyOf(centre)].push_back(e);
   }
@@ -667,7 +687,8 @@ Result<PipelineOutput> Pipeline::Update() {
   commit.map_id = in_.map.map_id;
   commit.job_id = in_.job_id;
   HDMAP_ASSIGN_OR_RETURN(commit.tiles, BuildTileWrites(*cache_, tc, in_.map.map_id, keys, delta_, applied_add,
-                                                       removals, evidence, &st_.points_merged));
+                                                       removals, evidence, cfg_.hold_margin_cells,
+                                                       &st_.points_merged));
   st_.tiles_updated = commit.tiles.size();
 
   // The report: every region this log created, updated, confirmed or contradicted.
@@ -728,9 +749,6 @@ Result<PipelineOutput> Pipeline::Update() {
   report.summary_json = st_.ToJson();
   PipelineOutput out;
   out.regions = report.regions;
-  auto key_less = [](const core::VoxelKey& a, const core::VoxelKey& b) {
-    return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
-  };
   std::sort(changed_cells.begin(), changed_cells.end(), key_less);
   changed_cells.erase(std::unique(changed_cells.begin(), changed_cells.end()), changed_cells.end());
   out.changed_cells = std::move(changed_cells);
@@ -825,7 +843,8 @@ Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std
   commit.map_id = input.map.map_id;
   commit.job_id = input.job_id;
   uint64_t merged = 0;
-  HDMAP_ASSIGN_OR_RETURN(commit.tiles, BuildTileWrites(cache, tc, input.map.map_id, keys, {}, added, removals, {}, &merged));
+  HDMAP_ASSIGN_OR_RETURN(commit.tiles, BuildTileWrites(cache, tc, input.map.map_id, keys, {}, added, removals, {},
+                                                       config.hold_margin_cells, &merged));
   region.held_evidence = EncodeRegionPayload(pl);
   storage::ChangeReport report;
   report.map_id = input.map.map_id;
