@@ -17,6 +17,7 @@
 #include "hdmap/tools/import/map_dir.hpp"
 #include "hdmap/tools/import/store_import.hpp"
 #include "hdmap/tools/sim/evaluate.hpp"
+#include "hdmap/tools/sim/output.hpp"
 #include "hdmap/tools/sim/simulator.hpp"
 #include "hdmap/workers/pipeline.hpp"
 #include "hdmap/workers/tile_cache.hpp"
@@ -62,18 +63,15 @@ std::string Fmt(const Vec3& v) {
 // Simulates a drive into `path`, returning its truth.
 DriveTruth Simulate(const tools::sim::SimConfig& cfg, const std::string& path) {
   DriveTruth truth;
-  auto sim = tools::sim::Simulator::Create(cfg);
-  EXPECT_TRUE(sim.ok()) << sim.status().ToString();
-  auto writer = storage::LogWriter::Open(path);
-  EXPECT_TRUE(writer.ok()) << writer.status().ToString();
-  auto summary = (*sim)->Run([&](const hdmap::v1::DriveLogHeader& h) { return (*writer)->WriteHeader(h); },
-                             [&](const hdmap::v1::DriveLogFrame& f, const tools::sim::FrameTruth& t) {
-                               truth.T_world_vehicle[f.index()] = t.T_world_vehicle;
-                               return (*writer)->WriteFrame(f);
-                             });
+  auto summary = tools::sim::SimulateToLog(
+      cfg, path,
+      [&](const hdmap::v1::DriveLogFrame& f, const tools::sim::FrameTruth& t) {
+        truth.T_world_vehicle[f.index()] = t.T_world_vehicle;
+        return Status::Ok();
+      },
+      &truth.changes);
   EXPECT_TRUE(summary.ok()) << summary.status().ToString();
-  EXPECT_TRUE((*writer)->Close().ok());
-  truth.changes = (*sim)->changes();
+  if (!summary.ok()) return truth;
   truth.frames = summary->frames;
   truth.dynamic_points = summary->dynamic_points;
   truth.mask = summary->mask;
@@ -147,7 +145,6 @@ TEST_F(PipelineTest, RegistersRemovesActorsFindsChangesAndCommitsOnce) {
   PipelineInput in{s, s.tiles->GetMap("sim").value(), Projector(), "job-1", log_id};
   PipelineConfig cfg;
   cfg.num_threads = 2;
-  if (getenv("HDMAP_NO_DYN")) cfg.remove_dynamic = false;
   std::vector<std::string> stages;
   auto out = RunPipeline(in, cfg, [&](const storage::JobProgress& p) {
     if (stages.empty() || stages.back() != p.stage) stages.push_back(p.stage);

@@ -12,10 +12,9 @@
 #include "hdmap/client/map_client.hpp"
 #include "hdmap/codec/tile_codec.hpp"
 #include "hdmap/server/map_service.hpp"
-#include "hdmap/storage/log/log_writer.hpp"
 #include "hdmap/tools/import/map_builder.hpp"
 #include "hdmap/tools/import/map_dir.hpp"
-#include "hdmap/tools/sim/simulator.hpp"
+#include "hdmap/tools/sim/output.hpp"
 
 namespace hdmap::workers {
 namespace {
@@ -23,14 +22,7 @@ namespace {
 namespace fs = std::filesystem;
 
 Status SimulateTo(const tools::sim::SimConfig& cfg, const std::string& path) {
-  HDMAP_ASSIGN_OR_RETURN(auto sim, tools::sim::Simulator::Create(cfg));
-  HDMAP_ASSIGN_OR_RETURN(auto writer, storage::LogWriter::Open(path));
-  HDMAP_RETURN_IF_ERROR(sim->Run([&](const hdmap::v1::DriveLogHeader& h) { return writer->WriteHeader(h); },
-                                 [&](const hdmap::v1::DriveLogFrame& f, const tools::sim::FrameTruth&) {
-                                   return writer->WriteFrame(f);
-                                 })
-                            .status());
-  return writer->Close();
+  return tools::sim::SimulateToLog(cfg, path).status();
 }
 
 TEST(WorkerService, HdmapdProcessesAnUploadedLogWithItsOwnWorker) {

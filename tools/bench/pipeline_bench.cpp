@@ -26,11 +26,11 @@
 #include "hdmap/core/geo/map_projector.hpp"
 #include "hdmap/storage/log/frame_geometry.hpp"
 #include "hdmap/storage/log/log_reader.hpp"
-#include "hdmap/storage/log/log_writer.hpp"
 #include "hdmap/storage/stores.hpp"
 #include "hdmap/tools/import/map_builder.hpp"
 #include "hdmap/tools/import/store_import.hpp"
 #include "hdmap/tools/sim/evaluate.hpp"
+#include "hdmap/tools/sim/output.hpp"
 #include "hdmap/tools/sim/simulator.hpp"
 #include "hdmap/workers/pipeline.hpp"
 
@@ -71,17 +71,15 @@ struct DriveTruth {
 
 Result<DriveTruth> Simulate(const tools::sim::SimConfig& cfg, const std::string& path) {
   DriveTruth truth;
-  HDMAP_ASSIGN_OR_RETURN(auto sim, tools::sim::Simulator::Create(cfg));
-  HDMAP_ASSIGN_OR_RETURN(auto writer, storage::LogWriter::Open(path));
   HDMAP_ASSIGN_OR_RETURN(
       tools::sim::SimSummary s,
-      sim->Run([&](const hdmap::v1::DriveLogHeader& h) { return writer->WriteHeader(h); },
-               [&](const hdmap::v1::DriveLogFrame& f, const tools::sim::FrameTruth& t) {
-                 truth.T_world_vehicle[f.index()] = t.T_world_vehicle;
-                 return writer->WriteFrame(f);
-               }));
-  HDMAP_RETURN_IF_ERROR(writer->Close());
-  truth.changes = sim->changes();
+      tools::sim::SimulateToLog(
+          cfg, path,
+          [&](const hdmap::v1::DriveLogFrame& f, const tools::sim::FrameTruth& t) {
+            truth.T_world_vehicle[f.index()] = t.T_world_vehicle;
+            return Status::Ok();
+          },
+          &truth.changes));
   truth.mask = s.mask;
   truth.frames = s.frames;
   truth.seconds = s.seconds;

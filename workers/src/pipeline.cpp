@@ -190,7 +190,11 @@ Result<core::Points> Pipeline::WorkPoints(const hdmap::v1::DriveLogFrame& f, con
   HDMAP_ASSIGN_OR_RETURN(storage::FramePointStats fs,
                          storage::FramePoints(f, rig, po, motion, &pts, &scratch_, labels));
   (void)fs;
-  if (labels) full_ = pts;
+  if (labels && std::any_of(labels->begin(), labels->end(), [](uint8_t l) { return l != 0; })) {
+    full_ = pts;  // scored by ScoreLabels
+  } else if (labels) {
+    labels->clear();
+  }
   if (cfg_.work_voxel_m > 0) pts = core::VoxelDownsample(pts, cfg_.work_voxel_m);
   return pts;
 }
@@ -434,8 +438,7 @@ Result<PipelineOutput> Pipeline::Run() {
 
 // The NDT keys (per layer) of the voxels that contain any of `cells` (evidence resolution).
 std::vector<std::set<core::VoxelKey, bool (*)(const core::VoxelKey&, const core::VoxelKey&)>> NdtKeysOfCells(
-    const std::vector<core::TrackedRegion::CellLogs>& cells, double evidence_res, const std::vector<double>& layers,
-    int margin_cells) {
+    const std::vector<core::TrackedRegion::CellLogs>& cells, double evidence_res, const std::vector<double>& layers) {
   auto less = +[](const core::VoxelKey& a, const core::VoxelKey& b) {
     return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
   };
@@ -443,13 +446,10 @@ std::vector<std::set<core::VoxelKey, bool (*)(const core::VoxelKey&, const core:
   for (double r : layers) {
     out.emplace_back(less);
     for (const auto& c : cells) {
-      // The cell's box grown by margin_cells on every side, and every NDT voxel it touches.
-      const Vec3 lo = (c.key.cast<double>() - Vec3::Constant(margin_cells)) * evidence_res;
-      const Vec3 hi = (c.key.cast<double>() + Vec3::Constant(margin_cells + 1)) * evidence_res;
-      const Eigen::Vector3i a((lo / r).array().floor().cast<int>()), b(((hi / r).array() - 1e-9).floor().cast<int>());
-      for (int x = a.x(); x <= b.x(); ++x)
-        for (int y = a.y(); y <= b.y(); ++y)
-          for (int z = a.z(); z <= b.z(); ++z) out.back().insert(core::VoxelKey(x, y, z));
+      const Vec3 centre = (c.key.cast<double>() + Vec3::Constant(0.5)) * evidence_res;
+      out.back().insert(core::VoxelKey(static_cast<int>(std::floor(centre.x() / r)),
+                                       static_cast<int>(std::floor(centre.y() / r)),
+                                       static_cast<int>(std::floor(centre.z() / r))));
     }
   }
   return out;
@@ -489,7 +489,7 @@ Result<std::vector<storage::TileWrite>> BuildTileWrites(
     TileCache& cache, const core::TileConfig& tc, const std::string& map_id, const std::set<core::TileKey>& keys,
     const std::map<core::TileKey, core::Tile>& delta, const std::map<core::TileKey, core::Tile>& added,
     const RemovalMap& removals, const std::map<core::TileKey, std::vector<core::KeyedEvidence>>& evidence,
-    int margin_cells, uint64_t* points_merged) {
+    uint64_t* points_merged) {
   const double eres = tc.evidence_resolution;
   std::vector<storage::TileWrite> out;
   for (const auto& k : keys) {
@@ -498,8 +498,7 @@ Result<std::vector<storage::TileWrite>> BuildTileWrites(
     auto rit = removals.find(k);
     if (rit != removals.end()) {
       for (const core::TrackedRegion* r : rit->second) {
-        HDMAP_RETURN_IF_ERROR(
-            TakeCells(&t, NdtKeysOfCells(r->cells, eres, tc.ndt_resolutions, margin_cells), nullptr).status());
+        HDMAP_RETURN_IF_ERROR(TakeCells(&t, NdtKeysOfCells(r->cells, eres, tc.ndt_resolutions), nullptr).status());
       }
     }
     auto dit = delta.find(k);
@@ -627,7 +626,7 @@ Result<PipelineOutput> Pipeline::Update() {
     const bool was_applied = pl.applied;
     pl.region = *r;
     if (was_applied) continue;  // the map already shows the change: this log's points merge normally
-    const auto keys = NdtKeysOfCells(r->cells, eres, tc.ndt_resolutions, cfg_.hold_margin_cells);
+    const auto keys = NdtKeysOfCells(r->cells, eres, tc.ndt_resolutions);
     HDMAP_ASSIGN_OR_RETURN(auto held, DecodeHeld(pl));
     for (auto& [k, dt] : delta_) {
       std::optional<core::Tile> taken;
@@ -652,12 +651,7 @@ Result<PipelineOutput> Pipeline::Update() {
       ++st_.regions_applied;
     }
     if (!pl.applied) {
-      const int m = cfg_.hold_margin_cells;
-      for (const auto& c : r->cells) {
-        for (int x = -m; x <= m; ++x)
-          for (int y = -m; y <= m; ++y)
-            for (int z = -m; z <= m; ++z) held_cells.insert(c.key + core::VoxelKey(x, y, z));
-      }
+      for (const auto& c : r->cells) held_cells.insert(c.key);
     }
     pl.held_tiles.clear();
     for (const auto& [k, t] : held) {
@@ -687,8 +681,7 @@ Result<PipelineOutput> Pipeline::Update() {
   commit.map_id = in_.map.map_id;
   commit.job_id = in_.job_id;
   HDMAP_ASSIGN_OR_RETURN(commit.tiles, BuildTileWrites(*cache_, tc, in_.map.map_id, keys, delta_, applied_add,
-                                                       removals, evidence, cfg_.hold_margin_cells,
-                                                       &st_.points_merged));
+                                                       removals, evidence, &st_.points_merged));
   st_.tiles_updated = commit.tiles.size();
 
   // The report: every region this log created, updated, confirmed or contradicted.
@@ -843,8 +836,7 @@ Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std
   commit.map_id = input.map.map_id;
   commit.job_id = input.job_id;
   uint64_t merged = 0;
-  HDMAP_ASSIGN_OR_RETURN(commit.tiles, BuildTileWrites(cache, tc, input.map.map_id, keys, {}, added, removals, {},
-                                                       config.hold_margin_cells, &merged));
+  HDMAP_ASSIGN_OR_RETURN(commit.tiles, BuildTileWrites(cache, tc, input.map.map_id, keys, {}, added, removals, {}, &merged));
   region.held_evidence = EncodeRegionPayload(pl);
   storage::ChangeReport report;
   report.map_id = input.map.map_id;

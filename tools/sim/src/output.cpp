@@ -343,4 +343,20 @@ Result<SimSummary> RunToDirectory(const Simulator& sim, const std::string& dir, 
   return summary;
 }
 
+Result<SimSummary> SimulateToLog(const SimConfig& config, const std::string& path, const FrameSink& on_frame,
+                                 std::vector<ChangeRecord>* changes) {
+  HDMAP_ASSIGN_OR_RETURN(auto sim, Simulator::Create(config));
+  HDMAP_ASSIGN_OR_RETURN(auto writer, storage::LogWriter::Open(path));
+  HDMAP_ASSIGN_OR_RETURN(
+      SimSummary summary,
+      sim->Run([&](const hdmap::v1::DriveLogHeader& h) { return writer->WriteHeader(h); },
+               [&](const hdmap::v1::DriveLogFrame& f, const FrameTruth& t) {
+                 if (on_frame) HDMAP_RETURN_IF_ERROR(on_frame(f, t));
+                 return writer->WriteFrame(f);
+               }));
+  HDMAP_RETURN_IF_ERROR(writer->Close());
+  if (changes) *changes = sim->changes();
+  return summary;
+}
+
 }  // namespace hdmap::tools::sim

@@ -75,14 +75,8 @@ struct PipelineConfig {
   core::ChangeConfig change;
   core::ClusterConfig cluster;
   core::LedgerConfig ledger;             ///< confirm_logs is taken from the map's confirmations_k
-  /// Evidence held aside for an unconfirmed region (and the old surface removed when it is
-  /// applied) covers its cells grown by this many evidence cells. Measured on the three-drive
-  /// test (tests/workers/pipeline_test.cpp): 2 made later drives' detections merge into the held
-  /// regions and confirm them (4 false confirmations instead of 1), so the default is 0.
-  int hold_margin_cells = 0;
   size_t tile_cache_bytes = 512u << 20;  ///< decoded map tiles held in memory
   int num_threads = 0;                   ///< TBB threads for NDT, rays, change (0 = all cores)
-  bool fsync = true;                     ///< (reserved for file outputs; the store fsyncs itself)
   Status Validate() const;
 };
 

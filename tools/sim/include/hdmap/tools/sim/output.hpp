@@ -64,4 +64,10 @@ class TruthWriter {
 Result<SimSummary> RunToDirectory(const Simulator& sim, const std::string& dir, const OutputOptions& options,
                                   OutputFiles* files);
 
+/// Simulates `config` into one drive-log file at `path` (no truth files), calling `on_frame`
+/// (optional) with each frame's truth as it is written. Returns the run's summary; the
+/// simulator's change records go to `changes` when given. For tests and benchmarks.
+Result<SimSummary> SimulateToLog(const SimConfig& config, const std::string& path, const FrameSink& on_frame = {},
+                                 std::vector<ChangeRecord>* changes = nullptr);
+
 }  // namespace hdmap::tools::sim
