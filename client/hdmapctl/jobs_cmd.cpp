@@ -1,4 +1,5 @@
 // hdmapctl jobs list|show|watch|cancel: the processing jobs of committed drive logs.
+#include <functional>
 #include <iomanip>
 #include <iostream>
 
@@ -99,10 +100,11 @@ int RunWatch(const std::string& id, const GlobalOptions& g) {
   return last.state() == hdmap::v1::JOB_SUCCEEDED ? kExitOk : kExitNegative;
 }
 
-int RunCancel(const std::string& id, const GlobalOptions& g) {
+// Calls `rpc` on a connected client and prints the job it returns.
+int RunJobCall(const GlobalOptions& g, const std::function<Result<v1::Job>(client::MapClient&)>& rpc) {
   auto client = ConnectService(g);
   if (!client.ok()) return Fail(client.status());
-  auto j = (*client)->CancelJob(id);
+  auto j = rpc(**client);
   if (!j.ok()) return Fail(j.status());
   if (g.json) {
     PrintJson({{"job", ProtoToJson(*j)}});
@@ -134,7 +136,15 @@ void AddJobsCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
   watch->callback([id, &g, exit_code] { *exit_code = RunWatch(*id, g); });
   auto* cancel = jobs->add_subcommand("cancel", "cancel a job");
   cancel->add_option("id", *id, "job id")->required();
-  cancel->callback([id, &g, exit_code] { *exit_code = RunCancel(*id, g); });
+  cancel->callback([id, &g, exit_code] { *exit_code = RunJobCall(g, [id](client::MapClient& c) { return c.CancelJob(*id); });
+  });
+  auto map = std::make_shared<std::string>();
+  auto* revert = jobs->add_subcommand(
+      "revert", "undo what an applied job committed, in a new map version (prints the revert job; watch it)");
+  revert->add_option("id", *id, "the applied job's id")->required();
+  revert->add_option("--map", *map, "the map it was applied to")->required();
+  revert->callback([map, id, &g, exit_code] { *exit_code = RunJobCall(g, [map, id](client::MapClient& c) { return c.RevertJob(*map, *id); });
+  });
 }
 
 }  // namespace hdmap::cli

@@ -467,6 +467,15 @@ Result<Job> MapClient::CancelJob(const std::string& job_id) {
   return resp.job();
 }
 
+Result<Job> MapClient::RevertJob(const std::string& map_id, const std::string& job_id) {
+  RevertJobRequest req;
+  req.set_map_id(map_id);
+  req.set_job_id(job_id);
+  RevertJobResponse resp;
+  HDMAP_UNARY(RevertJob, req, resp);
+  return resp.job();
+}
+
 // --------------------------------------------------------------------------------- tiles
 
 Result<ListTilesResponse> MapClient::ListTiles(const ListTilesRequest& request) {

@@ -178,6 +178,8 @@ const char* RpcName(Rpc rpc) {
       return "GetChangeReport";
     case Rpc::kReviewChange:
       return "ReviewChange";
+    case Rpc::kRevertJob:
+      return "RevertJob";
   }
   return "?";
 }
@@ -206,6 +208,7 @@ bool RoleAllows(Role role, Rpc rpc) {
     case Rpc::kListChangeReports:
     case Rpc::kGetChangeReport:
     case Rpc::kReviewChange:
+    case Rpc::kRevertJob:
       return role == Role::kEngineer;
   }
   return false;

@@ -399,6 +399,26 @@ class MapServiceImpl final : public MapService::CallbackService {
     });
   }
 
+  grpc::ServerUnaryReactor* RevertJob(grpc::CallbackServerContext* ctx, const RevertJobRequest* req,
+                                      RevertJobResponse* resp) override {
+    return Unary(ctx, Rpc::kRevertJob, [this, req, resp](const Principal&) -> Status {
+      HDMAP_ASSIGN_OR_RETURN(storage::MapInfo m, c_->GetMap(req->map_id(), "map_id"));
+      HDMAP_RETURN_IF_ERROR(ValidateId(req->job_id(), "job_id"));
+      HDMAP_ASSIGN_OR_RETURN(bool applied, c_->stores->tiles->IsJobApplied(m.map_id, req->job_id()));
+      if (!applied) {
+        return Status::FailedPrecondition("job " + req->job_id() + " was never applied to map " + m.map_id +
+                                          ": nothing to revert");
+      }
+      // A worker runs it (workers::RevertJob). Idempotent: Enqueue returns the existing job for
+      // the same (map, "revert:<job>").
+      HDMAP_ASSIGN_OR_RETURN(storage::Job j, c_->stores->jobs->Enqueue(
+                                                 m.map_id, std::string(workers::kRevertJobPrefix) + req->job_id(),
+                                                 "revert"));
+      *resp->mutable_job() = ToProtoNoResult(j);
+      return ParseJobResult(j, resp->mutable_job());
+    });
+  }
+
   // --------------------------------------------------------------------------------- tiles
 
   grpc::ServerUnaryReactor* ListTiles(grpc::CallbackServerContext* ctx, const ListTilesRequest* req,

@@ -106,6 +106,15 @@ TileRow ReadTileRow(const sql::Stmt& s, const std::string& map_id) {
   return r;
 }
 
+// Every row of a kTileSelect statement.
+Status ReadTileRows(sql::Stmt& s, const std::string& map_id, std::vector<TileVersionInfo>* out) {
+  while (true) {
+    HDMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+    if (!row) return Status::Ok();
+    out->push_back(ReadTileRow(s, map_id).info);
+  }
+}
+
 std::string KeyName(core::TileKey k) {
   char buf[32];
   std::snprintf(buf, sizeof(buf), "(%d, %d)", static_cast<int>(k.ix), static_cast<int>(k.iy));
@@ -342,6 +351,13 @@ class SqliteTileStore final : public TileStore {
             prev_deleted = s.Int(1) != 0;
           }
         }
+        if (w.base_version && *w.base_version != (prev_deleted ? 0 : prev)) {
+          return Status(StatusCode::kAborted,
+                        "tiles[" + std::to_string(i) + "]: tile " + KeyName(w.key) + " of map '" + commit.map_id +
+                            "' was computed from version " + std::to_string(*w.base_version) +
+                            " but another job committed it since (latest " + (prev_deleted ? "0" : std::to_string(prev)) +
+                            "): recompute from a fresh snapshot and retry");
+        }
         if (w.deleted && prev_deleted) {
           return Status::FailedPrecondition("tiles[" + std::to_string(i) + "]: tile " + KeyName(w.key) +
                                             " has no live version to delete");
@@ -437,6 +453,22 @@ class SqliteTileStore final : public TileStore {
                         exact ? r.info.exact_hash : r.info.compact_hash);
   }
 
+  Result<std::vector<TileVersionInfo>> JobTiles(const std::string& map_id, const std::string& job_id) override {
+    HDMAP_RETURN_IF_ERROR(ValidateMapId(map_id));
+    HDMAP_RETURN_IF_ERROR(ValidateId("job_id", job_id));
+    std::vector<TileVersionInfo> out;
+    HDMAP_RETURN_IF_ERROR(e_->db().Read([&](sql::Connection& c) -> Status {
+      HDMAP_RETURN_IF_ERROR(LoadMap(c, map_id).status());
+      HDMAP_ASSIGN_OR_RETURN(uint64_t at, AppliedAt(c, map_id, job_id));
+      if (at == 0) return Status::NotFound("job '" + job_id + "' was never applied to map '" + map_id + "'");
+      HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare(std::string(kTileSelect) +
+                                                    "WHERE t.map_id = ?1 AND t.map_version = ?2 ORDER BY t.ix, t.iy"));
+      s.Bind(1, map_id).Bind(2, at);
+      return ReadTileRows(s, map_id, &out);
+    }));
+    return out;
+  }
+
   Result<std::vector<TileVersionInfo>> ChangedSince(const std::string& map_id, uint64_t map_version) override {
     HDMAP_RETURN_IF_ERROR(ValidateMapId(map_id));
     std::vector<TileVersionInfo> out;
@@ -451,12 +483,7 @@ class SqliteTileStore final : public TileStore {
                                                     "(SELECT MAX(v.version) FROM tile_versions v WHERE v.map_id = "
                                                     "t.map_id AND v.ix = t.ix AND v.iy = t.iy) ORDER BY t.ix, t.iy"));
       s.Bind(1, map_id).Bind(2, map_version);
-      while (true) {
-        HDMAP_ASSIGN_OR_RETURN(bool row, s.Step());
-        if (!row) break;
-        out.push_back(ReadTileRow(s, map_id).info);
-      }
-      return Status::Ok();
+      return ReadTileRows(s, map_id, &out);
     }));
     return out;
   }

@@ -162,6 +162,8 @@ class AuthMatrix : public ::testing::Test {
            r.set_decision(v1::REVIEW_ACCEPT);
            return c.ReviewChange(r).status();
          }},
+        {"RevertJob", false, true, false, true,
+         [](MapClient& c, int) { return c.RevertJob("city", "job-report").status(); }},
     };
   }
 
@@ -205,7 +207,7 @@ TEST_F(AuthMatrix, EveryRpcTimesEveryRole) {
       ++checked;
     }
   }
-  EXPECT_EQ(checked, 17 * 6);
+  EXPECT_EQ(checked, hdmap::server::kNumRpcs * 6);
   // GetServerInfo needs no token.
   EXPECT_TRUE(t::ClientAs(server_->port(), "")->GetServerInfo().ok());
 }

@@ -244,6 +244,15 @@ TEST(HdmapdProcess, CliAgainstTheRealServer) {
   EXPECT_EQ(bad_lat.exit_code, 2) << bad_lat.err;
   EXPECT_NE(bad_lat.err.find("region.lat_lon_box.min_lat_deg"), std::string::npos) << bad_lat.err;
 
+  // Reverting a job: the applied one gets a queued revert job; one never applied is refused.
+  auto rv = Cli(eng + "--json jobs revert " + job_id + " --map city", dir.path());
+  ASSERT_EQ(rv.exit_code, 0) << rv.err;
+  EXPECT_EQ(rv.Json()["job"]["log_id"], "revert:" + job_id);
+  EXPECT_EQ(rv.Json()["job"]["state"], "JOB_QUEUED");
+  auto rv_bad = Cli(eng + "jobs revert never-applied --map city", dir.path());
+  EXPECT_NE(rv_bad.exit_code, 0);
+  EXPECT_NE(rv_bad.err.find("never applied"), std::string::npos) << rv_bad.err;
+
   // SIGTERM: graceful, exit 0.
   EXPECT_EQ(server.Terminate(), 0) << server.Stderr();
   const std::string log_text = server.Stderr();

@@ -286,6 +286,62 @@ TEST_F(TileStoreTest, DeletionMarkersAreVersions) {
   EXPECT_FALSE(stores_.tiles->GetTileInfo("m1", a)->deleted);
 }
 
+TEST_F(TileStoreTest, AStaleBaseVersionIsAbortedAndChangesNothing) {
+  const TileKey a{0, 0}, b{1, 0};
+  Commit("job-1", {MakeWrite("m1", a, 1)});
+  // Computed from version 1 of a, and from "no tile" for b: both current, accepted.
+  TileWrite wa = MakeWrite("m1", a, 2), wb = MakeWrite("m1", b, 2);
+  wa.base_version = 1;
+  wb.base_version = 0;
+  Commit("job-2", {wa, wb});
+  // A job that also started from version 1 of a comes second: ABORTED, nothing written.
+  JobCommit stale;
+  stale.map_id = "m1";
+  stale.job_id = "job-3";
+  TileWrite wc = MakeWrite("m1", a, 3), wd = MakeWrite("m1", TileKey{2, 0}, 3);
+  wc.base_version = 1;
+  wd.base_version = 0;
+  stale.tiles = {wd, wc};
+  const Status s = stores_.tiles->CommitJob(stale).status();
+  HDMAP_EXPECT_CODE(s, kAborted);
+  EXPECT_NE(s.message().find("tile (0, 0)"), std::string::npos) << s.ToString();
+  EXPECT_EQ(stores_.tiles->GetMap("m1")->map_version, 2u);
+  EXPECT_FALSE(*stores_.tiles->IsJobApplied("m1", "job-3"));
+  HDMAP_EXPECT_CODE(stores_.tiles->GetTileInfo("m1", TileKey{2, 0}).status(), kNotFound);
+  // Recomputed from version 2: accepted. A deleted tile counts as "no tile" (base 0).
+  wc.base_version = 2;
+  stale.tiles = {wd, wc};
+  HDMAP_ASSERT_OK(stores_.tiles->CommitJob(stale).status());
+  TileWrite del = DeleteWrite(b);
+  del.base_version = 1;
+  Commit("job-4", {del});
+  TileWrite again = MakeWrite("m1", b, 4);
+  again.base_version = 0;
+  Commit("job-5", {again});
+  EXPECT_EQ(stores_.tiles->GetTileInfo("m1", b)->version, 3u);
+}
+
+TEST_F(TileStoreTest, JobTilesListsWhatACommitWrote) {
+  const TileKey a{0, 0}, b{1, 0}, c{2, 0};
+  Commit("job-1", {MakeWrite("m1", a, 1), MakeWrite("m1", b, 1)});
+  Commit("job-2", {MakeWrite("m1", c, 2), DeleteWrite(a)});
+  auto t = stores_.tiles->JobTiles("m1", "job-2");
+  ASSERT_TRUE(t.ok()) << t.status().ToString();
+  ASSERT_EQ(t->size(), 2u);
+  EXPECT_EQ((*t)[0].key, a);
+  EXPECT_TRUE((*t)[0].deleted);
+  EXPECT_EQ((*t)[0].version, 2u);
+  EXPECT_EQ((*t)[1].key, c);
+  EXPECT_EQ((*t)[1].version, 1u);
+  EXPECT_EQ((*t)[1].job_id, "job-2");
+  auto one = stores_.tiles->JobTiles("m1", "job-1");
+  ASSERT_TRUE(one.ok());
+  EXPECT_EQ(one->size(), 2u);
+  HDMAP_EXPECT_CODE(stores_.tiles->JobTiles("m1", "never").status(), kNotFound);
+  HDMAP_EXPECT_CODE(stores_.tiles->JobTiles("nomap", "job-1").status(), kNotFound);
+  HDMAP_EXPECT_CODE(stores_.tiles->JobTiles("m1", "bad id!").status(), kInvalidArgument);
+}
+
 TEST_F(TileStoreTest, ListTilesByBoxAndAsOfAMapVersion) {
   // Tile (ix, iy) spans [64 ix, 64 ix + 64) x [64 iy, 64 iy + 64).
   const std::vector<TileKey> keys = {{0, 0}, {1, 0}, {0, 1}, {5, 5}, {-1, -1}, {-2, 0}};

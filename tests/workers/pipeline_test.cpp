@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <set>
 #include <sstream>
 
@@ -356,6 +357,152 @@ TEST_F(PipelineTest, GarbageGnssFailsTheJobAndCommitsNothing) {
   auto none = w.RunOnce();
   ASSERT_TRUE(none.ok());
   EXPECT_FALSE(none->leased);
+}
+
+// Same content up to rounding of the moments: keys and counts bit for bit, moments within 1e-9
+// (relative), evidence hits/misses and provenance equal.
+void ExpectSameTile(const core::Tile& a, const core::Tile& b, const std::string& what) {
+  for (size_t l = 0; l < a.num_layers(); ++l) {
+    const auto ca = a.SortedCells(l), cb = b.SortedCells(l);
+    ASSERT_EQ(ca.size(), cb.size()) << what << " layer " << l;
+    for (size_t i = 0; i < ca.size(); ++i) {
+      ASSERT_EQ(ca[i].key, cb[i].key) << what;
+      ASSERT_EQ(ca[i].stats.count, cb[i].stats.count) << what;
+      for (int j = 0; j < 3; ++j) {
+        EXPECT_NEAR(ca[i].stats.sum[j], cb[i].stats.sum[j], 1e-9 * std::max(1.0, std::abs(cb[i].stats.sum[j])));
+      }
+      for (int j = 0; j < 6; ++j) {
+        EXPECT_NEAR(ca[i].stats.sum_sq[j], cb[i].stats.sum_sq[j],
+                    1e-9 * std::max(1.0, std::abs(cb[i].stats.sum_sq[j])));
+      }
+    }
+  }
+  const auto ea = a.SortedEvidence(), eb = b.SortedEvidence();
+  size_t na = 0, nb = 0;  // cells whose counts went back to zero may stay listed with 0/0
+  for (const auto& e : ea) na += e.cell.hits + e.cell.misses > 0;
+  for (const auto& e : eb) nb += e.cell.hits + e.cell.misses > 0;
+  EXPECT_EQ(na, nb) << what;
+  for (const auto& e : eb) {
+    const core::EvidenceCell* c = a.FindEvidence(e.key);
+    ASSERT_TRUE(c || e.cell.hits + e.cell.misses == 0) << what;
+    if (c) {
+      EXPECT_TRUE(c->hits == e.cell.hits && c->misses == e.cell.misses) << what;
+    }
+  }
+  EXPECT_EQ(a.provenance(), b.provenance()) << what;
+}
+
+std::map<core::TileKey, core::Tile> TilesAt(storage::Stores& s, std::optional<uint64_t> map_version) {
+  storage::TileQuery q;
+  q.map_id = "sim";
+  q.at_map_version = map_version;
+  std::map<core::TileKey, core::Tile> out;
+  const auto listed = s.tiles->ListTiles(q);
+  EXPECT_TRUE(listed.ok());
+  if (!listed.ok()) return out;
+  for (const auto& t : *listed) {
+    auto d = codec::DecodeTile(s.tiles->ReadTileBlob("sim", t.key, t.version, 1).value());
+    EXPECT_TRUE(d.ok());
+    if (d.ok()) out.emplace(t.key, std::move(d->tile));
+  }
+  return out;
+}
+
+// Two jobs from the same snapshot: the one that commits second rebuilds its tiles on the first's
+// (no lost update). Then the drive is reverted: the map is exactly the base map plus the other
+// job's contribution again, in a new version; the tiles the drive created are deleted.
+TEST_F(PipelineTest, ConcurrentCommitsKeepBothContributionsAndARevertSubtractsOneJobExactly) {
+  storage::Stores s = OpenStoreWithBaseMap("store5", 1);
+  tools::sim::SimConfig drive = SimBase(7);
+  drive.scenario = {.changed = true, .dynamic = true};
+  drive.drive_seed = 11;
+  Simulate(drive, *dir_ + "/revert.hdlog");
+  const std::string log_id = Upload(s, *dir_ + "/revert.hdlog", "revert-1");
+  const uint64_t base_version = s.tiles->GetMap("sim").value().map_version;
+  const auto base = TilesAt(s, std::nullopt);
+  ASSERT_FALSE(base.empty());
+  PipelineInput in{s, s.tiles->GetMap("sim").value(), Projector(), "job-r", log_id};
+  PipelineConfig cfg;
+  cfg.num_threads = 2;
+  // While the drive runs (after its snapshot), another job adds a few points to every map tile.
+  bool other_done = false;
+  auto out = RunPipeline(in, cfg, [&](const storage::JobProgress& p) {
+    if (other_done || p.stage != "change") return Status::Ok();
+    other_done = true;
+    storage::JobCommit c;
+    c.map_id = "sim";
+    c.job_id = "other";
+    for (const auto& [k, t] : base) {
+      core::Tile extra = t;
+      const core::Vec3 o = core::TileGrid(in.map.tile_config.tile_size).Origin(k);
+      core::Points pts = {o + Vec3(1.1, 2.2, 0.3), o + Vec3(1.3, 2.1, 0.4), o + Vec3(1.2, 2.4, 0.2)};
+      extra.InsertPoints(pts, "other");
+      storage::TileWrite w;
+      w.key = k;
+      w.base_version = s.tiles->GetTileInfo("sim", k).value().version;
+      codec::EncodeOptions eo;
+      eo.map_id = "sim";
+      eo.profile = codec::Profile::kExact;
+      w.exact_blob = codec::EncodeTile(extra, eo).value();
+      eo.profile = codec::Profile::kCompact;
+      w.compact_blob = codec::EncodeTile(extra, eo).value();
+      c.tiles.push_back(std::move(w));
+    }
+    return s.tiles->CommitJob(c).status();
+  });
+  ASSERT_TRUE(out.ok()) << out.status().ToString();
+  ASSERT_TRUE(other_done);
+  EXPECT_EQ(out->result.map_version(), base_version + 2);
+  EXPECT_GT(out->stats.regions_applied, 0u) << "the drive should apply change regions (removed surface too)";
+  const auto with_other = TilesAt(s, base_version + 1);
+  const auto after = TilesAt(s, std::nullopt);
+  size_t written = 0;
+  for (const auto& [k, t] : after) {
+    if (base.count(k)) {
+      EXPECT_EQ(t.provenance().count("other"), 1u) << "lost update in tile " << k.ix << "," << k.iy;
+    }
+    written += t.provenance().count("job-r");
+  }
+  EXPECT_GT(written, 0u);
+
+  // A job that was never applied cannot be reverted; nothing changes.
+  PipelineInput rin = in;
+  rin.job_id = "revert:nope";
+  EXPECT_EQ(RevertJob(rin, "nope", cfg).status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ(s.tiles->GetMap("sim").value().map_version, base_version + 2);
+  // Revert the drive through the worker, as hdmapd's RevertJob enqueues it.
+  auto job = s.jobs->Enqueue("sim", std::string(kRevertJobPrefix) + "job-r", "revert");
+  ASSERT_TRUE(job.ok());
+  WorkerConfig wc;
+  wc.pipeline.num_threads = 2;
+  Worker w(s, [](const storage::MapInfo&) { return Projector(); }, wc);
+  auto run = w.RunOnce();
+  ASSERT_TRUE(run.ok() && run->leased);
+  ASSERT_EQ(run->final_state, storage::JobState::kSucceeded) << run->error;
+  EXPECT_EQ(s.tiles->GetMap("sim").value().map_version, base_version + 3);
+  const auto reverted = TilesAt(s, std::nullopt);
+  ASSERT_EQ(reverted.size(), with_other.size()) << "tiles the drive created are deleted";
+  for (const auto& [k, t] : with_other) {
+    auto it = reverted.find(k);
+    ASSERT_NE(it, reverted.end());
+    ExpectSameTile(it->second, t, "tile " + std::to_string(k.ix) + "," + std::to_string(k.iy));
+  }
+  // Idempotent: the revert job again commits nothing.
+  rin.job_id = job->job_id;
+  auto again = RevertJob(rin, "job-r", cfg);
+  ASSERT_TRUE(again.ok()) << again.status().ToString();
+  EXPECT_TRUE(again->stats.already_applied);
+  // Reverting the revert re-applies the drive: the map is the drive's version again.
+  rin.job_id = "revert:" + job->job_id;
+  auto redo = RevertJob(rin, job->job_id, cfg);
+  ASSERT_TRUE(redo.ok()) << redo.status().ToString();
+  const auto redone = TilesAt(s, std::nullopt);
+  ASSERT_EQ(redone.size(), after.size());
+  for (const auto& [k, t] : after) {
+    auto it = redone.find(k);
+    ASSERT_NE(it, redone.end());
+    ExpectSameTile(it->second, t, "re-applied tile " + std::to_string(k.ix) + "," + std::to_string(k.iy));
+  }
 }
 
 TEST_F(PipelineTest, TileCacheStaysWithinItsBound) {

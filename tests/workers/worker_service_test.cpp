@@ -111,6 +111,27 @@ TEST(WorkerService, HdmapdProcessesAnUploadedLogWithItsOwnWorker) {
   auto tiles = client->ListTiles(lt);
   ASSERT_TRUE(tiles.ok());
   EXPECT_GT(tiles->tiles_size(), 0);
+
+  // RevertJob: a job never applied is refused; the drive's job is reverted by the server's worker
+  // in one new map version; asking again returns the same revert job.
+  EXPECT_EQ(client->RevertJob("svc", "no-such-job").status().code(), StatusCode::kFailedPrecondition);
+  auto revert = client->RevertJob("svc", up->job_id);
+  ASSERT_TRUE(revert.ok()) << revert.status().ToString();
+  EXPECT_EQ(revert->log_id(), "revert:" + up->job_id);
+  auto revert_again = client->RevertJob("svc", up->job_id);
+  ASSERT_TRUE(revert_again.ok());
+  EXPECT_EQ(revert_again->job_id(), revert->job_id());
+  hdmap::v1::Job rj;
+  while (std::chrono::steady_clock::now() < deadline) {
+    auto j = client->GetJob(revert->job_id());
+    ASSERT_TRUE(j.ok()) << j.status().ToString();
+    rj = *j;
+    if (rj.state() == hdmap::v1::JOB_SUCCEEDED || rj.state() == hdmap::v1::JOB_FAILED) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  ASSERT_EQ(rj.state(), hdmap::v1::JOB_SUCCEEDED) << rj.error();
+  EXPECT_EQ(rj.result().map_version(), job.result().map_version() + 1);
+  EXPECT_GT(rj.result().tiles_updated(), 0u);
   (*server)->Shutdown();
   fs::remove_all(dir);
 }

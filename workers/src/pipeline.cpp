@@ -482,6 +482,17 @@ Result<bool> TakeCells(core::Tile* tile, const std::vector<std::set<core::VoxelK
 
 using RemovalMap = std::map<core::TileKey, std::vector<const core::TrackedRegion*>>;
 
+// A tile write's blobs: the exact copy of record and the compact profile clients fetch.
+Status EncodeBothProfiles(const core::Tile& t, const std::string& map_id, storage::TileWrite* w) {
+  codec::EncodeOptions eo;
+  eo.map_id = map_id;
+  eo.profile = codec::Profile::kExact;
+  HDMAP_ASSIGN_OR_RETURN(w->exact_blob, codec::EncodeTile(t, eo));
+  eo.profile = codec::Profile::kCompact;
+  HDMAP_ASSIGN_OR_RETURN(w->compact_blob, codec::EncodeTile(t, eo));
+  return Status::Ok();
+}
+
 // The tile writes of one commit: for each key, the map tile (from the job's snapshot) minus the
 // old surface in `removals`' cells, plus the `delta` and `added` statistics and the `evidence`
 // counts, encoded in both profiles. `points_merged` grows by the delta's points.
@@ -516,15 +527,34 @@ Result<std::vector<storage::TileWrite>> BuildTileWrites(
     }
     storage::TileWrite w;
     w.key = k;
-    codec::EncodeOptions eo;
-    eo.map_id = map_id;
-    eo.profile = codec::Profile::kExact;
-    HDMAP_ASSIGN_OR_RETURN(w.exact_blob, codec::EncodeTile(t, eo));
-    eo.profile = codec::Profile::kCompact;
-    HDMAP_ASSIGN_OR_RETURN(w.compact_blob, codec::EncodeTile(t, eo));
+    w.base_version = cache.VersionOf(k);
+    HDMAP_RETURN_IF_ERROR(EncodeBothProfiles(t, map_id, &w));
     out.push_back(std::move(w));
   }
   return out;
+}
+
+// Commits `commit`; when another job committed one of its tiles since the job's snapshot
+// (ABORTED from the store: the writes carry their base versions), takes a fresh snapshot,
+// rebuilds the writes with `build` and tries again, so concurrent jobs never lose each other's
+// contribution (the deltas are sums: rebuilding on the newer tiles is exact).
+constexpr int kCommitAttempts = 8;
+using BuildWritesFn = std::function<Result<std::vector<storage::TileWrite>>(TileCache&)>;
+Result<uint64_t> CommitRebuilding(const PipelineInput& in, size_t cache_bytes, storage::JobCommit* commit,
+                                  const BuildWritesFn& build) {
+  Result<uint64_t> r = in.stores.tiles->CommitJob(*commit);
+  for (int attempt = 1; attempt < kCommitAttempts && !r.ok() && r.status().code() == StatusCode::kAborted;
+       ++attempt) {
+    HDMAP_ASSIGN_OR_RETURN(TileCache fresh, TileCache::Open(in.stores.tiles, in.map, cache_bytes));
+    HDMAP_ASSIGN_OR_RETURN(commit->tiles, build(fresh));
+    r = in.stores.tiles->CommitJob(*commit);
+  }
+  if (!r.ok() && r.status().code() == StatusCode::kAborted) {
+    // Not a lost lease (which would leave the job to another worker): the job fails naming it.
+    return Status::Unavailable("tile commit kept conflicting with other jobs after " +
+                               std::to_string(kCommitAttempts) + " attempts: " + r.status().message());
+  }
+  return r;
 }
 
 // Applying a region: its held evidence joins `added` and, unless it is an addition, its cells'
@@ -746,7 +776,12 @@ Result<PipelineOutput> Pipeline::Update() {
   changed_cells.erase(std::unique(changed_cells.begin(), changed_cells.end()), changed_cells.end());
   out.changed_cells = std::move(changed_cells);
   commit.report = std::move(report);
-  HDMAP_ASSIGN_OR_RETURN(uint64_t map_version, in_.stores.tiles->CommitJob(commit));
+  HDMAP_ASSIGN_OR_RETURN(uint64_t map_version,
+                         CommitRebuilding(in_, cfg_.tile_cache_bytes, &commit, [&](TileCache& fresh) {
+                           uint64_t merged = 0;
+                           return BuildTileWrites(fresh, tc, in_.map.map_id, keys, delta_, applied_add, removals,
+                                                  evidence, &merged);
+                         }));
   st_.map_version = map_version;
   st_.report_id = "rep:" + in_.map.map_id + ":" + in_.job_id;
   result_.set_frames_total(st_.frames_total);
@@ -849,7 +884,11 @@ Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std
   out.stats.ms_update = MsSince(t0);
   report.summary_json = out.stats.ToJson();
   commit.report = std::move(report);
-  HDMAP_ASSIGN_OR_RETURN(uint64_t map_version, input.stores.tiles->CommitJob(commit));
+  HDMAP_ASSIGN_OR_RETURN(uint64_t map_version,
+                         CommitRebuilding(input, config.tile_cache_bytes, &commit, [&](TileCache& fresh) {
+                           uint64_t m = 0;
+                           return BuildTileWrites(fresh, tc, input.map.map_id, keys, {}, added, removals, {}, &m);
+                         }));
   out.stats.map_version = map_version;
   out.stats.report_id = "rep:" + input.map.map_id + ":" + input.job_id;
   out.result.set_report_id(out.stats.report_id);
@@ -857,6 +896,103 @@ Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std
   out.result.set_tiles_updated(static_cast<uint32_t>(out.stats.tiles_updated));
   out.result.set_summary_json(out.stats.ToJson());
   out.regions.push_back(region);
+  return out;
+}
+
+namespace {
+
+// A tile version's content as a Tile (an empty tile for a deletion marker or version 0).
+Result<core::Tile> TileAtVersion(const PipelineInput& in, core::TileKey key, uint64_t version) {
+  const core::TileConfig& tc = in.map.tile_config;
+  if (version == 0) return core::Tile(key, tc);
+  HDMAP_ASSIGN_OR_RETURN(storage::TileVersionInfo info, in.stores.tiles->GetTileInfo(in.map.map_id, key, version));
+  if (info.deleted) return core::Tile(key, tc);
+  HDMAP_ASSIGN_OR_RETURN(std::string blob, in.stores.tiles->ReadTileBlob(in.map.map_id, key, version, 1));
+  auto d = codec::DecodeTile(blob);
+  if (!d.ok()) {
+    return Status::DataLoss("tile (" + std::to_string(key.ix) + ", " + std::to_string(key.iy) + ") v" +
+                            std::to_string(version) + ": " + d.status().message());
+  }
+  return std::move(d->tile);
+}
+
+bool IsEmptyTile(const core::Tile& t) {
+  for (size_t l = 0; l < t.num_layers(); ++l) {
+    if (t.NumCells(l) > 0) return false;
+  }
+  return t.NumEvidence() == 0 && t.provenance().empty();
+}
+
+}  // namespace
+
+Result<PipelineOutput> RevertJob(const PipelineInput& input, const std::string& target_job_id,
+                                 const PipelineConfig& config) {
+  PipelineOutput out;
+  HDMAP_ASSIGN_OR_RETURN(bool done, input.stores.tiles->IsJobApplied(input.map.map_id, input.job_id));
+  if (done) {
+    out.stats.already_applied = true;
+    out.result.set_summary_json(out.stats.ToJson());
+    return out;
+  }
+  if (target_job_id == input.job_id) return Status::InvalidArgument("a job cannot revert itself");
+  auto written = input.stores.tiles->JobTiles(input.map.map_id, target_job_id);
+  if (!written.ok()) {
+    if (written.status().code() == StatusCode::kNotFound) {
+      return Status::FailedPrecondition("nothing to revert: " + written.status().message());
+    }
+    return written.status();
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  // The target's contribution per tile is (its version − the version before it); the new tile is
+  // the latest one plus the version before minus the target's version. Both are loaded once;
+  // only the latest tiles are re-read when another job commits in between.
+  struct Contribution {
+    core::TileKey key;
+    core::Tile before, after;
+  };
+  std::vector<Contribution> contributions;
+  for (const storage::TileVersionInfo& v : *written) {
+    HDMAP_ASSIGN_OR_RETURN(core::Tile before, TileAtVersion(input, v.key, v.version - 1));
+    HDMAP_ASSIGN_OR_RETURN(core::Tile after, TileAtVersion(input, v.key, v.version));
+    contributions.push_back({v.key, std::move(before), std::move(after)});
+  }
+  auto build = [&](TileCache& cache) -> Result<std::vector<storage::TileWrite>> {
+    std::vector<storage::TileWrite> writes;
+    for (const Contribution& c : contributions) {
+      HDMAP_ASSIGN_OR_RETURN(std::shared_ptr<const core::Tile> latest, cache.Get(c.key));
+      core::Tile t = latest ? *latest : core::Tile(c.key, input.map.tile_config);
+      HDMAP_RETURN_IF_ERROR(t.Merge(c.before));
+      if (Status s = t.Subtract(c.after); !s.ok()) {
+        return Status::FailedPrecondition(
+            "cannot revert job " + target_job_id + " in tile (" + std::to_string(c.key.ix) + ", " +
+            std::to_string(c.key.iy) + "): a later job removed part of what it contributed (" + s.message() +
+            "); revert the later jobs first");
+      }
+      storage::TileWrite w;
+      w.key = c.key;
+      w.base_version = cache.VersionOf(c.key);
+      if (IsEmptyTile(t)) {
+        if (!latest) continue;  // nothing there, nothing to write
+        w.deleted = true;
+      } else {
+        HDMAP_RETURN_IF_ERROR(EncodeBothProfiles(t, input.map.map_id, &w));
+      }
+      writes.push_back(std::move(w));
+    }
+    return writes;
+  };
+  HDMAP_ASSIGN_OR_RETURN(TileCache cache, TileCache::Open(input.stores.tiles, input.map, config.tile_cache_bytes));
+  storage::JobCommit commit;
+  commit.map_id = input.map.map_id;
+  commit.job_id = input.job_id;
+  HDMAP_ASSIGN_OR_RETURN(commit.tiles, build(cache));
+  HDMAP_ASSIGN_OR_RETURN(uint64_t map_version, CommitRebuilding(input, config.tile_cache_bytes, &commit, build));
+  out.stats.tiles_updated = commit.tiles.size();
+  out.stats.map_version = map_version;
+  out.stats.ms_update = MsSince(t0);
+  out.result.set_map_version(map_version);
+  out.result.set_tiles_updated(static_cast<uint32_t>(out.stats.tiles_updated));
+  out.result.set_summary_json(out.stats.ToJson());
   return out;
 }
 

@@ -47,9 +47,11 @@ Result<WorkerRun> Worker::RunOnce() {
       out = projector.status().WithContext("map " + job.map_id + " geo-referencing");
     } else {
       PipelineInput in{stores_, *map, *projector, job.job_id, job.log_id};
-      const std::string prefix = kReviewJobPrefix;
-      if (job.log_id.rfind(prefix, 0) == 0) {
-        out = ApplyReviewedRegion(in, job.log_id.substr(prefix.size()), config_.pipeline);
+      const std::string review = kReviewJobPrefix, revert = kRevertJobPrefix;
+      if (job.log_id.rfind(review, 0) == 0) {
+        out = ApplyReviewedRegion(in, job.log_id.substr(review.size()), config_.pipeline);
+      } else if (job.log_id.rfind(revert, 0) == 0) {
+        out = RevertJob(in, job.log_id.substr(revert.size()), config_.pipeline);
       } else {
         out = RunPipeline(in, config_.pipeline, progress);
       }

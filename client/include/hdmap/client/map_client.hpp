@@ -127,6 +127,8 @@ class MapClient {
   /// Calls `on_event` for every event until the job ends (OK) or `on_event` returns false (OK).
   Status WatchJob(const std::string& job_id, const std::function<bool(const hdmap::v1::Job&)>& on_event);
   Result<hdmap::v1::Job> CancelJob(const std::string& job_id);
+  /// Enqueues the revert of an applied job; returns the revert job.
+  Result<hdmap::v1::Job> RevertJob(const std::string& map_id, const std::string& job_id);
 
   // ---- tiles
   Result<hdmap::v1::ListTilesResponse> ListTiles(const hdmap::v1::ListTilesRequest& request);

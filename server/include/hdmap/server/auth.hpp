@@ -76,8 +76,9 @@ enum class Rpc {
   kListChangeReports,
   kGetChangeReport,
   kReviewChange,
+  kRevertJob,
 };
-inline constexpr int kNumRpcs = 17;
+inline constexpr int kNumRpcs = 18;
 const char* RpcName(Rpc rpc);
 /// Whether `role` may call `rpc` at all (ownership checks, e.g. a vehicle's own jobs, come on
 /// top in the handlers).

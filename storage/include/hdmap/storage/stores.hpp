@@ -75,6 +75,12 @@ struct TileWrite {
   std::string exact_blob;    ///< codec kExact (empty when deleted)
   std::string compact_blob;  ///< codec kCompact (empty when deleted)
   bool deleted = false;
+  /// Optimistic concurrency: the tile version this write was computed from (0: there was no live
+  /// tile). When set, CommitJob fails with ABORTED unless the tile's latest version is still
+  /// that one (0 also matches a tile whose latest version is a deletion), so two jobs that
+  /// started from the same snapshot cannot overwrite each other's contribution. Unset: no check
+  /// (base-map imports that replace a tile whole).
+  std::optional<uint64_t> base_version;
 };
 
 enum class ChangeType { kAdded = 0, kRemoved = 1, kChanged = 2 };
@@ -144,9 +150,14 @@ class TileStore {
   /// ALREADY_EXISTS (job already applied: nothing changes), INVALID_ARGUMENT (a blob that does
   /// not decode, or whose key/map id/config disagrees with the TileWrite or map; a key twice;
   /// a report whose map/job id differs from the commit's), FAILED_PRECONDITION (deleting a tile
-  /// that has no live version), RESOURCE_EXHAUSTED (disk full: nothing changes).
+  /// that has no live version), ABORTED (a write's base_version is no longer the tile's latest:
+  /// another job committed it first; nothing changes, recompute from a fresh snapshot and retry),
+  /// RESOURCE_EXHAUSTED (disk full: nothing changes).
   virtual Result<uint64_t> CommitJob(const JobCommit& commit) = 0;
   virtual Result<bool> IsJobApplied(const std::string& map_id, const std::string& job_id) = 0;
+  /// The tile versions (incl. deletion markers) the commit of `job_id` wrote, sorted by key.
+  /// Errors: NOT_FOUND (map, or the job was never applied to it).
+  virtual Result<std::vector<TileVersionInfo>> JobTiles(const std::string& map_id, const std::string& job_id) = 0;
   /// Latest (or as-of) version of every tile matching the query, sorted by key. Errors:
   /// NOT_FOUND (map), INVALID_ARGUMENT (non-finite or inverted bbox, at_map_version beyond the
   /// map's version).

@@ -25,9 +25,10 @@
 ///     everything else is merged into the tiles, with the log's evidence counts. A region that is
 ///     confirmed (K logs) under the auto-merge policy is applied: its held points are merged and
 ///     the old map surface in its cells is removed (removed/changed regions). Under the review
-///     policy confirmed regions wait for ReviewChange (applying reviewed regions is the server's
-///     follow-up; not done yet). Tiles and the report commit atomically; a job already applied
-///     commits nothing (idempotent).
+///     policy confirmed regions wait for ReviewChange (ApplyReviewedRegion below). Tiles and the
+///     report commit atomically; a job already applied commits nothing (idempotent). Tile writes
+///     carry the snapshot's versions: when another job committed one of them first, the writes
+///     are rebuilt on the newer tiles and committed again (the deltas are sums).
 ///
 /// Memory: the tile cache bound (tile_cache_bytes) + the dynamic and change accumulators (one
 /// record per surface voxel of the log) + the log's delta tiles. Units: metres, radians, ns.
@@ -139,5 +140,21 @@ inline constexpr char kReviewJobPrefix[] = "review:";
 /// that confirms it), DATA_LOSS (its payload), the store's.
 Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std::string& region_id,
                                            const PipelineConfig& config);
+
+/// Jobs whose log id is "revert:<job id>" undo an applied job (hdmapd's RevertJob enqueues them).
+inline constexpr char kRevertJobPrefix[] = "revert:";
+
+/// Reverts the job `target_job_id` in a new map version: per tile it wrote, the new tile is the
+/// latest one plus the version before the target's minus the target's version, so the target's
+/// statistics, evidence counts and provenance are subtracted exactly (counts bit for bit; moments
+/// to rounding) while every later job's contribution stays. Surface the target removed (an
+/// applied change region) comes back. Tiles left empty are deleted. Not undone: evidence
+/// last-observed times (a max, not a sum) and the change regions the target supported (their
+/// report entries and held evidence stay; review them). Reverting the revert job re-applies the
+/// target. A revert job already committed commits nothing (`already_applied`). Errors:
+/// FAILED_PRECONDITION (the target was never applied; a later job removed part of what the target
+/// contributed: revert that one first), INVALID_ARGUMENT, DATA_LOSS, the store's.
+Result<PipelineOutput> RevertJob(const PipelineInput& input, const std::string& target_job_id,
+                                 const PipelineConfig& config);
 
 }  // namespace hdmap::workers
