@@ -4,41 +4,113 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 
 namespace hdmap::core {
+namespace {
 
-Points VoxelDownsample(const Points& points, double leaf, const Vec3& origin) {
-  if (!(leaf > 0.0)) return {};
-  struct Entry {
-    std::array<int64_t, 3> key;
-    uint32_t index;
-  };
-  std::vector<Entry> entries;
-  entries.reserve(points.size());
-  const double inv = 1.0 / leaf;
-  for (uint32_t i = 0; i < points.size(); ++i) {
-    const Vec3& p = points[i];
-    if (!p.allFinite()) continue;
-    const Vec3 r = (p - origin) * inv;
-    entries.push_back({{static_cast<int64_t>(std::floor(r.x())), static_cast<int64_t>(std::floor(r.y())),
-                        static_cast<int64_t>(std::floor(r.z()))},
-                       i});
-  }
-  std::sort(entries.begin(), entries.end(), [](const Entry& a, const Entry& b) {
-    return a.key != b.key ? a.key < b.key : a.index < b.index;
-  });
+using Key = std::array<int64_t, 3>;
+
+// One centroid per run of equal keys in `order` (indices into points, grouped by key, each run in
+// ascending index order). Sums relative to the voxel's corner, so UTM-scale input keeps precision.
+template <typename KeyOf>
+Points Centroids(const Points& points, const std::vector<uint32_t>& order, double leaf, const Vec3& origin,
+                 const KeyOf& key_of) {
   Points out;
-  for (size_t i = 0; i < entries.size();) {
-    size_t j = i;
-    const Vec3 corner = origin + Vec3(static_cast<double>(entries[i].key[0]), static_cast<double>(entries[i].key[1]),
-                                      static_cast<double>(entries[i].key[2])) *
-                                     leaf;
+  for (size_t i = 0; i < order.size();) {
+    const Key k = key_of(i);
+    const Vec3 corner =
+        origin + Vec3(static_cast<double>(k[0]), static_cast<double>(k[1]), static_cast<double>(k[2])) * leaf;
     Vec3 sum = Vec3::Zero();
-    for (; j < entries.size() && entries[j].key == entries[i].key; ++j) sum += points[entries[j].index] - corner;
+    size_t j = i;
+    for (; j < order.size() && key_of(j) == k; ++j) sum += points[order[j]] - corner;
     out.push_back(corner + sum / static_cast<double>(j - i));
     i = j;
   }
   return out;
+}
+
+}  // namespace
+
+// Keys are packed into one 64-bit integer relative to the cloud's smallest key (21 bits per
+// axis: 2,097,152 voxels of span, 210 km at 0.1 m) and sorted with an LSD radix sort, which is
+// stable, so each voxel's points keep ascending index order and the output (sorted by key, x
+// first) is exactly what a comparison sort by (key, index) gives. Wider clouds take that
+// comparison sort. Measured on 64-beam scans: the comparison sort of 3×int64 keys was a quarter
+// of the worker pipeline's time.
+Points VoxelDownsample(const Points& points, double leaf, const Vec3& origin) {
+  if (!(leaf > 0.0)) return {};
+  const double inv = 1.0 / leaf;
+  std::vector<Key> keys;
+  std::vector<uint32_t> index;
+  keys.reserve(points.size());
+  index.reserve(points.size());
+  Key lo{std::numeric_limits<int64_t>::max(), std::numeric_limits<int64_t>::max(),
+         std::numeric_limits<int64_t>::max()};
+  Key hi{std::numeric_limits<int64_t>::min(), std::numeric_limits<int64_t>::min(),
+         std::numeric_limits<int64_t>::min()};
+  for (uint32_t i = 0; i < points.size(); ++i) {
+    const Vec3& p = points[i];
+    if (!p.allFinite()) continue;
+    const Vec3 r = (p - origin) * inv;
+    const Key k{static_cast<int64_t>(std::floor(r.x())), static_cast<int64_t>(std::floor(r.y())),
+                static_cast<int64_t>(std::floor(r.z()))};
+    for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], k[a]), hi[a] = std::max(hi[a], k[a]);
+    keys.push_back(k);
+    index.push_back(i);
+  }
+  if (keys.empty()) return {};
+  constexpr int kBits = 21;
+  constexpr int64_t kSpan = int64_t{1} << kBits;
+  bool packable = true;
+  for (int a = 0; a < 3; ++a) packable = packable && hi[a] - lo[a] < kSpan;
+  if (!packable) {
+    std::vector<uint32_t> order(keys.size());
+    for (uint32_t i = 0; i < order.size(); ++i) order[i] = i;
+    std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
+      return keys[a] != keys[b] ? keys[a] < keys[b] : a < b;
+    });
+    std::vector<uint32_t> src(order.size());
+    for (size_t i = 0; i < order.size(); ++i) src[i] = index[order[i]];
+    return Centroids(points, src, leaf, origin, [&](size_t i) { return keys[order[i]]; });
+  }
+  auto pack = [&](const Key& k) {
+    return (static_cast<uint64_t>(k[0] - lo[0]) << (2 * kBits)) | (static_cast<uint64_t>(k[1] - lo[1]) << kBits) |
+           static_cast<uint64_t>(k[2] - lo[2]);
+  };
+  std::vector<uint64_t> packed(keys.size());
+  uint64_t max_packed = 0;
+  for (size_t i = 0; i < keys.size(); ++i) max_packed = std::max(max_packed, packed[i] = pack(keys[i]));
+  // LSD radix sort of (packed, index) pairs on 11-bit digits, only over the digits in use.
+  constexpr int kDigit = 11;
+  constexpr size_t kBuckets = size_t{1} << kDigit;
+  std::vector<uint64_t> pk2(packed.size());
+  std::vector<uint32_t> ix2(index.size());
+  std::vector<size_t> count(kBuckets);
+  for (int shift = 0; shift < 64 && (max_packed >> shift) != 0; shift += kDigit) {
+    std::fill(count.begin(), count.end(), 0);
+    for (uint64_t v : packed) ++count[(v >> shift) & (kBuckets - 1)];
+    size_t sum = 0;
+    for (size_t& c : count) {
+      const size_t n = c;
+      c = sum;
+      sum += n;
+    }
+    for (size_t i = 0; i < packed.size(); ++i) {
+      const size_t d = count[(packed[i] >> shift) & (kBuckets - 1)]++;
+      pk2[d] = packed[i];
+      ix2[d] = index[i];
+    }
+    packed.swap(pk2);
+    index.swap(ix2);
+  }
+  auto unpack = [&](size_t i) {
+    const uint64_t v = packed[i];
+    constexpr uint64_t kMask = (uint64_t{1} << kBits) - 1;
+    return Key{static_cast<int64_t>(v >> (2 * kBits)) + lo[0], static_cast<int64_t>((v >> kBits) & kMask) + lo[1],
+               static_cast<int64_t>(v & kMask) + lo[2]};
+  };
+  return Centroids(points, index, leaf, origin, unpack);
 }
 
 }  // namespace hdmap::core

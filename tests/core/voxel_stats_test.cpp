@@ -1,5 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <array>
+#include <cmath>
+#include <map>
 #include <random>
 
 #include "hdmap/core/geometry/voxel_filter.hpp"
@@ -91,6 +94,54 @@ TEST(VoxelFilter, OneCentroidPerVoxelSortedAndFinite) {
   ASSERT_EQ(out.size(), 2u);
   EXPECT_LT((out[0] - Vec3(0.2, 0.2, 0.2)).norm(), 1e-12);
   EXPECT_LT((out[1] - Vec3(1.5, 0.1, 0.1)).norm(), 1e-12);
+}
+
+// The reference: a map from voxel key to the sum of (point − corner) in input order.
+Points ReferenceDownsample(const Points& pts, double leaf, const Vec3& origin) {
+  std::map<std::array<int64_t, 3>, std::pair<Vec3, size_t>> cells;
+  for (const Vec3& p : pts) {
+    if (!p.allFinite()) continue;
+    const Vec3 r = (p - origin) * (1.0 / leaf);
+    const std::array<int64_t, 3> k{static_cast<int64_t>(std::floor(r.x())), static_cast<int64_t>(std::floor(r.y())),
+                                   static_cast<int64_t>(std::floor(r.z()))};
+    const Vec3 corner = origin + Vec3(double(k[0]), double(k[1]), double(k[2])) * leaf;
+    auto& c = cells.try_emplace(k, Vec3::Zero(), 0).first->second;
+    c.first += p - corner;
+    ++c.second;
+  }
+  Points out;
+  for (const auto& [k, c] : cells) {
+    const Vec3 corner = origin + Vec3(double(k[0]), double(k[1]), double(k[2])) * leaf;
+    out.push_back(corner + c.first / double(c.second));
+  }
+  return out;
+}
+
+TEST(VoxelFilter, MatchesTheReferenceBitForBitNearAndFarAndAcrossHugeSpans) {
+  std::mt19937_64 rng(5);
+  struct Case {
+    Vec3 centre;
+    double spread, leaf;
+  };
+  // A scan-sized cloud near the origin, one at UTM scale, negative keys, and one wider than the
+  // packed key range (2^21 voxels per axis), which takes the comparison sort.
+  for (const Case& c : {Case{Vec3(3, -4, 1), 80.0, 0.1}, Case{Vec3(7.0e5, 5.0e6, 40), 60.0, 0.5},
+                        Case{Vec3(-300, -200, -10), 50.0, 0.25}, Case{Vec3(0, 0, 0), 3.0e5, 0.1}}) {
+    std::uniform_real_distribution<double> u(-c.spread, c.spread);
+    Points pts;
+    for (int i = 0; i < 20000; ++i) {
+      const Vec3 p = c.centre + Vec3(u(rng), u(rng), 0.1 * u(rng));
+      pts.push_back(p);
+      if (i % 3 == 0) pts.push_back(p + Vec3(0.01, 0.01, 0.01));  // shared voxels
+    }
+    pts.push_back(Vec3(std::numeric_limits<double>::infinity(), 0, 0));
+    const Points got = VoxelDownsample(pts, c.leaf, Vec3(0.5, 0.5, 0));
+    const Points want = ReferenceDownsample(pts, c.leaf, Vec3(0.5, 0.5, 0));
+    ASSERT_EQ(got.size(), want.size()) << c.spread;
+    for (size_t i = 0; i < got.size(); ++i) ASSERT_EQ(got[i], want[i]) << i << " spread " << c.spread;
+  }
+  EXPECT_TRUE(VoxelDownsample({}, 0.1).empty());
+  EXPECT_TRUE(VoxelDownsample({Vec3(std::numeric_limits<double>::quiet_NaN(), 0, 0)}, 0.1).empty());
 }
 
 }  // namespace

@@ -133,9 +133,11 @@ class Pipeline {
   Result<core::Points> WorkPoints(const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
                                   const storage::VehicleMotion& motion, std::vector<uint8_t>* labels = nullptr);
   void ScoreLabels(const Pose& pose, const std::vector<uint8_t>& labels) {
+    if (labels.empty()) return;
+    const std::vector<uint8_t> dynamic = dynamic_->DynamicMask(core::Transformed(pose, full_));
     for (size_t i = 0; i < labels.size() && i < full_.size(); ++i) {
       if (labels[i] != 1 && labels[i] != 2) continue;
-      const bool dyn = dynamic_->IsDynamic(pose * full_[i]);
+      const bool dyn = dynamic[i] != 0;
       if (labels[i] == 1) {
         ++st_.labelled_static;
         st_.static_kept += !dyn;

@@ -2,6 +2,7 @@
 
 #include <Eigen/Geometry>
 #include <cmath>
+#include <limits>
 
 namespace hdmap::storage {
 
@@ -19,13 +20,17 @@ Pose PoseFromTransform(const hdmap::v1::Transform& t) {
   return T;
 }
 
-Pose InterpolateMotion(const VehicleMotion& m, double s) {
-  const Eigen::AngleAxisd aa(m.delta.linear());
+namespace {
+// The motion's fraction s given its rotation as angle-axis (computed once per frame).
+Pose Interpolate(const Eigen::AngleAxisd& aa, const VehicleMotion& m, double s) {
   Pose T = Pose::Identity();
   T.linear() = Eigen::AngleAxisd(aa.angle() * s, aa.axis()).toRotationMatrix();
   T.translation() = m.delta.translation() * s;
   return T;
 }
+}  // namespace
+
+Pose InterpolateMotion(const VehicleMotion& m, double s) { return Interpolate(Eigen::AngleAxisd(m.delta.linear()), m, s); }
 
 VehicleMotion MotionFromOdometry(const hdmap::v1::DriveLogFrame& f, double dt) {
   VehicleMotion m;
@@ -98,6 +103,11 @@ Result<FramePointStats> FramePoints(const hdmap::v1::DriveLogFrame& f, const Sen
   const bool have_labels = scratch->label.size() == scratch->size();
   const double rmin2 = options.min_range_m * options.min_range_m;
   const double rmax2 = options.max_range_m * options.max_range_m;
+  // A spinning LiDAR fires its beams together: consecutive points mostly share a time offset, so
+  // the interpolated motion is computed once per distinct offset.
+  const Eigen::AngleAxisd aa = st.deskewed ? Eigen::AngleAxisd(motion.delta.linear()) : Eigen::AngleAxisd();
+  double last_offset = std::numeric_limits<double>::quiet_NaN();
+  Pose T_offset = Pose::Identity();
   for (size_t i = 0; i < scratch->size(); ++i) {
     const Vec3 ps = scratch->xyz[i].cast<double>();
     if (!ps.allFinite()) continue;
@@ -106,7 +116,10 @@ Result<FramePointStats> FramePoints(const hdmap::v1::DriveLogFrame& f, const Sen
     Vec3 pv = T_vs * ps;
     if (st.deskewed) {
       const double o = scratch->time_offset[i];
-      if (std::isfinite(o)) pv = InterpolateMotion(motion, o / motion.dt) * pv;
+      if (std::isfinite(o)) {
+        if (o != last_offset) T_offset = Interpolate(aa, motion, o / motion.dt), last_offset = o;
+        pv = T_offset * pv;
+      }
     }
     out->push_back(pv);
     if (labels) labels->push_back(have_labels ? scratch->label[i] : 0);
