@@ -41,54 +41,72 @@ Points Centroids(const Points& points, const std::vector<uint32_t>& order, doubl
 Points VoxelDownsample(const Points& points, double leaf, const Vec3& origin) {
   if (!(leaf > 0.0)) return {};
   const double inv = 1.0 / leaf;
-  std::vector<Key> keys;
-  std::vector<uint32_t> index;
-  keys.reserve(points.size());
-  index.reserve(points.size());
-  Key lo{std::numeric_limits<int64_t>::max(), std::numeric_limits<int64_t>::max(),
-         std::numeric_limits<int64_t>::max()};
-  Key hi{std::numeric_limits<int64_t>::min(), std::numeric_limits<int64_t>::min(),
-         std::numeric_limits<int64_t>::min()};
-  for (uint32_t i = 0; i < points.size(); ++i) {
-    const Vec3& p = points[i];
+  // Pass 1: the key range (floor is monotonic: the smallest key is the floor of the smallest
+  // coordinate), so keys can be packed as they are computed.
+  Vec3 rmin = Vec3::Constant(std::numeric_limits<double>::infinity()), rmax = -rmin;
+  size_t finite = 0;
+  for (const Vec3& p : points) {
     if (!p.allFinite()) continue;
     const Vec3 r = (p - origin) * inv;
-    const Key k{static_cast<int64_t>(std::floor(r.x())), static_cast<int64_t>(std::floor(r.y())),
-                static_cast<int64_t>(std::floor(r.z()))};
-    for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], k[a]), hi[a] = std::max(hi[a], k[a]);
-    keys.push_back(k);
-    index.push_back(i);
+    rmin = rmin.cwiseMin(r);
+    rmax = rmax.cwiseMax(r);
+    ++finite;
   }
-  if (keys.empty()) return {};
+  if (finite == 0) return {};
+  auto key_of = [&](const Vec3& p) {
+    const Vec3 r = (p - origin) * inv;
+    return Key{static_cast<int64_t>(std::floor(r.x())), static_cast<int64_t>(std::floor(r.y())),
+               static_cast<int64_t>(std::floor(r.z()))};
+  };
   constexpr int kBits = 21;
-  constexpr int64_t kSpan = int64_t{1} << kBits;
+  constexpr double kSpan = static_cast<double>(int64_t{1} << kBits);
+  const Key lo{static_cast<int64_t>(std::floor(rmin.x())), static_cast<int64_t>(std::floor(rmin.y())),
+               static_cast<int64_t>(std::floor(rmin.z()))};
   bool packable = true;
-  for (int a = 0; a < 3; ++a) packable = packable && hi[a] - lo[a] < kSpan;
+  for (int a = 0; a < 3; ++a) packable = packable && std::floor(rmax[a]) - std::floor(rmin[a]) < kSpan - 1;
   if (!packable) {
-    std::vector<uint32_t> order(keys.size());
-    for (uint32_t i = 0; i < order.size(); ++i) order[i] = i;
-    std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
+    std::vector<Key> keys;
+    std::vector<uint32_t> order;
+    keys.reserve(finite);
+    order.reserve(finite);
+    for (uint32_t i = 0; i < points.size(); ++i) {
+      if (!points[i].allFinite()) continue;
+      keys.push_back(key_of(points[i]));
+      order.push_back(i);
+    }
+    std::vector<uint32_t> by_key(keys.size());
+    for (uint32_t i = 0; i < by_key.size(); ++i) by_key[i] = i;
+    std::sort(by_key.begin(), by_key.end(), [&](uint32_t a, uint32_t b) {
       return keys[a] != keys[b] ? keys[a] < keys[b] : a < b;
     });
-    std::vector<uint32_t> src(order.size());
-    for (size_t i = 0; i < order.size(); ++i) src[i] = index[order[i]];
-    return Centroids(points, src, leaf, origin, [&](size_t i) { return keys[order[i]]; });
+    std::vector<uint32_t> src(by_key.size());
+    for (size_t i = 0; i < by_key.size(); ++i) src[i] = order[by_key[i]];
+    return Centroids(points, src, leaf, origin, [&](size_t i) { return keys[by_key[i]]; });
   }
-  auto pack = [&](const Key& k) {
-    return (static_cast<uint64_t>(k[0] - lo[0]) << (2 * kBits)) | (static_cast<uint64_t>(k[1] - lo[1]) << kBits) |
-           static_cast<uint64_t>(k[2] - lo[2]);
-  };
-  std::vector<uint64_t> packed(keys.size());
+  // Scratch kept per thread: fresh multi-megabyte buffers per scan cost more in page faults than
+  // the sort itself.
+  thread_local std::vector<uint64_t> packed, pk2;
+  thread_local std::vector<uint32_t> index, ix2;
+  packed.clear();
+  index.clear();
   uint64_t max_packed = 0;
-  for (size_t i = 0; i < keys.size(); ++i) max_packed = std::max(max_packed, packed[i] = pack(keys[i]));
+  for (uint32_t i = 0; i < points.size(); ++i) {
+    if (!points[i].allFinite()) continue;
+    const Key k = key_of(points[i]);
+    const uint64_t v = (static_cast<uint64_t>(k[0] - lo[0]) << (2 * kBits)) |
+                       (static_cast<uint64_t>(k[1] - lo[1]) << kBits) | static_cast<uint64_t>(k[2] - lo[2]);
+    max_packed = std::max(max_packed, v);
+    packed.push_back(v);
+    index.push_back(i);
+  }
   // LSD radix sort of (packed, index) pairs on 11-bit digits, only over the digits in use.
   constexpr int kDigit = 11;
   constexpr size_t kBuckets = size_t{1} << kDigit;
-  std::vector<uint64_t> pk2(packed.size());
-  std::vector<uint32_t> ix2(index.size());
-  std::vector<size_t> count(kBuckets);
+  pk2.resize(packed.size());
+  ix2.resize(index.size());
+  std::array<size_t, kBuckets> count;
   for (int shift = 0; shift < 64 && (max_packed >> shift) != 0; shift += kDigit) {
-    std::fill(count.begin(), count.end(), 0);
+    count.fill(0);
     for (uint64_t v : packed) ++count[(v >> shift) & (kBuckets - 1)];
     size_t sum = 0;
     for (size_t& c : count) {

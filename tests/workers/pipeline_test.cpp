@@ -412,7 +412,7 @@ std::map<core::TileKey, core::Tile> TilesAt(storage::Stores& s, std::optional<ui
 // (no lost update). Then the drive is reverted: the map is exactly the base map plus the other
 // job's contribution again, in a new version; the tiles the drive created are deleted.
 TEST_F(PipelineTest, ConcurrentCommitsKeepBothContributionsAndARevertSubtractsOneJobExactly) {
-  storage::Stores s = OpenStoreWithBaseMap("store5", 1);
+  storage::Stores s = OpenStoreWithBaseMap("store6", 1);
   tools::sim::SimConfig drive = SimBase(7);
   drive.scenario = {.changed = true, .dynamic = true};
   drive.drive_seed = 11;

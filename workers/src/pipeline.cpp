@@ -2,12 +2,18 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstring>
 #include <map>
+#include <memory>
+#include <mutex>
 #include <set>
 #include <sstream>
+#include <thread>
+
+#include <tbb/parallel_pipeline.h>
 
 #include "hdmap/codec/tile_codec.hpp"
 #include "hdmap/core/geometry/voxel_filter.hpp"
@@ -106,21 +112,84 @@ class Pipeline {
     p.eta_s = frac > 0.01 ? std::max(0.0, elapsed / frac - elapsed) : 0.0;
     return progress_(p);
   }
-  // Streams the log again and calls fn(frame, rig, accepted) for every frame pass 1 accepted,
-  // reporting progress under `stage`.
-  template <class Fn>
-  Status ForEachAccepted(const std::string& stage, Fn&& fn) {
+  // Streams the log through three stages: read (serial, in log order) → prepare (up to
+  // FramesInFlight() frames at once on the TBB pool: decoding, deskew, downsampling, transforms;
+  // it must touch no shared mutable state) → consume (serial, in log order: the accumulators).
+  // With `accepted_only`, only the frames pass 1 accepted reach prepare/consume (`af` set);
+  // otherwise every frame does (`af` null). Progress is reported under `stage`. The first error
+  // stops the stream and is returned. The consumers see frames in log order whatever the thread
+  // timing, so results do not depend on it.
+  template <class Prepared>
+  struct StreamItem {
+    hdmap::v1::DriveLogFrame frame;
+    const AcceptedFrame* af = nullptr;
+    uint64_t n = 0;  // frames read so far, this one included
+    Result<Prepared> prepared = Status::Internal("not prepared");
+  };
+  template <class Prepared, class PrepareFn, class ConsumeFn>
+  Status StreamFrames(const std::string& stage, bool accepted_only, PrepareFn&& prepare, ConsumeFn&& consume) {
     HDMAP_ASSIGN_OR_RETURN(FrameStream stream, FrameStream::Open(log_path_));
-    hdmap::v1::DriveLogFrame f;
+    using Item = std::shared_ptr<StreamItem<Prepared>>;
+    Status first_error;
+    std::mutex error_mu;
+    std::atomic<bool> failed{false};
+    auto fail = [&](const Status& e) {
+      std::lock_guard<std::mutex> lock(error_mu);
+      if (!failed.load()) first_error = e;
+      failed = true;
+    };
     uint64_t n = 0;
-    while (true) {
-      HDMAP_ASSIGN_OR_RETURN(bool have, stream.Next(&f));
-      if (!have) return Status::Ok();
-      ++n;
-      auto it = accepted_by_index_.find(f.index());
-      if (it != accepted_by_index_.end()) HDMAP_RETURN_IF_ERROR(fn(f, stream.rig(), accepted_[it->second]));
-      if (n % 10 == 0) HDMAP_RETURN_IF_ERROR(Report(stage, n, frames_total_));
+    const storage::SensorRig& rig = stream.rig();
+    tbb::parallel_pipeline(
+        FramesInFlight(),
+        tbb::make_filter<void, Item>(tbb::filter_mode::serial_in_order,
+                                     [&](tbb::flow_control& fc) -> Item {
+                                       while (!failed.load()) {
+                                         auto item = std::make_shared<StreamItem<Prepared>>();
+                                         auto have = stream.Next(&item->frame);
+                                         if (!have.ok()) {
+                                           fail(have.status());
+                                           break;
+                                         }
+                                         if (!*have) break;
+                                         item->n = ++n;
+                                         if (accepted_only) {
+                                           auto it = accepted_by_index_.find(item->frame.index());
+                                           // Not accepted: passed through for the progress report only.
+                                           if (it != accepted_by_index_.end()) item->af = &accepted_[it->second];
+                                         }
+                                         return item;
+                                       }
+                                       fc.stop();
+                                       return nullptr;
+                                     }) &
+            tbb::make_filter<Item, Item>(tbb::filter_mode::parallel,
+                                         [&](Item item) -> Item {
+                                           if (!failed.load() && (!accepted_only || item->af)) {
+                                             item->prepared = prepare(item->frame, rig, item->af);
+                                           }
+                                           return item;
+                                         }) &
+            tbb::make_filter<Item, void>(tbb::filter_mode::serial_in_order, [&](Item item) {
+              if (failed.load()) return;
+              Status s;
+              if (!accepted_only || item->af) {
+                s = item->prepared.ok() ? consume(item->frame, rig, item->af, std::move(*item->prepared))
+                                        : item->prepared.status();
+              }
+              if (s.ok() && item->n % 10 == 0) s = Report(stage, item->n, accepted_only ? frames_total_ : 0);
+              if (!s.ok()) fail(s);
+            }));
+    if (failed.load()) {
+      std::lock_guard<std::mutex> lock(error_mu);
+      return first_error;
     }
+    frames_streamed_ = n;
+    return Status::Ok();
+  }
+  size_t FramesInFlight() const {
+    const int t = cfg_.num_threads > 0 ? cfg_.num_threads : static_cast<int>(std::thread::hardware_concurrency());
+    return t <= 1 ? 1 : static_cast<size_t>(2 * t);
   }
   Status PassRegister();
   Status PassDynamic();
@@ -128,26 +197,33 @@ class Pipeline {
   Result<PipelineOutput> Update();
   Status LoadLedger();
   // The frame's points in the vehicle frame, downsampled for the work after registration.
-  // With `labels`: the full-resolution points and their labels are kept in full_ / labels for
-  // ScoreLabels.
+  // With `labels` and `full`: when the frame carries truth labels, its full-resolution points and
+  // their labels (for ScoreLabels; otherwise both are left empty). Thread-safe (const).
   Result<core::Points> WorkPoints(const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
-                                  const storage::VehicleMotion& motion, std::vector<uint8_t>* labels = nullptr);
-  void ScoreLabels(const Pose& pose, const std::vector<uint8_t>& labels) {
-    if (labels.empty()) return;
-    const std::vector<uint8_t> dynamic = dynamic_->DynamicMask(core::Transformed(pose, full_));
-    for (size_t i = 0; i < labels.size() && i < full_.size(); ++i) {
+                                  const storage::VehicleMotion& motion, std::vector<uint8_t>* labels = nullptr,
+                                  core::Points* full = nullptr) const;
+  // Truth scoring of the dynamic filter on one frame's labelled full-resolution points (map frame
+  // via `pose`). Thread-safe (const): the counts go to `tally`.
+  struct LabelTally {
+    uint64_t labelled_static = 0, labelled_dynamic = 0, static_kept = 0, dynamic_removed = 0;
+  };
+  LabelTally ScoreLabels(const Pose& pose, const core::Points& full, const std::vector<uint8_t>& labels) const {
+    LabelTally t;
+    if (labels.empty()) return t;
+    const std::vector<uint8_t> dynamic = dynamic_->DynamicMask(core::Transformed(pose, full));
+    for (size_t i = 0; i < labels.size() && i < full.size(); ++i) {
       if (labels[i] != 1 && labels[i] != 2) continue;
       const bool dyn = dynamic[i] != 0;
       if (labels[i] == 1) {
-        ++st_.labelled_static;
-        st_.static_kept += !dyn;
+        ++t.labelled_static;
+        t.static_kept += !dyn;
       } else {
-        ++st_.labelled_dynamic;
-        st_.dynamic_removed += dyn;
+        ++t.labelled_dynamic;
+        t.dynamic_removed += dyn;
       }
     }
+    return t;
   }
-  core::Points full_;
   storage::VehicleMotion MotionOf(const hdmap::v1::DriveLogFrame& f) const {
     return storage::MotionFromOdometry(f, 0.1);  // a frame spans one revolution (10 Hz)
   }
@@ -176,7 +252,7 @@ class Pipeline {
   std::optional<core::ChangeLedger> ledger_;
   std::map<uint64_t, storage::ChangeRegion> stored_;  // by ledger id
   std::map<uint64_t, RegionPayload> payloads_;
-  storage::LidarScan scratch_;
+  uint64_t frames_streamed_ = 0;  // frames read by the last StreamFrames
   struct Target {
     std::vector<core::TileKey> keys;
     std::optional<core::NdtPyramid> pyramid;
@@ -184,16 +260,18 @@ class Pipeline {
 };
 
 Result<core::Points> Pipeline::WorkPoints(const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
-                                          const storage::VehicleMotion& motion, std::vector<uint8_t>* labels) {
+                                          const storage::VehicleMotion& motion, std::vector<uint8_t>* labels,
+                                          core::Points* full) const {
   storage::FramePointOptions po;
   po.min_range_m = cfg_.registration.min_range_m;
   po.max_range_m = cfg_.registration.max_range_m;
   core::Points pts;
+  thread_local storage::LidarScan scratch;
   HDMAP_ASSIGN_OR_RETURN(storage::FramePointStats fs,
-                         storage::FramePoints(f, rig, po, motion, &pts, &scratch_, labels));
+                         storage::FramePoints(f, rig, po, motion, &pts, &scratch, labels));
   (void)fs;
-  if (labels && std::any_of(labels->begin(), labels->end(), [](uint8_t l) { return l != 0; })) {
-    full_ = pts;  // scored by ScoreLabels
+  if (labels && full && std::any_of(labels->begin(), labels->end(), [](uint8_t l) { return l != 0; })) {
+    *full = pts;  // scored by ScoreLabels
   } else if (labels) {
     labels->clear();
   }
@@ -235,31 +313,39 @@ Result<const core::NdtPyramid*> Pipeline::TargetAround(const Pose& predicted) {
 
 Status Pipeline::PassRegister() {
   const auto t0 = std::chrono::steady_clock::now();
-  HDMAP_ASSIGN_OR_RETURN(FrameStream stream, FrameStream::Open(log_path_));
   const RegistrationConfig& rc = cfg_.registration;
   core::NdtConfig ndt = rc.ndt;
   ndt.num_threads = cfg_.num_threads;
   std::optional<Pose> last_pose, before_last_pose;
   int64_t last_t = 0, before_last_t = 0;
-  hdmap::v1::DriveLogFrame f;
-  uint64_t n = 0;
   core::DynamicConfig dc = cfg_.dynamic;
   dc.num_threads = cfg_.num_threads;
   HDMAP_ASSIGN_OR_RETURN(core::DynamicAccumulator dyn, core::DynamicAccumulator::Create(dc));
   dyn_.emplace(std::move(dyn));
-  while (true) {
-    HDMAP_ASSIGN_OR_RETURN(bool have, stream.Next(&f));
-    if (!have) break;
-    ++n;
+  // Prepared ahead, in parallel: the GNSS/INS prior, the work points and the alignment source.
+  struct RegFrame {
+    std::optional<Pose> prior;
+    core::Points pts_full, source;
+  };
+  auto prepare = [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
+                     const AcceptedFrame*) -> Result<RegFrame> {
+    RegFrame r;
+    if (storage::HasGnssFix(f)) {
+      auto p = storage::GnssInsPose(f, in_.projector, rig);
+      if (p.ok()) r.prior = *p;
+    }
+    HDMAP_ASSIGN_OR_RETURN(r.pts_full, WorkPoints(f, rig, MotionOf(f)));
+    r.source = core::VoxelDownsample(r.pts_full, rc.source_voxel_m);
+    return r;
+  };
+  // In log order: prediction, alignment, acceptance, the dynamic filter's surfaces.
+  auto consume = [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig, const AcceptedFrame*,
+                     RegFrame&& r) -> Status {
     hdmap::v1::FrameQuality* fq = result_.add_frames();
     fq->set_index(f.index());
     fq->set_timestamp_ns(f.timestamp_ns());
     auto reject = [&](const std::string& why) { fq->set_accepted(false), fq->set_reject_reason(why); };
-    std::optional<Pose> prior;
-    if (storage::HasGnssFix(f)) {
-      auto p = storage::GnssInsPose(f, in_.projector, stream.rig());
-      if (p.ok()) prior = *p;
-    }
+    const std::optional<Pose>& prior = r.prior;
     // Prediction: the previous pose moved by odometry (or constant velocity), pulled back to the
     // GNSS prior when it drifted too far from it.
     std::optional<Pose> predicted;
@@ -281,24 +367,23 @@ Status Pipeline::PassRegister() {
     }
     if (!predicted) {
       reject("no_gnss");
-      continue;
+      return Status::Ok();
     }
-    HDMAP_ASSIGN_OR_RETURN(core::Points pts_full, WorkPoints(f, stream.rig(), MotionOf(f)));
+    const core::Points& pts_full = r.pts_full;
     st_.points_read += pts_full.size();
-    const core::Points source = core::VoxelDownsample(pts_full, rc.source_voxel_m);
-    if (source.size() < 50) {
+    if (r.source.size() < 50) {
       reject("too_few_points");
-      continue;
+      return Status::Ok();
     }
     HDMAP_ASSIGN_OR_RETURN(const core::NdtPyramid* target, TargetAround(*predicted));
     if (!target) {
       reject("no_map");
-      continue;
+      return Status::Ok();
     }
-    auto aligned = core::Align(*target, source, *predicted, ndt);
+    auto aligned = core::Align(*target, r.source, *predicted, ndt);
     if (!aligned.ok()) {
       reject("alignment_error: " + aligned.status().message());
-      continue;
+      return Status::Ok();
     }
     const core::Alignment& a = *aligned;
     *fq->mutable_t_map_vehicle() = ToTransform(a.transform);
@@ -325,14 +410,16 @@ Status Pipeline::PassRegister() {
       accepted_by_index_[af.index] = accepted_.size();
       accepted_.push_back(af);
       HDMAP_RETURN_IF_ERROR(
-          dyn_->AddSurfaceScan(core::Transformed(a.transform, pts_full), SensorOrigin(f, stream.rig(), a.transform)));
+          dyn_->AddSurfaceScan(core::Transformed(a.transform, pts_full), SensorOrigin(f, rig, a.transform)));
       before_last_pose = last_pose;
       before_last_t = last_t;
       last_pose = a.transform;
       last_t = f.timestamp_ns();
     }
-    if (n % 10 == 0) HDMAP_RETURN_IF_ERROR(Report("register", n, 0));
-  }
+    return Status::Ok();
+  };
+  HDMAP_RETURN_IF_ERROR(StreamFrames<RegFrame>("register", false, prepare, consume));
+  const uint64_t n = frames_streamed_;
   frames_total_ = n;
   st_.frames_total = n;
   st_.frames_accepted = accepted_.size();
@@ -357,11 +444,19 @@ Status Pipeline::PassRegister() {
 
 Status Pipeline::PassDynamic() {
   const auto t0 = std::chrono::steady_clock::now();
-  HDMAP_RETURN_IF_ERROR(ForEachAccepted("dynamic", [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
-                                                       const AcceptedFrame& af) -> Status {
-    HDMAP_ASSIGN_OR_RETURN(core::Points pts, WorkPoints(f, rig, MotionOf(f)));
-    return dyn_->AddRayScan(core::Transformed(af.pose, pts), SensorOrigin(f, rig, af.pose), af.stamp_ns).status();
-  }));
+  struct RayFrame {
+    core::Points map_pts;
+    Vec3 origin;
+  };
+  HDMAP_RETURN_IF_ERROR(StreamFrames<RayFrame>(
+      "dynamic", true,
+      [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
+          const AcceptedFrame* af) -> Result<RayFrame> {
+        HDMAP_ASSIGN_OR_RETURN(core::Points pts, WorkPoints(f, rig, MotionOf(f)));
+        return RayFrame{core::Transformed(af->pose, pts), SensorOrigin(f, rig, af->pose)};
+      },
+      [&](const hdmap::v1::DriveLogFrame&, const storage::SensorRig&, const AcceptedFrame* af,
+          RayFrame&& r) -> Status { return dyn_->AddRayScan(r.map_pts, r.origin, af->stamp_ns).status(); }));
   dynamic_.emplace(dyn_->Classify());
   dyn_.reset();
   st_.ms_dynamic = MsSince(t0);
@@ -390,21 +485,39 @@ Status Pipeline::PassChange() {
   const core::Points tracked = ledger_->TrackedCellCentres();
   if (!tracked.empty()) HDMAP_RETURN_IF_ERROR(acc.SeedCells(tracked));
   change_.emplace(std::move(acc));
-  std::vector<uint8_t> labels;
-  HDMAP_RETURN_IF_ERROR(ForEachAccepted("change", [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
-                                                      const AcceptedFrame& af) -> Status {
-    HDMAP_ASSIGN_OR_RETURN(core::Points pts, WorkPoints(f, rig, MotionOf(f), &labels));
-    if (cfg_.remove_dynamic) ScoreLabels(af.pose, labels);
-    core::Points removed;
-    const core::Points map_pts = core::Transformed(af.pose, pts);
-    const core::Points kept = cfg_.remove_dynamic ? dynamic_->RemoveDynamic(map_pts, &removed) : map_pts;
-    st_.points_dynamic += removed.size();
-    // The points dynamic removal took out still mark their cells as occupied (not as evidence).
-    HDMAP_RETURN_IF_ERROR(
-        change_->AddFrame(kept, SensorOrigin(f, rig, af.pose), af.stamp_ns, af.quality, &removed).status());
-    core::InsertIntoTiles(kept, in_.job_id, in_.map.tile_config, &delta_);
-    return Status::Ok();
-  }));
+  // Prepared in parallel: the work points in the map frame, split by the dynamic filter (and the
+  // truth scoring of that split when the log carries labels).
+  struct ChangeFrame {
+    core::Points kept, removed;
+    Vec3 origin;
+    LabelTally tally;
+  };
+  HDMAP_RETURN_IF_ERROR(StreamFrames<ChangeFrame>(
+      "change", true,
+      [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
+          const AcceptedFrame* af) -> Result<ChangeFrame> {
+        ChangeFrame c;
+        std::vector<uint8_t> labels;
+        core::Points full;
+        HDMAP_ASSIGN_OR_RETURN(core::Points pts, WorkPoints(f, rig, MotionOf(f), &labels, &full));
+        if (cfg_.remove_dynamic) c.tally = ScoreLabels(af->pose, full, labels);
+        core::Points map_pts = core::Transformed(af->pose, pts);
+        c.kept = cfg_.remove_dynamic ? dynamic_->RemoveDynamic(map_pts, &c.removed) : std::move(map_pts);
+        c.origin = SensorOrigin(f, rig, af->pose);
+        return c;
+      },
+      [&](const hdmap::v1::DriveLogFrame&, const storage::SensorRig&, const AcceptedFrame* af,
+          ChangeFrame&& c) -> Status {
+        st_.labelled_static += c.tally.labelled_static;
+        st_.labelled_dynamic += c.tally.labelled_dynamic;
+        st_.static_kept += c.tally.static_kept;
+        st_.dynamic_removed += c.tally.dynamic_removed;
+        st_.points_dynamic += c.removed.size();
+        // The points dynamic removal took out still mark their cells as occupied (not as evidence).
+        HDMAP_RETURN_IF_ERROR(change_->AddFrame(c.kept, c.origin, af->stamp_ns, af->quality, &c.removed).status());
+        core::InsertIntoTiles(c.kept, in_.job_id, in_.map.tile_config, &delta_);
+        return Status::Ok();
+      }));
   st_.ms_change = MsSince(t0);
   if (st_.labelled_static > 0) st_.dynamic_sa = double(st_.static_kept) / double(st_.labelled_static);
   if (st_.labelled_dynamic > 0) st_.dynamic_da = double(st_.dynamic_removed) / double(st_.labelled_dynamic);
