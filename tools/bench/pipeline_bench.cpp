@@ -49,6 +49,7 @@ struct PipelineOptions {
   std::string dir;
   bool json = false;
   bool keep = false;
+  bool cell_diagnostics = false;
 };
 
 
@@ -92,6 +93,8 @@ struct SeedResult {
   size_t injected = 0;
   tools::sim::MatchResult match;
   double cell_iou = 0;
+  // Cell diagnostics: observed truth cells by kind, detected cells, and those in both.
+  size_t truth_added = 0, truth_removed = 0, found_added = 0, found_removed = 0, detected = 0;
   workers::PipelineStats stats;
   std::vector<double> err_m, err_deg, prior_err_m, prior_err_deg;
   double pipeline_s = 0, drive_s = 0;
@@ -182,10 +185,47 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
     return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
   };
   std::set<Eigen::Vector3i, decltype(less)> truth_cells(less), detected(less);
-  for (const auto& v : truth.mask.voxels) {
-    if (v.observations > 0) truth_cells.insert(Eigen::Vector3i(v.ix, v.iy, v.iz));
-  }
   for (const auto& c : out.changed_cells) detected.insert(c);
+  for (const auto& v : truth.mask.voxels) {
+    if (v.observations == 0) continue;
+    const Eigen::Vector3i k(v.ix, v.iy, v.iz);
+    truth_cells.insert(k);
+    const bool added = v.change == tools::sim::VoxelChange::kAdded;
+    (added ? r.truth_added : r.truth_removed) += 1;
+    if (detected.count(k)) (added ? r.found_added : r.found_removed) += 1;
+  }
+  r.detected = detected.size();
+  if (o.cell_diagnostics) {
+    // Why each observed truth cell the report missed was missed, by what the detector recorded
+    // there (out.mask), and how far it lies from the nearest reported cell.
+    const uint32_t min_obs = workers::PipelineConfig{}.change.min_observations;
+    std::map<std::string, size_t> why;
+    for (const auto& v : truth.mask.voxels) {
+      if (v.observations == 0) continue;
+      const Eigen::Vector3i k(v.ix, v.iy, v.iz);
+      if (detected.count(k)) continue;
+      const bool added = v.change == tools::sim::VoxelChange::kAdded;
+      const core::ChangeCell* c = out.mask.Find(k);
+      int near = 1 << 20;
+      for (const auto& d : detected) near = std::min(near, (d - k).cwiseAbs().maxCoeff());
+      std::string key = added ? "added:   " : "removed: ";
+      if (!c) {
+        key += added ? "no point of the log within the detector's range" : "no map surface there (the map never had it)";
+      } else if (!added) {
+        key += !c->map_surface                  ? "no map surface there (the map never had it)"
+               : c->crossed_frames < min_obs   ? "map surface crossed in < min_observations frames"
+                                                : "map surface crossed, below the ratio or seen through before";
+      } else {
+        key += c->unexplained_frames == 0     ? "hits explained by the map or new visibility only"
+               : c->unexplained_frames < min_obs ? "unexplained in < min_observations frames"
+                                                 : "unexplained, below the ratio";
+      }
+      key += near <= 2 ? " [<= 1 m from a region]" : " [farther]";
+      ++why[key];
+    }
+    std::fprintf(stderr, "seed %llu: truth cells missed by the report:\n", static_cast<unsigned long long>(seed));
+    for (const auto& [k, n] : why) std::fprintf(stderr, "  %6zu  %s\n", n, k.c_str());
+  }
   size_t inter = 0;
   for (const auto& c : detected) inter += truth_cells.count(c);
   const size_t uni = truth_cells.size() + detected.size() - inter;
@@ -211,13 +251,15 @@ int RunPipelineBench(const PipelineOptions& o) {
     if (!o.json) {
       std::printf("seed %llu: %llu/%llu frames registered; regions %zu (%zu at a true change), changes %zu "
                   "(%zu observable, %zu found); precision %.3f recall %.3f cell IoU %.3f; SA %.4f DA %.4f; "
-                  "err p50 %.3f m %.3f deg (GNSS prior %.2f m %.2f deg); %.1f s for %.1f s of drive\n",
+                  "err p50 %.3f m %.3f deg (GNSS prior %.2f m %.2f deg); %.1f s for %.1f s of drive; cells: "
+                  "added %zu/%zu removed %zu/%zu found, %zu detected\n",
                   static_cast<unsigned long long>(seed), static_cast<unsigned long long>(r->accepted),
                   static_cast<unsigned long long>(r->frames), r->match.regions, r->match.matched_regions,
                   r->match.truths, r->match.observable_truths, r->match.matched_observable_truths, r->match.precision,
                   r->match.recall, r->cell_iou, r->stats.dynamic_sa, r->stats.dynamic_da, Percentile(r->err_m, 0.5),
                   Percentile(r->err_deg, 0.5), Percentile(r->prior_err_m, 0.5), Percentile(r->prior_err_deg, 0.5),
-                  r->pipeline_s, r->drive_s);
+                  r->pipeline_s, r->drive_s, r->found_added, r->truth_added, r->found_removed, r->truth_removed,
+                  r->detected);
       std::fflush(stdout);
     }
     results.push_back(std::move(*r));
@@ -295,6 +337,8 @@ void AddPipelineOptions(CLI::App* cmd) {
   cmd->add_option("--threads", o->threads, "threads (simulator and pipeline; 0 = all cores)")->capture_default_str();
   cmd->add_option("--dir", o->dir, "directory for the temporary stores (default: the system temp dir)");
   cmd->add_flag("--keep", o->keep, "keep each seed's logs, map and store");
+  cmd->add_flag("--cell-diagnostics", o->cell_diagnostics,
+                "per seed, why the truth cells the report missed were missed (stderr)");
   cmd->add_flag("--json", o->json, "print one JSON object");
   cmd->callback([o] { g_exit_code = RunPipelineBench(*o); });
 }

@@ -890,6 +890,7 @@ Result<PipelineOutput> Pipeline::Update() {
   std::sort(changed_cells.begin(), changed_cells.end(), key_less);
   changed_cells.erase(std::unique(changed_cells.begin(), changed_cells.end()), changed_cells.end());
   out.changed_cells = std::move(changed_cells);
+  out.mask = mask;
   commit.report = std::move(report);
   HDMAP_ASSIGN_OR_RETURN(uint64_t map_version,
                          CommitRebuilding(in_, cfg_.tile_cache_bytes, &commit, [&](TileCache& fresh) {

@@ -119,6 +119,8 @@ struct PipelineOutput {
   /// The evidence cells (keys at the evidence resolution, sorted, unique) of the reported regions
   /// this log supported: its change mask as reported, for cell-level scoring.
   std::vector<core::VoxelKey> changed_cells;
+  /// The log's whole change mask (every observed evidence cell with its counts), for scoring.
+  core::ChangeMask mask;
 };
 
 /// Runs the whole job. Errors: the log or map cannot be read (NOT_FOUND, DATA_LOSS), the log is
