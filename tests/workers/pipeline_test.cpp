@@ -505,6 +505,52 @@ TEST_F(PipelineTest, ConcurrentCommitsKeepBothContributionsAndARevertSubtractsOn
   }
 }
 
+// The passes prepare frames in parallel but consume them in log order: one thread or two, the
+// same frames are accepted with the same poses, the same regions are reported and the committed
+// tiles are the same bytes.
+TEST_F(PipelineTest, ResultsAreIdenticalForOneAndTwoThreads) {
+  tools::sim::SimConfig drive = SimBase(7);
+  drive.scenario = {.changed = true, .dynamic = true};
+  drive.drive_seed = 11;
+  drive.max_frames = 60;
+  Simulate(drive, *dir_ + "/threads.hdlog");
+  std::vector<PipelineOutput> outs;
+  std::vector<std::map<core::TileKey, std::string>> hashes;
+  for (int threads : {1, 2}) {
+    storage::Stores s = OpenStoreWithBaseMap("store-threads-" + std::to_string(threads), 1);
+    const std::string log_id = Upload(s, *dir_ + "/threads.hdlog", "threads-1");
+    PipelineInput in{s, s.tiles->GetMap("sim").value(), Projector(), "job-t", log_id};
+    PipelineConfig cfg;
+    cfg.num_threads = threads;
+    auto out = RunPipeline(in, cfg);
+    ASSERT_TRUE(out.ok()) << out.status().ToString();
+    outs.push_back(std::move(*out));
+    storage::TileQuery q;
+    q.map_id = "sim";
+    std::map<core::TileKey, std::string> h;
+    const auto listed = s.tiles->ListTiles(q);
+    ASSERT_TRUE(listed.ok());
+    for (const auto& t : *listed) h[t.key] = t.exact_hash;
+    hashes.push_back(std::move(h));
+  }
+  const auto& a = outs[0].result;
+  const auto& b = outs[1].result;
+  ASSERT_EQ(a.frames_size(), b.frames_size());
+  EXPECT_GT(a.frames_accepted(), 0u);
+  EXPECT_EQ(a.frames_accepted(), b.frames_accepted());
+  for (int i = 0; i < a.frames_size(); ++i) {
+    EXPECT_EQ(a.frames(i).accepted(), b.frames(i).accepted()) << i;
+    EXPECT_EQ(a.frames(i).t_map_vehicle().SerializeAsString(), b.frames(i).t_map_vehicle().SerializeAsString()) << i;
+  }
+  ASSERT_EQ(outs[0].regions.size(), outs[1].regions.size());
+  for (size_t i = 0; i < outs[0].regions.size(); ++i) {
+    EXPECT_EQ(outs[0].regions[i].bbox_min, outs[1].regions[i].bbox_min);
+    EXPECT_EQ(outs[0].regions[i].bbox_max, outs[1].regions[i].bbox_max);
+  }
+  EXPECT_EQ(outs[0].stats.points_dynamic, outs[1].stats.points_dynamic);
+  EXPECT_EQ(hashes[0], hashes[1]) << "the committed tiles differ between 1 and 2 threads";
+}
+
 TEST_F(PipelineTest, TileCacheStaysWithinItsBound) {
   storage::Stores s = OpenStoreWithBaseMap("store3", 1);
   auto map = s.tiles->GetMap("sim").value();
