@@ -115,8 +115,16 @@ ChangeMask RunChange(const std::map<TileKey, Tile>& tiles, const std::vector<Sca
   return acc.Finish();
 }
 
+// These synthetic drives are 16–30 frames long, a fraction of a real pass by an object (the
+// default support floor, 20 frames, is 2 s at 10 Hz): the floor is scaled to them.
+ClusterConfig ShortDriveClusters() {
+  ClusterConfig c;
+  c.min_supporting_frames = 10;
+  return c;
+}
+
 std::vector<ChangeRegion> Regions(const ChangeMask& mask) {
-  auto r = ClusterChanges(mask);
+  auto r = ClusterChanges(mask, ShortDriveClusters());
   EXPECT_TRUE(r.ok());
   return r.ok() ? r.value() : std::vector<ChangeRegion>{};
 }

@@ -19,7 +19,7 @@ using testing::LidarModel;
 using testing::Scan;
 using testing::Scene;
 
-ChangeCell Cell(int x, int y, int z, ChangeType type, uint32_t support = 12) {
+ChangeCell Cell(int x, int y, int z, ChangeType type, uint32_t support = 24) {
   ChangeCell c;
   c.key = VoxelKey(x, y, z);
   c.type = type;
@@ -43,7 +43,7 @@ TEST(ClusterChanges, ConnectsTouchingCellsAndDescribesRegions) {
   std::vector<ChangeCell> cells;
   for (int x = 127; x <= 128; ++x)
     for (int y = 0; y <= 1; ++y)
-      for (int z = 0; z <= 1; ++z) cells.push_back(Cell(x, y, z, ChangeType::kAdded, x == 127 ? 4 : 14));
+      for (int z = 0; z <= 1; ++z) cells.push_back(Cell(x, y, z, ChangeType::kAdded, x == 127 ? 8 : 28));
   cells.push_back(Cell(10, 10, 0, ChangeType::kRemoved));
   for (int i = 0; i < 3; ++i) cells.push_back(Cell(20 + i, 20 + i, 0, ChangeType::kRemoved));
   cells.push_back(Cell(0, 0, 0, ChangeType::kNone, 0));
@@ -65,7 +65,7 @@ TEST(ClusterChanges, ConnectsTouchingCellsAndDescribesRegions) {
   ASSERT_EQ(block.tiles.size(), 2u);  // both sides of the tile border
   EXPECT_EQ(block.tiles[0], (TileKey{0, 0}));
   EXPECT_EQ(block.tiles[1], (TileKey{1, 0}));
-  EXPECT_EQ(block.supporting_frames, 14u);
+  EXPECT_EQ(block.supporting_frames, 28u);
   EXPECT_EQ(block.first_seen_ns, 100 + 127);
   EXPECT_EQ(block.last_seen_ns, 200 + 128);
 
@@ -102,7 +102,7 @@ TEST(ClusterChanges, NearbyRegionsMergeAndWeaklySupportedOnesAreDropped) {
     cells.push_back(Cell(40, 0, z, ChangeType::kAdded, 6));
   }
   const ChangeMask mask = MaskOf(cells);
-  auto r = ClusterChanges(mask);  // defaults: merge_gap_m 2.0 (4 cells), min_supporting_frames 10
+  auto r = ClusterChanges(mask);  // defaults: merge_gap_m 2.0 (4 cells), min_supporting_frames 20
   ASSERT_TRUE(r.ok());
   ASSERT_EQ(r->size(), 2u);
   EXPECT_EQ((*r)[0].num_cells(), 6u);  // post and plate: one region
@@ -209,7 +209,11 @@ LogResult RunLog(const Scene& world, unsigned seed, const ChangeLedger* ledger =
     EXPECT_TRUE(acc.AddFrame(s.points, s.origin, stamp += 100'000'000, q).ok());
   }
   LogResult r{acc.Finish(), {}};
-  r.regions = std::move(ClusterChanges(r.mask)).value();
+  // A short synthetic drive (kFrames frames): the support floor (20 frames = 2 s at 10 Hz by
+  // default) is scaled to it.
+  ClusterConfig cc;
+  cc.min_supporting_frames = 10;
+  r.regions = std::move(ClusterChanges(r.mask, cc)).value();
   for (const auto& g : r.regions) {
     std::printf("[ledger] log seed %u: %s region centroid=(%.2f %.2f %.2f) cells=%u frames=%u conf=%.2f\n", seed,
                 ChangeTypeName(g.type), g.centroid.x(), g.centroid.y(), g.centroid.z(), g.num_cells(),

@@ -49,7 +49,7 @@ struct PipelineOptions {
   std::string dir;
   bool json = false;
   bool keep = false;
-  bool cell_diagnostics = false;
+  bool diagnostics = false;
 };
 
 
@@ -195,7 +195,7 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
     if (detected.count(k)) (added ? r.found_added : r.found_removed) += 1;
   }
   r.detected = detected.size();
-  if (o.cell_diagnostics) {
+  if (o.diagnostics) {
     // Why each observed truth cell the report missed was missed, by what the detector recorded
     // there (out.mask), and how far it lies from the nearest reported cell.
     const uint32_t min_obs = workers::PipelineConfig{}.change.min_observations;
@@ -222,6 +222,31 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
       }
       key += near <= 2 ? " [<= 1 m from a region]" : " [farther]";
       ++why[key];
+    }
+    // Regions at no true change, with the nearest truth box.
+    const auto truths = tools::sim::TruthFromRecords(truth.changes, truth.mask);
+    for (size_t i = 0; i < out.regions.size(); ++i) {
+      const storage::ChangeRegion& g = out.regions[i];
+      if (r.match.region_truth[i] >= 0) {
+        std::fprintf(stderr, "seed %llu: region at true change #%d: type %d, %.2f m3, confidence %.2f, %u frames\n",
+                     static_cast<unsigned long long>(seed), r.match.region_truth[i], static_cast<int>(g.type),
+                     g.volume_m3, g.confidence, g.supporting_frames);
+        continue;
+      }
+      const Vec3 c = 0.5 * (g.bbox_min + g.bbox_max), e = g.bbox_max - g.bbox_min;
+      double best = 1e9;
+      std::string near;
+      for (const auto& t : truths) {
+        for (const auto& b : t.boxes) {
+          const Vec3 d = (b.min - c).cwiseMax(c - b.max).cwiseMax(0.0);
+          if (d.norm() < best) best = d.norm(), near = t.type + " #" + std::to_string(t.id);
+        }
+      }
+      std::fprintf(stderr,
+                   "seed %llu: region at no true change: type %d at (%.1f, %.1f, %.1f) size %.1f x %.1f x %.1f, "
+                   "%.2f m3, confidence %.2f, %u frames; nearest truth %s at %.1f m\n",
+                   static_cast<unsigned long long>(seed), static_cast<int>(g.type), c.x(), c.y(), c.z(), e.x(),
+                   e.y(), e.z(), g.volume_m3, g.confidence, g.supporting_frames, near.c_str(), best);
     }
     std::fprintf(stderr, "seed %llu: truth cells missed by the report:\n", static_cast<unsigned long long>(seed));
     for (const auto& [k, n] : why) std::fprintf(stderr, "  %6zu  %s\n", n, k.c_str());
@@ -337,8 +362,9 @@ void AddPipelineOptions(CLI::App* cmd) {
   cmd->add_option("--threads", o->threads, "threads (simulator and pipeline; 0 = all cores)")->capture_default_str();
   cmd->add_option("--dir", o->dir, "directory for the temporary stores (default: the system temp dir)");
   cmd->add_flag("--keep", o->keep, "keep each seed's logs, map and store");
-  cmd->add_flag("--cell-diagnostics", o->cell_diagnostics,
-                "per seed, why the truth cells the report missed were missed (stderr)");
+  cmd->add_flag("--diagnostics", o->diagnostics,
+                "per seed, the regions at no true change and why the truth cells the report missed were "
+                "missed (stderr)");
   cmd->add_flag("--json", o->json, "print one JSON object");
   cmd->callback([o] { g_exit_code = RunPipelineBench(*o); });
 }

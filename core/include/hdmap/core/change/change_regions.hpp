@@ -56,8 +56,10 @@ struct ClusterConfig {
   double merge_gap_m = 2.0;
   /// Regions whose best-supported cell has fewer supporting frames are dropped (after merging):
   /// a surface glimpsed in a handful of frames through a gap is weaker evidence than the cells'
-  /// min_observations alone can tell. 0 keeps all.
-  uint32_t min_supporting_frames = 10;
+  /// min_observations alone can tell. 20 frames = 2 s at 10 Hz (the count is in frames: scale it
+  /// with the frame rate); chosen on the benchmark suite and checked on held-out seeds
+  /// (docs/change.md). 0 keeps all.
+  uint32_t min_supporting_frames = 20;
 };
 
 /// One change region of one log.
