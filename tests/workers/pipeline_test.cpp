@@ -194,12 +194,11 @@ TEST_F(PipelineTest, RegistersRemovesActorsFindsChangesAndCommitsOnce) {
                 Fmt(0.5 * (boxes[i].min + boxes[i].max)).c_str(), Fmt(boxes[i].max - boxes[i].min).c_str(),
                 reg.volume_m3, reg.confidence, reg.supporting_frames);
   }
-  // Measured here: recall 1.00, precision 0.86 (7 regions for 6 changes; was 0.24 with 25). The
-  // one unmatched region is the moved parked car's new place: MatchRegions lets a moved change
-  // match one region only, so a moved object found at both places costs a false region. The goal
-  // (issue 7) is 0.95 for both. These floors guard against regressions until then.
+  // Measured here: 7 regions for 7 observable truths (a moved car counts as two), precision 1.00
+  // and recall 1.00 (was 0.24 precision with 25 regions before the region rules of
+  // docs/change.md). Issue 7's goal is 0.95 for both.
   EXPECT_GE(m.recall, 0.95);
-  EXPECT_GE(m.precision, 0.8);
+  EXPECT_GE(m.precision, 0.95);
   // Every tile of the new map version decodes.
   storage::TileQuery q;
   q.map_id = "sim";
