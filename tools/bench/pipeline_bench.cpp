@@ -248,6 +248,39 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
                    static_cast<unsigned long long>(seed), static_cast<int>(g.type), c.x(), c.y(), c.z(), e.x(),
                    e.y(), e.z(), g.volume_m3, g.confidence, g.supporting_frames, near.c_str(), best);
     }
+    // Observable truths no region matched, with the nearest region.
+    std::set<int> matched(r.match.region_truth.begin(), r.match.region_truth.end());
+    for (const auto& t : truths) {
+      if (t.observed_voxels == 0 || matched.count(static_cast<int>(t.id))) continue;
+      for (const auto& b : t.boxes) {
+        const Vec3 c = 0.5 * (b.min + b.max), e = b.max - b.min;
+        double best = 1e9;
+        for (const auto& g : out.regions) {
+          const Vec3 d = (g.bbox_min - c).cwiseMax(c - g.bbox_max).cwiseMax(0.0);
+          best = std::min(best, d.norm());
+        }
+        std::map<std::string, size_t> reasons;
+        for (const auto& v : truth.mask.voxels) {
+          if (v.change_id != t.id || v.observations == 0) continue;
+          const core::ChangeCell* cell = out.mask.Find(Eigen::Vector3i(v.ix, v.iy, v.iz));
+          std::string k = v.change == tools::sim::VoxelChange::kAdded ? "added " : "removed ";
+          if (!cell) {
+            k += "untracked";
+          } else {
+            k += (cell->map_surface ? "surf" : "nosurf") + std::string(" hit ") + std::to_string(cell->hit_frames) +
+                 " crossed " + std::to_string(cell->crossed_frames) + " type " +
+                 std::to_string(static_cast<int>(cell->type));
+          }
+          ++reasons[k];
+        }
+        for (const auto& [k, n] : reasons) std::fprintf(stderr, "    %3zu  %s\n", n, k.c_str());
+        std::fprintf(stderr,
+                     "seed %llu: truth not found: %s #%u box at (%.1f, %.1f, %.1f) size %.1f x %.1f x %.1f, %u observed "
+                     "voxels; nearest region %.1f m\n",
+                     static_cast<unsigned long long>(seed), t.type.c_str(), t.id, c.x(), c.y(), c.z(), e.x(), e.y(),
+                     e.z(), t.observed_voxels, best);
+      }
+    }
     std::fprintf(stderr, "seed %llu: truth cells missed by the report:\n", static_cast<unsigned long long>(seed));
     for (const auto& [k, n] : why) std::fprintf(stderr, "  %6zu  %s\n", n, k.c_str());
   }
