@@ -127,6 +127,13 @@ class PipelineTest : public ::testing::Test {
     return log_id;
   }
 
+  // A worker over `s` as hdmapd runs one (2 pipeline threads).
+  static Worker NewWorker(const storage::Stores& s) {
+    WorkerConfig wc;
+    wc.pipeline.num_threads = 2;
+    return Worker(s, [](const storage::MapInfo&) { return Projector(); }, wc);
+  }
+
   static core::MapProjector Projector() {
     return core::MapProjector::Create(ProjectorOf(SimBase(7))).value();
   }
@@ -225,9 +232,7 @@ TEST_F(PipelineTest, ReviewPolicyHoldsConfirmedChangesUntilAcceptedThenAWorkerAp
   Simulate(drive, *dir_ + "/review.hdlog");
   const std::string log_id = Upload(s, *dir_ + "/review.hdlog", "review-1");
   ASSERT_TRUE(s.jobs->Enqueue("sim", log_id, "sim-vehicle-1").ok());
-  WorkerConfig wc;
-  wc.pipeline.num_threads = 2;
-  Worker w(s, [](const storage::MapInfo&) { return Projector(); }, wc);
+  Worker w = NewWorker(s);
   auto run = w.RunOnce();
   ASSERT_TRUE(run.ok() && run->leased);
   ASSERT_EQ(run->final_state, storage::JobState::kSucceeded) << run->error;
@@ -272,9 +277,7 @@ TEST_F(PipelineTest, ChangeSeenInOneOfThreeLogsStaysACandidateAndIsNotApplied) {
   // K = 2: a change seen by one drive (and contradicted by two drives of the unchanged world)
   // stays a candidate across jobs; its evidence stays held aside; region ids are stable.
   storage::Stores s = OpenStoreWithBaseMap("store5", 2);
-  WorkerConfig wc;
-  wc.pipeline.num_threads = 2;
-  Worker w(s, [](const storage::MapInfo&) { return Projector(); }, wc);
+  Worker w = NewWorker(s);
   auto run_log = [&](const tools::sim::SimConfig& cfg, const std::string& name) {
     Simulate(cfg, *dir_ + "/" + name + ".hdlog");
     const std::string log_id = Upload(s, *dir_ + "/" + name + ".hdlog", name);
@@ -342,9 +345,7 @@ TEST_F(PipelineTest, GarbageGnssFailsTheJobAndCommitsNothing) {
   const uint64_t version = s.tiles->GetMap("sim").value().map_version;
   // Through the Worker: the job fails with the reason, the map is unchanged.
   ASSERT_TRUE(s.jobs->Enqueue("sim", log_id, "sim-vehicle-1").ok());
-  WorkerConfig wc;
-  wc.pipeline.num_threads = 2;
-  Worker w(s, [](const storage::MapInfo&) { return Projector(); }, wc);
+  Worker w = NewWorker(s);
   auto run = w.RunOnce();
   ASSERT_TRUE(run.ok()) << run.status().ToString();
   ASSERT_TRUE(run->leased);
@@ -472,9 +473,7 @@ TEST_F(PipelineTest, ConcurrentCommitsKeepBothContributionsAndARevertSubtractsOn
   // Revert the drive through the worker, as hdmapd's RevertJob enqueues it.
   auto job = s.jobs->Enqueue("sim", std::string(kRevertJobPrefix) + "job-r", "revert");
   ASSERT_TRUE(job.ok());
-  WorkerConfig wc;
-  wc.pipeline.num_threads = 2;
-  Worker w(s, [](const storage::MapInfo&) { return Projector(); }, wc);
+  Worker w = NewWorker(s);
   auto run = w.RunOnce();
   ASSERT_TRUE(run.ok() && run->leased);
   ASSERT_EQ(run->final_state, storage::JobState::kSucceeded) << run->error;

@@ -116,8 +116,8 @@ class Pipeline {
   // FramesInFlight() frames at once on the TBB pool: decoding, deskew, downsampling, transforms;
   // it must touch no shared mutable state) → consume (serial, in log order: the accumulators).
   // With `accepted_only`, only the frames pass 1 accepted reach prepare/consume (`af` set);
-  // otherwise every frame does (`af` null). Progress is reported under `stage`. The first error
-  // stops the stream and is returned. The consumers see frames in log order whatever the thread
+  // otherwise every frame does (`af` null). Progress is reported under `stage`. Returns the
+  // number of frames read; the first error stops the stream and is returned instead. The consumers see frames in log order whatever the thread
   // timing, so results do not depend on it.
   template <class Prepared>
   struct StreamItem {
@@ -127,7 +127,8 @@ class Pipeline {
     Result<Prepared> prepared = Status::Internal("not prepared");
   };
   template <class Prepared, class PrepareFn, class ConsumeFn>
-  Status StreamFrames(const std::string& stage, bool accepted_only, PrepareFn&& prepare, ConsumeFn&& consume) {
+  Result<uint64_t> StreamFrames(const std::string& stage, bool accepted_only, PrepareFn&& prepare,
+                                ConsumeFn&& consume) {
     HDMAP_ASSIGN_OR_RETURN(FrameStream stream, FrameStream::Open(log_path_));
     using Item = std::shared_ptr<StreamItem<Prepared>>;
     Status first_error;
@@ -144,24 +145,20 @@ class Pipeline {
         FramesInFlight(),
         tbb::make_filter<void, Item>(tbb::filter_mode::serial_in_order,
                                      [&](tbb::flow_control& fc) -> Item {
-                                       while (!failed.load()) {
-                                         auto item = std::make_shared<StreamItem<Prepared>>();
-                                         auto have = stream.Next(&item->frame);
-                                         if (!have.ok()) {
-                                           fail(have.status());
-                                           break;
-                                         }
-                                         if (!*have) break;
-                                         item->n = ++n;
-                                         if (accepted_only) {
-                                           auto it = accepted_by_index_.find(item->frame.index());
-                                           // Not accepted: passed through for the progress report only.
-                                           if (it != accepted_by_index_.end()) item->af = &accepted_[it->second];
-                                         }
-                                         return item;
+                                       auto item = std::make_shared<StreamItem<Prepared>>();
+                                       auto have = failed.load() ? Result<bool>(false) : stream.Next(&item->frame);
+                                       if (!have.ok()) fail(have.status());
+                                       if (!have.ok() || !*have) {
+                                         fc.stop();
+                                         return nullptr;
                                        }
-                                       fc.stop();
-                                       return nullptr;
+                                       item->n = ++n;
+                                       if (accepted_only) {
+                                         auto it = accepted_by_index_.find(item->frame.index());
+                                         // Not accepted: passed through for the progress report only.
+                                         if (it != accepted_by_index_.end()) item->af = &accepted_[it->second];
+                                       }
+                                       return item;
                                      }) &
             tbb::make_filter<Item, Item>(tbb::filter_mode::parallel,
                                          [&](Item item) -> Item {
@@ -184,8 +181,7 @@ class Pipeline {
       std::lock_guard<std::mutex> lock(error_mu);
       return first_error;
     }
-    frames_streamed_ = n;
-    return Status::Ok();
+    return n;
   }
   size_t FramesInFlight() const {
     const int t = cfg_.num_threads > 0 ? cfg_.num_threads : static_cast<int>(std::thread::hardware_concurrency());
@@ -252,7 +248,6 @@ class Pipeline {
   std::optional<core::ChangeLedger> ledger_;
   std::map<uint64_t, storage::ChangeRegion> stored_;  // by ledger id
   std::map<uint64_t, RegionPayload> payloads_;
-  uint64_t frames_streamed_ = 0;  // frames read by the last StreamFrames
   struct Target {
     std::vector<core::TileKey> keys;
     std::optional<core::NdtPyramid> pyramid;
@@ -418,8 +413,7 @@ Status Pipeline::PassRegister() {
     }
     return Status::Ok();
   };
-  HDMAP_RETURN_IF_ERROR(StreamFrames<RegFrame>("register", false, prepare, consume));
-  const uint64_t n = frames_streamed_;
+  HDMAP_ASSIGN_OR_RETURN(const uint64_t n, StreamFrames<RegFrame>("register", false, prepare, consume));
   frames_total_ = n;
   st_.frames_total = n;
   st_.frames_accepted = accepted_.size();
@@ -456,7 +450,8 @@ Status Pipeline::PassDynamic() {
         return RayFrame{core::Transformed(af->pose, pts), SensorOrigin(f, rig, af->pose)};
       },
       [&](const hdmap::v1::DriveLogFrame&, const storage::SensorRig&, const AcceptedFrame* af,
-          RayFrame&& r) -> Status { return dyn_->AddRayScan(r.map_pts, r.origin, af->stamp_ns).status(); }));
+          RayFrame&& r) -> Status { return dyn_->AddRayScan(r.map_pts, r.origin, af->stamp_ns).status(); })
+                            .status());
   dynamic_.emplace(dyn_->Classify());
   dyn_.reset();
   st_.ms_dynamic = MsSince(t0);
@@ -517,7 +512,8 @@ Status Pipeline::PassChange() {
         HDMAP_RETURN_IF_ERROR(change_->AddFrame(c.kept, c.origin, af->stamp_ns, af->quality, &c.removed).status());
         core::InsertIntoTiles(c.kept, in_.job_id, in_.map.tile_config, &delta_);
         return Status::Ok();
-      }));
+      })
+                            .status());
   st_.ms_change = MsSince(t0);
   if (st_.labelled_static > 0) st_.dynamic_sa = double(st_.static_kept) / double(st_.labelled_static);
   if (st_.labelled_dynamic > 0) st_.dynamic_da = double(st_.dynamic_removed) / double(st_.labelled_dynamic);
