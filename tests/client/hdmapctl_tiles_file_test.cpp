@@ -142,7 +142,9 @@ TEST_F(TilesFileCli, InspectCompactTileAndHumanOutput) {
 
   const CliRun t = Hdmapctl("tiles inspect " + compact_path_, dir_.path());
   ASSERT_EQ(t.exit_code, 0) << t.err;
-  EXPECT_NE(t.out.find("format v1, profile compact, map 'street-map'"), std::string::npos) << t.out;
+  EXPECT_NE(t.out.find("format v" + std::to_string(codec::kFormatVersion) + ", profile compact, map 'street-map'"),
+            std::string::npos)
+      << t.out;
   EXPECT_NE(t.out.find("tile (1, -1)"), std::string::npos) << t.out;
   EXPECT_NE(t.out.find("layer 1: 1 m, " + std::to_string(h->layers[1].cells) + " cells"), std::string::npos) << t.out;
   EXPECT_NE(t.out.find("drive-b: " + std::to_string(tile_->provenance().at("drive-b")) + " observations"),

@@ -37,8 +37,9 @@ Tile StreetTile(unsigned seed = 1) {
   std::mt19937 rng(seed);
   std::uniform_int_distribution<int> ux(128, 255), uy(-128, -1), uz(0, 20), uc(1, 40);
   for (int i = 0; i < 2000; ++i) {
-    (void)t.AddEvidence(core::VoxelKey(ux(rng), uy(rng), uz(rng)),
-                        {static_cast<uint32_t>(uc(rng)), static_cast<uint32_t>(uc(rng)), 1'765'000'000'000'000'000LL + i});
+    (void)t.AddEvidence(
+        core::VoxelKey(ux(rng), uy(rng), uz(rng)),
+        {static_cast<uint32_t>(uc(rng)), static_cast<uint32_t>(uc(rng)), 1'765'000'000'000'000'000LL + i});
   }
   return t;
 }
@@ -66,30 +67,127 @@ TEST(TileCodec, ExactRoundTripIsBitForBit) {
   EXPECT_EQ(d->tile.provenance(), t.provenance());
 }
 
-TEST(TileCodec, CompactMeetsTheAccuracyGoals) {
-  const Tile t = StreetTile();
-  const std::string b = Encode(t, Profile::kCompact);
-  auto d = DecodeTile(b);
-  ASSERT_TRUE(d.ok()) << d.status().ToString();
-  EXPECT_EQ(d->tile.NumEvidence(), 0u);  // clients get the NDT layers only
-  for (size_t li = 0; li < 2; ++li) {
-    const auto a = t.SortedCells(li);
+// Every cell with ≥ 6 points comes back (and no other), within the accuracy goals per layer:
+// mean position error < 2 mm, covariance Frobenius error < 1 %, count within a quarter-octave.
+void ExpectCompactAccuracy(const Tile& exact, const Tile& decoded, size_t min_cells_per_layer = 100) {
+  ASSERT_EQ(decoded.num_layers(), exact.num_layers());
+  for (size_t li = 0; li < exact.num_layers(); ++li) {
     double pos_err = 0, cov_err = 0;
     size_t n = 0;
-    for (const auto& c : a) {
+    for (const auto& c : exact.SortedCells(li)) {
       if (c.stats.count < 6) continue;
-      const auto* s = d->tile.FindStats(li, c.key);
-      ASSERT_NE(s, nullptr);
-      EXPECT_NEAR(double(s->count), double(c.stats.count), 0.1 * c.stats.count);  // quarter-octaves
+      const auto* s = decoded.FindStats(li, c.key);
+      ASSERT_NE(s, nullptr) << "layer " << li << " key " << c.key.transpose();
+      // Quarter-octaves (within ±9 %: half of 2^¼), rounded to an integer.
+      EXPECT_NEAR(double(s->count), double(c.stats.count), 0.1 * c.stats.count + 0.5);
       pos_err += (s->Mean() - c.stats.Mean()).norm();
       const core::Mat3 ca = c.stats.Covariance(), cb = s->Covariance();
       cov_err += (ca - cb).norm() / ca.norm();
       ++n;
     }
-    ASSERT_GT(n, 100u);
+    EXPECT_EQ(decoded.NumCells(li), n) << "layer " << li;
+    ASSERT_GE(n, min_cells_per_layer) << "layer " << li;
     EXPECT_LT(pos_err / n, 0.002) << "layer " << li;
     EXPECT_LT(cov_err / n, 0.01) << "layer " << li;
   }
+}
+
+TEST(TileCodec, CompactMeetsTheAccuracyGoals) {
+  const Tile t = StreetTile();
+  const std::string b = Encode(t, Profile::kCompact);
+  auto d = DecodeTile(b);
+  ASSERT_TRUE(d.ok()) << d.status().ToString();
+  EXPECT_EQ(d->header.format_version, kFormatVersion);
+  EXPECT_EQ(d->tile.NumEvidence(), 0u);  // clients get the NDT layers only
+  ExpectCompactAccuracy(t, d->tile);
+}
+
+// The 2 m layer travels as residuals against the sum of its 1 m cells: smaller than sending it
+// on its own, as accurate, and decoded the same way whatever the layer order in the config.
+TEST(TileCodec, CompactPredictsTheCoarseLayerFromTheFineOne) {
+  const Tile t = StreetTile();
+  EncodeOptions o;
+  o.profile = Profile::kCompact;
+  o.map_id = "map-1";
+  auto predicted = EncodeTile(t, o);
+  o.compact.predict_coarse_layers = false;
+  auto plain = EncodeTile(t, o);
+  ASSERT_TRUE(predicted.ok() && plain.ok());
+  const auto hp = ReadHeader(*predicted), hq = ReadHeader(*plain);
+  ASSERT_TRUE(hp.ok() && hq.ok());
+  EXPECT_LE(hp->layers[1].bytes, hq->layers[1].bytes);  // the same cells; keys as child masks
+  EXPECT_LT(hp->layers[0].bytes * 10, hq->layers[0].bytes * 8) << "coarse layer not 20 % smaller";
+  auto dq = DecodeTile(*plain);
+  ASSERT_TRUE(dq.ok()) << dq.status().ToString();
+  ExpectCompactAccuracy(t, dq->tile);
+}
+
+// A tile with the given layers, filled with the street scene.
+Tile StreetTileWith(const core::TileConfig& cfg) {
+  Tile t({0, 0}, cfg);
+  core::Points pts = testing::StreetScene(4, 0.1);
+  for (auto& p : pts) p += Vec3(20, 20, 2);
+  pts.erase(std::remove_if(pts.begin(), pts.end(),
+                           [&](const Vec3& p) {
+                             return p.x() < 0 || p.y() < 0 || p.x() >= cfg.tile_size || p.y() >= cfg.tile_size;
+                           }),
+            pts.end());
+  t.InsertPoints(pts, "job");
+  return t;
+}
+
+TEST(TileCodec, CompactLayerChainsAndOtherRatios) {
+  core::TileConfig three;  // 4 m from 2 m from 1 m
+  three.ndt_resolutions = {4.0, 2.0, 1.0};
+  core::TileConfig ratio3;  // 3 m from 1 m (no key masks: those need a ratio of 2)
+  ratio3.tile_size = 48;
+  ratio3.ndt_resolutions = {3.0, 1.0};
+  core::TileConfig unrelated;  // 2 m and 0.8 m: no integer ratio, both plain
+  unrelated.tile_size = 16;
+  unrelated.ndt_resolutions = {2.0, 0.8};
+  unrelated.evidence_resolution = 0.4;
+  for (const auto& cfg : {three, ratio3, unrelated}) {
+    const Tile t = StreetTileWith(cfg);
+    auto d = DecodeTile(Encode(t, Profile::kCompact));
+    ASSERT_TRUE(d.ok()) << d.status().ToString();
+    ExpectCompactAccuracy(t, d->tile, 20);
+  }
+}
+
+// Statistics that do not nest (a fine cell without its coarse cell, coarse cells without fine
+// ones): keys fall back to the linear form, coarse cells without fine cells are coded against a
+// default prediction; everything still comes back.
+TEST(TileCodec, CompactLayersThatDoNotNest) {
+  const Tile full = StreetTile();
+  Tile t(full.key(), full.config());
+  const auto coarse = full.SortedCells(0), fine = full.SortedCells(1);
+  for (size_t i = 0; i < coarse.size(); ++i) {
+    if (i % 3 != 0) {
+      ASSERT_TRUE(t.AddStats(0, coarse[i].key, coarse[i].stats).ok());
+    }
+  }
+  for (size_t i = 0; i < fine.size(); ++i) {
+    if (i % 4 != 0) {
+      ASSERT_TRUE(t.AddStats(1, fine[i].key, fine[i].stats).ok());
+    }
+  }
+  auto d = DecodeTile(Encode(t, Profile::kCompact));
+  ASSERT_TRUE(d.ok()) << d.status().ToString();
+  ExpectCompactAccuracy(t, d->tile);
+}
+
+TEST(TileCodec, CompactConfigIsValidated) {
+  const Tile t = StreetTile();
+  EncodeOptions o;
+  o.profile = Profile::kCompact;
+  o.compact.min_count = 1;
+  EXPECT_EQ(EncodeTile(t, o).status().code(), StatusCode::kInvalidArgument);
+  o.compact.min_count = 6;
+  o.compact.coarse_cov_step = 0;
+  EXPECT_EQ(EncodeTile(t, o).status().code(), StatusCode::kInvalidArgument);
+  o.compact.coarse_cov_step = 0.02;
+  o.compact.position_step_m = 5.0;  // coarser than a voxel
+  EXPECT_EQ(EncodeTile(t, o).status().code(), StatusCode::kInvalidArgument);
 }
 
 TEST(TileCodec, RegistrationAgainstTheCompactTileMatchesTheExactOne) {
@@ -99,8 +197,8 @@ TEST(TileCodec, RegistrationAgainstTheCompactTileMatchesTheExactOne) {
   auto exact_map = t.ToNdtMap(1);
   auto compact_map = d->tile.ToNdtMap(1);
   ASSERT_TRUE(exact_map.ok() && compact_map.ok());
-  const core::Pose T_true = core::Pose(Eigen::Translation3d(96, -32, 3)) *
-                            core::PoseFromXyzRpy(0.3, -0.2, 0.05, 0.005, -0.005, 0.01);
+  const core::Pose T_true =
+      core::Pose(Eigen::Translation3d(96, -32, 3)) * core::PoseFromXyzRpy(0.3, -0.2, 0.05, 0.005, -0.005, 0.01);
   core::Points src = testing::StreetScene(2);
   for (auto& p : src) p += Vec3(96, -32, 3);
   src = core::VoxelDownsample(core::Transformed(T_true.inverse(), src), 0.2);
@@ -173,7 +271,9 @@ TEST(TileCodec, TruncationAndEveryFlippedByteGiveACleanResult) {
     if (p == Profile::kCompact) {
       size_t off = h->header_size;
       for (const auto& l : h->layers) {
-        for (size_t k = off + 4 + 15; k < off + l.bytes; ++k) draco_body[k] = true;  // after zmin + prefix
+        const size_t draco = b.find("DRACO", off);  // our framing before it, the checked prefix
+        ASSERT_LT(draco, off + l.bytes);
+        for (size_t k = draco + 15; k < off + l.bytes; ++k) draco_body[k] = true;
         off += l.bytes;
       }
     }
@@ -214,20 +314,22 @@ TEST(TileCodec, HostileHeadersAreRejectedBeforeAllocating) {
   EXPECT_FALSE(DecodeTile(std::string(1000, '\0')).ok());
   // A future format version is refused with a clear message.
   std::string v = b;
-  v[4] = 2;
+  v[4] = static_cast<char>(kFormatVersion + 1);
   auto r = DecodeTile(v);
   EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
   EXPECT_NE(r.status().message().find("version"), std::string::npos);
 }
 
-// Format v1 must stay readable forever: committed blobs (written once by
-// HDMAP_WRITE_GOLDEN=1 tile_codec_test) decode to the deterministic StreetTile content.
-TEST(TileCodec, GoldenV1BlobsStillDecode) {
+// Every format version must stay readable forever: committed blobs (written once per version by
+// HDMAP_WRITE_GOLDEN=1 tile_codec_test, which writes the current version's) decode to the
+// deterministic StreetTile content.
+TEST(TileCodec, GoldenBlobsOfEveryVersionStillDecode) {
   const Tile t = StreetTile(7);
   for (Profile p : {Profile::kExact, Profile::kCompact}) {
-    const fs::path f = kCodecDir / "golden" / (std::string("tile_v1_") + ProfileName(p) + ".bin");
     if (std::getenv("HDMAP_WRITE_GOLDEN")) {
-      std::ofstream(f, std::ios::binary) << Encode(t, p, "golden");
+      const std::string v = "v" + std::to_string(kFormatVersion);
+      std::ofstream(kCodecDir / "golden" / ("tile_" + v + "_" + ProfileName(p) + ".bin"), std::ios::binary)
+          << Encode(t, p, "golden");
       // Fuzz seeds: a small tile in both profiles, an empty tile, a header alone.
       Tile small({0, 0}, {});
       core::Points pts = testing::StreetScene(3, 0.6);
@@ -236,25 +338,35 @@ TEST(TileCodec, GoldenV1BlobsStillDecode) {
       small.InsertPoints(pts, "job");
       (void)small.AddEvidence(core::VoxelKey(3, 4, 1), {2, 7, 99});
       const std::string seed = Encode(small, p, "seed");
-      std::ofstream(kCodecDir / "corpus" / (std::string("seed_small_") + ProfileName(p)), std::ios::binary) << seed;
-      std::ofstream(kCodecDir / "corpus" / (std::string("seed_empty_") + ProfileName(p)), std::ios::binary)
+      const std::string suffix = std::string(ProfileName(p)) + "_" + v;
+      std::ofstream(kCodecDir / "corpus" / ("seed_small_" + suffix), std::ios::binary) << seed;
+      std::ofstream(kCodecDir / "corpus" / ("seed_empty_" + suffix), std::ios::binary)
           << Encode(Tile({-3, 2}, {}), p, "");
-      std::ofstream(kCodecDir / "corpus" / (std::string("seed_header_") + ProfileName(p)), std::ios::binary)
+      std::ofstream(kCodecDir / "corpus" / ("seed_header_" + suffix), std::ios::binary)
           << seed.substr(0, ReadHeader(seed)->header_size);
     }
-    std::ifstream in(f, std::ios::binary);
-    ASSERT_TRUE(in) << f;
-    const std::string b((std::istreambuf_iterator<char>(in)), {});
-    auto d = DecodeTile(b);
-    ASSERT_TRUE(d.ok()) << d.status().ToString();
-    EXPECT_EQ(d->header.format_version, 1);
-    EXPECT_EQ(d->header.map_id, "golden");
-    if (p == Profile::kExact) {
-      EXPECT_TRUE(d->tile.Equals(t));
-    } else {
-      EXPECT_EQ(d->tile.NumCells(1), d->header.layers[1].cells);
-      EXPECT_GT(d->tile.NumCells(1), 1000u);
+    for (uint16_t version = kMinFormatVersion; version <= kFormatVersion; ++version) {
+      const fs::path f = kCodecDir / "golden" / ("tile_v" + std::to_string(version) + "_" + ProfileName(p) + ".bin");
+      std::ifstream in(f, std::ios::binary);
+      ASSERT_TRUE(in) << f;
+      const std::string b((std::istreambuf_iterator<char>(in)), {});
+      auto d = DecodeTile(b);
+      ASSERT_TRUE(d.ok()) << f << ": " << d.status().ToString();
+      EXPECT_EQ(d->header.format_version, version);
+      EXPECT_EQ(d->header.map_id, "golden");
+      if (p == Profile::kExact) {
+        EXPECT_TRUE(d->tile.Equals(t)) << f;
+      } else {
+        ExpectCompactAccuracy(t, d->tile);
+      }
     }
+  }
+  // The current version's blobs are what the encoder writes today (the format is deterministic).
+  for (Profile p : {Profile::kExact, Profile::kCompact}) {
+    std::ifstream in(kCodecDir / "golden" / ("tile_v" + std::to_string(kFormatVersion) + "_" + ProfileName(p) + ".bin"),
+                     std::ios::binary);
+    const std::string b((std::istreambuf_iterator<char>(in)), {});
+    EXPECT_EQ(b, Encode(t, p, "golden")) << ProfileName(p);
   }
 }
 

@@ -2,7 +2,7 @@
 if(HDMAP_BUILD_BENCH)
   hdmap_add_executable(hdmap-bench
     SOURCES bench_main.cpp ndt_bench.cpp logio_bench.cpp codec_bench.cpp layout_bench.cpp service_bench.cpp
-    DEPS hdmap::core hdmap::cloud_io hdmap::pcl CLI11::CLI11 nlohmann_json::nlohmann_json TBB::tbb hdmap::logio hdmap::codec OpenVDB::openvdb
+    DEPS hdmap::core hdmap::cloud_io hdmap::pcl CLI11::CLI11 nlohmann_json::nlohmann_json TBB::tbb hdmap::logio hdmap::codec OpenVDB::openvdb hdmap::mapdir
          hdmap::server hdmap::client hdmap::proto)
   # The pipeline benchmark is its own executable without PCL (pipeline_bench.cpp says why);
   # `hdmap-bench pipeline` runs it.
@@ -10,7 +10,8 @@ if(HDMAP_BUILD_BENCH)
     SOURCES pipeline_bench.cpp
     DEPS hdmap::workers hdmap::sim hdmap::import hdmap::storage hdmap::logio hdmap::geo CLI11::CLI11
          nlohmann_json::nlohmann_json)
-  add_dependencies(hdmap-bench hdmap-bench-pipeline)
+  # `hdmap-bench codec` builds its simulated map with the sibling hdmapctl (sim + map build).
+  add_dependencies(hdmap-bench hdmap-bench-pipeline hdmapctl)
 endif()
 # GCC 12 reports -Warray-bounds inside Eigen's SSE code as inlined into PCL's registration
 # templates (xmmintrin.h, a system header; a known false positive). Not in project code.

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <string>
 #include <vector>
 
 #include <CLI/CLI.hpp>
@@ -10,6 +11,15 @@
 namespace hdmap::bench {
 
 inline int g_exit_code = 0;
+/// argv[0] of hdmap-bench: sibling executables (hdmap-bench-pipeline, ../../client/hdmapctl) are
+/// found relative to it.
+inline std::string g_argv0;
+
+/// The directory of argv[0], with a trailing slash (empty when argv[0] has none).
+inline std::string SelfDir() {
+  const size_t slash = g_argv0.rfind('/');
+  return slash == std::string::npos ? std::string() : g_argv0.substr(0, slash + 1);
+}
 
 inline double Median(std::vector<double> v) {
   if (v.empty()) return 0.0;
@@ -31,7 +41,7 @@ void AddCodecBench(CLI::App& app);
 void AddLayoutBench(CLI::App& app);
 void AddServiceBench(CLI::App& app);
 /// `hdmap-bench pipeline ARGS...`: runs the sibling executable hdmap-bench-pipeline with ARGS.
-void AddPipelineBench(CLI::App& app, const char* argv0);
+void AddPipelineBench(CLI::App& app);
 /// The options of hdmap-bench-pipeline (pipeline_bench.cpp).
 void AddPipelineOptions(CLI::App* cmd);
 

@@ -11,15 +11,13 @@
 
 namespace hdmap::bench {
 
-void AddPipelineBench(CLI::App& app, const char* argv0) {
-  auto* cmd = app.add_subcommand("pipeline", "worker pipeline on the simulator scenario suite (runs hdmap-bench-pipeline)");
+void AddPipelineBench(CLI::App& app) {
+  auto* cmd =
+      app.add_subcommand("pipeline", "worker pipeline on the simulator scenario suite (runs hdmap-bench-pipeline)");
   cmd->allow_extras();
   cmd->set_help_flag();  // --help goes to hdmap-bench-pipeline
-  cmd->callback([cmd, argv0] {
-    std::string self(argv0);
-    const size_t slash = self.rfind('/');
-    const std::string exe = (slash == std::string::npos ? std::string() : self.substr(0, slash + 1)) +
-                            "hdmap-bench-pipeline";
+  cmd->callback([cmd] {
+    const std::string exe = SelfDir() + "hdmap-bench-pipeline";
     std::vector<std::string> args = {exe};
     for (const auto& a : cmd->remaining()) args.push_back(a);
     std::vector<char*> av;
@@ -34,6 +32,7 @@ void AddPipelineBench(CLI::App& app, const char* argv0) {
 }  // namespace hdmap::bench
 
 int main(int argc, char** argv) {
+  hdmap::bench::g_argv0 = argv[0];
   CLI::App app{"hdmap-bench: benchmarks against their baselines"};
   app.require_subcommand(1);
   hdmap::bench::AddNdtBench(app);
@@ -41,7 +40,7 @@ int main(int argc, char** argv) {
   hdmap::bench::AddCodecBench(app);
   hdmap::bench::AddLayoutBench(app);
   hdmap::bench::AddServiceBench(app);
-  hdmap::bench::AddPipelineBench(app, argv[0]);
+  hdmap::bench::AddPipelineBench(app);
   CLI11_PARSE(app, argc, argv);
   return hdmap::bench::g_exit_code;
 }

@@ -5,7 +5,9 @@
 #include <pcl/PCLPointCloud2.h>
 #include <pcl/io/pcd_io.h>
 
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -18,6 +20,7 @@
 #include "hdmap/core/geometry/voxel_filter.hpp"
 #include "hdmap/core/ndt/ndt_matcher.hpp"
 #include "hdmap/tools/cloud_io.hpp"
+#include "hdmap/tools/import/map_dir.hpp"
 
 namespace hdmap::bench {
 namespace {
@@ -29,6 +32,9 @@ namespace fs = std::filesystem;
 
 struct CodecOptions {
   std::string data = "../shared/data/real";
+  double sim_length_m = 1000;  // the simulated map's route length; 0: no simulated map
+  uint64_t sim_seed = 3;
+  std::vector<std::string> map_dirs;  // further map directories to measure
   bool json = false;
   int runs = 5;
   codec::CompactConfig compact;
@@ -68,6 +74,38 @@ Result<BenchMap> Kitti07Map(const std::string& dir) {
   }
   if (i == 0) return Status::NotFound("graph.txt has no poses");
   return m;
+}
+
+// A map directory's tiles; source points = points inserted (every point lands in one cell per layer).
+Result<BenchMap> MapDirMap(const std::string& dir, const std::string& name) {
+  HDMAP_ASSIGN_OR_RETURN(tools::MapDir md, tools::MapDir::Open(dir));
+  HDMAP_ASSIGN_OR_RETURN(std::vector<Tile> tiles, md.LoadAllTiles());
+  if (tiles.empty()) return Status::NotFound("map directory " + dir + " has no tiles");
+  BenchMap m;
+  m.name = name;
+  for (auto& t : tiles) {
+    for (const auto& c : t.SortedCells(0)) m.source_points += c.stats.count;
+    const TileKey k = t.key();
+    m.tiles.emplace(k, std::move(t));
+  }
+  return m;
+}
+
+// The large simulated map: a base drive of the simulator (64 beams, true poses) built into a map
+// directory as `make demo` does, through the sibling hdmapctl (sim + map build).
+Result<BenchMap> SimMap(const CodecOptions& o, const fs::path& work) {
+  const std::string ctl = SelfDir() + "../../client/hdmapctl";
+  if (!fs::exists(ctl)) return Status::NotFound("no " + ctl + " (build the client)");
+  const std::string w = work.string();
+  const std::string cmd =
+      "'" + ctl + "' sim --scenario base --seed " + std::to_string(o.sim_seed) + " --length-m " +
+      std::to_string(o.sim_length_m) + " --beams 64 --log-poses --out '" + w + "/base' > '" + w + "/sim.txt' && '" +
+      ctl + "' map build --log '" + w + "/base/log.hdlog' --out '" + w + "/basemap' --pose-source log --projector '" +
+      w + "/base/map_projector_info.yaml' --map-id sim --voxel 0.1 --min-range 2 --no-sync > '" + w + "/build.txt'";
+  if (std::system(cmd.c_str()) != 0) return Status::Internal("simulated map: failed: " + cmd);
+  char name[64];
+  std::snprintf(name, sizeof(name), "sim_%.0fm_seed%llu", o.sim_length_m, static_cast<unsigned long long>(o.sim_seed));
+  return MapDirMap(w + "/basemap", name);
 }
 
 size_t VdbBytes(const std::map<TileKey, Tile>& tiles, const fs::path& tmp, uint32_t min_count) {
@@ -155,6 +193,8 @@ size_t PcdBytes(const std::map<TileKey, Tile>& tiles, const fs::path& tmp, uint3
 
 nlohmann::json Measure(const BenchMap& m, const CodecOptions& o) {
   size_t cells = 0, cells_all = 0, compact_bytes = 0, exact_bytes = 0;
+  std::vector<size_t> layer_cells, layer_bytes;  // compact, per layer (block bytes: keys + cells)
+  std::vector<double> layer_res;
   std::vector<std::string> compact_blobs;
   std::vector<double> enc_ms, dec_ms;
   codec::EncodeOptions ec;
@@ -169,15 +209,36 @@ nlohmann::json Measure(const BenchMap& m, const CodecOptions& o) {
     exact_bytes += codec::EncodeTile(t, ee)->size();
     auto h = codec::ReadHeader(compact_blobs.back());
     for (const auto& l : h->layers) cells += l.cells;
+    if (layer_cells.empty()) {
+      layer_cells.assign(h->layers.size(), 0);
+      layer_bytes.assign(h->layers.size(), 0);
+      for (const auto& l : h->layers) layer_res.push_back(l.resolution);
+    }
+    for (size_t li = 0; li < h->layers.size() && li < layer_cells.size(); ++li) {
+      layer_cells[li] += h->layers[li].cells;
+      layer_bytes[li] += h->layers[li].bytes;
+    }
     for (size_t li = 0; li < t.num_layers(); ++li) cells_all += t.NumCells(li);
   }
+  // Each sample repeats the whole map enough times to last ≥ 50 ms (a small map takes a few ms:
+  // too short for this shared machine's timer noise); per-pass times are reported.
+  const auto encode_all = [&] {
+    for (const auto& [k, t] : m.tiles) (void)codec::EncodeTile(t, ec);
+  };
+  const auto decode_all = [&] {
+    for (const auto& b : compact_blobs) (void)codec::DecodeTile(b);
+  };
+  const int enc_reps = std::max(1, static_cast<int>(std::ceil(50.0 / std::max(TimeMs(encode_all), 0.01))));
+  const int dec_reps = std::max(1, static_cast<int>(std::ceil(50.0 / std::max(TimeMs(decode_all), 0.01))));
   for (int r = 0; r < o.runs; ++r) {
     enc_ms.push_back(TimeMs([&] {
-      for (const auto& [k, t] : m.tiles) (void)codec::EncodeTile(t, ec);
-    }));
+                       for (int i = 0; i < enc_reps; ++i) encode_all();
+                     }) /
+                     enc_reps);
     dec_ms.push_back(TimeMs([&] {
-      for (const auto& b : compact_blobs) (void)codec::DecodeTile(b);
-    }));
+                       for (int i = 0; i < dec_reps; ++i) decode_all();
+                     }) /
+                     dec_reps);
   }
   // Accuracy: decoded compact vs exact, per cell.
   double pos_err = 0, cov_err = 0;
@@ -224,7 +285,14 @@ nlohmann::json Measure(const BenchMap& m, const CodecOptions& o) {
   const size_t vdb = VdbBytes(m.tiles, tmp, o.compact.min_count), pcd = PcdBytes(m.tiles, tmp, o.compact.min_count);
   fs::remove_all(tmp);
   const double dc = static_cast<double>(cells);
+  nlohmann::json layers = nlohmann::json::array();
+  for (size_t li = 0; li < layer_cells.size(); ++li) {
+    layers.push_back({{"resolution", layer_res[li]},
+                      {"cells", layer_cells[li]},
+                      {"bytes_per_cell", layer_cells[li] ? double(layer_bytes[li]) / double(layer_cells[li]) : 0.0}});
+  }
   return {{"name", m.name},
+          {"layers", layers},
           {"tiles", m.tiles.size()},
           {"cells", cells},
           {"cells_all", cells_all},
@@ -239,8 +307,9 @@ nlohmann::json Measure(const BenchMap& m, const CodecOptions& o) {
           {"decode_cells_per_s", dc / (Median(dec_ms) / 1000.0)},
           {"mean_pos_err_m", n ? pos_err / n : 0.0},
           {"cov_rel_err", n ? cov_err / n : 0.0},
-          {"reg_diff_m", reg_m},
-          {"reg_diff_deg", reg_deg}};
+          // No scans with the map (a map directory): no registration comparison.
+          {"reg_diff_m", m.scans.empty() ? nlohmann::json() : nlohmann::json(reg_m)},
+          {"reg_diff_deg", m.scans.empty() ? nlohmann::json() : nlohmann::json(reg_deg)}};
 }
 
 int RunCodec(const CodecOptions& o) {
@@ -250,6 +319,25 @@ int RunCodec(const CodecOptions& o) {
     maps.push_back(Measure(*k07, o));
   } else {
     std::fprintf(stderr, "hdmap-bench codec: skipping the real map: %s\n", k07.status().ToString().c_str());
+  }
+  if (o.sim_length_m > 0) {
+    const fs::path work = fs::temp_directory_path() / ("hdmap-codec-sim-" + std::to_string(::getpid()));
+    fs::create_directories(work);
+    auto sim = SimMap(o, work);
+    fs::remove_all(work);
+    if (!sim.ok()) {
+      std::fprintf(stderr, "hdmap-bench codec: %s\n", sim.status().ToString().c_str());
+      return 1;
+    }
+    maps.push_back(Measure(*sim, o));
+  }
+  for (const auto& dir : o.map_dirs) {
+    auto md = MapDirMap(dir, fs::path(dir).filename().string());
+    if (!md.ok()) {
+      std::fprintf(stderr, "hdmap-bench codec: %s\n", md.status().ToString().c_str());
+      return 1;
+    }
+    maps.push_back(Measure(*md, o));
   }
   if (o.json) {
     std::cout << nlohmann::json{{"maps", maps}}.dump() << std::endl;
@@ -264,8 +352,17 @@ int RunCodec(const CodecOptions& o) {
                 m["exact_bytes_per_cell"].get<double>(), m["vdb_bytes_per_cell"].get<double>(),
                 m["pcd_bytes_per_cell"].get<double>(), m["encode_cells_per_s"].get<double>(),
                 m["decode_cells_per_s"].get<double>(), 1000 * m["mean_pos_err_m"].get<double>(),
-                100 * m["cov_rel_err"].get<double>(), 1000 * m["reg_diff_m"].get<double>(),
-                m["reg_diff_deg"].get<double>());
+                100 * m["cov_rel_err"].get<double>(),
+                m["reg_diff_m"].is_null() ? NAN : 1000 * m["reg_diff_m"].get<double>(),
+                m["reg_diff_deg"].is_null() ? NAN : m["reg_diff_deg"].get<double>());
+  }
+  for (const auto& m : maps) {
+    std::printf("%-20s compact blocks per layer (keys + cells, without tile headers):",
+                m["name"].get<std::string>().c_str());
+    for (const auto& l : m["layers"]) {
+      std::printf("  %g m: %.2f B/cell", l["resolution"].get<double>(), l["bytes_per_cell"].get<double>());
+    }
+    std::printf("\n");
   }
   return 0;
 }
@@ -278,12 +375,18 @@ void AddCodecBench(CLI::App& app) {
   cmd->add_option("--data", o->data, "the real-data folder (../shared/data/real)")->capture_default_str();
   cmd->add_flag("--json", o->json, "print one JSON object");
   cmd->add_option("--runs", o->runs, "timed runs (median)")->capture_default_str();
+  cmd->add_option("--sim-length", o->sim_length_m, "route length of the simulated map (m; 0: none)")
+      ->capture_default_str();
+  cmd->add_option("--sim-seed", o->sim_seed, "seed of the simulated map")->capture_default_str();
+  cmd->add_option("--map-dir", o->map_dirs, "also measure these map directories (hdmapctl map build)");
   cmd->add_option("--position-step", o->compact.position_step_m)->capture_default_str();
   cmd->add_option("--eigen-bits", o->compact.log_eigen_bits)->capture_default_str();
   cmd->add_option("--eigen-minor-bits", o->compact.log_eigen_minor_bits)->capture_default_str();
   cmd->add_option("--min-count", o->compact.min_count)->capture_default_str();
   cmd->add_option("--rotation-bits", o->compact.rotation_bits)->capture_default_str();
   cmd->add_option("--draco-speed", o->compact.draco_speed)->capture_default_str();
+  cmd->add_option("--coarse-cov-step", o->compact.coarse_cov_step)->capture_default_str();
+  cmd->add_flag("!--no-predict", o->compact.predict_coarse_layers, "send every layer on its own (as format v1)");
   cmd->callback([o] { g_exit_code = RunCodec(*o); });
 }
 

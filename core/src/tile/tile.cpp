@@ -167,7 +167,9 @@ Status Tile::AddStats(size_t layer, const VoxelKey& key, const VoxelStats& stats
   if (layer >= impl_->layers.size()) return Status::InvalidArgument("no NDT layer " + std::to_string(layer));
   auto& l = impl_->layers[layer];
   if (!Owns(key, l.res)) return Status::InvalidArgument("voxel outside the tile");
-  auto acc = l.index->getAccessor();
+  // Unregistered accessor: registering one (a concurrent hash map insert) cost more than the
+  // lookup when a decoder adds cells one by one; it lives only for this call.
+  openvdb::tree::ValueAccessor<IndexTree, false> acc(l.index->tree());
   l.At(acc, key).Merge(stats);
   return Status::Ok();
 }
@@ -175,7 +177,7 @@ Status Tile::AddStats(size_t layer, const VoxelKey& key, const VoxelStats& stats
 Status Tile::AddEvidence(const VoxelKey& key, const EvidenceCell& cell) {
   auto& e = impl_->evidence;
   if (!Owns(key, e.res)) return Status::InvalidArgument("evidence voxel outside the tile");
-  auto acc = e.index->getAccessor();
+  openvdb::tree::ValueAccessor<IndexTree, false> acc(e.index->tree());  // as in AddStats
   e.At(acc, key).Merge(cell);
   return Status::Ok();
 }
