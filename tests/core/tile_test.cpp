@@ -50,8 +50,8 @@ Points RandomPoints(unsigned seed, size_t n, const Vec3& origin, double extent) 
 TEST(Tile, InsertPointsFillsEveryLayerAndSkipsForeignPoints) {
   Tile t({0, 0}, {});
   Points pts = RandomPoints(1, 5000, Vec3(0, 0, 0), 63.9);
-  pts.push_back(Vec3(70, 1, 1));                                           // tile (1, 0)
-  pts.push_back(Vec3(std::numeric_limits<double>::quiet_NaN(), 1, 1));   // not finite
+  pts.push_back(Vec3(70, 1, 1));                                        // tile (1, 0)
+  pts.push_back(Vec3(std::numeric_limits<double>::quiet_NaN(), 1, 1));  // not finite
   EXPECT_EQ(t.InsertPoints(pts, "job-1"), 2u);
   EXPECT_EQ(t.provenance().at("job-1"), 5000u);
   uint64_t total = 0;
@@ -132,6 +132,28 @@ void MergePropertyAt(const Vec3& origin) {
 TEST(Tile, MergeIsAssociativeAndCommutative) { MergePropertyAt(Vec3(10, 10, 0)); }
 TEST(Tile, MergeIsAssociativeAndCommutativeAtUtmScale) { MergePropertyAt(Vec3(712300.0, 5012300.0, 250.0)); }
 
+// The bulk path adds exactly what adding cell by cell does, and nothing when a key is foreign.
+TEST(Tile, BulkAddStatsEqualsOneByOneAndIsAllOrNothing) {
+  Tile src({0, 0}, {});
+  src.InsertPoints(testing::StreetScene(1, 0.3), "job");
+  Tile one(src.key(), src.config()), bulk(src.key(), src.config());
+  for (size_t li = 0; li < src.num_layers(); ++li) {
+    const auto cells = src.SortedCells(li);
+    ASSERT_GT(cells.size(), 10u);
+    for (const auto& c : cells) ASSERT_TRUE(one.AddStats(li, c.key, c.stats).ok());
+    ASSERT_TRUE(bulk.AddStats(li, cells).ok());
+    ASSERT_TRUE(bulk.AddStats(li, cells).ok());  // twice: statistics add up
+    for (const auto& c : cells) ASSERT_TRUE(one.AddStats(li, c.key, c.stats).ok());
+  }
+  EXPECT_TRUE(bulk.Equals(one));
+  auto bad = src.SortedCells(1);
+  bad.push_back({VoxelKey(1000, 0, 0), bad.front().stats});  // outside tile (0, 0)
+  const Tile before = bulk;
+  EXPECT_EQ(bulk.AddStats(1, bad).code(), StatusCode::kInvalidArgument);
+  EXPECT_TRUE(bulk.Equals(before));
+  EXPECT_EQ(bulk.AddStats(7, bad).code(), StatusCode::kInvalidArgument);
+}
+
 TEST(Tile, SubtractUndoesAMergeAndRefusesToGoNegative) {
   Tile base({0, 0}, {}), drive({0, 0}, {});
   base.InsertPoints(RandomPoints(1, 4000, Vec3::Zero(), 63), "base");
@@ -174,11 +196,12 @@ TEST(Tile, NdtMapFromTilesRegistersAScan) {
   auto map = NdtMapFromTiles(ptrs, 1);
   ASSERT_TRUE(map.ok()) << map.status().ToString();
   const Pose T_true = Pose(Eigen::Translation3d(60, 40, 0)) * PoseFromXyzRpy(0.3, -0.2, 0.05, 0.005, -0.005, 0.01);
-  Points src = VoxelDownsample(Transformed(T_true.inverse(), [] {
-                                 Points w = testing::StreetScene(2);
-                                 for (auto& p : w) p += Vec3(60, 40, 0);
-                                 return w;
-                               }()),
+  Points src = VoxelDownsample(Transformed(T_true.inverse(),
+                                           [] {
+                                             Points w = testing::StreetScene(2);
+                                             for (auto& p : w) p += Vec3(60, 40, 0);
+                                             return w;
+                                           }()),
                                0.2);
   auto a = Align(*map, src, Pose(Eigen::Translation3d(60, 40, 0)));
   ASSERT_TRUE(a.ok());

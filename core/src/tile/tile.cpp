@@ -174,6 +174,17 @@ Status Tile::AddStats(size_t layer, const VoxelKey& key, const VoxelStats& stats
   return Status::Ok();
 }
 
+Status Tile::AddStats(size_t layer, const std::vector<KeyedStats>& cells) {
+  if (layer >= impl_->layers.size()) return Status::InvalidArgument("no NDT layer " + std::to_string(layer));
+  auto& l = impl_->layers[layer];
+  for (const auto& c : cells) {
+    if (!Owns(c.key, l.res)) return Status::InvalidArgument("voxel outside the tile");
+  }
+  openvdb::tree::ValueAccessor<IndexTree, false> acc(l.index->tree());  // lives for this call only
+  for (const auto& c : cells) l.At(acc, c.key).Merge(c.stats);
+  return Status::Ok();
+}
+
 Status Tile::AddEvidence(const VoxelKey& key, const EvidenceCell& cell) {
   auto& e = impl_->evidence;
   if (!Owns(key, e.res)) return Status::InvalidArgument("evidence voxel outside the tile");
@@ -186,8 +197,8 @@ void Tile::AddProvenance(const std::string& job_id, uint64_t observations) { pro
 
 Status Tile::Merge(const Tile& o) {
   if (o.key_ != key_) return Status::FailedPrecondition("merging tiles with different keys");
-  if (o.config_.ndt_resolutions != config_.ndt_resolutions || o.config_.evidence_resolution != config_.evidence_resolution ||
-      o.config_.tile_size != config_.tile_size) {
+  if (o.config_.ndt_resolutions != config_.ndt_resolutions ||
+      o.config_.evidence_resolution != config_.evidence_resolution || o.config_.tile_size != config_.tile_size) {
     return Status::FailedPrecondition("merging tiles with different layer configurations");
   }
   for (size_t li = 0; li < impl_->layers.size(); ++li) {

@@ -481,13 +481,28 @@ double Dequantize(int32_t q, float lo, float step, int bits) {
   return double(lo) + double(q + (int32_t(1) << (bits - 1))) * double(step);
 }
 
+// V·diag(ev)·Vᵀ for the rotation V of quaternion (w, x, y, z), w = √(1 − x² − y² − z²)
+// (normalized when x² + y² + z² > 1); written out: this runs once per decoded cell.
 Mat3 FromEigen(const Vec3& ev, const double rot[3]) {
-  const double x = rot[0], y = rot[1], z = rot[2];
-  const double w = std::sqrt(std::max(0.0, 1.0 - x * x - y * y - z * z));
-  Eigen::Quaterniond q(w, x, y, z);
-  q.normalize();
-  const Mat3 V = q.toRotationMatrix();
-  return V * ev.asDiagonal() * V.transpose();
+  double x = rot[0], y = rot[1], z = rot[2];
+  const double r2 = x * x + y * y + z * z;
+  double w = 0;
+  if (r2 < 1.0) {
+    w = std::sqrt(1.0 - r2);
+  } else {
+    const double k = 1.0 / std::sqrt(r2);
+    x *= k, y *= k, z *= k;
+  }
+  const double V[3][3] = {{1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)},
+                          {2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)},
+                          {2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)}};
+  Mat3 m;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = i; j < 3; ++j) {
+      m(i, j) = m(j, i) = V[i][0] * ev[0] * V[j][0] + V[i][1] * ev[1] * V[j][1] + V[i][2] * ev[2] * V[j][2];
+    }
+  }
+  return m;
 }
 
 // exp of a quantized log-eigenvalue, memoized per layer (a layer has at most 2^bits distinct
@@ -1269,9 +1284,7 @@ Result<DecodedTile> DecodeTile(std::string_view bytes, const DecodeOptions& o) {
     for (size_t li : order) {
       std::vector<core::KeyedStats> cells;
       HDMAP_RETURN_IF_ERROR(DecodeCompactCells(*parsed[li], h.format_version, tc.ndt_resolutions, li, decoded, &cells));
-      for (const auto& c : cells) {
-        if (!tile.AddStats(li, c.key, c.stats).ok()) return Status::DataLoss("compact layer: voxel outside the tile");
-      }
+      if (!tile.AddStats(li, cells).ok()) return Status::DataLoss("compact layer: voxel outside the tile");
       decoded[li] = std::move(cells);
     }
   }
@@ -1280,6 +1293,8 @@ Result<DecodedTile> DecodeTile(std::string_view bytes, const DecodeOptions& o) {
     if (h.profile == Profile::kExact) {
       Reader b(block);
       VoxelKey prev = VoxelKey::Zero();
+      std::vector<core::KeyedStats> cells;
+      cells.reserve(h.layers[li].cells);
       for (uint32_t i = 0; i < h.layers[li].cells; ++i) {
         int32_t k[3] = {0, 0, 0};
         core::VoxelStats s;
@@ -1295,8 +1310,9 @@ Result<DecodedTile> DecodeTile(std::string_view bytes, const DecodeOptions& o) {
           return Corrupt("cells not strictly sorted by key");
         }
         prev = key;
-        if (!tile.AddStats(li, key, s).ok()) return Corrupt("voxel outside the tile");
+        cells.push_back({key, s});
       }
+      if (!tile.AddStats(li, cells).ok()) return Corrupt("voxel outside the tile");
     }
   }
   {

@@ -40,9 +40,9 @@ struct TileKey {
 };
 
 struct TileConfig {
-  double tile_size = 64.0;                      ///< tile edge (m)
+  double tile_size = 64.0;                           ///< tile edge (m)
   std::vector<double> ndt_resolutions = {2.0, 1.0};  ///< NDT layer voxel sizes (m), coarse first
-  double evidence_resolution = 0.5;             ///< evidence layer voxel size (m)
+  double evidence_resolution = 0.5;                  ///< evidence layer voxel size (m)
   /// OK when every resolution divides tile_size (voxels never straddle tiles) and all are > 0.
   Status Validate() const;
 };
@@ -104,6 +104,9 @@ class Tile {
   size_t InsertPoints(const Points& map_points, const std::string& job_id);
   /// Adds statistics to one voxel of one layer (key must lie in this tile).
   Status AddStats(size_t layer, const VoxelKey& key, const VoxelStats& stats);
+  /// Adds many cells to one layer (a decoder's bulk path: one accessor for all). All or nothing:
+  /// INVALID_ARGUMENT, and nothing added, if any key lies outside this tile.
+  Status AddStats(size_t layer, const std::vector<KeyedStats>& cells);
   /// Adds evidence to one evidence voxel (key must lie in this tile).
   Status AddEvidence(const VoxelKey& key, const EvidenceCell& cell);
   void AddProvenance(const std::string& job_id, uint64_t observations);
