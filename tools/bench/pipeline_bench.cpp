@@ -322,7 +322,11 @@ int RunPipelineBench(const PipelineOptions& o) {
     }
     results.push_back(std::move(*r));
   }
-  fs::remove_all(root);
+  if (o.keep) {
+    std::fprintf(stderr, "hdmap-bench pipeline: kept %s\n", root.c_str());
+  } else {
+    fs::remove_all(root);
+  }
   // Pooled over the suite: regions and truths summed, points summed, frame errors pooled.
   size_t regions = 0, matched_regions = 0, observable = 0, found = 0, injected = 0;
   uint64_t st = 0, sk = 0, dy = 0, dr = 0, frames = 0;
