@@ -176,16 +176,6 @@ void Parametrize(const Mat3& cov, double floor_ratio, float log_eig[3], float ro
   rot[2] = static_cast<float>(best.z());
 }
 
-Mat3 Unparametrize(const float log_eig[3], const float rot[3]) {
-  const double x = rot[0], y = rot[1], z = rot[2];
-  const double w = std::sqrt(std::max(0.0, 1.0 - x * x - y * y - z * z));
-  Eigen::Quaterniond q(w, x, y, z);
-  q.normalize();
-  const Mat3 V = q.toRotationMatrix();
-  const Vec3 ev(std::exp(double(log_eig[0])), std::exp(double(log_eig[1])), std::exp(double(log_eig[2])));
-  return V * ev.asDiagonal() * V.transpose();
-}
-
 // Counts travel as quarter-octaves, round(4·log2 n): clients need a weight, not the exact n.
 uint8_t CountCode(uint64_t n) {
   return static_cast<uint8_t>(std::lround(4.0 * std::log2(static_cast<double>(std::max<uint64_t>(n, 1)))));
@@ -233,6 +223,42 @@ bool KeyLess(const VoxelKey& a, const VoxelKey& b) {
   return std::tie(a.x(), a.y(), a.z()) < std::tie(b.x(), b.y(), b.z());
 }
 
+// The voxel `ratio` times coarser that contains voxel k.
+VoxelKey ParentKey(const VoxelKey& k, int ratio) {
+  return {static_cast<int>(FloorDiv(k.x(), ratio)), static_cast<int>(FloorDiv(k.y(), ratio)),
+          static_cast<int>(FloorDiv(k.z(), ratio))};
+}
+
+// Index of k in keys sorted by KeyLess, or −1.
+int64_t FindSorted(const std::vector<VoxelKey>& keys, const VoxelKey& k) {
+  const auto it = std::lower_bound(keys.begin(), keys.end(), k, KeyLess);
+  return it == keys.end() || *it != k ? -1 : static_cast<int64_t>(it - keys.begin());
+}
+
+// zlib at level 9; deflating a buffer in memory only fails on allocation.
+Result<std::string> Deflate(std::string_view in) {
+  uLongf zlen = compressBound(static_cast<uLong>(in.size()));
+  std::string z(zlen, '\0');
+  if (compress2(reinterpret_cast<Bytef*>(z.data()), &zlen, reinterpret_cast<const Bytef*>(in.data()),
+                static_cast<uLong>(in.size()), 9) != Z_OK) {
+    return Status::Internal("zlib: cannot compress");
+  }
+  z.resize(zlen);
+  return z;
+}
+
+// Inflates into at most `max_size` bytes (the bound the caller derives from the header's counts).
+bool Inflate(std::string_view z, size_t max_size, std::string* out) {
+  out->assign(max_size, '\0');
+  uLongf len = static_cast<uLongf>(out->size());
+  if (uncompress(reinterpret_cast<Bytef*>(out->data()), &len, reinterpret_cast<const Bytef*>(z.data()),
+                 static_cast<uLong>(z.size())) != Z_OK) {
+    return false;
+  }
+  out->resize(len);
+  return true;
+}
+
 // Each coarse cell's prediction: the sum of its fine cells' statistics (moved to the coarse
 // voxel's centre). `fine` holds the fine layer as the decoder sees it (sent cells; counts as
 // decoded); coarse cells without any fine cell get count 0.
@@ -242,14 +268,12 @@ std::vector<core::VoxelStats> PredictCoarse(const std::vector<VoxelKey>& coarse,
   std::vector<core::VoxelStats> pred(coarse.size());
   size_t last = coarse.size();  // consecutive fine cells often share their parent
   for (const auto& f : fine) {
-    const VoxelKey parent(static_cast<int>(FloorDiv(f.key.x(), ratio)), static_cast<int>(FloorDiv(f.key.y(), ratio)),
-                          static_cast<int>(FloorDiv(f.key.z(), ratio)));
+    const VoxelKey parent = ParentKey(f.key, ratio);
     size_t i = last;
     if (i >= coarse.size() || coarse[i] != parent) {
-      const auto it = std::lower_bound(coarse.begin(), coarse.end(), parent, KeyLess);
-      if (it == coarse.end() || *it != parent) continue;  // an orphan fine cell (statistics that do not nest)
-      i = static_cast<size_t>(it - coarse.begin());
-      last = i;
+      const int64_t found = FindSorted(coarse, parent);
+      if (found < 0) continue;  // an orphan fine cell (statistics that do not nest)
+      i = last = static_cast<size_t>(found);
     }
     const Vec3 fine_centre = (f.key.cast<double>() + Vec3::Constant(0.5)) * res_fine;
     const Vec3 coarse_centre = (parent.cast<double>() + Vec3::Constant(0.5)) * res_coarse;
@@ -350,13 +374,7 @@ Status EncodeKeys(const std::vector<core::KeyedStats>& cells, double res, const 
     }
     varints.push_back(static_cast<char>(d));
   }
-  uLongf zlen = compressBound(static_cast<uLong>(varints.size()));
-  std::string z(zlen, '\0');
-  if (compress2(reinterpret_cast<Bytef*>(z.data()), &zlen, reinterpret_cast<const Bytef*>(varints.data()),
-                static_cast<uLong>(varints.size()), 9) != Z_OK) {
-    return Status::Internal("zlib: cannot compress keys");
-  }
-  z.resize(zlen);
+  HDMAP_ASSIGN_OR_RETURN(std::string z, Deflate(varints));
   w->Put<int32_t>(zmin);
   w->Put<uint32_t>(static_cast<uint32_t>(nz));
   w->Put<uint32_t>(static_cast<uint32_t>(z.size()));
@@ -373,13 +391,10 @@ Status DecodeKeys(Reader* r, uint32_t expected, double res, const core::Tile& ti
   if (!r->Get(&nz) || !r->Get(&zbytes) || !r->GetBytes(zbytes, &zkeys) || nz == 0 || nz > (1u << 24)) {
     return Status::DataLoss("compact layer: truncated or invalid key block");
   }
-  std::string varints(size_t(expected) * kMaxVarintBytes, '\0');
-  uLongf vlen = static_cast<uLongf>(varints.size());
-  if (uncompress(reinterpret_cast<Bytef*>(varints.data()), &vlen, reinterpret_cast<const Bytef*>(zkeys.data()),
-                 static_cast<uLong>(zkeys.size())) != Z_OK) {
+  std::string varints;
+  if (!Inflate(zkeys, size_t(expected) * kMaxVarintBytes, &varints)) {
     return Status::DataLoss("compact layer: corrupt key block");
   }
-  varints.resize(vlen);
   const uint64_t ny = static_cast<uint64_t>(std::llround(tile.config().tile_size / res));
   const int64_t bx0 = std::llround(tile.key().ix * tile.config().tile_size / res);
   const int64_t by0 = std::llround(tile.key().iy * tile.config().tile_size / res);
@@ -505,6 +520,12 @@ Mat3 FromEigen(const Vec3& ev, const double rot[3]) {
   return m;
 }
 
+// Format v1's covariance parametrization as Draco dequantized it (floats).
+Mat3 Unparametrize(const float log_eig[3], const float rot[3]) {
+  const double r[3] = {rot[0], rot[1], rot[2]};
+  return FromEigen(Vec3(std::exp(double(log_eig[0])), std::exp(double(log_eig[1])), std::exp(double(log_eig[2]))), r);
+}
+
 // exp of a quantized log-eigenvalue, memoized per layer (a layer has at most 2^bits distinct
 // values and usually fewer cells than that many exps would cost). Same value as std::exp.
 class ExpCache {
@@ -526,15 +547,15 @@ struct PlainCaches {
 };
 
 // The statistics the decoder rebuilds from a plain cell's integers (false: out of range).
-bool ReconstructPlain(const PlainInts& q, const PlainQuant& p, double res, PlainCaches* cache, core::VoxelStats* out) {
-  double s = 0;
-  if (!OffsetScale(p.off_step, res, &s)) return false;
-  const double half = 0.5 * s + 1.0;
+// `s`: OffsetScale(p.off_step, res), checked once per layer by the caller.
+bool ReconstructPlain(const PlainInts& q, const PlainQuant& p, double res, double s, PlainCaches* cache,
+                      core::VoxelStats* out) {
+  const double max_offset = 0.5 * s + 2.0;  // steps: half a voxel, plus rounding slack
   const auto in = [](int32_t v, int bits) {
     return v >= -(int32_t(1) << (bits - 1)) && v < (int32_t(1) << (bits - 1));
   };
   for (int c = 0; c < 3; ++c) {
-    if (std::abs(q.off[c]) > half + 1 || !in(q.rot[c], p.rot_bits)) return false;
+    if (std::abs(q.off[c]) > max_offset || !in(q.rot[c], p.rot_bits)) return false;
   }
   if (!in(q.eig[0], p.eig_bits) || !in(q.eig[1], p.eig_bits) || !in(q.minor, p.minor_bits) || q.count > 128)
     return false;
@@ -583,22 +604,16 @@ bool ReconstructPredicted(const PredInts& q, const Prediction& p, double off_sca
 bool EncodeChildMasks(const std::vector<core::KeyedStats>& fine, const std::vector<VoxelKey>& coarse, Writer* w) {
   std::string masks(coarse.size(), '\0');
   for (const auto& f : fine) {
-    const VoxelKey parent(static_cast<int>(FloorDiv(f.key.x(), 2)), static_cast<int>(FloorDiv(f.key.y(), 2)),
-                          static_cast<int>(FloorDiv(f.key.z(), 2)));
-    const auto it = std::lower_bound(coarse.begin(), coarse.end(), parent, KeyLess);
-    if (it == coarse.end() || *it != parent) return false;
+    const VoxelKey parent = ParentKey(f.key, 2);
+    const int64_t i = FindSorted(coarse, parent);
+    if (i < 0) return false;
     const VoxelKey d = f.key - 2 * parent;
-    masks[static_cast<size_t>(it - coarse.begin())] |= static_cast<char>(1 << (4 * d.x() + 2 * d.y() + d.z()));
+    masks[static_cast<size_t>(i)] |= static_cast<char>(1 << (4 * d.x() + 2 * d.y() + d.z()));
   }
-  uLongf zlen = compressBound(static_cast<uLong>(masks.size()));
-  std::string z(zlen, '\0');
-  if (compress2(reinterpret_cast<Bytef*>(z.data()), &zlen, reinterpret_cast<const Bytef*>(masks.data()),
-                static_cast<uLong>(masks.size()), 9) != Z_OK) {
-    return false;
-  }
-  z.resize(zlen);
-  w->Put<uint32_t>(static_cast<uint32_t>(z.size()));
-  w->PutBytes(z);
+  auto z = Deflate(masks);
+  if (!z.ok()) return false;
+  w->Put<uint32_t>(static_cast<uint32_t>(z->size()));
+  w->PutBytes(*z);
   return true;
 }
 
@@ -607,12 +622,8 @@ Status DecodeChildMasks(Reader* r, uint32_t expected, const std::vector<VoxelKey
   uint32_t zbytes = 0;
   std::string_view z;
   if (!r->Get(&zbytes) || !r->GetBytes(zbytes, &z)) return Status::DataLoss("compact layer: truncated key masks");
-  std::string masks(coarse.size(), '\0');
-  uLongf len = static_cast<uLongf>(masks.size());
-  if (coarse.empty() ||
-      uncompress(reinterpret_cast<Bytef*>(masks.data()), &len, reinterpret_cast<const Bytef*>(z.data()),
-                 static_cast<uLong>(z.size())) != Z_OK ||
-      len != masks.size()) {
+  std::string masks;
+  if (coarse.empty() || !Inflate(z, coarse.size(), &masks) || masks.size() != coarse.size()) {
     return Status::DataLoss("compact layer: corrupt key masks");
   }
   size_t n = 0;
@@ -731,7 +742,7 @@ Result<std::string> EncodePlainCells(const std::vector<core::KeyedStats>& cells,
     q.count = CountCode(std::min<uint64_t>(cells[i].stats.count, std::numeric_limits<uint32_t>::max()));
     if (view) {  // only a prediction source needs it
       core::VoxelStats rebuilt;
-      if (!ReconstructPlain(q, pq, res, &caches, &rebuilt)) {
+      if (!ReconstructPlain(q, pq, res, s, &caches, &rebuilt)) {
         return Status::Internal("compact: a cell does not survive quantization");
       }
       view->push_back({cells[i].key, rebuilt});
@@ -951,7 +962,10 @@ Status DecodePlainCellsV1(const draco::PointCloud& pc, const std::vector<VoxelKe
 
 Status DecodePlainCells(Reader* r, const std::vector<VoxelKey>& keys, double res, std::vector<core::KeyedStats>* out) {
   PlainQuant pq;
-  if (!pq.Read(r)) return Status::DataLoss("compact layer: invalid quantization parameters");
+  double scale = 0;
+  if (!pq.Read(r) || !OffsetScale(pq.off_step, res, &scale)) {
+    return Status::DataLoss("compact layer: invalid quantization parameters");
+  }
   std::string_view d;
   r->GetBytes(r->remaining(), &d);
   HDMAP_ASSIGN_OR_RETURN(std::unique_ptr<draco::PointCloud> pc, DecodeDraco(d, static_cast<uint32_t>(keys.size())));
@@ -971,7 +985,7 @@ Status DecodePlainCells(Reader* r, const std::vector<VoxelKey>& keys, double res
         !a[4]->ConvertValue<int32_t, 1>(a[4]->mapped_index(pi), &q.minor)) {
       return Status::DataLoss("compact layer: unreadable attribute values");
     }
-    if (!ReconstructPlain(q, pq, res, &caches, &s))
+    if (!ReconstructPlain(q, pq, res, scale, &caches, &s))
       return Status::DataLoss("compact layer: attribute value out of range");
     out->push_back({keys[i], s});
   }
@@ -1015,6 +1029,7 @@ struct ParsedLayer {
   Reader rest{std::string_view()};  // positioned after the keys
   uint8_t mode = kLayerPlain;
   uint8_t source = 0;
+  int ratio = 0;  // of a predicted layer's resolution to its source's
   std::vector<VoxelKey> keys;
 };
 
@@ -1026,10 +1041,9 @@ Status ParseCompactLayer(std::string_view block, uint16_t version, const std::ve
   Reader r(block);
   uint8_t key_mode = kKeysLinear;
   if (version >= 2) {
-    int ratio = 0;
     if (!r.Get(&out->mode) || out->mode > kLayerPredicted) return Status::DataLoss("compact layer: unknown layer mode");
     if (out->mode == kLayerPredicted &&
-        (!r.Get(&out->source) || PredictionSource(res, layer, &ratio) != int(out->source))) {
+        (!r.Get(&out->source) || PredictionSource(res, layer, &out->ratio) != int(out->source))) {
       return Status::DataLoss("compact layer: invalid prediction source layer");
     }
     if (!r.Get(&key_mode) || key_mode > kKeysMasked) return Status::DataLoss("compact layer: unknown key mode");
@@ -1066,10 +1080,8 @@ Status DecodeCompactCells(ParsedLayer& p, uint16_t version, const std::vector<do
   }
   if (p.mode == kLayerPlain) return DecodePlainCells(&p.rest, p.keys, res[layer], out);
   if (!decoded[p.source]) return Status::DataLoss("compact layer: prediction source not decoded");
-  int ratio = 0;
-  PredictionSource(res, layer, &ratio);
   return DecodePredictedCells(
-      &p.rest, p.keys, PredictCoarse(p.keys, *decoded[p.source], res[p.source], res[layer], ratio), res[layer], out);
+      &p.rest, p.keys, PredictCoarse(p.keys, *decoded[p.source], res[p.source], res[layer], p.ratio), res[layer], out);
 }
 
 Status Corrupt(const std::string& what) { return Status::DataLoss("tile blob: " + what); }
