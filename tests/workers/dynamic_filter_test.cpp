@@ -99,6 +99,15 @@ TEST(DynamicConfig, ValidatesAndPhasesAreEnforced) {
   bad = {};
   bad.max_range = 0.5;
   EXPECT_EQ(DynamicAccumulator::Create(bad).status().code(), StatusCode::kInvalidArgument);
+  bad = {};
+  bad.min_mixed_share = -0.1;
+  EXPECT_EQ(DynamicAccumulator::Create(bad).status().code(), StatusCode::kInvalidArgument);
+  bad = {};
+  bad.part_max_sigma = 0.0;
+  EXPECT_EQ(DynamicAccumulator::Create(bad).status().code(), StatusCode::kInvalidArgument);
+  bad = {};
+  bad.co_miss_crossing_sigma = bad.crossing_sigma - 0.5;  // must not be stricter than a miss
+  EXPECT_EQ(DynamicAccumulator::Create(bad).status().code(), StatusCode::kInvalidArgument);
 
   auto acc = DynamicAccumulator::Create({});
   ASSERT_TRUE(acc.ok());
@@ -241,11 +250,11 @@ TEST(DynamicFilter, RemovesMovingObjectsAndKeepsStaticStructure) {
   Tally(TrafficScene(), scans, *run.map, &detail);
   std::printf("[dynamic] static lost:%s\n[dynamic] dynamic kept:%s\n", Breakdown(detail.lost_static).c_str(),
               Breakdown(detail.missed_dynamic).c_str());
-  // Issue 7's goal is SA >= 99% and DA >= 97%. This scene reaches the SA goal (0.991-0.992 over
-  // seeds 1-4 and 11); DA falls short by one to one and a half points (0.957-0.964): what remains
-  // are the lowest decimetres of objects standing on the road (pedestrian and cyclist boxes touch
-  // it, cars clear it by 0.2 m), which share the road's 0.5 m voxels and lie within its noise
-  // band (docs/change.md, "Limits").
+  // Issue 7's goal is SA >= 99% and DA >= 97% (met on the simulator suite: docs/benchmarks.md).
+  // This scene (seed 11) reaches the SA goal (0.9907); DA falls short (0.9644; 0.961 before the
+  // co-miss changes of FeetOnTheRoad...): what remains are the lowest decimetres of objects
+  // standing on the road (pedestrian and cyclist boxes touch it, cars clear it by 0.2 m), which
+  // share the road's 0.5 m voxels and lie within its noise band (docs/change.md, "Limits").
   EXPECT_GE(sc.SA(), 0.99);
   EXPECT_GE(sc.DA(), 0.95);
   EXPECT_EQ(run.map->stats().ray_scans, scans.size());
@@ -311,6 +320,68 @@ TEST(DynamicFilter, IdenticalForAnyThreadCountAndFrameOrder) {
           << "run " << r << " voxel " << i;
     }
   }
+}
+
+// The lowest decimetres of objects standing on the road share the road's voxels, are hit in every
+// scan and are never seen through as a whole: only rays crossing such a voxel clear of the scan's
+// own (thin) surface there tell that part of it comes and goes. The two mechanisms
+// (co_miss_crossing_sigma over the voxel's whole Gaussian, parts from thin scans only) must
+// remove clearly more of those points than without them, at little cost to the road.
+TEST(DynamicFilter, FeetOnTheRoadAreRemovedWithoutEatingTheRoad) {
+  const auto& scans = TrafficScans();
+  auto low_da = [&](const DynamicMap& map, double* ground_loss) {
+    size_t low = 0, low_removed = 0, ground = 0, ground_removed = 0;
+    for (const Scan& s : scans) {
+      const auto mask = map.DynamicMask(s.points);
+      for (size_t i = 0; i < s.points.size(); ++i) {
+        if (s.dynamic[i] && s.points[i].z() < 0.5) {
+          ++low;
+          low_removed += mask[i];
+        } else if (s.label[i] == -1) {
+          ++ground;
+          ground_removed += mask[i];
+        }
+      }
+    }
+    *ground_loss = static_cast<double>(ground_removed) / static_cast<double>(ground);
+    return static_cast<double>(low_removed) / static_cast<double>(low);
+  };
+  DynamicConfig off;
+  off.co_miss_crossing_sigma = off.crossing_sigma;
+  off.part_max_sigma = 1.0;
+  const DynamicRun old_run = RunDynamic(scans, off);
+  double ground_loss_on = 0, ground_loss_off = 0;
+  const double on = low_da(*TrafficRun().map, &ground_loss_on);
+  const double was = low_da(*old_run.map, &ground_loss_off);
+  std::printf(
+      "[dynamic-feet] dynamic points below 0.5 m removed: %.3f (mechanisms off: %.3f); ground lost %.4f (off: %.4f)\n",
+      on, was, ground_loss_on, ground_loss_off);
+  EXPECT_GE(on, was + 0.025);
+  EXPECT_LE(ground_loss_on, 0.02);
+}
+
+// Find() gives the record behind IsDynamic, and nothing where no surface is.
+TEST(DynamicFilter, FindReturnsTheVoxelRecord) {
+  const DynamicMap& map = *TrafficRun().map;
+  size_t found = 0;
+  for (const Vec3& p : TrafficScans()[10].points) {
+    const DynamicVoxel* v = map.Find(p);
+    if (!v) continue;
+    ++found;
+    EXPECT_EQ(v->key, KeyOfPoint(p, map.resolution()));
+    if (!v->dynamic) {
+      EXPECT_FALSE(map.IsDynamic(p));
+    } else if (!v->point_level) {
+      EXPECT_TRUE(map.IsDynamic(p));
+    }
+    EXPECT_FALSE(v->grown && (v->point_level || !v->dynamic));
+  }
+  EXPECT_GT(found, TrafficScans()[10].points.size() / 2);
+  EXPECT_EQ(map.Find(Vec3(NAN, 0, 0)), nullptr);
+  EXPECT_EQ(map.Find(Vec3(0, 0, 500)), nullptr);
+  size_t grown = 0;
+  for (const DynamicVoxel& v : map.SortedVoxels()) grown += v.grown;
+  EXPECT_EQ(grown, map.stats().grown_voxels);
 }
 
 }  // namespace

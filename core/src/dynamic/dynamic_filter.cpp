@@ -56,7 +56,11 @@ Status DynamicConfig::Validate() const {
   if (!InRange01(persistent_hit_share))
     return Status::InvalidArgument("dynamic: persistent_hit_share must be in [0, 1]");
   if (min_mixed_scans < 1) return Status::InvalidArgument("dynamic: min_mixed_scans must be >= 1");
+  if (!InRange01(min_mixed_share)) return Status::InvalidArgument("dynamic: min_mixed_share must be in [0, 1]");
   if (!positive(static_part_sigma)) return Status::InvalidArgument("dynamic: static_part_sigma must be > 0");
+  if (!positive(part_max_sigma)) return Status::InvalidArgument("dynamic: part_max_sigma must be > 0");
+  if (!(co_miss_crossing_sigma >= crossing_sigma) || !std::isfinite(co_miss_crossing_sigma))
+    return Status::InvalidArgument("dynamic: co_miss_crossing_sigma must be finite and >= crossing_sigma");
   if (num_threads < 0) return Status::InvalidArgument("dynamic: num_threads must be >= 0");
   return Status::Ok();
 }
@@ -116,6 +120,12 @@ Points DynamicMap::RemoveDynamic(const Points& pts, Points* removed) const {
   return kept;
 }
 
+const DynamicVoxel* DynamicMap::Find(const Vec3& p) const {
+  if (!p.allFinite() || (p / impl_->res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) return nullptr;
+  const int32_t i = impl_->index->tree().getValue(ToCoord(KeyOfPoint(p, impl_->res)));
+  return i < 0 ? nullptr : &impl_->voxels[static_cast<size_t>(i)];
+}
+
 std::vector<DynamicVoxel> DynamicMap::SortedVoxels() const {
   std::vector<DynamicVoxel> out = impl_->voxels;
   std::sort(out.begin(), out.end(),
@@ -154,6 +164,7 @@ struct DynamicAccumulator::Impl {
   std::vector<Counts> counts;                         // phase 2
   std::vector<Eigen::Vector3f> scan_hit;              // phase 2: this scan's ray target, relative to the voxel centre
   std::vector<internal::PackedSurface> scan_surface;  // phase 2: this scan's surface in the voxel (valid when hit)
+  std::vector<uint8_t> scan_thin;                     // phase 2: ... and whether it is thin (part_max_sigma)
   std::vector<int32_t> part_of;                       // phase 2: voxel -> index into parts, or -1
   std::vector<VoxelStats> parts;                      // hits of the scans that gave co-misses (persistent parts)
   bool frozen = false;
@@ -193,6 +204,7 @@ struct DynamicAccumulator::Impl {
     counts.assign(stats.size(), Counts{});
     scan_hit.assign(stats.size(), Eigen::Vector3f::Zero());
     scan_surface.assign(stats.size(), internal::PackedSurface{});
+    scan_thin.assign(stats.size(), 0);
     part_of.assign(stats.size(), -1);
     stats.clear();
     stats.shrink_to_fit();
@@ -227,7 +239,7 @@ size_t DynamicAccumulator::MemoryBytes() const {
   b += m.keys.capacity() * sizeof(VoxelKey) + m.stats.capacity() * sizeof(VoxelStats);
   b += m.surfaces.capacity() * sizeof(internal::PackedSurface) + m.counts.capacity() * sizeof(Impl::Counts);
   b += m.scan_hit.capacity() * sizeof(Eigen::Vector3f) + m.part_of.capacity() * sizeof(int32_t);
-  b += m.scan_surface.capacity() * sizeof(internal::PackedSurface);
+  b += m.scan_surface.capacity() * sizeof(internal::PackedSurface) + m.scan_thin.capacity();
   b += m.parts.capacity() * sizeof(VoxelStats);
   for (const auto& c : m.chunk_misses) b += c.capacity() * sizeof(Impl::MissEntry);
   b += m.rays.capacity() * sizeof(ScanRay) + m.ray_scratch.entries.capacity() * sizeof(m.ray_scratch.entries[0]);
@@ -279,6 +291,7 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
   // Hits first (sequential): they mark the voxels this scan must not see through and keep this
   // scan's ray target per voxel for the clearance tests.
   std::vector<int32_t> end_index(rays.size(), -1);
+  const double part_max_var = cfg.part_max_sigma * cfg.part_max_sigma;
   {
     auto acc = m.index->getConstAccessor();
     for (size_t r = 0; r < rays.size(); ++r) {
@@ -305,8 +318,14 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
       own = internal::PackedSurface{};
       Vec3 mean;
       Mat3 a;
-      if (internal::AcrossSurfaceInverse(rays[r].stats, res / 2, cfg.sigma_floor, &mean, &a))
+      double across_var = 0.0;
+      if (internal::AcrossSurfaceInverse(rays[r].stats, res / 2, cfg.sigma_floor, &mean, &a, 0.0, &across_var)) {
         own = internal::Pack(mean, a);
+        // Only a thin surface may become (part of) the voxel's persistent part.
+        m.scan_thin[static_cast<size_t>(i)] = across_var <= part_max_var ? 1 : 0;
+      } else {
+        m.scan_thin[static_cast<size_t>(i)] = 0;
+      }
     }
   }
 
@@ -317,6 +336,7 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
   std::vector<size_t> chunk_steps(n_chunks, 0);
   const size_t skip_last = static_cast<size_t>(cfg.skip_voxels_before_hit) + 1;  // + the end voxel
   const double crossing_sq = cfg.crossing_sigma * cfg.crossing_sigma;
+  const double co_crossing_sq = cfg.co_miss_crossing_sigma * cfg.co_miss_crossing_sigma;
   const double clearance_sq = cfg.hit_clearance * cfg.hit_clearance;
   const double static_part_sq = cfg.static_part_sigma * cfg.static_part_sigma;
   const double sin_min_incidence = std::sin(cfg.min_incidence_deg * M_PI / 180.0);
@@ -388,12 +408,14 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
         const double len = std::min(step.t_out, usable) - step.t_in;
         const Vec3 start = (origin - VoxelCentre(step.key, res)) + u * step.t_in - sf.Mean();
         const Mat3 a = sf.A();
-        if (internal::MinMahalanobisSq(start, u, a, len) > crossing_sq) continue;
+        const double d2 = internal::MinMahalanobisSq(start, u, a, len);
+        const bool hit_here = m.counts[static_cast<size_t>(i)].last_hit_scan == scan;
+        if (d2 > (hit_here ? co_crossing_sq : crossing_sq)) continue;
         // The crossing point, relative to the voxel's centre.
         const Vec3 x = start + sf.Mean() + u * internal::ClosestParam(start, u, a, len);
         // Weak evidence: crossing a plane edge-on.
         const bool weak = sf.planar && std::abs(u.dot(sf.Normal())) < sin_min_incidence;
-        if (m.counts[static_cast<size_t>(i)].last_hit_scan == scan) {
+        if (hit_here) {
           // Hit by this scan: occupied wins, unless the ray crossed clear of this scan's surface
           // in the voxel (and of its hits nearby).
           if (!weak && clear_of_scan_surface(static_cast<size_t>(i), x) && !near_hit(step.key, x, false)) {
@@ -428,13 +450,14 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
         } else {
           ++c.co_misses;
           ++st.co_miss_voxels;
-          co_missed.push_back(e.voxel);
+          if (m.scan_thin[static_cast<size_t>(e.voxel)]) co_missed.push_back(e.voxel);
         }
       }
     }
   }
   for (size_t ci = 0; ci < n_chunks; ++ci) st.voxels_traversed += chunk_steps[ci];
-  // The persistent part of a voxel: this scan's points in it when the scan also saw through it.
+  // The persistent part of a voxel: this scan's points in it when the scan also saw through it
+  // and they lie on a thin surface (a scan that still held the transient object there does not).
   if (!co_missed.empty()) {
     std::sort(co_missed.begin(), co_missed.end());
     for (int32_t v : co_missed) {
@@ -486,7 +509,8 @@ DynamicMap DynamicAccumulator::Classify() {
     v.last_observed_ns = c.last_ns;
     internal::PackedSurface part;
     const bool persistent = static_cast<double>(c.hits) >= cfg.persistent_hit_share * (c.hits + c.misses);
-    if (persistent && c.co_misses >= min_mixed && m.part_of[i] >= 0) {
+    if (persistent && c.co_misses >= min_mixed &&
+        static_cast<double>(c.co_misses) >= cfg.min_mixed_share * static_cast<double>(c.hits) && m.part_of[i] >= 0) {
       // Mixed: the persistent part is the surface of the co-miss scans' points; points further
       // than static_part_sigma across it are dynamic.
       Vec3 mean;
@@ -532,7 +556,7 @@ DynamicMap DynamicAccumulator::Classify() {
             touches = j >= 0 && was[static_cast<size_t>(j)];
           }
       if (touches) {
-        v.dynamic = true;
+        v.dynamic = v.grown = true;
         ++added;
       }
     }

@@ -101,12 +101,15 @@ inline PackedSurface MakeSurface(const VoxelStats& s, const SurfaceParams& p) {
 /// Returns false when s has fewer than 3 points, or (min_extent > 0) when its points do not span
 /// a surface: second eigenvalue below min_extent² (a ring segment is a line, its "across"
 /// direction would be arbitrary).
+/// `across_var`, when given, receives the smallest eigenvalue of the covariance (the surface's
+/// own thickness², before any floor).
 inline bool AcrossSurfaceInverse(const VoxelStats& s, double in_plane_sigma, double sigma_floor, Vec3* mean, Mat3* a,
-                                 double min_extent = 0.0) {
+                                 double min_extent = 0.0, double* across_var = nullptr) {
   if (s.count < 3) return false;
   const Eigen::SelfAdjointEigenSolver<Mat3> es = Eigen3(s.Covariance());
   Vec3 ev = es.eigenvalues();
   if (!ev.allFinite()) return false;
+  if (across_var) *across_var = std::max(ev[0], 0.0);
   if (min_extent > 0.0 && ev[1] < min_extent * min_extent) return false;
   ev[0] = std::max(ev[0], 0.0);
   for (int i = 1; i < 3; ++i) ev[i] = std::max(ev[i], in_plane_sigma * in_plane_sigma);

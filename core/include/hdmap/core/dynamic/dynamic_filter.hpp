@@ -32,11 +32,17 @@
 /// `min_miss_ratio` · (hits + misses). **Mixed voxels** hold a persistent surface and a transient
 /// one (the road under a passing car, the pavement under a pedestrian's feet): they are hit in at
 /// least `persistent_hit_share` of the scans that observed them, and in at least
-/// `min_mixed_scans` scans that hit them a ray also crossed their surface clear of that scan's
-/// own surface there (further than `static_part_sigma` across it): a *co-miss*. The points of the
-/// co-miss scans in the voxel are its *persistent part* (what stayed while the rest was seen
-/// through); a mixed voxel is judged point by point: points within `static_part_sigma` across
-/// the persistent part are static, the others dynamic. Then hysteresis: voxels touching a
+/// `min_mixed_scans` scans that hit them (and in at least `min_mixed_share` of their hits) a ray
+/// also crossed the voxel clear of that scan's own surface there (further than
+/// `static_part_sigma` across it): a *co-miss*. The crossing test for a co-miss is looser
+/// (`co_miss_crossing_sigma`) than for a miss: a voxel's Gaussian is dominated by its persistent
+/// surface (the road), so the transient part (the lowest decimetres of a pedestrian standing on
+/// it) lies several of its σ away, and a ray through where the feet were only passes "near" it.
+/// The points of the co-miss scans in the voxel, from the scans whose own points there form a
+/// thin surface (across σ ≤ `part_max_sigma`; a scan that still held the feet does not), are its
+/// *persistent part* (what stayed while the rest was seen through); a mixed voxel is judged point
+/// by point: points within `static_part_sigma` across the persistent part are static, the others
+/// dynamic. Then hysteresis: voxels touching a
 /// dynamic one (26-neighbourhood), not persistent, with weaker evidence (misses + grazing misses
 /// ≥ `grow_min_misses`, share ≥ `grow_min_miss_ratio`) join it, for `grow_iterations` rounds
 /// (object borders are seen through less often than their cores).
@@ -86,10 +92,11 @@ struct DynamicConfig {
   double planar_ratio = 0.1;  ///< λmin ≤ ratio·λmid and λmid ≥ ratio·λmax: planar, with normal = λmin's vector
 
   // Miss evidence (phase 2).
-  double crossing_sigma = 1.5;     ///< a ray crosses a surface within this Mahalanobis distance
-  int skip_voxels_before_hit = 0;  ///< voxels just before the end voxel that never get misses
-  double surface_margin = 0.15;    ///< grazing tolerance (m): see the file comment
-  double max_grazing_skip = 10.0;  ///< cap on the grazing skip length (m)
+  double crossing_sigma = 1.5;          ///< a ray crosses a surface within this Mahalanobis distance
+  double co_miss_crossing_sigma = 7.0;  ///< the same for co-misses (a voxel this scan hit), at least crossing_sigma
+  int skip_voxels_before_hit = 0;       ///< voxels just before the end voxel that never get misses
+  double surface_margin = 0.15;         ///< grazing tolerance (m): see the file comment
+  double max_grazing_skip = 10.0;       ///< cap on the grazing skip length (m)
   /// Rays crossing a planar surface (own or neighbourhood plane) at less than this angle to the
   /// plane (deg) give only a *grazing* miss: within registration tolerance of a surface seen
   /// edge-on, "crossed" and "passed just above" cannot be told apart. Grazing misses never seed
@@ -109,9 +116,20 @@ struct DynamicConfig {
   /// A voxel hit in at least this share of the scans that saw it (hits / (hits + misses)) is
   /// *persistent*: with co-misses it is mixed, and hysteresis never grows into it.
   double persistent_hit_share = 0.6;
-  uint32_t min_mixed_scans = 1;    ///< co-misses that make a persistent voxel mixed (judged point by point)
+  /// Co-misses that make a persistent voxel mixed (judged point by point). One stray co-miss
+  /// made static voxels mixed, their persistent part then describing only what that scan saw
+  /// (docs/benchmarks.md, pipeline: "Dynamic removal, what changed").
+  uint32_t min_mixed_scans = 3;
+  /// ... and their least share of the voxel's hits (co-misses / hits). Off by default: 0.1 gave
+  /// the best SA on the simulator suite (0.9952 at seed 5) but let static drives confirm a
+  /// changed drive's regions in the three-log pipeline test (docs/benchmarks.md).
+  double min_mixed_share = 0.0;
   double static_part_sigma = 2.5;  ///< in a mixed voxel, points within this Mahalanobis distance of
                                    ///< its persistent part are static
+  /// A co-miss scan's points in a voxel join its persistent part only when they lie on a thin
+  /// surface: across-surface σ at most this (m). A scan that still held the transient object in
+  /// the voxel (a foot on the pavement) must not teach the voxel that the object is persistent.
+  double part_max_sigma = 0.05;
 
   int num_threads = 1;  ///< TBB threads for ray casting (0 = all cores); results do not depend on it
 
@@ -147,6 +165,7 @@ struct DynamicVoxel {
   /// Mixed voxel (see the file comment): its points are judged one by one, static when within
   /// static_part_sigma across its persistent part, dynamic otherwise.
   bool point_level = false;
+  bool grown = false;  ///< dynamic by hysteresis growth only (not a seed, not mixed)
 };
 
 struct DynamicMapStats {
@@ -170,6 +189,9 @@ class DynamicMap {
   /// The points not in dynamic voxels, in input order; the others go to `removed` if given.
   /// Non-finite points are dropped from both.
   Points RemoveDynamic(const Points& map_points, Points* removed = nullptr) const;
+  /// The record of the surface voxel containing p, or nullptr (no surface there, non-finite p).
+  /// Valid while this map (or a copy) lives.
+  const DynamicVoxel* Find(const Vec3& p) const;
   /// Every surface voxel, sorted by key.
   std::vector<DynamicVoxel> SortedVoxels() const;
   /// Centres (map frame) of the static voxels, sorted by key.
