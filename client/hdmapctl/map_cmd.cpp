@@ -19,7 +19,7 @@ struct BuildFlags {
   tools::MapBuildConfig c;
   std::string log, out, pose_source = "auto", projector, poses_out;
   std::vector<double> resolutions = {2.0, 1.0};
-  bool no_deskew = false, no_sync = false;
+  bool no_deskew = false, no_sync = false, no_evidence = false, evidence_all_misses = false;
 };
 
 struct ExportFlags {
@@ -40,6 +40,8 @@ int RunBuild(BuildFlags& f, const GlobalOptions& g) {
   f.c.pose_source = *src;
   f.c.tiles.ndt_resolutions = f.resolutions;
   f.c.deskew = !f.no_deskew;
+  f.c.evidence = !f.no_evidence;
+  f.c.evidence_misses_near_points = !f.evidence_all_misses;
   f.c.sync = !f.no_sync;
   if (!f.projector.empty()) {
     auto p = tools::ReadProjectorInfoFile(f.projector);
@@ -79,6 +81,13 @@ int RunBuild(BuildFlags& f, const GlobalOptions& g) {
                {"peak_resident_tiles", s.peak_resident_tiles},
                {"tile_spills", s.tile_spills},
                {"tile_reloads", s.tile_reloads},
+               {"evidence",
+                {{"enabled", f.c.evidence},
+                 {"cells", s.evidence_cells},
+                 {"hits", s.evidence_hits},
+                 {"misses", s.evidence_misses},
+                 {"rays", s.evidence_rays},
+                 {"time_ms", s.evidence_seconds * 1e3}}},
                {"time_ms", s.seconds * 1e3}});
   } else {
     std::cout << "built " << s.map_dir << " (map " << s.map_id << ", " << tools::PoseSourceName(s.pose_source)
@@ -89,6 +98,11 @@ int RunBuild(BuildFlags& f, const GlobalOptions& g) {
       std::cout << " " << f.c.tiles.ndt_resolutions[i] << " m: " << s.cells_per_layer[i];
     }
     std::cout << "\n";
+    if (f.c.evidence) {
+      std::cout << "evidence (" << f.c.tiles.evidence_resolution << " m): " << s.evidence_cells << " cells, "
+                << s.evidence_hits << " hits, " << s.evidence_misses << " misses from " << s.evidence_rays << " rays; "
+                << s.evidence_seconds << " s\n";
+    }
     if (s.frames_skipped) std::cout << s.frames_skipped << " frames skipped (no GNSS fix)\n";
     if (f.c.refine) {
       std::cout << "refined " << s.refine_accepted << " of " << s.refine_attempted << " frames (" << s.refine_rejected
@@ -222,6 +236,17 @@ void AddMapCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
   bc->add_option("--max-range", c.max_range_m, "drop points farther from the sensor (m, 0 = none)")
       ->capture_default_str();
   bc->add_flag("--no-deskew", b->no_deskew, "ignore per-point time offsets");
+  bc->add_flag("--no-evidence", b->no_evidence, "leave the evidence layer empty (no ray casting; NDT layers only)");
+  bc->add_option("--evidence-max-range", c.evidence_max_range_m, "evidence rays are truncated here (m)")
+      ->capture_default_str();
+  bc->add_option("--evidence-skip-cells", c.evidence_skip_cells,
+                 "cells before a ray's end cell that get no miss (grazing)")
+      ->capture_default_str();
+  bc->add_option("--evidence-hit-clearance", c.evidence_hit_clearance_cells,
+                 "no miss within this many cells of a cell the same frame hit (0-3)")
+      ->capture_default_str();
+  bc->add_flag("--evidence-all-misses", b->evidence_all_misses,
+               "record misses in every crossed cell, not only where the map has points");
   bc->add_option("--max-tiles", c.max_resident_tiles, "tiles kept in memory (the rest is spilled to disk)")
       ->capture_default_str();
   bc->add_option("--frames", c.max_frames, "use at most N frames (-1 = all)")->capture_default_str();

@@ -1,6 +1,7 @@
 // Map building from drive logs (tools/import map_builder.hpp): the tiles equal direct insertion of
 // the transformed points, spilling changes nothing, GNSS/INS poses give the same map as logged poses,
-// deskewing, NDT refinement of perturbed poses, and bad input.
+// deskewing, NDT refinement of perturbed poses, the evidence layer (hits on a wall, misses in front
+// of it and through a removed object, deterministic), and bad input.
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -384,6 +385,153 @@ TEST(MapBuild, GnssRefinementPredictsWithOdometryNotTheNoisyFix) {
   EXPECT_GT(worst_fix, 2.0);
 }
 
+// A stationary vehicle looking at a wall (x = 20.05 m, map frame) for 5 frames; a board in
+// front of it (x = 10.05 m) stands there only in the last two frames.
+std::vector<SimFrame> WallFrames(const Pose& T_vs) {
+  std::vector<SimFrame> out;
+  const Pose T_map_sensor = T_vs;  // the vehicle stands at the origin
+  for (int k = 0; k < 5; ++k) {
+    SimFrame f;
+    f.T_local_vehicle = Pose::Identity();
+    core::Points map_pts;
+    for (int iy = -40; iy <= 40; ++iy)
+      for (int iz = 2; iz <= 32; ++iz) map_pts.emplace_back(20.05, iy * 0.1, iz * 0.1);
+    if (k >= 3) {
+      for (int iy = -4; iy <= 4; ++iy)
+        for (int iz = 13; iz <= 21; ++iz) map_pts.emplace_back(10.05, iy * 0.1, iz * 0.1);
+    }
+    for (const auto& p : map_pts) f.scan.push_back(T_map_sensor.inverse() * p);
+    out.push_back(f);
+  }
+  return out;
+}
+
+core::EvidenceCell EvidenceAt(const std::map<core::TileKey, core::Tile>& tiles, const Vec3& p) {
+  const core::VoxelKey k(static_cast<int>(std::floor(p.x() / 0.5)), static_cast<int>(std::floor(p.y() / 0.5)),
+                         static_cast<int>(std::floor(p.z() / 0.5)));
+  const core::TileKey tk = core::TileGrid(64.0).KeyOf(p);
+  auto it = tiles.find(tk);
+  if (it == tiles.end()) return {};
+  const core::EvidenceCell* c = it->second.FindEvidence(k);
+  return c ? *c : core::EvidenceCell{};
+}
+
+TEST(MapBuild, EvidenceHitsOnTheWallMissesInFrontOfIt) {
+  testing::TempDir tmp;
+  const LogSpec spec;  // sensor at (0.8, 0.1, 1.7)
+  WriteLog(tmp.path() + "/log.hdlog", WallFrames(spec.T_vehicle_sensor), spec);
+  const int64_t t_last = testing::kFixtureT0 + 4 * 100000000LL;
+  const Vec3 wall(20.25, 0.25, 1.75), board(10.25, 0.25, 1.75), free_space(5.25, 0.25, 1.75),
+      before_wall(19.75, 0.25, 1.75), behind_wall(22.25, 0.25, 1.75);
+
+  // Default: misses only where the map has points (the wall and the board).
+  auto r = BuildMapFromLog(tmp.path() + "/log.hdlog", tmp.path() + "/map", Fast());
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  auto tiles = LoadAll(tmp.path() + "/map");
+  core::EvidenceCell c = EvidenceAt(tiles, wall);
+  EXPECT_EQ(c.hits, 5u);  // once per frame, however many points
+  EXPECT_EQ(c.misses, 0u);
+  EXPECT_EQ(c.last_observed_ns, t_last);
+  // The board: hit by the last two frames, seen through by the first three (before its first hit).
+  c = EvidenceAt(tiles, board);
+  EXPECT_EQ(c.hits, 2u);
+  EXPECT_EQ(c.misses, 3u);
+  EXPECT_EQ(c.last_observed_ns, t_last);
+  EXPECT_EQ(EvidenceAt(tiles, free_space).misses, 0u);  // no map points there
+  EXPECT_EQ(EvidenceAt(tiles, behind_wall).misses, 0u);
+  EXPECT_GT(r->evidence_hits, 0u);
+  EXPECT_GT(r->evidence_misses, 0u);
+  EXPECT_GT(r->evidence_rays, 0u);
+  EXPECT_GT(r->evidence_cells, 0u);
+
+  // Misses everywhere: the free space in front of the wall too, but not the cell just before it
+  // (skipped: grazing) and nothing behind the wall.
+  MapBuildConfig all = Fast();
+  all.evidence_misses_near_points = false;
+  r = BuildMapFromLog(tmp.path() + "/log.hdlog", tmp.path() + "/all", all);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  tiles = LoadAll(tmp.path() + "/all");
+  c = EvidenceAt(tiles, free_space);
+  EXPECT_EQ(c.hits, 0u);
+  EXPECT_EQ(c.misses, 5u);
+  EXPECT_EQ(c.last_observed_ns, t_last);
+  EXPECT_EQ(EvidenceAt(tiles, before_wall).misses, 0u);
+  EXPECT_EQ(EvidenceAt(tiles, behind_wall).misses, 0u);
+  EXPECT_EQ(EvidenceAt(tiles, behind_wall).hits, 0u);
+  EXPECT_EQ(EvidenceAt(tiles, wall).hits, 5u);
+  EXPECT_EQ(EvidenceAt(tiles, wall).misses, 0u);
+  // Without skipped cells and hit clearance the cell before the wall is seen through by the ray
+  // to the wall cell; with either it is not.
+  all.evidence_skip_cells = 0;
+  all.evidence_hit_clearance_cells = 0;
+  r = BuildMapFromLog(tmp.path() + "/log.hdlog", tmp.path() + "/all0", all);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(EvidenceAt(LoadAll(tmp.path() + "/all0"), before_wall).misses, 5u);
+  all.evidence_hit_clearance_cells = 1;
+  r = BuildMapFromLog(tmp.path() + "/log.hdlog", tmp.path() + "/all1", all);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(EvidenceAt(LoadAll(tmp.path() + "/all1"), before_wall).misses, 0u);
+  EXPECT_EQ(EvidenceAt(LoadAll(tmp.path() + "/all1"), free_space).misses, 5u);
+  // Rays truncated before the board: no misses there, no hit at the end, but the wall is still hit.
+  all.evidence_max_range_m = 8.0;
+  r = BuildMapFromLog(tmp.path() + "/log.hdlog", tmp.path() + "/short", all);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  tiles = LoadAll(tmp.path() + "/short");
+  EXPECT_EQ(EvidenceAt(tiles, board).misses, 0u);
+  EXPECT_EQ(EvidenceAt(tiles, free_space).misses, 5u);
+  EXPECT_EQ(EvidenceAt(tiles, wall).hits, 5u);
+
+  // Off: an empty evidence layer, the same NDT layers.
+  MapBuildConfig off = Fast();
+  off.evidence = false;
+  r = BuildMapFromLog(tmp.path() + "/log.hdlog", tmp.path() + "/off", off);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(r->evidence_cells, 0u);
+  const auto with = LoadAll(tmp.path() + "/map"), without = LoadAll(tmp.path() + "/off");
+  ASSERT_EQ(with.size(), without.size());
+  for (const auto& [k, t] : without) {
+    EXPECT_EQ(t.NumEvidence(), 0u);
+    for (size_t l = 0; l < t.num_layers(); ++l) EXPECT_EQ(t.NumCells(l), with.at(k).NumCells(l));
+  }
+}
+
+TEST(MapBuild, EvidenceIsDeterministicAndIndependentOfSpilling) {
+  testing::TempDir tmp;
+  const LogSpec spec;
+  WriteLog(tmp.path() + "/log.hdlog", StreetFrames(5, spec.T_vehicle_sensor), spec);
+  MapBuildConfig c = Fast();
+  c.tiles.tile_size = 8;
+  auto a = BuildMapFromLog(tmp.path() + "/log.hdlog", tmp.path() + "/a", c);
+  ASSERT_TRUE(a.ok()) << a.status().ToString();
+  auto b = BuildMapFromLog(tmp.path() + "/log.hdlog", tmp.path() + "/b", c);
+  ASSERT_TRUE(b.ok()) << b.status().ToString();
+  c.max_resident_tiles = 2;
+  auto small = BuildMapFromLog(tmp.path() + "/log.hdlog", tmp.path() + "/small", c);
+  ASSERT_TRUE(small.ok()) << small.status().ToString();
+  EXPECT_LE(small->peak_resident_tiles, 2u);
+  EXPECT_GT(small->tile_spills, 0u);
+  EXPECT_GT(a->evidence_cells, 1000u);
+  EXPECT_GT(a->evidence_misses, 0u);
+  EXPECT_EQ(a->evidence_hits, b->evidence_hits);
+  EXPECT_EQ(a->evidence_misses, small->evidence_misses);
+  const auto ta = LoadAll(tmp.path() + "/a"), tb = LoadAll(tmp.path() + "/b"), ts = LoadAll(tmp.path() + "/small");
+  ASSERT_EQ(ta.size(), tb.size());
+  ASSERT_EQ(ta.size(), ts.size());
+  size_t evidence = 0;
+  for (const auto& [k, t] : ta) {
+    EXPECT_TRUE(t.Equals(tb.at(k))) << TileFileName(k);
+    EXPECT_TRUE(t.Equals(ts.at(k))) << TileFileName(k);
+    evidence += t.NumEvidence();
+  }
+  EXPECT_EQ(evidence, a->evidence_cells);
+  // The tile files themselves are the same bytes.
+  for (const auto& [k, t] : ta) {
+    EXPECT_EQ(testing::ReadFileText(tmp.path() + "/a/tiles/" + TileFileName(k)),
+              testing::ReadFileText(tmp.path() + "/b/tiles/" + TileFileName(k)))
+        << TileFileName(k);
+  }
+}
+
 TEST(MapBuild, BadInput) {
   testing::TempDir tmp;
   LogSpec spec;
@@ -426,6 +574,20 @@ TEST(MapBuild, BadInput) {
   c = Fast();
   c.tiles.ndt_resolutions = {3.0};
   EXPECT_EQ(BuildMapFromLog(log, out, c).status().code(), StatusCode::kInvalidArgument);
+  c = Fast();
+  c.evidence_max_range_m = 0;
+  EXPECT_EQ(BuildMapFromLog(log, out, c).status().code(), StatusCode::kInvalidArgument);
+  c.evidence_max_range_m = 1000;  // > 300 cells
+  EXPECT_EQ(BuildMapFromLog(log, out, c).status().code(), StatusCode::kInvalidArgument);
+  c = Fast();
+  c.evidence_skip_cells = -1;
+  EXPECT_EQ(BuildMapFromLog(log, out, c).status().code(), StatusCode::kInvalidArgument);
+  c = Fast();
+  c.evidence_hit_clearance_cells = 4;
+  EXPECT_EQ(BuildMapFromLog(log, out, c).status().code(), StatusCode::kInvalidArgument);
+  c.evidence_skip_cells = -1;
+  c.evidence = false;  // the evidence fields are not used then
+  EXPECT_TRUE(BuildMapFromLog(log, out, c).ok());
   // An existing map is kept unless overwriting.
   ASSERT_TRUE(BuildMapFromLog(log, out, Fast()).ok());
   c = Fast();

@@ -1,5 +1,6 @@
 #include "hdmap/tools/import/map_builder.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -7,6 +8,7 @@
 #include <map>
 
 #include "file_util.hpp"
+#include "hdmap/core/dynamic/ray_traversal.hpp"
 #include "hdmap/core/geo/map_projector.hpp"
 #include "hdmap/core/geometry/voxel_filter.hpp"
 #include "hdmap/storage/log/frame_geometry.hpp"
@@ -40,6 +42,13 @@ class Builder {
   // The prior T_map_vehicle of a frame; nullopt if it has none (GNSS mode without a fix).
   Result<std::optional<Pose>> Prior(const hdmap::v1::DriveLogFrame& f) const;
   Status Process(const hdmap::v1::DriveLogFrame& f, const Pose& prior, const Motion& motion);
+  // One pass over the log: the build (Process) or, after it, the evidence (Evidence, with the
+  // poses the build used).
+  Status Pass(const std::string& log_path, bool evidence_pass);
+  // The frame's points (vehicle frame) as the build inserts them, before the pose.
+  Status FramePointsForInsert(const hdmap::v1::DriveLogFrame& f, const Motion& motion, core::Points* pts,
+                              storage::FramePointStats* stats);
+  Status Evidence(const hdmap::v1::DriveLogFrame& f, const Pose& pose, const Motion& motion);
 
   MapBuildConfig cfg_;
   std::string out_dir_;
@@ -50,6 +59,15 @@ class Builder {
   std::unique_ptr<TileAccumulator> acc_;
   Pose T_corr_ = Pose::Identity();  // refined · prior⁻¹ of the last accepted refinement
   storage::LidarScan scan_;
+  // Evidence pass: the poses of the build (one per used frame), ray buffers and the per-frame
+  // cell bitmaps (a cube of side 2·half + 1 cells around the sensor's cell).
+  std::vector<Pose> used_poses_;
+  size_t evidence_frame_ = 0;
+  std::vector<core::ScanRay> rays_;
+  core::RayScratch ray_scratch_;
+  std::vector<core::VoxelKey> ray_cells_, hit_keys_, miss_keys_;
+  std::vector<uint64_t> hit_bits_, miss_bits_;
+  int64_t bit_half_ = 0;
   // Refinement state: the last used poses (GNSS prediction) and the cached NDT target.
   std::optional<Pose> last_pose_, before_last_pose_;
   static constexpr size_t kGnssOffsetWindow = 20;
@@ -144,6 +162,20 @@ Status CheckConfig(const MapBuildConfig& c) {
     return Status::InvalidArgument("max range must exceed min range");
   if (c.max_resident_tiles < 1) return Status::InvalidArgument("max resident tiles must be >= 1");
   if (c.max_frames == 0 || c.max_frames < -1) return Status::InvalidArgument("max frames must be -1 or > 0");
+  if (c.evidence) {
+    if (!(c.evidence_max_range_m > 0) || !std::isfinite(c.evidence_max_range_m)) {
+      return Status::InvalidArgument("evidence max range must be > 0");
+    }
+    if (c.evidence_max_range_m > 300.0 * c.tiles.evidence_resolution) {
+      return Status::InvalidArgument("evidence max range must be at most 300 evidence cells (150 m at 0.5 m)");
+    }
+    if (c.evidence_skip_cells < 0 || c.evidence_skip_cells > 1000) {
+      return Status::InvalidArgument("evidence skip cells must be in [0, 1000]");
+    }
+    if (c.evidence_hit_clearance_cells < 0 || c.evidence_hit_clearance_cells > 3) {
+      return Status::InvalidArgument("evidence hit clearance must be in [0, 3] cells");
+    }
+  }
   const RefineConfig& r = c.refine_config;
   if (!(r.source_voxel > 0) || !std::isfinite(r.source_voxel))
     return Status::InvalidArgument("refine voxel must be > 0");
@@ -213,16 +245,104 @@ Result<std::optional<Pose>> Builder::Prior(const hdmap::v1::DriveLogFrame& f) co
   return std::optional<Pose>(T);
 }
 
-Status Builder::Process(const hdmap::v1::DriveLogFrame& f, const Pose& prior, const Motion& motion) {
+Status Builder::FramePointsForInsert(const hdmap::v1::DriveLogFrame& f, const Motion& motion, core::Points* pts,
+                                     storage::FramePointStats* stats) {
   storage::FramePointOptions po;
   po.min_range_m = cfg_.min_range_m;
   po.max_range_m = cfg_.max_range_m;
   po.deskew = cfg_.deskew;
+  HDMAP_ASSIGN_OR_RETURN(*stats, storage::FramePoints(f, rig_, po, motion, pts, &scan_));
+  if (cfg_.voxel_m > 0) *pts = core::VoxelDownsample(*pts, cfg_.voxel_m);
+  return Status::Ok();
+}
+
+Status Builder::Evidence(const hdmap::v1::DriveLogFrame& f, const Pose& pose, const Motion& motion) {
   core::Points pts;
-  HDMAP_ASSIGN_OR_RETURN(storage::FramePointStats fs, storage::FramePoints(f, rig_, po, motion, &pts, &scan_));
+  storage::FramePointStats fs;
+  HDMAP_RETURN_IF_ERROR(FramePointsForInsert(f, motion, &pts, &fs));
+  const core::Points map_pts = core::Transformed(pose, pts);
+  const auto sensor = rig_.T_vehicle_sensor.find(f.sensor_id());
+  if (sensor == rig_.T_vehicle_sensor.end()) {
+    return Status::InvalidArgument("frame " + std::to_string(f.index()) + ": unknown sensor id '" + f.sensor_id() + "'");
+  }
+  const Vec3 origin = pose * sensor->second.translation();
+  const double res = cfg_.tiles.evidence_resolution;
+  if (!origin.allFinite() || (origin / res).cwiseAbs().maxCoeff() > core::kMaxVoxelKeyMagnitude / 2) {
+    return Status::InvalidArgument("frame " + std::to_string(f.index()) + ": sensor position out of range");
+  }
+  const int64_t t_ns = f.timestamp_ns();
+  // Bit index of a cell in the cube around the sensor's cell (-1 outside).
+  const core::VoxelKey o = core::KeyOfPoint(origin, res);
+  const int64_t h = bit_half_, side = 2 * h + 1;
+  auto bit = [&](const core::VoxelKey& k) -> int64_t {
+    const int64_t dx = int64_t{k.x()} - o.x(), dy = int64_t{k.y()} - o.y(), dz = int64_t{k.z()} - o.z();
+    if (std::abs(dx) > h || std::abs(dy) > h || std::abs(dz) > h) return -1;
+    return ((dx + h) * side + (dy + h)) * side + (dz + h);
+  };
+  auto test = [](const std::vector<uint64_t>& b, int64_t i) { return (b[static_cast<size_t>(i) >> 6] >> (i & 63)) & 1u; };
+  auto set = [](std::vector<uint64_t>& b, int64_t i) { b[static_cast<size_t>(i) >> 6] |= uint64_t{1} << (i & 63); };
+  auto clear = [](std::vector<uint64_t>& b, int64_t i) { b[static_cast<size_t>(i) >> 6] &= ~(uint64_t{1} << (i & 63)); };
+
+  // Hits: the cells holding the frame's inserted points (once per frame).
+  hit_keys_.clear();
+  for (const Vec3& p : map_pts) {
+    if (!p.allFinite() || (p / res).cwiseAbs().maxCoeff() > core::kMaxVoxelKeyMagnitude) continue;
+    hit_keys_.push_back(core::KeyOfPoint(p, res));
+  }
+  std::sort(hit_keys_.begin(), hit_keys_.end(), core::VoxelKeyLess);
+  hit_keys_.erase(std::unique(hit_keys_.begin(), hit_keys_.end()), hit_keys_.end());
+  // The cells within evidence_hit_clearance_cells of a hit (Chebyshev) get no miss either.
+  const int cl = cfg_.evidence_hit_clearance_cells;
+  auto for_near = [&](const core::VoxelKey& k, auto&& fn) {
+    for (int dx = -cl; dx <= cl; ++dx)
+      for (int dy = -cl; dy <= cl; ++dy)
+        for (int dz = -cl; dz <= cl; ++dz) {
+          if (const int64_t i = bit(k + core::VoxelKey(dx, dy, dz)); i >= 0) fn(i);
+        }
+  };
+  for (const auto& k : hit_keys_) for_near(k, [&](int64_t i) { set(hit_bits_, i); });
+  // Misses: cells the frame's rays passed through before their last skip + 1 cells, once per
+  // frame, not where the frame hit.
+  core::DownsampleRays(map_pts, origin, {res, cfg_.min_range_m, cfg_.evidence_max_range_m}, &rays_, &ray_scratch_);
+  sum_.evidence_rays += rays_.size();
+  miss_keys_.clear();
+  const size_t skip = static_cast<size_t>(cfg_.evidence_skip_cells) + 1;
+  for (const core::ScanRay& ray : rays_) {
+    ray_cells_.clear();
+    core::TraverseVoxels(origin, ray.target, res, [&](const core::VoxelKey& k, double, double) {
+      ray_cells_.push_back(k);
+      return true;
+    });
+    const size_t n = ray.truncated ? ray_cells_.size() : (ray_cells_.size() > skip ? ray_cells_.size() - skip : 0);
+    for (size_t c = 0; c < n; ++c) {
+      const int64_t i = bit(ray_cells_[c]);
+      if (i < 0 || test(hit_bits_, i) || test(miss_bits_, i)) continue;
+      set(miss_bits_, i);
+      miss_keys_.push_back(ray_cells_[c]);
+    }
+  }
+  std::vector<core::KeyedEvidence> cells;
+  cells.reserve(hit_keys_.size() + miss_keys_.size());
+  for (const auto& k : hit_keys_) {
+    for_near(k, [&](int64_t i) { clear(hit_bits_, i); });
+    cells.push_back({k, core::EvidenceCell{1, 0, t_ns}});
+  }
+  for (const auto& k : miss_keys_) {
+    clear(miss_bits_, bit(k));
+    cells.push_back({k, core::EvidenceCell{0, 1, t_ns}});
+  }
+  HDMAP_ASSIGN_OR_RETURN(size_t added, acc_->AddEvidence(cells, cfg_.evidence_misses_near_points));
+  sum_.evidence_hits += hit_keys_.size();
+  sum_.evidence_misses += added - hit_keys_.size();
+  return Status::Ok();
+}
+
+Status Builder::Process(const hdmap::v1::DriveLogFrame& f, const Pose& prior, const Motion& motion) {
+  core::Points pts;
+  storage::FramePointStats fs;
+  HDMAP_RETURN_IF_ERROR(FramePointsForInsert(f, motion, &pts, &fs));
   sum_.points_read += fs.read;
   if (fs.deskewed) ++sum_.frames_deskewed;
-  if (cfg_.voxel_m > 0) pts = core::VoxelDownsample(pts, cfg_.voxel_m);
 
   FramePose fp;
   fp.index = f.index();
@@ -262,30 +382,30 @@ Status Builder::Process(const hdmap::v1::DriveLogFrame& f, const Pose& prior, co
   HDMAP_ASSIGN_OR_RETURN(size_t inserted, acc_->Insert(core::Transformed(fp.pose, pts), sum_.job_id));
   sum_.points_inserted += inserted;
   ++sum_.frames_used;
+  if (cfg_.evidence) used_poses_.push_back(fp.pose);
   if (cfg_.keep_poses) sum_.poses.push_back(fp);
   return Status::Ok();
 }
 
-Result<MapBuildSummary> Builder::Run(const std::string& log_path) {
-  const auto t0 = std::chrono::steady_clock::now();
-  HDMAP_RETURN_IF_ERROR(CheckConfig(cfg_));
+Status Builder::Pass(const std::string& log_path, bool evidence_pass) {
   HDMAP_ASSIGN_OR_RETURN(auto reader, storage::LogReader::Open(log_path));
   HDMAP_ASSIGN_OR_RETURN(hdmap::v1::DriveLogHeader header, reader->ReadHeader());
   storage::DriveLogValidator validator;
   HDMAP_RETURN_IF_ERROR(validator.CheckHeader(header).WithContext(log_path));
-  sum_.map_dir = out_dir_;
 
   // Frames are processed one behind the reader, so the next frame's pose can deskew this one.
   hdmap::v1::DriveLogFrame cur, next;
   HDMAP_ASSIGN_OR_RETURN(bool have, reader->Next(&cur));
   if (!have) return Status::InvalidArgument(log_path + ": the log has no frames");
   HDMAP_RETURN_IF_ERROR(validator.CheckFrame(cur).WithContext(log_path));
-  HDMAP_RETURN_IF_ERROR(Setup(header, cur));
+  if (!evidence_pass) HDMAP_RETURN_IF_ERROR(Setup(header, cur));
   HDMAP_ASSIGN_OR_RETURN(std::optional<Pose> cur_prior, Prior(cur));
   Motion last_motion;
   const uint64_t limit = cfg_.max_frames < 0 ? UINT64_MAX : static_cast<uint64_t>(cfg_.max_frames);
-  while (have && sum_.frames_read < limit) {
-    ++sum_.frames_read;
+  uint64_t read = 0;
+  while (have && read < limit) {
+    ++read;
+    if (!evidence_pass) ++sum_.frames_read;
     HDMAP_ASSIGN_OR_RETURN(bool have_next, reader->Next(&next));
     std::optional<Pose> next_prior;
     if (have_next) {
@@ -293,7 +413,7 @@ Result<MapBuildSummary> Builder::Run(const std::string& log_path) {
       HDMAP_ASSIGN_OR_RETURN(next_prior, Prior(next));
     }
     if (!cur_prior) {
-      ++sum_.frames_skipped;
+      if (!evidence_pass) ++sum_.frames_skipped;
     } else {
       // The vehicle's motion during this frame: log poses → towards the next frame (if it is far
       // enough in time), else the last estimate; GNSS poses → wheel odometry (GNSS noise would
@@ -312,14 +432,41 @@ Result<MapBuildSummary> Builder::Run(const std::string& log_path) {
       } else {
         motion = MotionFromOdometry(cur, dt >= kMinMotionDt ? dt : 0.1);
       }
-      HDMAP_RETURN_IF_ERROR(Process(cur, *cur_prior, motion));
+      if (!evidence_pass) {
+        HDMAP_RETURN_IF_ERROR(Process(cur, *cur_prior, motion));
+      } else {
+        if (evidence_frame_ >= used_poses_.size()) return Status::Internal(log_path + ": the log changed during the build");
+        HDMAP_RETURN_IF_ERROR(Evidence(cur, used_poses_[evidence_frame_++], motion));
+      }
     }
     if (!have_next) break;
     std::swap(cur, next);
     cur_prior = next_prior;
     have = true;
   }
+  return Status::Ok();
+}
+
+Result<MapBuildSummary> Builder::Run(const std::string& log_path) {
+  const auto t0 = std::chrono::steady_clock::now();
+  HDMAP_RETURN_IF_ERROR(CheckConfig(cfg_));
+  sum_.map_dir = out_dir_;
+  HDMAP_RETURN_IF_ERROR(Pass(log_path, false));
   if (sum_.frames_used == 0) return Status::InvalidArgument(log_path + ": no frame had a usable pose (no GNSS fix)");
+  if (cfg_.evidence) {
+    const auto te = std::chrono::steady_clock::now();
+    bit_half_ = static_cast<int64_t>(std::ceil(cfg_.evidence_max_range_m / cfg_.tiles.evidence_resolution)) + 2;
+    const int64_t side = 2 * bit_half_ + 1;
+    const size_t words = static_cast<size_t>((side * side * side + 63) / 64);
+    hit_bits_.assign(words, 0);
+    miss_bits_.assign(words, 0);
+    HDMAP_RETURN_IF_ERROR(Pass(log_path, true));
+    if (evidence_frame_ != used_poses_.size()) return Status::Internal(log_path + ": the log changed during the build");
+    used_poses_ = {};
+    hit_bits_ = {};
+    miss_bits_ = {};
+    sum_.evidence_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - te).count();
+  }
   HDMAP_RETURN_IF_ERROR(acc_->Flush());
   // Cell counts per layer, reading tiles back as needed (bounded memory).
   sum_.cells_per_layer.assign(cfg_.tiles.ndt_resolutions.size(), 0);
@@ -332,6 +479,7 @@ Result<MapBuildSummary> Builder::Run(const std::string& log_path) {
   for (const auto& e : dir.tiles()) {
     HDMAP_ASSIGN_OR_RETURN(core::Tile t, dir.LoadTile(e.key));
     for (size_t l = 0; l < t.num_layers(); ++l) sum_.cells_per_layer[l] += t.NumCells(l);
+    sum_.evidence_cells += t.NumEvidence();
     sum_.tile_bytes += e.bytes;
   }
   sum_.tiles = dir.tiles().size();

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "hdmap/core/dynamic/ray_traversal.hpp"
+
 namespace hdmap::tools {
 
 TileAccumulator::TileAccumulator(MapDirWriter* writer, size_t max_resident_tiles)
@@ -64,6 +66,39 @@ Result<size_t> TileAccumulator::Insert(const core::Points& map_points, const std
     e->dirty = true;
   }
   return inserted;
+}
+
+Result<size_t> TileAccumulator::AddEvidence(const std::vector<core::KeyedEvidence>& cells, bool misses_need_points) {
+  const core::TileConfig& tc = writer_->info().tiles;
+  const double res = tc.evidence_resolution;
+  size_t finest = 0;
+  for (size_t l = 1; l < tc.ndt_resolutions.size(); ++l) {
+    if (tc.ndt_resolutions[l] < tc.ndt_resolutions[finest]) finest = l;
+  }
+  const double ndt_res = tc.ndt_resolutions.empty() ? 0.0 : tc.ndt_resolutions[finest];
+  std::map<core::TileKey, std::vector<const core::KeyedEvidence*>> split;
+  for (const auto& c : cells) split[grid_.KeyOf(core::VoxelCentre(c.key, res))].push_back(&c);
+  size_t added = 0;
+  for (const auto& [key, list] : split) {
+    ++tick_;  // one tile at a time, as Insert
+    if (misses_need_points && ndt_res > 0) {
+      // A tile that does not exist holds no points: its misses-only cells are dropped unread.
+      bool any_hit = false;
+      for (const auto* c : list) any_hit = any_hit || c->cell.hits > 0;
+      if (!any_hit && !Exists(key)) continue;
+    }
+    HDMAP_ASSIGN_OR_RETURN(Entry * e, Get(key, true));
+    for (const auto* c : list) {
+      if (misses_need_points && ndt_res > 0 && c->cell.hits == 0 &&
+          !e->tile.FindStats(finest, core::KeyOfPoint(core::VoxelCentre(c->key, res), ndt_res))) {
+        continue;
+      }
+      HDMAP_RETURN_IF_ERROR(e->tile.AddEvidence(c->key, c->cell));
+      e->dirty = true;
+      ++added;
+    }
+  }
+  return added;
 }
 
 Result<std::vector<const core::Tile*>> TileAccumulator::TilesInBox(double min_x, double min_y, double max_x,

@@ -27,6 +27,24 @@
 ///     bound, not by all fixes.
 ///  4. **Insert** into the tiles (InsertIntoTiles semantics; provenance = job id, by default the
 ///     log id) through a TileAccumulator, so at most `max_resident_tiles` tiles are in memory.
+///  5. **Evidence** (`evidence`, on by default): a second pass over the log fills each tile's
+///     evidence layer (TileConfig::evidence_resolution, 0.5 m) with the semantics of a worker's
+///     ChangeMask::EvidenceDelta: per frame and evidence cell at most one *hit* (the frame's
+///     inserted points fall in the cell) and at most one *miss* (a ray of the frame passed through
+///     the cell and the frame has no hit there); last_observed_ns = the latest such frame's time.
+///     Rays: one per end cell per frame (core::DownsampleRays, from the sensor's position at the
+///     frame pose to the centroid of the frame's points in that cell), truncated at
+///     `evidence_max_range_m` (a truncated ray gives misses up to its end and no hit); the end
+///     cell and the `evidence_skip_cells` cells before it get no miss (a ray meeting a surface at
+///     a grazing angle runs through the surface's own cells), and neither do the cells within
+///     `evidence_hit_clearance_cells` of a cell the frame hit (rays skimming the frame's own
+///     surfaces: silhouette edges, the ground ahead). With `evidence_misses_near_points`
+///     (default) misses are recorded only in cells whose finest-layer NDT voxel holds map points:
+///     those are the only cells where the change detector can find map surface (a Gaussian or
+///     evidence hits), and free space would otherwise multiply the size of the layer. The second
+///     pass runs after the NDT layers are complete, so a cell collects the misses of every frame,
+///     also those before its first hit. It uses the poses of the first pass and the same points,
+///     through the same TileAccumulator (same memory bound).
 ///
 /// Units: metres, radians (degrees only where the name says so). The result is deterministic for
 /// a given log and config (NDT is deterministic across thread counts).
@@ -90,6 +108,19 @@ struct MapBuildConfig {
   bool refine = false;
   RefineConfig refine_config;
   size_t max_resident_tiles = 64;  ///< tiles in memory (the rest is spilled to the map directory)
+  /// Evidence layer (step 5 above): hits and misses per evidence cell and frame.
+  bool evidence = true;
+  /// Rays are truncated here (m from the sensor): misses up to this range, no hit at its end.
+  /// At most 150 m per 0.5 m of evidence resolution (the per-frame cell sets are bitmaps of
+  /// (2·range / resolution)³ bits: 1.8 MB at 60 m and 0.5 m).
+  double evidence_max_range_m = 60.0;
+  /// Cells before a ray's end cell that get no miss (grazing rays run through their surface's cells).
+  int evidence_skip_cells = 1;
+  /// No miss in cells within this many cells (Chebyshev, 0-3) of a cell the same frame hit: rays
+  /// skimming the frame's own surfaces (silhouette edges, grazing ground) prove nothing.
+  int evidence_hit_clearance_cells = 1;
+  /// Misses only in cells whose finest NDT voxel holds map points (false: in every crossed cell).
+  bool evidence_misses_near_points = true;
   int64_t max_frames = -1;         ///< stop after this many frames (-1 = all)
   bool overwrite = false;          ///< replace an existing map directory
   bool sync = true;                ///< fsync the map directory's files
@@ -128,6 +159,10 @@ struct MapBuildSummary {
   uint64_t tile_bytes = 0;
   size_t peak_resident_tiles = 0;
   uint64_t tile_spills = 0, tile_reloads = 0;
+  /// Evidence (when config.evidence): hit and miss counts added (cell-frames), evidence cells of
+  /// the finished map, rays cast, and the time of the evidence pass (part of `seconds`).
+  uint64_t evidence_hits = 0, evidence_misses = 0, evidence_cells = 0, evidence_rays = 0;
+  double evidence_seconds = 0.0;
   double seconds = 0.0;
   std::vector<FramePose> poses;  ///< one per used frame (when keep_poses)
 };

@@ -13,6 +13,7 @@
 /// long the input.
 ///
 /// Points are in the map frame (m); provenance of every inserted point is the given job id.
+/// Evidence (AddEvidence) goes into the same tiles under the same bound.
 /// Not thread-safe.
 #pragma once
 
@@ -35,6 +36,11 @@ class TileAccumulator {
 
   /// Inserts finite map-frame points (non-finite ones are skipped). Returns the number inserted.
   Result<size_t> Insert(const core::Points& map_points, const std::string& job_id);
+  /// Adds evidence cells (keys at the tile config's evidence resolution; several entries for one
+  /// key add up) to their tiles, one tile at a time as Insert, creating tiles as needed. With
+  /// `misses_need_points`, entries without hits whose finest-NDT-layer voxel holds no point are
+  /// dropped. Returns the number of entries added.
+  Result<size_t> AddEvidence(const std::vector<core::KeyedEvidence>& cells, bool misses_need_points);
   /// The existing tiles (in memory or spilled, which are read back) overlapping the x/y box
   /// [min, max]. The pointers stay valid until the next Insert or TilesInBox call.
   Result<std::vector<const core::Tile*>> TilesInBox(double min_x, double min_y, double max_x, double max_y);
