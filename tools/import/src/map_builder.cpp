@@ -263,7 +263,8 @@ Status Builder::Evidence(const hdmap::v1::DriveLogFrame& f, const Pose& pose, co
   const core::Points map_pts = core::Transformed(pose, pts);
   const auto sensor = rig_.T_vehicle_sensor.find(f.sensor_id());
   if (sensor == rig_.T_vehicle_sensor.end()) {
-    return Status::InvalidArgument("frame " + std::to_string(f.index()) + ": unknown sensor id '" + f.sensor_id() + "'");
+    return Status::InvalidArgument("frame " + std::to_string(f.index()) + ": unknown sensor id '" + f.sensor_id() +
+                                   "'");
   }
   const Vec3 origin = pose * sensor->second.translation();
   const double res = cfg_.tiles.evidence_resolution;
@@ -279,9 +280,13 @@ Status Builder::Evidence(const hdmap::v1::DriveLogFrame& f, const Pose& pose, co
     if (std::abs(dx) > h || std::abs(dy) > h || std::abs(dz) > h) return -1;
     return ((dx + h) * side + (dy + h)) * side + (dz + h);
   };
-  auto test = [](const std::vector<uint64_t>& b, int64_t i) { return (b[static_cast<size_t>(i) >> 6] >> (i & 63)) & 1u; };
+  auto test = [](const std::vector<uint64_t>& b, int64_t i) {
+    return (b[static_cast<size_t>(i) >> 6] >> (i & 63)) & 1u;
+  };
   auto set = [](std::vector<uint64_t>& b, int64_t i) { b[static_cast<size_t>(i) >> 6] |= uint64_t{1} << (i & 63); };
-  auto clear = [](std::vector<uint64_t>& b, int64_t i) { b[static_cast<size_t>(i) >> 6] &= ~(uint64_t{1} << (i & 63)); };
+  auto clear = [](std::vector<uint64_t>& b, int64_t i) {
+    b[static_cast<size_t>(i) >> 6] &= ~(uint64_t{1} << (i & 63));
+  };
 
   // Hits: the cells holding the frame's inserted points (once per frame).
   hit_keys_.clear();
@@ -435,7 +440,8 @@ Status Builder::Pass(const std::string& log_path, bool evidence_pass) {
       if (!evidence_pass) {
         HDMAP_RETURN_IF_ERROR(Process(cur, *cur_prior, motion));
       } else {
-        if (evidence_frame_ >= used_poses_.size()) return Status::Internal(log_path + ": the log changed during the build");
+        if (evidence_frame_ >= used_poses_.size())
+          return Status::Internal(log_path + ": the log changed during the build");
         HDMAP_RETURN_IF_ERROR(Evidence(cur, used_poses_[evidence_frame_++], motion));
       }
     }
