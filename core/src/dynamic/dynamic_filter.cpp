@@ -77,10 +77,16 @@ struct DynamicMap::Impl {
   std::vector<internal::PackedSurface> parts;  // persistent parts of mixed voxels
   DynamicMapStats stats;
 
+  // Index of the surface voxel containing p (its key in *k), or -1 (none, or p non-finite / out of range).
+  int32_t IndexOf(openvdb::Int32Grid::ConstAccessor& acc, const Vec3& p, VoxelKey* k) const {
+    if (!p.allFinite() || (p / res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) return -1;
+    *k = KeyOfPoint(p, res);
+    return acc.getValue(ToCoord(*k));
+  }
+
   bool Dynamic(openvdb::Int32Grid::ConstAccessor& acc, const Vec3& p) const {
-    if (!p.allFinite() || (p / res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) return false;
-    const VoxelKey k = KeyOfPoint(p, res);
-    const int32_t i = acc.getValue(ToCoord(k));
+    VoxelKey k;
+    const int32_t i = IndexOf(acc, p, &k);
     if (i < 0) return false;
     const DynamicVoxel& v = voxels[static_cast<size_t>(i)];
     if (!v.dynamic) return false;
@@ -121,8 +127,9 @@ Points DynamicMap::RemoveDynamic(const Points& pts, Points* removed) const {
 }
 
 const DynamicVoxel* DynamicMap::Find(const Vec3& p) const {
-  if (!p.allFinite() || (p / impl_->res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) return nullptr;
-  const int32_t i = impl_->index->tree().getValue(ToCoord(KeyOfPoint(p, impl_->res)));
+  auto acc = impl_->index->getConstAccessor();
+  VoxelKey k;
+  const int32_t i = impl_->IndexOf(acc, p, &k);
   return i < 0 ? nullptr : &impl_->voxels[static_cast<size_t>(i)];
 }
 
@@ -316,6 +323,7 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
       // This scan's own surface in the voxel, for the co-miss test (across-surface distance).
       internal::PackedSurface& own = m.scan_surface[static_cast<size_t>(i)];
       own = internal::PackedSurface{};
+      m.scan_thin[static_cast<size_t>(i)] = 0;
       Vec3 mean;
       Mat3 a;
       double across_var = 0.0;
@@ -323,8 +331,6 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
         own = internal::Pack(mean, a);
         // Only a thin surface may become (part of) the voxel's persistent part.
         m.scan_thin[static_cast<size_t>(i)] = across_var <= part_max_var ? 1 : 0;
-      } else {
-        m.scan_thin[static_cast<size_t>(i)] = 0;
       }
     }
   }
