@@ -1,7 +1,7 @@
 # Simulator (tools/sim) tests. Unit: short routes, 16 beams, coarse azimuth; the CLI test runs
 # hdmapctl as a process (integration, like the other CLI tests).
 hdmap_add_test(sim_test
-  SOURCES sim_geometry_test.cpp sim_sensors_test.cpp sim_scenario_test.cpp
+  SOURCES sim_geometry_test.cpp sim_sensors_test.cpp sim_scenario_test.cpp sim_evaluate_test.cpp
   DEPS hdmap::sim hdmap::logio hdmap::proto GeographicLib::GeographicLib TBB::tbb
   LABELS unit)
 

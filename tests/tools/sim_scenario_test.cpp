@@ -459,6 +459,68 @@ TEST_F(ChangedWorldTest, DrivesSeeTheChangesWhereTheMaskSaysAndObservationsCount
   EXPECT_GT(observed_removed, 20u);
 }
 
+TEST_F(ChangedWorldTest, TheBaseDriveCountsWhatTheMapWillKnowOfEachMaskVoxel) {
+  SimConfig cfg = base_->config();
+  cfg.observe_changes_from_base = true;
+  auto sim = Simulator::Create(cfg);
+  ASSERT_TRUE(sim.ok()) << sim.status().message();
+  const Simulator& s = **sim;
+  // The same mask as the changed scenario's, and the drive is still the base world's.
+  const ChangeMask& want = changed_->change_mask();
+  ASSERT_EQ(s.change_mask().voxels.size(), want.voxels.size());
+  for (size_t i = 0; i < want.voxels.size(); ++i) {
+    const MaskVoxel &a = s.change_mask().voxels[i], &b = want.voxels[i];
+    ASSERT_TRUE(a.ix == b.ix && a.iy == b.iy && a.iz == b.iz && a.change == b.change && a.change_id == b.change_id);
+  }
+  EXPECT_EQ(s.world().objects().size(), base_->world().objects().size());
+  const double res = want.resolution;
+  std::map<VoxelKey, uint32_t> hits;  // base-drive static returns per voxel
+  std::string bytes_with, bytes_without;
+  auto r = s.Run(Ignore, [&](const v1::DriveLogFrame& f, const FrameTruth& t) {
+    bytes_with += f.SerializeAsString();
+    for (const auto& w : WorldPoints(s, f, t)) hits[Voxel(w.p, res)]++;
+    return Status::Ok();
+  });
+  ASSERT_TRUE(r.ok()) << r.status().message();
+  auto r0 = base_->Run(Ignore, [&](const v1::DriveLogFrame& f, const FrameTruth&) {
+    bytes_without += f.SerializeAsString();
+    return Status::Ok();
+  });
+  ASSERT_TRUE(r0.ok());
+  EXPECT_EQ(bytes_with, bytes_without);
+  EXPECT_TRUE(r0->mask.voxels.empty());
+  // Removed voxels (surface in the base world): the base drive's returns inside them. Added
+  // voxels (empty in the base world): never hit, and some were seen through (the barrier's place
+  // on the road, the annex's beside the facade).
+  uint64_t counted = 0, recounted = 0;
+  uint32_t added_known = 0, removed_known = 0;
+  uint64_t hits_in_added = 0;
+  for (const auto& v : r->mask.voxels) {
+    auto it = hits.find({v.ix, v.iy, v.iz});
+    const uint32_t h = it == hits.end() ? 0 : it->second;
+    if (v.change == VoxelChange::kRemoved) {
+      counted += v.observations;
+      recounted += h;
+      removed_known += v.observations > 0;
+    } else {
+      added_known += v.observations > 0;
+      hits_in_added += h;
+    }
+  }
+  ASSERT_GT(counted, 100u);
+  EXPECT_NEAR(static_cast<double>(recounted) / counted, 1.0, 0.01);
+  EXPECT_LE(hits_in_added, counted / 100);  // surface slivers at voxel faces only
+  EXPECT_GT(removed_known, 20u);
+  EXPECT_GT(added_known, 20u);
+  uint32_t observed_added = 0;
+  for (const auto& g : r->mask.regions) observed_added += g.observed_added;
+  EXPECT_EQ(observed_added, added_known);
+  // Meaningless for the changed scenario.
+  SimConfig bad = changed_->config();
+  bad.observe_changes_from_base = true;
+  EXPECT_EQ(Simulator::Create(bad).status().code(), StatusCode::kInvalidArgument);
+}
+
 TEST(DynamicScenario, DynamicPointsLieOnActorsAndStaticOnesDoNot) {
   SimConfig cfg = NoiseFree(SmallConfig("dynamic", 150.0));
   cfg.lidar.azimuth_resolution_deg = 2.0;

@@ -4,7 +4,9 @@
 //    → an embedded store (fsync off: a throwaway store); a drive of the changed world with moving
 //    actors and GNSS/INS noise (drive seed = seed + 100) → the log store → RunPipeline (timed);
 //  - change regions vs the injected changes (tools/sim/evaluate.hpp matching rule), cell IoU of
-//    the reported regions' cells vs the truth mask's observed voxels, dynamic removal SA/DA/AA
+//    the reported regions' cells vs the truth mask's *decidable* voxels (observed by this drive and
+//    known to the mapping drive: DecidableMask), each beside the same figure over every voxel this
+//    drive observed; dynamic removal SA/DA/AA
 //    (from the log's per-point truth labels, which the pipeline only scores), per-frame
 //    registration error vs the true poses — beside the GNSS/INS prior's error (the baseline the
 //    registration starts from), realtime factor (drive time / processing time) and per-stage time.
@@ -52,7 +54,6 @@ struct PipelineOptions {
   bool diagnostics = false;
 };
 
-
 double Percentile(std::vector<double> v, double q) {
   if (v.empty()) return 0.0;
   std::sort(v.begin(), v.end());
@@ -72,15 +73,14 @@ struct DriveTruth {
 
 Result<DriveTruth> Simulate(const tools::sim::SimConfig& cfg, const std::string& path) {
   DriveTruth truth;
-  HDMAP_ASSIGN_OR_RETURN(
-      tools::sim::SimSummary s,
-      tools::sim::SimulateToLog(
-          cfg, path,
-          [&](const hdmap::v1::DriveLogFrame& f, const tools::sim::FrameTruth& t) {
-            truth.T_world_vehicle[f.index()] = t.T_world_vehicle;
-            return Status::Ok();
-          },
-          &truth.changes));
+  HDMAP_ASSIGN_OR_RETURN(tools::sim::SimSummary s,
+                         tools::sim::SimulateToLog(
+                             cfg, path,
+                             [&](const hdmap::v1::DriveLogFrame& f, const tools::sim::FrameTruth& t) {
+                               truth.T_world_vehicle[f.index()] = t.T_world_vehicle;
+                               return Status::Ok();
+                             },
+                             &truth.changes));
   truth.mask = s.mask;
   truth.frames = s.frames;
   truth.seconds = s.seconds;
@@ -91,8 +91,10 @@ struct SeedResult {
   uint64_t seed = 0;
   uint64_t frames = 0, accepted = 0;
   size_t injected = 0;
-  tools::sim::MatchResult match;
-  double cell_iou = 0;
+  tools::sim::MatchResult match;        ///< recall over the decidable changes (the headline)
+  tools::sim::MatchResult match_drive;  ///< recall over every change the drive observed
+  double cell_iou = 0;                  ///< vs the decidable truth cells (the headline)
+  double cell_iou_drive = 0;            ///< vs every truth cell the drive observed
   // Cell diagnostics: observed truth cells by kind, detected cells, and those in both.
   size_t truth_added = 0, truth_removed = 0, found_added = 0, found_removed = 0, detected = 0;
   workers::PipelineStats stats;
@@ -115,7 +117,9 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
   base.lidar.beams = o.beams;
   base.threads = o.threads;
   base.log_true_poses = true;
-  HDMAP_RETURN_IF_ERROR(Simulate(base, dir + "/base.hdlog").status());
+  base.observe_changes_from_base = true;  // what the map will know of each truth voxel
+  HDMAP_ASSIGN_OR_RETURN(DriveTruth base_truth, Simulate(base, dir + "/base.hdlog"));
+  base.observe_changes_from_base = false;
   core::ProjectorInfo proj;
   proj.projector_type = core::ProjectorType::kLocalCartesian;
   proj.map_origin = {base.origin.latitude_deg, base.origin.longitude_deg, base.origin.height_m};
@@ -180,13 +184,21 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
   // Regions and cells vs truth.
   std::vector<tools::sim::DetectedBox> boxes;
   for (const auto& reg : out.regions) boxes.push_back({reg.bbox_min, reg.bbox_max});
-  r.match = tools::sim::MatchRegions(tools::sim::TruthFromRecords(truth.changes, truth.mask), boxes);
+  // Decidable truth: voxels both the mapping drive and this drive knew (tools/sim/evaluate.hpp).
+  HDMAP_ASSIGN_OR_RETURN(const tools::sim::ChangeMask decidable,
+                         tools::sim::DecidableMask(truth.mask, base_truth.mask));
+  r.match = tools::sim::MatchRegions(tools::sim::TruthFromRecords(truth.changes, decidable), boxes);
+  r.match_drive = tools::sim::MatchRegions(tools::sim::TruthFromRecords(truth.changes, truth.mask), boxes);
   auto less = [](const Eigen::Vector3i& a, const Eigen::Vector3i& b) {
     return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
   };
-  std::set<Eigen::Vector3i, decltype(less)> truth_cells(less), detected(less);
+  std::set<Eigen::Vector3i, decltype(less)> truth_cells(less), drive_cells(less), world_cells(less), detected(less);
   for (const auto& c : out.changed_cells) detected.insert(c);
   for (const auto& v : truth.mask.voxels) {
+    world_cells.insert(Eigen::Vector3i(v.ix, v.iy, v.iz));
+    if (v.observations > 0) drive_cells.insert(Eigen::Vector3i(v.ix, v.iy, v.iz));
+  }
+  for (const auto& v : decidable.voxels) {
     if (v.observations == 0) continue;
     const Eigen::Vector3i k(v.ix, v.iy, v.iz);
     truth_cells.insert(k);
@@ -200,7 +212,7 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
     // there (out.mask), and how far it lies from the nearest reported cell.
     const uint32_t min_obs = workers::PipelineConfig{}.change.min_observations;
     std::map<std::string, size_t> why;
-    for (const auto& v : truth.mask.voxels) {
+    for (const auto& v : decidable.voxels) {
       if (v.observations == 0) continue;
       const Eigen::Vector3i k(v.ix, v.iy, v.iz);
       if (detected.count(k)) continue;
@@ -210,13 +222,14 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
       for (const auto& d : detected) near = std::min(near, (d - k).cwiseAbs().maxCoeff());
       std::string key = added ? "added:   " : "removed: ";
       if (!c) {
-        key += added ? "no point of the log within the detector's range" : "no map surface there (the map never had it)";
+        key += added ? "no point of the log within the detector's range"
+                     : "untracked: no map surface there and no ray of the log within the detector's range";
       } else if (!added) {
-        key += !c->map_surface                  ? "no map surface there (the map never had it)"
-               : c->crossed_frames < min_obs   ? "map surface crossed in < min_observations frames"
-                                                : "map surface crossed, below the ratio or seen through before";
+        key += !c->map_surface               ? "no map surface there (the map never had it)"
+               : c->crossed_frames < min_obs ? "map surface crossed in < min_observations frames"
+                                             : "map surface crossed, below the ratio or seen through before";
       } else {
-        key += c->unexplained_frames == 0     ? "hits explained by the map or new visibility only"
+        key += c->unexplained_frames == 0        ? "hits explained by the map or new visibility only"
                : c->unexplained_frames < min_obs ? "unexplained in < min_observations frames"
                                                  : "unexplained, below the ratio";
       }
@@ -224,7 +237,7 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
       ++why[key];
     }
     // Regions at no true change, with the nearest truth box.
-    const auto truths = tools::sim::TruthFromRecords(truth.changes, truth.mask);
+    const auto truths = tools::sim::TruthFromRecords(truth.changes, decidable);
     for (size_t i = 0; i < out.regions.size(); ++i) {
       const storage::ChangeRegion& g = out.regions[i];
       if (r.match.region_truth[i] >= 0) {
@@ -245,8 +258,8 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
       std::fprintf(stderr,
                    "seed %llu: region at no true change: type %d at (%.1f, %.1f, %.1f) size %.1f x %.1f x %.1f, "
                    "%.2f m3, confidence %.2f, %u frames; nearest truth %s at %.1f m\n",
-                   static_cast<unsigned long long>(seed), static_cast<int>(g.type), c.x(), c.y(), c.z(), e.x(),
-                   e.y(), e.z(), g.volume_m3, g.confidence, g.supporting_frames, near.c_str(), best);
+                   static_cast<unsigned long long>(seed), static_cast<int>(g.type), c.x(), c.y(), c.z(), e.x(), e.y(),
+                   e.z(), g.volume_m3, g.confidence, g.supporting_frames, near.c_str(), best);
     }
     // Observable truths no region matched, with the nearest region.
     std::set<int> matched(r.match.region_truth.begin(), r.match.region_truth.end());
@@ -260,7 +273,7 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
           best = std::min(best, d.norm());
         }
         std::map<std::string, size_t> reasons;
-        for (const auto& v : truth.mask.voxels) {
+        for (const auto& v : decidable.voxels) {
           if (v.change_id != t.id || v.observations == 0) continue;
           const core::ChangeCell* cell = out.mask.Find(Eigen::Vector3i(v.ix, v.iy, v.iz));
           std::string k = v.change == tools::sim::VoxelChange::kAdded ? "added " : "removed ";
@@ -274,28 +287,42 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
           ++reasons[k];
         }
         for (const auto& [k, n] : reasons) std::fprintf(stderr, "    %3zu  %s\n", n, k.c_str());
-        std::fprintf(stderr,
-                     "seed %llu: truth not found: %s #%u box at (%.1f, %.1f, %.1f) size %.1f x %.1f x %.1f, %u observed "
-                     "voxels; nearest region %.1f m\n",
-                     static_cast<unsigned long long>(seed), t.type.c_str(), t.id, c.x(), c.y(), c.z(), e.x(), e.y(),
-                     e.z(), t.observed_voxels, best);
+        std::fprintf(
+            stderr,
+            "seed %llu: truth not found: %s #%u box at (%.1f, %.1f, %.1f) size %.1f x %.1f x %.1f, %u observed "
+            "voxels; nearest region %.1f m\n",
+            static_cast<unsigned long long>(seed), t.type.c_str(), t.id, c.x(), c.y(), c.z(), e.x(), e.y(), e.z(),
+            t.observed_voxels, best);
       }
     }
     std::fprintf(stderr, "seed %llu: truth cells missed by the report:\n", static_cast<unsigned long long>(seed));
     for (const auto& [k, n] : why) std::fprintf(stderr, "  %6zu  %s\n", n, k.c_str());
   }
-  size_t inter = 0;
-  for (const auto& c : detected) inter += truth_cells.count(c);
-  const size_t uni = truth_cells.size() + detected.size() - inter;
+  // Cell IoU against the decidable truth cells. A reported cell that is a true change of the
+  // world the map could not decide (its mapping drive never saw it) is neither right nor wrong:
+  // it counts in neither the intersection nor the union.
+  size_t inter = 0, neutral = 0;
+  for (const auto& c : detected) {
+    if (truth_cells.count(c)) {
+      ++inter;
+    } else if (world_cells.count(c)) {
+      ++neutral;
+    }
+  }
+  const size_t uni = truth_cells.size() + detected.size() - inter - neutral;
   r.cell_iou = uni > 0 ? static_cast<double>(inter) / static_cast<double>(uni) : 1.0;
+  // And against every truth cell this drive observed (the world's truth).
+  size_t inter_d = 0;
+  for (const auto& c : detected) inter_d += drive_cells.count(c);
+  const size_t uni_d = drive_cells.size() + detected.size() - inter_d;
+  r.cell_iou_drive = uni_d > 0 ? static_cast<double>(inter_d) / static_cast<double>(uni_d) : 1.0;
   return r;
 }
 
 int RunPipelineBench(const PipelineOptions& o) {
-  const std::string root =
-      (fs::path(o.dir.empty() ? fs::temp_directory_path().string() : o.dir) /
-       ("hdmap-bench-pipeline-" + std::to_string(::getpid())))
-          .string();
+  const std::string root = (fs::path(o.dir.empty() ? fs::temp_directory_path().string() : o.dir) /
+                            ("hdmap-bench-pipeline-" + std::to_string(::getpid())))
+                               .string();
   std::vector<SeedResult> results;
   for (uint64_t seed : o.seeds) {
     const std::string dir = root + "/seed" + std::to_string(seed);
@@ -307,17 +334,19 @@ int RunPipelineBench(const PipelineOptions& o) {
       return 1;
     }
     if (!o.json) {
-      std::printf("seed %llu: %llu/%llu frames registered; regions %zu (%zu at a true change), changes %zu "
-                  "(%zu observable, %zu found); precision %.3f recall %.3f cell IoU %.3f; SA %.4f DA %.4f; "
-                  "err p50 %.3f m %.3f deg (GNSS prior %.2f m %.2f deg); %.1f s for %.1f s of drive; cells: "
-                  "added %zu/%zu removed %zu/%zu found, %zu detected\n",
-                  static_cast<unsigned long long>(seed), static_cast<unsigned long long>(r->accepted),
-                  static_cast<unsigned long long>(r->frames), r->match.regions, r->match.matched_regions,
-                  r->match.truths, r->match.observable_truths, r->match.matched_observable_truths, r->match.precision,
-                  r->match.recall, r->cell_iou, r->stats.dynamic_sa, r->stats.dynamic_da, Percentile(r->err_m, 0.5),
-                  Percentile(r->err_deg, 0.5), Percentile(r->prior_err_m, 0.5), Percentile(r->prior_err_deg, 0.5),
-                  r->pipeline_s, r->drive_s, r->found_added, r->truth_added, r->found_removed, r->truth_removed,
-                  r->detected);
+      std::printf(
+          "seed %llu: %llu/%llu frames registered; regions %zu (%zu at a true change), changes %zu "
+          "(%zu decidable, %zu found; %zu observed, %zu found); precision %.3f recall %.3f (%.3f over observed) "
+          "cell IoU %.3f (%.3f vs every observed cell); SA %.4f DA %.4f; "
+          "err p50 %.3f m %.3f deg (GNSS prior %.2f m %.2f deg); %.1f s for %.1f s of drive; cells: "
+          "added %zu/%zu removed %zu/%zu found, %zu detected\n",
+          static_cast<unsigned long long>(seed), static_cast<unsigned long long>(r->accepted),
+          static_cast<unsigned long long>(r->frames), r->match.regions, r->match.matched_regions, r->match.truths,
+          r->match.observable_truths, r->match.matched_observable_truths, r->match_drive.observable_truths,
+          r->match_drive.matched_observable_truths, r->match.precision, r->match.recall, r->match_drive.recall,
+          r->cell_iou, r->cell_iou_drive, r->stats.dynamic_sa, r->stats.dynamic_da, Percentile(r->err_m, 0.5),
+          Percentile(r->err_deg, 0.5), Percentile(r->prior_err_m, 0.5), Percentile(r->prior_err_deg, 0.5),
+          r->pipeline_s, r->drive_s, r->found_added, r->truth_added, r->found_removed, r->truth_removed, r->detected);
       std::fflush(stdout);
     }
     results.push_back(std::move(*r));
@@ -328,13 +357,15 @@ int RunPipelineBench(const PipelineOptions& o) {
     fs::remove_all(root);
   }
   // Pooled over the suite: regions and truths summed, points summed, frame errors pooled.
-  size_t regions = 0, matched_regions = 0, observable = 0, found = 0, injected = 0;
+  size_t regions = 0, matched_regions = 0, observable = 0, found = 0, injected = 0, observed = 0, found_observed = 0;
   uint64_t st = 0, sk = 0, dy = 0, dr = 0, frames = 0;
-  double pipeline_s = 0, drive_s = 0, ms_reg = 0, ms_dyn = 0, ms_chg = 0, ms_upd = 0, iou_sum = 0;
+  double pipeline_s = 0, drive_s = 0, ms_reg = 0, ms_dyn = 0, ms_chg = 0, ms_upd = 0, iou_sum = 0, iou_drive_sum = 0;
   std::vector<double> em, ed, pm, pd;
   for (const auto& r : results) {
     regions += r.match.regions, matched_regions += r.match.matched_regions;
     observable += r.match.observable_truths, found += r.match.matched_observable_truths;
+    observed += r.match_drive.observable_truths, found_observed += r.match_drive.matched_observable_truths;
+    iou_drive_sum += r.cell_iou_drive;
     injected += r.injected;
     st += r.stats.labelled_static, sk += r.stats.static_kept, dy += r.stats.labelled_dynamic,
         dr += r.stats.dynamic_removed;
@@ -350,39 +381,46 @@ int RunPipelineBench(const PipelineOptions& o) {
   }
   const double precision = regions ? double(matched_regions) / double(regions) : 1.0;
   const double recall = observable ? double(found) / double(observable) : 1.0;
+  const double recall_observed = observed ? double(found_observed) / double(observed) : 1.0;
+  const double nres = results.empty() ? 1.0 : double(results.size());
   const double sa = st ? double(sk) / double(st) : 0.0, da = dy ? double(dr) / double(dy) : 0.0;
   const double fpf = frames ? 1.0 / double(frames) : 0.0;
-  nlohmann::json j = {{"seeds", o.seeds},
-                      {"length_m", o.length_m},
-                      {"beams", o.beams},
-                      {"injected_changes", injected},
-                      {"observable_changes", observable},
-                      {"region_recall", recall},
-                      {"region_precision", precision},
-                      {"cell_iou", results.empty() ? 0.0 : iou_sum / double(results.size())},
-                      {"dynamic_sa", sa},
-                      {"dynamic_da", da},
-                      {"dynamic_aa", std::sqrt(sa * da)},
-                      {"frames", frames},
-                      {"frame_err_m_p50", Percentile(em, 0.5)},
-                      {"frame_err_m_p99", Percentile(em, 0.99)},
-                      {"frame_err_deg_p50", Percentile(ed, 0.5)},
-                      {"frame_err_deg_p99", Percentile(ed, 0.99)},
-                      {"gnss_prior_err_m_p50", Percentile(pm, 0.5)},
-                      {"gnss_prior_err_m_p99", Percentile(pm, 0.99)},
-                      {"gnss_prior_err_deg_p50", Percentile(pd, 0.5)},
-                      {"realtime_factor", pipeline_s > 0 ? drive_s / pipeline_s : 0.0},
-                      {"stage_ms_per_frame",
-                       {{"register", ms_reg * fpf}, {"dynamic", ms_dyn * fpf}, {"change", ms_chg * fpf},
-                        {"update", ms_upd * fpf}}}};
+  nlohmann::json j = {
+      {"seeds", o.seeds},
+      {"length_m", o.length_m},
+      {"beams", o.beams},
+      {"injected_changes", injected},
+      {"decidable_changes", observable},
+      {"observed_changes", observed},
+      {"region_recall", recall},
+      {"region_recall_observed", recall_observed},
+      {"region_precision", precision},
+      {"cell_iou", results.empty() ? 0.0 : iou_sum / nres},
+      {"cell_iou_observed", results.empty() ? 0.0 : iou_drive_sum / nres},
+      {"dynamic_sa", sa},
+      {"dynamic_da", da},
+      {"dynamic_aa", std::sqrt(sa * da)},
+      {"frames", frames},
+      {"frame_err_m_p50", Percentile(em, 0.5)},
+      {"frame_err_m_p99", Percentile(em, 0.99)},
+      {"frame_err_deg_p50", Percentile(ed, 0.5)},
+      {"frame_err_deg_p99", Percentile(ed, 0.99)},
+      {"gnss_prior_err_m_p50", Percentile(pm, 0.5)},
+      {"gnss_prior_err_m_p99", Percentile(pm, 0.99)},
+      {"gnss_prior_err_deg_p50", Percentile(pd, 0.5)},
+      {"realtime_factor", pipeline_s > 0 ? drive_s / pipeline_s : 0.0},
+      {"stage_ms_per_frame",
+       {{"register", ms_reg * fpf}, {"dynamic", ms_dyn * fpf}, {"change", ms_chg * fpf}, {"update", ms_upd * fpf}}}};
   if (o.json) {
     std::cout << j.dump() << "\n";
   } else {
-    std::printf("suite: precision %.3f recall %.3f cell IoU %.3f; SA %.4f DA %.4f AA %.4f; frame error p50/p99 "
-                "%.3f/%.3f m, %.3f/%.3f deg (GNSS prior p50 %.2f m); realtime factor %.2f\n",
-                precision, recall, j["cell_iou"].get<double>(), sa, da, std::sqrt(sa * da), Percentile(em, 0.5),
-                Percentile(em, 0.99), Percentile(ed, 0.5), Percentile(ed, 0.99), Percentile(pm, 0.5),
-                j["realtime_factor"].get<double>());
+    std::printf(
+        "suite: precision %.3f recall %.3f (%.3f over observed) cell IoU %.3f (%.3f vs every observed "
+        "cell); SA %.4f DA %.4f AA %.4f; frame error p50/p99 "
+        "%.3f/%.3f m, %.3f/%.3f deg (GNSS prior p50 %.2f m); realtime factor %.2f\n",
+        precision, recall, recall_observed, j["cell_iou"].get<double>(), j["cell_iou_observed"].get<double>(), sa, da,
+        std::sqrt(sa * da), Percentile(em, 0.5), Percentile(em, 0.99), Percentile(ed, 0.5), Percentile(ed, 0.99),
+        Percentile(pm, 0.5), j["realtime_factor"].get<double>());
     std::printf("stage ms per frame: register %.1f, dynamic %.1f, change %.1f, update %.1f\n", ms_reg * fpf,
                 ms_dyn * fpf, ms_chg * fpf, ms_upd * fpf);
   }
@@ -418,6 +456,4 @@ int main(int argc, char** argv) {
   return hdmap::bench::g_exit_code;
 }
 
-namespace hdmap::bench {
-
-}  // namespace hdmap::bench
+namespace hdmap::bench {}  // namespace hdmap::bench

@@ -22,8 +22,9 @@ bool Inside(const Vec3& p, const DetectedBox& b, double d) {
   return (p.array() >= b.min.array() - d).all() && (p.array() <= b.max.array() + d).all();
 }
 
-// A moved object: two truths (old place, new place), each with the change's observation count.
-void SplitMoved(TruthChange t, std::vector<TruthChange>* out) {
+// A moved object: two truths, its removal at the old place (the change's observed removed
+// voxels) and its addition at the new one (the observed added voxels).
+void SplitMoved(TruthChange t, uint32_t observed_added, uint32_t observed_removed, std::vector<TruthChange>* out) {
   if (t.type != "moved" || t.boxes.size() != 2) {
     out->push_back(std::move(t));
     return;
@@ -31,8 +32,10 @@ void SplitMoved(TruthChange t, std::vector<TruthChange>* out) {
   TruthChange before = t, after = t;
   before.type = "moved-from";
   before.boxes = {t.boxes[0]};
+  before.observed_voxels = observed_removed;
   after.type = "moved-to";
   after.boxes = {t.boxes[1]};
+  after.observed_voxels = observed_added;
   out->push_back(std::move(before));
   out->push_back(std::move(after));
 }
@@ -48,9 +51,9 @@ double BoxIoU(const DetectedBox& a, const DetectedBox& b) {
 }
 
 std::vector<TruthChange> TruthFromRecords(const std::vector<ChangeRecord>& changes, const ChangeMask& mask) {
-  std::map<uint32_t, uint32_t> observed;
+  std::map<uint32_t, uint32_t> added, removed;
   for (const auto& v : mask.voxels) {
-    if (v.observations > 0) ++observed[v.change_id];
+    if (v.observations > 0) ++(v.change == VoxelChange::kAdded ? added : removed)[v.change_id];
   }
   std::vector<TruthChange> out;
   for (const auto& c : changes) {
@@ -59,8 +62,8 @@ std::vector<TruthChange> TruthFromRecords(const std::vector<ChangeRecord>& chang
     t.type = std::string(ChangeTypeName(c.type));
     if (c.has_before) t.boxes.push_back(AabbOf(c.before));
     if (c.has_after) t.boxes.push_back(AabbOf(c.after));
-    t.observed_voxels = observed[c.id];
-    SplitMoved(std::move(t), &out);
+    t.observed_voxels = added[c.id] + removed[c.id];
+    SplitMoved(std::move(t), added[c.id], removed[c.id], &out);
   }
   return out;
 }
@@ -96,11 +99,35 @@ Result<std::vector<TruthChange>> ReadTruthChanges(const std::string& path) {
         t.boxes.push_back(AabbOf(b));
       }
       const auto& m = c.at("mask");
-      t.observed_voxels = m.value("observed_added_voxels", 0u) + m.value("observed_removed_voxels", 0u);
-      SplitMoved(std::move(t), &out);
+      const uint32_t oa = m.value("observed_added_voxels", 0u), orm = m.value("observed_removed_voxels", 0u);
+      t.observed_voxels = oa + orm;
+      SplitMoved(std::move(t), oa, orm, &out);
     }
   } catch (const std::exception& e) {
     return Status::InvalidArgument(path + ": malformed change record: " + e.what());
+  }
+  return out;
+}
+
+Result<ChangeMask> DecidableMask(const ChangeMask& drive, const ChangeMask& base) {
+  if (drive.voxels.size() != base.voxels.size() || drive.regions.size() != base.regions.size() ||
+      drive.resolution != base.resolution) {
+    return Status::InvalidArgument("decidable mask: the drive's and the base drive's masks differ (" +
+                                   std::to_string(drive.voxels.size()) + " vs " + std::to_string(base.voxels.size()) +
+                                   " voxels)");
+  }
+  ChangeMask out = drive;
+  for (auto& r : out.regions) r.observed_added = r.observed_removed = 0;
+  for (size_t i = 0; i < out.voxels.size(); ++i) {
+    MaskVoxel& v = out.voxels[i];
+    const MaskVoxel& b = base.voxels[i];
+    if (v.ix != b.ix || v.iy != b.iy || v.iz != b.iz || v.change != b.change || v.change_id != b.change_id) {
+      return Status::InvalidArgument("decidable mask: voxel " + std::to_string(i) + " differs between the masks");
+    }
+    if (b.observations == 0) v.observations = 0;
+    if (v.observations == 0 || v.change_id >= out.regions.size()) continue;
+    MaskRegion& r = out.regions[v.change_id];
+    (v.change == VoxelChange::kAdded ? r.observed_added : r.observed_removed)++;
   }
   return out;
 }
@@ -134,9 +161,8 @@ MatchResult MatchRegions(const std::vector<TruthChange>& truth, const std::vecto
       if (ok) pairs.push_back({i, t, best_iou, best_dist});
     }
   }
-  std::sort(pairs.begin(), pairs.end(), [](const Pair& a, const Pair& b) {
-    return a.iou != b.iou ? a.iou > b.iou : a.dist < b.dist;
-  });
+  std::sort(pairs.begin(), pairs.end(),
+            [](const Pair& a, const Pair& b) { return a.iou != b.iou ? a.iou > b.iou : a.dist < b.dist; });
   std::vector<bool> truth_used(truth.size(), false);
   for (const auto& p : pairs) {
     if (r.region_truth[p.region] >= 0 || truth_used[p.truth]) continue;

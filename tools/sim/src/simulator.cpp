@@ -150,6 +150,9 @@ Status ValidateConfig(const SimConfig& c) {
   if (!(c.odometry_speed_sigma_mps >= 0 && c.odometry_yaw_rate_sigma_rps >= 0))
     return bad("odometry sigmas must be >= 0");
   if (c.max_frames < -1) return bad("max_frames must be >= -1");
+  if (c.observe_changes_from_base && c.scenario.changed) {
+    return bad("observe_changes_from_base is for the base scenario (the changed drive observes its own mask)");
+  }
   if (c.threads < 0 || c.threads > 1024) return bad("threads must be in [0, 1024]");
   const CityConfig& ci = c.city;
   if (!(ci.grid_cell_m >= 0.5 && ci.grid_cell_m <= 100)) return bad("city.grid_cell_m must be in [0.5, 100]");
@@ -179,7 +182,8 @@ Result<std::unique_ptr<Simulator>> Simulator::Create(const SimConfig& config) {
   sim->trajectory_ = std::make_unique<Trajectory>(sim->route_.get(), sim->ground_.get(), config.drive);
   CityLayout city = GenerateCity(config.city, *sim->route_, *sim->ground_, seed);
   uint32_t max_id = city.next_id;
-  if (config.scenario.changed) {
+  const bool with_changes = config.scenario.changed || config.observe_changes_from_base;
+  if (with_changes) {
     ChangedWorld cw = GenerateChanges(city, config.changes, config.city, *sim->route_, *sim->ground_, seed);
     for (const auto& o : cw.objects) max_id = std::max(max_id, o.id + 1);
     sim->changes_ = std::move(cw.changes);
@@ -188,12 +192,14 @@ Result<std::unique_ptr<Simulator>> Simulator::Create(const SimConfig& config) {
   }
   sim->base_world_ = std::make_unique<World>(sim->route_.get(), sim->ground_.get(), config.city.road,
                                              std::move(city.objects), config.city.grid_cell_m);
-  if (config.scenario.changed) {
+  if (with_changes) {
     sim->mask_ =
         ComputeChangeMask(*sim->base_world_, *sim->changed_world_, sim->changes_, config.evidence_resolution_m);
   } else {
     sim->mask_.resolution = config.evidence_resolution_m;
   }
+  // Observing from the base drive: the changed world was needed for the mask only.
+  if (!config.scenario.changed) sim->changed_world_.reset();
   sim->lidar_ = MakeLidarGeometry(config.lidar);
   sim->period_ns_ = std::llround(1e9 / config.lidar.rate_hz);
   const double period = sim->period_ns_ * 1e-9;
@@ -265,7 +271,15 @@ Result<SimSummary> Simulator::Run(const HeaderSink& on_header, const FrameSink& 
   AttitudeErrorModel att_model(config_.attitude, drive_seed_);
   Rng odo_rng(drive_seed_, kOdometryStream);
   std::unique_ptr<MaskObserver> observer;
-  if (config_.scenario.changed) observer = std::make_unique<MaskObserver>(mask_);
+  // The base drive observes the mask with the worlds' roles swapped (observe_changes_from_base):
+  // its removed voxels are surface to this drive, its added voxels empty space.
+  const bool swapped = !config_.scenario.changed && config_.observe_changes_from_base;
+  ChangeMask observed_mask = mask_;
+  if (swapped) {
+    for (MaskVoxel& v : observed_mask.voxels)
+      v.change = v.change == VoxelChange::kAdded ? VoxelChange::kRemoved : VoxelChange::kAdded;
+  }
+  if (config_.scenario.changed || swapped) observer = std::make_unique<MaskObserver>(observed_mask);
   tbb::task_arena arena(config_.threads > 0 ? config_.threads : tbb::task_arena::automatic);
   std::vector<RaySlot> slots(static_cast<size_t>(beams) * columns);
   SimSummary summary;

@@ -12,7 +12,8 @@
 ///    region at most one truth;
 ///  - recall counts only *observable* changes: those with at least `min_observed_voxels` mask
 ///    voxels this drive observed (the sim's mask statistics); a change never in view is not
-///    something the drive could find. Precision counts every region.
+///    something the drive could find (with DecidableMask: a change neither the map nor the drive
+///    could tell is not either). Precision counts every region.
 /// Dynamic removal: SA = static points kept / static points, DA = dynamic points removed /
 /// dynamic points, AA = sqrt(SA · DA) (DynamicMap_Benchmark).
 #pragma once
@@ -35,9 +36,9 @@ struct DetectedBox {
 /// A true change as the scorer sees it.
 struct TruthChange {
   uint32_t id = 0;
-  std::string type;                  ///< added, removed, moved, extended
-  std::vector<DetectedBox> boxes;    ///< world AABBs of before / after
-  uint32_t observed_voxels = 0;      ///< mask voxels this drive observed
+  std::string type;                ///< added, removed, moved, extended
+  std::vector<DetectedBox> boxes;  ///< world AABBs of before / after
+  uint32_t observed_voxels = 0;    ///< mask voxels this drive observed (moved-from: removed ones, moved-to: added)
 };
 
 struct MatchConfig {
@@ -49,13 +50,21 @@ struct MatchConfig {
 struct MatchResult {
   size_t regions = 0, truths = 0, observable_truths = 0;
   size_t matched_regions = 0, matched_observable_truths = 0;
-  double precision = 1.0;  ///< matched regions / regions (1 when there are none)
-  double recall = 1.0;     ///< matched observable truths / observable truths (1 when none)
+  double precision = 1.0;         ///< matched regions / regions (1 when there are none)
+  double recall = 1.0;            ///< matched observable truths / observable truths (1 when none)
   std::vector<int> region_truth;  ///< per region: the matched change id, or -1
 };
 
 /// Truth changes from the simulator's records and the drive's mask (observations).
 std::vector<TruthChange> TruthFromRecords(const std::vector<ChangeRecord>& changes, const ChangeMask& mask);
+/// The *decidable* part of a drive's mask: a voxel keeps the drive's observation count only
+/// where the drive that built the map knew that voxel too (`base`: the same mask observed by the
+/// mapping drive, SimConfig::observe_changes_from_base); elsewhere its count becomes 0. A change
+/// is "the map is wrong here" only where the map held something to be wrong about: a removed
+/// surface the mapping drive hit, an added one where it saw empty space. Regions also get their
+/// observed_added / observed_removed recounted. INVALID_ARGUMENT when the two masks are not the
+/// same voxels (different seeds or resolutions).
+Result<ChangeMask> DecidableMask(const ChangeMask& drive, const ChangeMask& base);
 /// Truth changes from a `changes.json` (docs/formats.md) and its `change_mask.csv` beside it
 /// (observed voxel counts). Errors: NOT_FOUND, INVALID_ARGUMENT for a malformed file.
 Result<std::vector<TruthChange>> ReadTruthChanges(const std::string& changes_json_path);

@@ -88,6 +88,13 @@ struct SimConfig {
   /// as a post-processed pose would be: for building base maps from the log alone. Off by default
   /// (an uploaded drive carries only GNSS/INS).
   bool log_true_poses = false;
+  /// Base scenario only: also build this seed's changes and their mask (as the changed scenario
+  /// would) and count what *this drive of the base world* knew of each mask voxel, with the roles
+  /// of the two worlds swapped: for a removed voxel (surface in the base world) the static returns
+  /// inside it, for an added voxel (empty in the base world) the rays that crossed it. A voxel the
+  /// mapping drive knew nothing of (observations 0) is one a map built from this drive cannot
+  /// decide a change at. SimSummary::mask then holds these counts; the drive is unchanged.
+  bool observe_changes_from_base = false;
   int64_t max_frames = -1;  ///< stop after this many frames (-1: the whole route)
   int threads = 0;          ///< TBB threads for ray casting (0: all cores)
 };
@@ -118,7 +125,9 @@ using FrameSink = std::function<Status(const hdmap::v1::DriveLogFrame&, const Fr
 struct SimSummary {
   uint64_t frames = 0, rays = 0, points = 0, dynamic_points = 0;
   double seconds = 0.0;  ///< wall time of Run
-  ChangeMask mask;       ///< the change mask with this drive's observation counts (changed scenario)
+  /// The change mask with this drive's observation counts (changed scenario; base scenario with
+  /// observe_changes_from_base: the base drive's counts, see there).
+  ChangeMask mask;
 };
 
 class Simulator {
@@ -152,7 +161,8 @@ class Simulator {
   /// The world driven through: the changed world in the changed scenario, else the base world.
   const World& world() const { return changed_world_ ? *changed_world_ : *base_world_; }
   const std::vector<ChangeRecord>& changes() const { return changes_; }
-  /// The change mask before any drive (observations 0).
+  /// The change mask before any drive (observations 0; empty in the base scenario unless
+  /// observe_changes_from_base).
   const ChangeMask& change_mask() const { return mask_; }
   const ActorSet& actors() const { return *actors_; }
 
