@@ -6,6 +6,8 @@
 #include <ctime>
 #include <map>
 #include <optional>
+#include <set>
+#include <tuple>
 
 #include "hdmap/core/change/change_detector.hpp"
 #include "hdmap/core/change/change_regions.hpp"
@@ -260,6 +262,86 @@ TEST(ChangeDetector, SurfacesUncoveredByARemovedScreenAreNotAdded) {
   EXPECT_GE(regions[0].cells_removed, 200u);
   EXPECT_LT(regions[0].centroid.y(), 4.3 + 0.5);
   EXPECT_GT(regions[0].centroid.y(), 4.0 - 0.5);
+}
+
+// The base map with an evidence layer as `hdmapctl map build` fills it: per frame and 0.5 m
+// cell, one hit where the drive had points (no misses: the rule below needs "never seen through").
+std::map<TileKey, Tile> WithHitEvidence(std::map<TileKey, Tile> tiles, const std::vector<Scan>& scans) {
+  int64_t t = 1'000'000'000;
+  for (const Scan& s : scans) {
+    std::set<std::tuple<int, int, int>> cells;
+    for (const Vec3& p : s.points) {
+      const VoxelKey k = (p / 0.5).array().floor().cast<int>();
+      if (!cells.insert({k.x(), k.y(), k.z()}).second) continue;
+      for (auto& [key, tile] : tiles) {
+        if (tile.Owns(k, 0.5)) {
+          EXPECT_TRUE(tile.AddEvidence(k, EvidenceCell{1, 0, t}).ok());
+          break;
+        }
+      }
+    }
+    t += 100'000'000;
+  }
+  return tiles;
+}
+
+TEST(ChangeDetector, MixedCellsTheMapSawAsSolidAreCrossedThroughItsEvidence) {
+  // The moved parcel's old place: its corners and its foot share 1 m NDT voxels with the
+  // pavement or with two faces, so their Gaussians are no thin plane and cannot be crossed. With
+  // the map's evidence layer (hit in >= mixed_min_map_hits mapping frames, never seen through)
+  // those cells are crossed cell by cell, and more of the removed parcel is reported.
+  const auto base_scans = DriveOf(BaseWorld(), 1);
+  const auto map = WithHitEvidence(BaseMap(), base_scans);
+  std::vector<Truth> truth;
+  ChangedWorld(&truth);
+  const Truth* old_place = nullptr;
+  for (const Truth& t : truth) old_place = t.name == "moved_parcel_old" ? &t : old_place;
+  ASSERT_NE(old_place, nullptr);
+  auto removed_in = [&](const ChangeMask& mask) {
+    size_t n = 0;
+    for (const ChangeCell& c : mask.Changes()) {
+      const Vec3 centre = (c.key.cast<double>() + Vec3::Constant(0.5)) * mask.resolution();
+      const bool inside = (centre.array() >= old_place->lo.array() - 0.25).all() &&
+                          (centre.array() <= old_place->hi.array() + 0.25).all();
+      n += inside && c.type == ChangeType::kRemoved;
+    }
+    return n;
+  };
+  ChangeConfig cfg;
+  cfg.mixed_min_map_hits = 10;
+  ChangeConfig off = cfg;
+  off.mixed_min_map_hits = 0;
+  const ChangeMask with_rule = RunChange(map, ChangedDrive(), cfg);
+  const ChangeMask without = RunChange(map, ChangedDrive(), off);
+  const ChangeMask no_evidence = RunChange(BaseMap(), ChangedDrive(), cfg);
+  std::printf(
+      "[mixed] removed cells at the parcel's old place: %zu with the rule, %zu without, %zu without "
+      "the evidence layer\n",
+      removed_in(with_rule), removed_in(without), removed_in(no_evidence));
+  EXPECT_GT(removed_in(with_rule), removed_in(without));
+  EXPECT_EQ(removed_in(without), removed_in(no_evidence));  // nothing else reads the hits here
+  // The truths are still found, and nothing else appears.
+  const auto regions = Regions(with_rule);
+  PrintRegions("mixed", regions);
+  for (const ChangeRegion& r : regions) {
+    bool at_truth = false;
+    for (const Truth& t : truth) at_truth = at_truth || Matches(r, t);
+    EXPECT_TRUE(at_truth) << "region at no true change, centroid " << r.centroid.transpose();
+  }
+  // A map that saw those cells through once (a grazed edge) does not qualify. One miss per cell
+  // with enough hits for the rule: a miss share under 10 %, which the prior rule
+  // (removed_max_prior_miss_ratio) does not act on.
+  auto grazed = map;
+  for (auto& [key, tile] : grazed) {
+    for (const KeyedEvidence& e : tile.SortedEvidence()) {
+      if (e.cell.hits >= cfg.mixed_min_map_hits) {
+        EXPECT_TRUE(tile.AddEvidence(e.key, {0, 1, 0}).ok());
+      }
+    }
+  }
+  EXPECT_EQ(removed_in(RunChange(grazed, ChangedDrive(), cfg)), removed_in(without));
+  // An unchanged drive against the evidence map: still no regions.
+  EXPECT_TRUE(Regions(RunChange(map, DriveOf(BaseWorld(), 3), cfg)).empty());
 }
 
 TEST(ChangeDetector, TurnedPanelIsChanged) {

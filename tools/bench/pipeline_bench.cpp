@@ -52,6 +52,8 @@ struct PipelineOptions {
   bool json = false;
   bool keep = false;
   bool diagnostics = false;
+  double change_max_range = 0;  ///< > 0: override ChangeConfig::max_range
+  int mixed_min_map_hits = -1;  ///< >= 0: override ChangeConfig::mixed_min_map_hits
 };
 
 double Percentile(std::vector<double> v, double q) {
@@ -156,6 +158,8 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
   workers::PipelineInput in{stores, map, projector, "bench-job", "drive"};
   workers::PipelineConfig cfg;
   cfg.num_threads = o.threads;
+  if (o.change_max_range > 0) cfg.change.max_range = o.change_max_range;
+  if (o.mixed_min_map_hits >= 0) cfg.change.mixed_min_map_hits = static_cast<uint32_t>(o.mixed_min_map_hits);
   const auto t0 = std::chrono::steady_clock::now();
   HDMAP_ASSIGN_OR_RETURN(workers::PipelineOutput out, workers::RunPipeline(in, cfg));
   r.pipeline_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -237,6 +241,7 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
       ++why[key];
     }
     // Regions at no true change, with the nearest truth box.
+    HDMAP_ASSIGN_OR_RETURN(const std::unique_ptr<tools::sim::Simulator> world, tools::sim::Simulator::Create(drive));
     const auto truths = tools::sim::TruthFromRecords(truth.changes, decidable);
     for (size_t i = 0; i < out.regions.size(); ++i) {
       const storage::ChangeRegion& g = out.regions[i];
@@ -255,11 +260,23 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
           if (d.norm() < best) best = d.norm(), near = t.type + " #" + std::to_string(t.id);
         }
       }
+      // What the base world has there: the objects whose primitive boxes come within 0.5 m.
+      std::string objects;
+      for (const auto& obj : world->base_world().objects()) {
+        for (const auto& prim : obj.primitives) {
+          const tools::sim::Aabb b = tools::sim::Bounds(prim);
+          const Vec3 d = (b.min - g.bbox_max).cwiseMax(g.bbox_min - b.max).cwiseMax(0.0);
+          if (d.norm() > 0.5) continue;
+          objects += " " + std::string(tools::sim::ObjectKindName(obj.kind)) + "#" + std::to_string(obj.id);
+          break;
+        }
+      }
       std::fprintf(stderr,
                    "seed %llu: region at no true change: type %d at (%.1f, %.1f, %.1f) size %.1f x %.1f x %.1f, "
-                   "%.2f m3, confidence %.2f, %u frames; nearest truth %s at %.1f m\n",
+                   "%.2f m3, confidence %.2f, %u frames; nearest truth %s at %.1f m; base-world objects:%s\n",
                    static_cast<unsigned long long>(seed), static_cast<int>(g.type), c.x(), c.y(), c.z(), e.x(), e.y(),
-                   e.z(), g.volume_m3, g.confidence, g.supporting_frames, near.c_str(), best);
+                   e.z(), g.volume_m3, g.confidence, g.supporting_frames, near.c_str(), best,
+                   objects.empty() ? " none (terrain)" : objects.c_str());
     }
     // Observable truths no region matched, with the nearest region.
     std::set<int> matched(r.match.region_truth.begin(), r.match.region_truth.end());
@@ -440,6 +457,10 @@ void AddPipelineOptions(CLI::App* cmd) {
   cmd->add_flag("--diagnostics", o->diagnostics,
                 "per seed, the regions at no true change and why the truth cells the report missed were "
                 "missed (stderr)");
+  cmd->add_option("--change-max-range", o->change_max_range,
+                  "override the change detector's max_range (m; default: ChangeConfig's)");
+  cmd->add_option("--mixed-min-map-hits", o->mixed_min_map_hits,
+                  "override ChangeConfig::mixed_min_map_hits (0 = off; default: ChangeConfig's)");
   cmd->add_flag("--json", o->json, "print one JSON object");
   cmd->callback([o] { g_exit_code = RunPipelineBench(*o); });
 }

@@ -621,7 +621,16 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
         if (!occluded && internal::MinMahalanobisSq(start, u, g.surf.A(), len) <= crossing_sq) occluded = true;
         if (g.last_explained_frame == f) continue;  // this frame saw that surface
         if (near_own_hit(step.key, u)) continue;    // slipping past the silhouette of a surface still there
-        if (!g.removable) continue;                 // a mixture of surfaces: crossing it proves little
+        if (!g.removable) {
+          // A mixture of surfaces: crossing its Gaussian proves little, but the map's evidence
+          // layer may know this cell as solid surface (mixed_min_map_hits).
+          if (cfg.mixed_min_map_hits > 0 && c.map_hits >= cfg.mixed_min_map_hits && c.map_misses == 0 &&
+              len >= res / 2) {
+            out.push_back(cell_i);
+            crossed_surface = true;
+          }
+          continue;
+        }
         if (g.surf.planar) {
           // A plane is crossed when the segment goes from one side to the other inside the cell,
           // steeply enough, where the plane has extent.

@@ -28,17 +28,16 @@
 ///    neither hit the cell nor had points explained by that Gaussian (then the surface is still
 ///    there: a ray slipping past a pole beside it proves nothing), nor passed within
 ///    `hit_clearance` of the centroid of its own points in a neighbouring cell (the ray skims the
-///    silhouette of a pole, pillar or car corner whose Gaussian reaches into the next cell). Only two shapes can be seen
-///    through: planes (λmin ≤ plane_thin_ratio·λmid; the segment changes side inside the cell, at
-///    least `min_incidence_deg` to the plane, within `crossing_sigma` of the Gaussian where it
-///    crosses) and near-vertical poles (λmid ≤ pole_thin_ratio·λmax, axis within
-///    `pole_max_tilt_deg` of vertical; the segment comes within `crossing_sigma` of the core).
-///    Other Gaussians mix surfaces (the foot of a pole and the road, a box edge and the ground
-///    behind it) and a ray passing them proves nothing. Cells of the evidence layer without a
-///    Gaussian are crossed when a segment of at least half a cell goes through them. Cells
-///    without map surface count rays through them as *passed* (a cell exists once hit, or from
-///    SeedCells: seed the log's surface voxels and the ledger's tracked cells so that passes
-///    count from the first frame on).
+///    silhouette of a pole, pillar or car corner whose Gaussian reaches into the next cell). Only two shapes can be
+///    seen through: planes (λmin ≤ plane_thin_ratio·λmid; the segment changes side inside the cell, at least
+///    `min_incidence_deg` to the plane, within `crossing_sigma` of the Gaussian where it crosses) and near-vertical
+///    poles (λmid ≤ pole_thin_ratio·λmax, axis within `pole_max_tilt_deg` of vertical; the segment comes within
+///    `crossing_sigma` of the core). Other Gaussians mix surfaces (the foot of a pole and the road, a box edge and the
+///    ground behind it) and a ray passing them proves nothing. Cells of the evidence layer without a Gaussian are
+///    crossed when a segment of at least half a cell goes through them (and, opt-in, the cells of
+///    mixed Gaussians that the evidence layer knows as solid: `mixed_min_map_hits`). Cells without map surface count
+///    rays through them as *passed* (a cell exists once hit, or from SeedCells: seed the log's surface voxels and the
+///    ledger's tracked cells so that passes count from the first frame on).
 /// A cell is **observed** by hits + crossings (+ passes): the normalization of every ratio.
 ///
 /// **Classification** (`Finish`), a change needs at least `min_observations` supporting frames:
@@ -136,6 +135,16 @@ struct ChangeConfig {
   /// neighbouring cell crosses nothing there: it skims the silhouette of a surface that is still
   /// there (a pole's or pillar's Gaussian reaching into the next cell). 0 disables.
   double hit_clearance = 0.4;
+  /// Cells whose map Gaussian mixes surfaces (neither a thin plane nor a pole: a wall's foot,
+  /// a corner, a roof edge) cannot be crossed through the Gaussian. With this > 0 they are crossed
+  /// cell by cell instead when the map's own evidence layer saw the cell hit in at least this many
+  /// mapping frames and never seen through, and the ray runs at least half a cell through it (maps
+  /// without an evidence layer never qualify). **Off by default**: with 10 (and max_range 60) the
+  /// pipeline suite gets recall 1.0, precision 1.0 and decidable cell IoU 0.60 (0.44 off), but in
+  /// the three-drive test the unchanged drives then confirm a change of the changed drive
+  /// (docs/benchmarks.md, "Mixed cells, opt-in"). With 3, six false removed regions at the edges of facades,
+  /// trees and parked cars that mapping rays graze; with 6, one; with 10, none.
+  uint32_t mixed_min_map_hits = 0;
 
   // Frame gating.
   bool require_converged = true;
@@ -170,7 +179,7 @@ struct FrameChangeStats {
   size_t unexplained = 0;
   double explained_ratio = 1.0;
   size_t rays = 0;
-  size_t crossed_cells = 0;  ///< map-surface cells this frame saw through
+  size_t crossed_cells = 0;      ///< map-surface cells this frame saw through
   size_t disoccluded_cells = 0;  ///< unexplained cells seen only through map surface (not counted)
   size_t dynamic_points = 0;     ///< dynamic-labelled points used as occupancy (in range, in added tiles)
 };
