@@ -50,6 +50,7 @@ core::ProjectorInfo ProjectorOf(const tools::sim::SimConfig& c) {
 
 struct DriveTruth {
   std::map<uint64_t, Pose> T_world_vehicle;
+  std::map<uint64_t, Vec3> gnss_error_enu;
   std::vector<tools::sim::ChangeRecord> changes;
   uint64_t frames = 0, dynamic_points = 0;
   tools::sim::ChangeMask mask;
@@ -68,6 +69,7 @@ DriveTruth Simulate(const tools::sim::SimConfig& cfg, const std::string& path) {
       cfg, path,
       [&](const hdmap::v1::DriveLogFrame& f, const tools::sim::FrameTruth& t) {
         truth.T_world_vehicle[f.index()] = t.T_world_vehicle;
+        truth.gnss_error_enu[f.index()] = t.gnss_error_enu;
         return Status::Ok();
       },
       &truth.changes);
@@ -131,12 +133,11 @@ class PipelineTest : public ::testing::Test {
   static Worker NewWorker(const storage::Stores& s) {
     WorkerConfig wc;
     wc.pipeline.num_threads = 2;
-    return Worker(s, [](const storage::MapInfo&) { return Projector(); }, wc);
+    return Worker(
+        s, [](const storage::MapInfo&) { return Projector(); }, wc);
   }
 
-  static core::MapProjector Projector() {
-    return core::MapProjector::Create(ProjectorOf(SimBase(7))).value();
-  }
+  static core::MapProjector Projector() { return core::MapProjector::Create(ProjectorOf(SimBase(7))).value(); }
 
   static std::string* dir_;
 };
@@ -331,8 +332,71 @@ TEST_F(PipelineTest, ChangeSeenInOneOfThreeLogsStaysACandidateAndIsNotApplied) {
   EXPECT_EQ(kept, ids.size()) << "the first drive's regions keep their ids";
   EXPECT_LE(others, 1u);
   EXPECT_LE(others_confirmed, 1u);
-  std::printf("[three] %zu regions of the changed drive stayed candidates; %zu regions came from the unchanged drives\n",
-              kept, others);
+  std::printf(
+      "[three] %zu regions of the changed drive stayed candidates; %zu regions came from the unchanged drives\n", kept,
+      others);
+}
+
+TEST_F(PipelineTest, ABadGnssStartIsFoundByTheBootstrapGridNotChainedFromAWrongMinimum) {
+  // Drive seed 33 starts with its GNSS/INS prior 3.9 m behind the truth along the road. From the
+  // prior alone NDT can converge to a wrong minimum 4 m off (NVTL ~0.6 against ~1.4), inside
+  // the correction gate; predictions from it then carry the error on, and the gate rejects the
+  // right pose. The bootstrap grid (RegistrationConfig::bootstrap_*) keeps the best-explained
+  // start instead, and rejected runs end the chain.
+  storage::Stores s = OpenStoreWithBaseMap("store-boot", 1);
+  tools::sim::SimConfig drive = SimBase(7);
+  drive.drive_seed = 33;
+  drive.max_frames = 60;
+  const DriveTruth truth = Simulate(drive, *dir_ + "/boot.hdlog");
+  const std::string log_id = Upload(s, *dir_ + "/boot.hdlog", "boot-1");
+  auto worst = [&](const PipelineOutput& out, size_t* accepted) {
+    double e = 0;
+    *accepted = 0;
+    for (const auto& q : out.result.frames()) {
+      if (!q.accepted()) continue;
+      Eigen::Matrix4d m;
+      for (int i = 0; i < 16; ++i) m(i / 4, i % 4) = q.t_map_vehicle().m(i);
+      e = std::max(e, (truth.T_world_vehicle.at(q.index()).inverse() * Pose(m)).translation().norm());
+      ++*accepted;
+    }
+    return e;
+  };
+  const Vec3 prior_err = truth.gnss_error_enu.at(0);
+  std::printf("[boot] GNSS error at frame 0: %.2f m\n", prior_err.head<2>().norm());
+  PipelineConfig cfg;
+  cfg.num_threads = 2;
+  PipelineInput in{s, s.tiles->GetMap("sim").value(), Projector(), "job-boot", log_id};
+  auto out = RunPipeline(in, cfg);
+  ASSERT_TRUE(out.ok()) << out.status().ToString();
+  size_t accepted = 0;
+  const double e = worst(*out, &accepted);
+  PipelineConfig old = cfg;  // before the bootstrap: the prior only, chains never reset
+  old.registration.bootstrap_steps = 0;
+  old.registration.reset_after_rejections = 1000;
+  old.registration.max_bootstrap_correction_m = old.registration.max_correction_m;
+  in.job_id = "job-boot-old";
+  auto out_old = RunPipeline(in, old);
+  ASSERT_TRUE(out_old.ok()) << out_old.status().ToString();
+  size_t accepted_old = 0;
+  const double e_old = worst(*out_old, &accepted_old);
+  std::printf(
+      "[boot] worst accepted frame error %.3f m over %zu frames (%llu bootstrapped); prior only: %.3f m "
+      "over %zu frames\n",
+      e, accepted, static_cast<unsigned long long>(out->stats.bootstrap_frames), e_old, accepted_old);
+  EXPECT_GT(prior_err.head<2>().norm(), 3.0);  // the premise
+  EXPECT_GT(e_old, 1.0);                       // and what it did before (measured 4.2 m, 37 frames)
+  EXPECT_LT(e, 0.15);
+  EXPECT_GE(accepted, 58u);
+  EXPECT_GE(out->stats.bootstrap_frames, 1u);
+  // Bad bootstrap settings are refused.
+  for (auto bad : {+[](RegistrationConfig* r) { r->bootstrap_steps = 6; },
+                   +[](RegistrationConfig* r) { r->bootstrap_step_m = 0; },
+                   +[](RegistrationConfig* r) { r->max_bootstrap_correction_m = -1; },
+                   +[](RegistrationConfig* r) { r->reset_after_rejections = 0; }}) {
+    PipelineConfig c;
+    bad(&c.registration);
+    EXPECT_EQ(c.Validate().code(), StatusCode::kInvalidArgument);
+  }
 }
 
 TEST_F(PipelineTest, GarbageGnssFailsTheJobAndCommitsNothing) {

@@ -46,9 +46,12 @@ hdmap::v1::Transform ToTransform(const Pose& T) {
 
 storage::ChangeType ToStoreType(core::ChangeType t) {
   switch (t) {
-    case core::ChangeType::kRemoved: return storage::ChangeType::kRemoved;
-    case core::ChangeType::kChanged: return storage::ChangeType::kChanged;
-    default: return storage::ChangeType::kAdded;
+    case core::ChangeType::kRemoved:
+      return storage::ChangeType::kRemoved;
+    case core::ChangeType::kChanged:
+      return storage::ChangeType::kChanged;
+    default:
+      return storage::ChangeType::kAdded;
   }
 }
 
@@ -117,8 +120,8 @@ class Pipeline {
   // it must touch no shared mutable state) → consume (serial, in log order: the accumulators).
   // With `accepted_only`, only the frames pass 1 accepted reach prepare/consume (`af` set);
   // otherwise every frame does (`af` null). Progress is reported under `stage`. Returns the
-  // number of frames read; the first error stops the stream and is returned instead. The consumers see frames in log order whatever the thread
-  // timing, so results do not depend on it.
+  // number of frames read; the first error stops the stream and is returned instead. The consumers see frames in log
+  // order whatever the thread timing, so results do not depend on it.
   template <class Prepared>
   struct StreamItem {
     hdmap::v1::DriveLogFrame frame;
@@ -143,40 +146,36 @@ class Pipeline {
     const storage::SensorRig& rig = stream.rig();
     tbb::parallel_pipeline(
         FramesInFlight(),
-        tbb::make_filter<void, Item>(tbb::filter_mode::serial_in_order,
-                                     [&](tbb::flow_control& fc) -> Item {
-                                       auto item = std::make_shared<StreamItem<Prepared>>();
-                                       auto have = failed.load() ? Result<bool>(false) : stream.Next(&item->frame);
-                                       if (!have.ok()) fail(have.status());
-                                       if (!have.ok() || !*have) {
-                                         fc.stop();
-                                         return nullptr;
-                                       }
-                                       item->n = ++n;
-                                       if (accepted_only) {
-                                         auto it = accepted_by_index_.find(item->frame.index());
-                                         // Not accepted: passed through for the progress report only.
-                                         if (it != accepted_by_index_.end()) item->af = &accepted_[it->second];
-                                       }
-                                       return item;
-                                     }) &
-            tbb::make_filter<Item, Item>(tbb::filter_mode::parallel,
-                                         [&](Item item) -> Item {
-                                           if (!failed.load() && (!accepted_only || item->af)) {
-                                             item->prepared = prepare(item->frame, rig, item->af);
-                                           }
-                                           return item;
-                                         }) &
-            tbb::make_filter<Item, void>(tbb::filter_mode::serial_in_order, [&](Item item) {
-              if (failed.load()) return;
-              Status s;
-              if (!accepted_only || item->af) {
-                s = item->prepared.ok() ? consume(item->frame, rig, item->af, std::move(*item->prepared))
-                                        : item->prepared.status();
-              }
-              if (s.ok() && item->n % 10 == 0) s = Report(stage, item->n, accepted_only ? frames_total_ : 0);
-              if (!s.ok()) fail(s);
-            }));
+        tbb::make_filter<void, Item>(tbb::filter_mode::serial_in_order, [&](tbb::flow_control& fc) -> Item {
+          auto item = std::make_shared<StreamItem<Prepared>>();
+          auto have = failed.load() ? Result<bool>(false) : stream.Next(&item->frame);
+          if (!have.ok()) fail(have.status());
+          if (!have.ok() || !*have) {
+            fc.stop();
+            return nullptr;
+          }
+          item->n = ++n;
+          if (accepted_only) {
+            auto it = accepted_by_index_.find(item->frame.index());
+            // Not accepted: passed through for the progress report only.
+            if (it != accepted_by_index_.end()) item->af = &accepted_[it->second];
+          }
+          return item;
+        }) & tbb::make_filter<Item, Item>(tbb::filter_mode::parallel, [&](Item item) -> Item {
+          if (!failed.load() && (!accepted_only || item->af)) {
+            item->prepared = prepare(item->frame, rig, item->af);
+          }
+          return item;
+        }) & tbb::make_filter<Item, void>(tbb::filter_mode::serial_in_order, [&](Item item) {
+          if (failed.load()) return;
+          Status s;
+          if (!accepted_only || item->af) {
+            s = item->prepared.ok() ? consume(item->frame, rig, item->af, std::move(*item->prepared))
+                                    : item->prepared.status();
+          }
+          if (s.ok() && item->n % 10 == 0) s = Report(stage, item->n, accepted_only ? frames_total_ : 0);
+          if (!s.ok()) fail(s);
+        }));
     if (failed.load()) {
       std::lock_guard<std::mutex> lock(error_mu);
       return first_error;
@@ -262,8 +261,7 @@ Result<core::Points> Pipeline::WorkPoints(const hdmap::v1::DriveLogFrame& f, con
   po.max_range_m = cfg_.registration.max_range_m;
   core::Points pts;
   thread_local storage::LidarScan scratch;
-  HDMAP_ASSIGN_OR_RETURN(storage::FramePointStats fs,
-                         storage::FramePoints(f, rig, po, motion, &pts, &scratch, labels));
+  HDMAP_ASSIGN_OR_RETURN(storage::FramePointStats fs, storage::FramePoints(f, rig, po, motion, &pts, &scratch, labels));
   (void)fs;
   if (labels && full && std::any_of(labels->begin(), labels->end(), [](uint8_t l) { return l != 0; })) {
     *full = pts;  // scored by ScoreLabels
@@ -313,6 +311,7 @@ Status Pipeline::PassRegister() {
   ndt.num_threads = cfg_.num_threads;
   std::optional<Pose> last_pose, before_last_pose;
   int64_t last_t = 0, before_last_t = 0;
+  int rejected_in_row = 0;
   core::DynamicConfig dc = cfg_.dynamic;
   dc.num_threads = cfg_.num_threads;
   HDMAP_ASSIGN_OR_RETURN(core::DynamicAccumulator dyn, core::DynamicAccumulator::Create(dc));
@@ -339,13 +338,18 @@ Status Pipeline::PassRegister() {
     hdmap::v1::FrameQuality* fq = result_.add_frames();
     fq->set_index(f.index());
     fq->set_timestamp_ns(f.timestamp_ns());
-    auto reject = [&](const std::string& why) { fq->set_accepted(false), fq->set_reject_reason(why); };
+    auto reject = [&](const std::string& why) {
+      fq->set_accepted(false), fq->set_reject_reason(why);
+      ++rejected_in_row;
+    };
     const std::optional<Pose>& prior = r.prior;
     // Prediction: the previous pose moved by odometry (or constant velocity), pulled back to the
     // GNSS prior when it drifted too far from it.
     std::optional<Pose> predicted;
+    if (rejected_in_row >= rc.reset_after_rejections) last_pose.reset(), before_last_pose.reset();
     const double dt = last_pose ? static_cast<double>(f.timestamp_ns() - last_t) * 1e-9 : 0.0;
-    if (last_pose && dt > 0) {
+    const bool bootstrap = !(last_pose && dt > 0);
+    if (!bootstrap) {
       storage::VehicleMotion m = storage::MotionFromOdometry(f, dt);
       if (!m.valid && before_last_pose && last_t - before_last_t > 0) {
         const storage::VehicleMotion cv =
@@ -380,6 +384,20 @@ Status Pipeline::PassRegister() {
       reject("alignment_error: " + aligned.status().message());
       return Status::Ok();
     }
+    if (bootstrap) {
+      // The best-explained of a grid of starts around the prior (RegistrationConfig::bootstrap_*).
+      for (int ix = -rc.bootstrap_steps; ix <= rc.bootstrap_steps; ++ix) {
+        for (int iy = -rc.bootstrap_steps; iy <= rc.bootstrap_steps; ++iy) {
+          if (ix == 0 && iy == 0) continue;
+          Pose start = *predicted;
+          start.translate(Vec3(ix * rc.bootstrap_step_m, iy * rc.bootstrap_step_m, 0.0));  // vehicle frame
+          auto other = core::Align(*target, r.source, start, ndt);
+          if (!other.ok() || !other->converged) continue;
+          if (!aligned->converged || other->nvtl > aligned->nvtl) aligned = std::move(other);
+        }
+      }
+      if (rc.bootstrap_steps > 0) ++st_.bootstrap_frames;
+    }
     const core::Alignment& a = *aligned;
     *fq->mutable_t_map_vehicle() = ToTransform(a.transform);
     fq->set_nvtl(a.nvtl);
@@ -390,13 +408,14 @@ Status Pipeline::PassRegister() {
     const Pose corr = a.transform * predicted->inverse();
     if (!a.converged) {
       reject(std::string("not_converged: ") + core::StopReasonName(a.reason));
-    } else if (corr.translation().norm() > rc.max_correction_m ||
+    } else if (corr.translation().norm() > (bootstrap ? rc.max_bootstrap_correction_m : rc.max_correction_m) ||
                Eigen::AngleAxisd(corr.linear()).angle() > rc.max_correction_deg * kDeg) {
       reject("correction_too_large");
     } else if (a.nvtl < rc.min_nvtl) {
       reject("low_nvtl");
     } else {
       fq->set_accepted(true);
+      rejected_in_row = 0;
       AcceptedFrame af;
       af.index = f.index();
       af.stamp_ns = f.timestamp_ns();
@@ -442,16 +461,17 @@ Status Pipeline::PassDynamic() {
     core::Points map_pts;
     Vec3 origin;
   };
-  HDMAP_RETURN_IF_ERROR(StreamFrames<RayFrame>(
-      "dynamic", true,
-      [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
-          const AcceptedFrame* af) -> Result<RayFrame> {
-        HDMAP_ASSIGN_OR_RETURN(core::Points pts, WorkPoints(f, rig, MotionOf(f)));
-        return RayFrame{core::Transformed(af->pose, pts), SensorOrigin(f, rig, af->pose)};
-      },
-      [&](const hdmap::v1::DriveLogFrame&, const storage::SensorRig&, const AcceptedFrame* af,
-          RayFrame&& r) -> Status { return dyn_->AddRayScan(r.map_pts, r.origin, af->stamp_ns).status(); })
-                            .status());
+  HDMAP_RETURN_IF_ERROR(
+      StreamFrames<RayFrame>(
+          "dynamic", true,
+          [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
+              const AcceptedFrame* af) -> Result<RayFrame> {
+            HDMAP_ASSIGN_OR_RETURN(core::Points pts, WorkPoints(f, rig, MotionOf(f)));
+            return RayFrame{core::Transformed(af->pose, pts), SensorOrigin(f, rig, af->pose)};
+          },
+          [&](const hdmap::v1::DriveLogFrame&, const storage::SensorRig&, const AcceptedFrame* af,
+              RayFrame&& r) -> Status { return dyn_->AddRayScan(r.map_pts, r.origin, af->stamp_ns).status(); })
+          .status());
   dynamic_.emplace(dyn_->Classify());
   dyn_.reset();
   st_.ms_dynamic = MsSince(t0);
@@ -487,33 +507,34 @@ Status Pipeline::PassChange() {
     Vec3 origin;
     LabelTally tally;
   };
-  HDMAP_RETURN_IF_ERROR(StreamFrames<ChangeFrame>(
-      "change", true,
-      [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
-          const AcceptedFrame* af) -> Result<ChangeFrame> {
-        ChangeFrame c;
-        std::vector<uint8_t> labels;
-        core::Points full;
-        HDMAP_ASSIGN_OR_RETURN(core::Points pts, WorkPoints(f, rig, MotionOf(f), &labels, &full));
-        if (cfg_.remove_dynamic) c.tally = ScoreLabels(af->pose, full, labels);
-        core::Points map_pts = core::Transformed(af->pose, pts);
-        c.kept = cfg_.remove_dynamic ? dynamic_->RemoveDynamic(map_pts, &c.removed) : std::move(map_pts);
-        c.origin = SensorOrigin(f, rig, af->pose);
-        return c;
-      },
-      [&](const hdmap::v1::DriveLogFrame&, const storage::SensorRig&, const AcceptedFrame* af,
-          ChangeFrame&& c) -> Status {
-        st_.labelled_static += c.tally.labelled_static;
-        st_.labelled_dynamic += c.tally.labelled_dynamic;
-        st_.static_kept += c.tally.static_kept;
-        st_.dynamic_removed += c.tally.dynamic_removed;
-        st_.points_dynamic += c.removed.size();
-        // The points dynamic removal took out still mark their cells as occupied (not as evidence).
-        HDMAP_RETURN_IF_ERROR(change_->AddFrame(c.kept, c.origin, af->stamp_ns, af->quality, &c.removed).status());
-        core::InsertIntoTiles(c.kept, in_.job_id, in_.map.tile_config, &delta_);
-        return Status::Ok();
-      })
-                            .status());
+  HDMAP_RETURN_IF_ERROR(
+      StreamFrames<ChangeFrame>(
+          "change", true,
+          [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
+              const AcceptedFrame* af) -> Result<ChangeFrame> {
+            ChangeFrame c;
+            std::vector<uint8_t> labels;
+            core::Points full;
+            HDMAP_ASSIGN_OR_RETURN(core::Points pts, WorkPoints(f, rig, MotionOf(f), &labels, &full));
+            if (cfg_.remove_dynamic) c.tally = ScoreLabels(af->pose, full, labels);
+            core::Points map_pts = core::Transformed(af->pose, pts);
+            c.kept = cfg_.remove_dynamic ? dynamic_->RemoveDynamic(map_pts, &c.removed) : std::move(map_pts);
+            c.origin = SensorOrigin(f, rig, af->pose);
+            return c;
+          },
+          [&](const hdmap::v1::DriveLogFrame&, const storage::SensorRig&, const AcceptedFrame* af,
+              ChangeFrame&& c) -> Status {
+            st_.labelled_static += c.tally.labelled_static;
+            st_.labelled_dynamic += c.tally.labelled_dynamic;
+            st_.static_kept += c.tally.static_kept;
+            st_.dynamic_removed += c.tally.dynamic_removed;
+            st_.points_dynamic += c.removed.size();
+            // The points dynamic removal took out still mark their cells as occupied (not as evidence).
+            HDMAP_RETURN_IF_ERROR(change_->AddFrame(c.kept, c.origin, af->stamp_ns, af->quality, &c.removed).status());
+            core::InsertIntoTiles(c.kept, in_.job_id, in_.map.tile_config, &delta_);
+            return Status::Ok();
+          })
+          .status());
   st_.ms_change = MsSince(t0);
   if (st_.labelled_static > 0) st_.dynamic_sa = double(st_.static_kept) / double(st_.labelled_static);
   if (st_.labelled_dynamic > 0) st_.dynamic_da = double(st_.dynamic_removed) / double(st_.labelled_dynamic);
@@ -546,7 +567,6 @@ Result<PipelineOutput> Pipeline::Run() {
   return Update();
 }
 
-
 // The NDT keys (per layer) of the voxels that contain any of `cells` (evidence resolution).
 std::vector<std::set<core::VoxelKey, bool (*)(const core::VoxelKey&, const core::VoxelKey&)>> NdtKeysOfCells(
     const std::vector<core::TrackedRegion::CellLogs>& cells, double evidence_res, const std::vector<double>& layers) {
@@ -568,8 +588,10 @@ std::vector<std::set<core::VoxelKey, bool (*)(const core::VoxelKey&, const core:
 
 // Moves the statistics of `tile`'s NDT voxels listed in `keys` into `*taken` (same key and
 // config; created on first use) and removes them from `tile`. Returns whether anything moved.
-Result<bool> TakeCells(core::Tile* tile, const std::vector<std::set<core::VoxelKey, bool (*)(const core::VoxelKey&, const core::VoxelKey&)>>& keys,
-                       std::optional<core::Tile>* taken) {
+Result<bool> TakeCells(
+    core::Tile* tile,
+    const std::vector<std::set<core::VoxelKey, bool (*)(const core::VoxelKey&, const core::VoxelKey&)>>& keys,
+    std::optional<core::Tile>* taken) {
   core::Tile minus(tile->key(), tile->config());
   bool any = false;
   for (size_t l = 0; l < tile->num_layers() && l < keys.size(); ++l) {
@@ -654,16 +676,15 @@ using BuildWritesFn = std::function<Result<std::vector<storage::TileWrite>>(Tile
 Result<uint64_t> CommitRebuilding(const PipelineInput& in, size_t cache_bytes, storage::JobCommit* commit,
                                   const BuildWritesFn& build) {
   Result<uint64_t> r = in.stores.tiles->CommitJob(*commit);
-  for (int attempt = 1; attempt < kCommitAttempts && !r.ok() && r.status().code() == StatusCode::kAborted;
-       ++attempt) {
+  for (int attempt = 1; attempt < kCommitAttempts && !r.ok() && r.status().code() == StatusCode::kAborted; ++attempt) {
     HDMAP_ASSIGN_OR_RETURN(TileCache fresh, TileCache::Open(in.stores.tiles, in.map, cache_bytes));
     HDMAP_ASSIGN_OR_RETURN(commit->tiles, build(fresh));
     r = in.stores.tiles->CommitJob(*commit);
   }
   if (!r.ok() && r.status().code() == StatusCode::kAborted) {
     // Not a lost lease (which would leave the job to another worker): the job fails naming it.
-    return Status::Unavailable("tile commit kept conflicting with other jobs after " +
-                               std::to_string(kCommitAttempts) + " attempts: " + r.status().message());
+    return Status::Unavailable("tile commit kept conflicting with other jobs after " + std::to_string(kCommitAttempts) +
+                               " attempts: " + r.status().message());
   }
   return r;
 }
@@ -724,9 +745,9 @@ Status Pipeline::LoadLedger() {
   std::sort(tracked.begin(), tracked.end(), [](const auto& a, const auto& b) { return a.id < b.id; });
   core::LedgerConfig lc = cfg_.ledger;
   lc.confirm_logs = std::max<uint32_t>(1, in_.map.confirmations_k);
-  HDMAP_ASSIGN_OR_RETURN(core::ChangeLedger ledger,
-                         core::ChangeLedger::FromRegions(lc, in_.map.tile_config.evidence_resolution, std::move(tracked),
-                                                         std::vector<std::string>(logs.begin(), logs.end()), next_id));
+  HDMAP_ASSIGN_OR_RETURN(core::ChangeLedger ledger, core::ChangeLedger::FromRegions(
+                                                        lc, in_.map.tile_config.evidence_resolution, std::move(tracked),
+                                                        std::vector<std::string>(logs.begin(), logs.end()), next_id));
   ledger_.emplace(std::move(ledger));
   return Status::Ok();
 }
@@ -752,8 +773,8 @@ Result<PipelineOutput> Pipeline::Update() {
   const bool auto_merge = in_.map.review_policy == storage::ReviewPolicy::kAutoMerge;
 
   // Per region the log saw: hold its static evidence aside until the region is applied.
-  std::map<core::TileKey, core::Tile> applied_add;                       // held evidence being applied
-  RemovalMap removals;                                   // old surface to remove
+  std::map<core::TileKey, core::Tile> applied_add;  // held evidence being applied
+  RemovalMap removals;                              // old surface to remove
   // Evidence cells of regions that stay held: this log's hit/miss counts there are held aside too
   // (merged, the map would show the unconfirmed surface to the next drives' change detection).
   auto key_less = [](const core::VoxelKey& a, const core::VoxelKey& b) {
@@ -821,17 +842,16 @@ Result<PipelineOutput> Pipeline::Update() {
   storage::JobCommit commit;
   commit.map_id = in_.map.map_id;
   commit.job_id = in_.job_id;
-  HDMAP_ASSIGN_OR_RETURN(commit.tiles, BuildTileWrites(*cache_, tc, in_.map.map_id, keys, delta_, applied_add,
-                                                       removals, evidence, &st_.points_merged));
+  HDMAP_ASSIGN_OR_RETURN(commit.tiles, BuildTileWrites(*cache_, tc, in_.map.map_id, keys, delta_, applied_add, removals,
+                                                       evidence, &st_.points_merged));
   st_.tiles_updated = commit.tiles.size();
 
   // The report: every region this log created, updated, confirmed or contradicted.
   storage::ChangeReport report;
   report.map_id = in_.map.map_id;
   report.job_id = in_.job_id;
-  report.created_ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
-                          std::chrono::system_clock::now().time_since_epoch())
-                          .count();
+  report.created_ns =
+      std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
   const double cell_volume = eres * eres * eres;
   std::vector<core::VoxelKey> changed_cells;
   for (uint64_t id : touched) {
@@ -888,12 +908,11 @@ Result<PipelineOutput> Pipeline::Update() {
   out.changed_cells = std::move(changed_cells);
   out.mask = mask;
   commit.report = std::move(report);
-  HDMAP_ASSIGN_OR_RETURN(uint64_t map_version,
-                         CommitRebuilding(in_, cfg_.tile_cache_bytes, &commit, [&](TileCache& fresh) {
-                           uint64_t merged = 0;
-                           return BuildTileWrites(fresh, tc, in_.map.map_id, keys, delta_, applied_add, removals,
-                                                  evidence, &merged);
-                         }));
+  HDMAP_ASSIGN_OR_RETURN(
+      uint64_t map_version, CommitRebuilding(in_, cfg_.tile_cache_bytes, &commit, [&](TileCache& fresh) {
+        uint64_t merged = 0;
+        return BuildTileWrites(fresh, tc, in_.map.map_id, keys, delta_, applied_add, removals, evidence, &merged);
+      }));
   st_.map_version = map_version;
   st_.report_id = "rep:" + in_.map.map_id + ":" + in_.job_id;
   result_.set_frames_total(st_.frames_total);
@@ -918,6 +937,12 @@ Status RegistrationConfig::Validate() const {
   if (!(min_accepted_ratio >= 0 && min_accepted_ratio <= 1) || !std::isfinite(min_nvtl)) {
     return Status::InvalidArgument("registration config: min_accepted_ratio in [0, 1], finite min_nvtl");
   }
+  if (!pos(bootstrap_step_m) || bootstrap_steps < 0 || bootstrap_steps > 5 || !pos(max_bootstrap_correction_m) ||
+      reset_after_rejections < 1) {
+    return Status::InvalidArgument(
+        "registration config: bootstrap_step_m and max_bootstrap_correction_m > 0, bootstrap_steps in [0, 5], "
+        "reset_after_rejections >= 1");
+  }
   return Status::Ok();
 }
 
@@ -935,16 +960,16 @@ Status PipelineConfig::Validate() const {
 std::string PipelineStats::ToJson() const {
   std::ostringstream o;
   o << "{\"frames_total\":" << frames_total << ",\"frames_accepted\":" << frames_accepted
-    << ",\"frames_rejected\":" << frames_rejected << ",\"points_read\":" << points_read
-    << ",\"points_dynamic\":" << points_dynamic << ",\"points_merged\":" << points_merged
-    << ",\"points_held\":" << points_held << ",\"tiles_updated\":" << tiles_updated
-    << ",\"regions_created\":" << regions_created << ",\"regions_updated\":" << regions_updated
-    << ",\"regions_confirmed\":" << regions_confirmed << ",\"regions_applied\":" << regions_applied
-    << ",\"tile_cache_loads\":" << tile_cache_loads << ",\"tile_cache_evictions\":" << tile_cache_evictions
-    << ",\"tile_cache_peak_bytes\":" << tile_cache_peak_bytes << ",\"labelled_static\":" << labelled_static
-    << ",\"labelled_dynamic\":" << labelled_dynamic << ",\"dynamic_sa\":" << dynamic_sa
-    << ",\"dynamic_da\":" << dynamic_da << ",\"already_applied\":"
-    << (already_applied ? "true" : "false") << ",\"stage_ms\":{\"register\":" << ms_register
+    << ",\"frames_rejected\":" << frames_rejected << ",\"bootstrap_frames\":" << bootstrap_frames
+    << ",\"points_read\":" << points_read << ",\"points_dynamic\":" << points_dynamic
+    << ",\"points_merged\":" << points_merged << ",\"points_held\":" << points_held
+    << ",\"tiles_updated\":" << tiles_updated << ",\"regions_created\":" << regions_created
+    << ",\"regions_updated\":" << regions_updated << ",\"regions_confirmed\":" << regions_confirmed
+    << ",\"regions_applied\":" << regions_applied << ",\"tile_cache_loads\":" << tile_cache_loads
+    << ",\"tile_cache_evictions\":" << tile_cache_evictions << ",\"tile_cache_peak_bytes\":" << tile_cache_peak_bytes
+    << ",\"labelled_static\":" << labelled_static << ",\"labelled_dynamic\":" << labelled_dynamic
+    << ",\"dynamic_sa\":" << dynamic_sa << ",\"dynamic_da\":" << dynamic_da
+    << ",\"already_applied\":" << (already_applied ? "true" : "false") << ",\"stage_ms\":{\"register\":" << ms_register
     << ",\"dynamic\":" << ms_dynamic << ",\"change\":" << ms_change << ",\"update\":" << ms_update << "}}";
   return o.str();
 }
@@ -975,7 +1000,8 @@ Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std
   const core::TrackedRegion tracked = pl.region;
   std::map<core::TileKey, core::Tile> added;
   RemovalMap removals;
-  HDMAP_RETURN_IF_ERROR(CollectApplication(tracked, std::move(held), tc.evidence_resolution, grid, &pl, &added, &removals));
+  HDMAP_RETURN_IF_ERROR(
+      CollectApplication(tracked, std::move(held), tc.evidence_resolution, grid, &pl, &added, &removals));
   std::set<core::TileKey> keys;
   for (const auto& [k, t] : added) keys.insert(k);
   for (const auto& [k, r] : removals) keys.insert(k);
@@ -983,7 +1009,8 @@ Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std
   commit.map_id = input.map.map_id;
   commit.job_id = input.job_id;
   uint64_t merged = 0;
-  HDMAP_ASSIGN_OR_RETURN(commit.tiles, BuildTileWrites(cache, tc, input.map.map_id, keys, {}, added, removals, {}, &merged));
+  HDMAP_ASSIGN_OR_RETURN(commit.tiles,
+                         BuildTileWrites(cache, tc, input.map.map_id, keys, {}, added, removals, {}, &merged));
   region.held_evidence = EncodeRegionPayload(pl);
   storage::ChangeReport report;
   report.map_id = input.map.map_id;
@@ -1075,10 +1102,10 @@ Result<PipelineOutput> RevertJob(const PipelineInput& input, const std::string& 
       core::Tile t = latest ? *latest : core::Tile(c.key, input.map.tile_config);
       HDMAP_RETURN_IF_ERROR(t.Merge(c.before));
       if (Status s = t.Subtract(c.after); !s.ok()) {
-        return Status::FailedPrecondition(
-            "cannot revert job " + target_job_id + " in tile (" + std::to_string(c.key.ix) + ", " +
-            std::to_string(c.key.iy) + "): a later job removed part of what it contributed (" + s.message() +
-            "); revert the later jobs first");
+        return Status::FailedPrecondition("cannot revert job " + target_job_id + " in tile (" +
+                                          std::to_string(c.key.ix) + ", " + std::to_string(c.key.iy) +
+                                          "): a later job removed part of what it contributed (" + s.message() +
+                                          "); revert the later jobs first");
       }
       storage::TileWrite w;
       w.key = c.key;

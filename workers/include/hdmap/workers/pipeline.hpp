@@ -61,7 +61,22 @@ struct RegistrationConfig {
   double max_correction_deg = 5.0;    ///< rotation gate
   double max_gnss_deviation_m = 8.0;  ///< a prediction farther than this from the GNSS prior is replaced by it
   double min_nvtl = 0.5;              ///< accepted frames need at least this NVTL
-  double min_accepted_ratio = 0.5;    ///< a log with fewer accepted frames fails
+  /// Bootstrap: a frame with no trusted previous pose (the first one, or after
+  /// reset_after_rejections rejections in a row) starts from the GNSS/INS prior alone, whose
+  /// error can exceed the NDT basin; a wrong minimum found there then seeds every prediction
+  /// after it (measured: a 3.9 m prior error gave 40 frames registered 4 m off along the road,
+  /// NVTL ≈ 0.65 against ≈ 1.4 for the right pose). So a bootstrap frame is aligned from the
+  /// prior and from a grid of starts around it (offsets of ±k·bootstrap_step_m, k ≤
+  /// bootstrap_steps, along and across the vehicle's heading) and keeps the converged result
+  /// with the highest NVTL; its correction gate is max_bootstrap_correction_m. 0 steps: the
+  /// prior only.
+  double bootstrap_step_m = 2.0;
+  int bootstrap_steps = 2;
+  double max_bootstrap_correction_m = 6.0;
+  /// This many rejected frames in a row end the motion chain: the next frame bootstraps (a
+  /// chain anchored wrong predicts wrong, and its correction gate then rejects the right pose).
+  int reset_after_rejections = 2;
+  double min_accepted_ratio = 0.5;  ///< a log with fewer accepted frames fails
   Status Validate() const;
 };
 
@@ -96,6 +111,7 @@ struct PipelineInput {
 /// Stage timings and counts of a run (also in JobResult.summary_json).
 struct PipelineStats {
   uint64_t frames_total = 0, frames_accepted = 0, frames_rejected = 0;
+  uint64_t bootstrap_frames = 0;  ///< frames aligned from a grid of starts (RegistrationConfig::bootstrap_*)
   uint64_t points_read = 0, points_dynamic = 0, points_merged = 0, points_held = 0;
   uint64_t tiles_updated = 0;
   uint64_t regions_created = 0, regions_updated = 0, regions_confirmed = 0, regions_applied = 0;
