@@ -307,8 +307,7 @@ TEST(ChangeDetector, MixedCellsTheMapSawAsSolidAreCrossedThroughItsEvidence) {
     }
     return n;
   };
-  ChangeConfig cfg;
-  cfg.mixed_min_map_hits = 10;
+  const ChangeConfig cfg;  // the defaults: the rule on (mixed_min_map_hits 10)
   ChangeConfig off = cfg;
   off.mixed_min_map_hits = 0;
   const ChangeMask with_rule = RunChange(map, ChangedDrive(), cfg);

@@ -34,7 +34,7 @@
 ///    poles (λmid ≤ pole_thin_ratio·λmax, axis within `pole_max_tilt_deg` of vertical; the segment comes within
 ///    `crossing_sigma` of the core). Other Gaussians mix surfaces (the foot of a pole and the road, a box edge and the
 ///    ground behind it) and a ray passing them proves nothing. Cells of the evidence layer without a Gaussian are
-///    crossed when a segment of at least half a cell goes through them (and, opt-in, the cells of
+///    crossed when a segment of at least half a cell goes through them (and so are the cells of
 ///    mixed Gaussians that the evidence layer knows as solid: `mixed_min_map_hits`). Cells without map surface count
 ///    rays through them as *passed* (a cell exists once hit, or from SeedCells: seed the log's surface voxels and the
 ///    ledger's tracked cells so that passes count from the first frame on).
@@ -106,7 +106,10 @@ struct ChangeConfig {
   double resolution = 0.5;  ///< evidence cell edge (m): must equal the tiles' evidence_resolution
   int ndt_layer = -1;       ///< the tiles' NDT layer for the map Gaussians (-1: the finest)
   double min_range = 1.0;   ///< points closer to the sensor are ignored (m)
-  double max_range = 40.0;  ///< points further away are ignored (m): sparse, noisy, rarely decisive
+  /// Points further away are ignored (m): sparse, noisy, rarely decisive. 60 m (as far as map
+  /// builds record evidence) raised the pipeline suite's decidable cell IoU 0.547 → 0.604 but
+  /// added a false region on the demo's drive and cost 3 ms per frame (docs/benchmarks.md).
+  double max_range = 40.0;
 
   // Map model.
   uint32_t map_min_points = 6;           ///< NDT voxels with fewer points are "unknown", not surface
@@ -136,15 +139,14 @@ struct ChangeConfig {
   /// there (a pole's or pillar's Gaussian reaching into the next cell). 0 disables.
   double hit_clearance = 0.4;
   /// Cells whose map Gaussian mixes surfaces (neither a thin plane nor a pole: a wall's foot,
-  /// a corner, a roof edge) cannot be crossed through the Gaussian. With this > 0 they are crossed
-  /// cell by cell instead when the map's own evidence layer saw the cell hit in at least this many
-  /// mapping frames and never seen through, and the ray runs at least half a cell through it (maps
-  /// without an evidence layer never qualify). **Off by default**: with 10 (and max_range 60) the
-  /// pipeline suite gets recall 1.0, precision 1.0 and decidable cell IoU 0.60 (0.44 off), but in
-  /// the three-drive test the unchanged drives then confirm a change of the changed drive
-  /// (docs/benchmarks.md, "Mixed cells, opt-in"). With 3, six false removed regions at the edges of facades,
-  /// trees and parked cars that mapping rays graze; with 6, one; with 10, none.
-  uint32_t mixed_min_map_hits = 0;
+  /// a corner, a roof edge) cannot be crossed through the Gaussian. They are crossed cell by cell
+  /// instead when the map's own evidence layer saw the cell hit in at least this many mapping
+  /// frames and never seen through, and the ray runs at least half a cell through it (maps without
+  /// an evidence layer never qualify; 0 disables). 10 = 1 s of mapping frames at 10 Hz: with 3 the
+  /// pipeline suite had six false removed regions at the edges of facades, trees and parked cars
+  /// that mapping rays graze (0.38–0.5 m³, 23–35 frames), with 6 one, with 10 none; on, the suite's
+  /// recall goes 0.939 → 1.0 and its decidable cell IoU 0.44 → 0.55 (docs/benchmarks.md).
+  uint32_t mixed_min_map_hits = 10;
 
   // Frame gating.
   bool require_converged = true;
