@@ -226,8 +226,11 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
       for (const auto& d : detected) near = std::min(near, (d - k).cwiseAbs().maxCoeff());
       std::string key = added ? "added:   " : "removed: ";
       if (!c) {
-        key += added ? "no point of the log within the detector's range"
-                     : "untracked: no map surface there and no ray of the log within the detector's range";
+        key +=
+            added
+                ? "no point of the log within the detector's range"
+                : "untracked: no frame hit or crossed it (no crossable map surface there, or rays only from beyond the "
+                  "detector's range)";
       } else if (!added) {
         key += !c->map_surface               ? "no map surface there (the map never had it)"
                : c->crossed_frames < min_obs ? "map surface crossed in < min_observations frames"
