@@ -75,6 +75,7 @@ TEST(TruthFromRecords, AMovedObjectsHalvesCountTheirOwnVoxels) {
   EXPECT_EQ(m.observable_truths, 1u);
   EXPECT_EQ(m.matched_observable_truths, 1u);
   EXPECT_DOUBLE_EQ(m.recall, 1.0);
+  EXPECT_EQ(m.truth_matched, (std::vector<bool>{false, true}));
 }
 
 }  // namespace

@@ -282,9 +282,9 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
                    objects.empty() ? " none (terrain)" : objects.c_str());
     }
     // Observable truths no region matched, with the nearest region.
-    std::set<int> matched(r.match.region_truth.begin(), r.match.region_truth.end());
-    for (const auto& t : truths) {
-      if (t.observed_voxels == 0 || matched.count(static_cast<int>(t.id))) continue;
+    for (size_t ti = 0; ti < truths.size(); ++ti) {
+      const tools::sim::TruthChange& t = truths[ti];
+      if (t.observed_voxels == 0 || r.match.truth_matched[ti]) continue;
       for (const auto& b : t.boxes) {
         const Vec3 c = 0.5 * (b.min + b.max), e = b.max - b.min;
         double best = 1e9;

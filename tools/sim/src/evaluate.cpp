@@ -169,6 +169,7 @@ MatchResult MatchRegions(const std::vector<TruthChange>& truth, const std::vecto
     r.region_truth[p.region] = static_cast<int>(truth[p.truth].id);
     truth_used[p.truth] = true;
   }
+  r.truth_matched = truth_used;
   for (size_t i = 0; i < regions.size(); ++i) r.matched_regions += r.region_truth[i] >= 0;
   for (size_t t = 0; t < truth.size(); ++t) {
     if (truth[t].observed_voxels < config.min_observed_voxels) continue;

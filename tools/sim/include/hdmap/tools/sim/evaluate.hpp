@@ -50,9 +50,10 @@ struct MatchConfig {
 struct MatchResult {
   size_t regions = 0, truths = 0, observable_truths = 0;
   size_t matched_regions = 0, matched_observable_truths = 0;
-  double precision = 1.0;         ///< matched regions / regions (1 when there are none)
-  double recall = 1.0;            ///< matched observable truths / observable truths (1 when none)
-  std::vector<int> region_truth;  ///< per region: the matched change id, or -1
+  double precision = 1.0;           ///< matched regions / regions (1 when there are none)
+  double recall = 1.0;              ///< matched observable truths / observable truths (1 when none)
+  std::vector<int> region_truth;    ///< per region: the matched change id, or -1
+  std::vector<bool> truth_matched;  ///< per truth (input order): matched by a region (a moved object's halves apart)
 };
 
 /// Truth changes from the simulator's records and the drive's mask (observations).
