@@ -117,7 +117,6 @@ Result<ChangeMask> DecidableMask(const ChangeMask& drive, const ChangeMask& base
                                    " voxels)");
   }
   ChangeMask out = drive;
-  for (auto& r : out.regions) r.observed_added = r.observed_removed = 0;
   for (size_t i = 0; i < out.voxels.size(); ++i) {
     MaskVoxel& v = out.voxels[i];
     const MaskVoxel& b = base.voxels[i];
@@ -125,10 +124,8 @@ Result<ChangeMask> DecidableMask(const ChangeMask& drive, const ChangeMask& base
       return Status::InvalidArgument("decidable mask: voxel " + std::to_string(i) + " differs between the masks");
     }
     if (b.observations == 0) v.observations = 0;
-    if (v.observations == 0 || v.change_id >= out.regions.size()) continue;
-    MaskRegion& r = out.regions[v.change_id];
-    (v.change == VoxelChange::kAdded ? r.observed_added : r.observed_removed)++;
   }
+  CountObserved(&out);
   return out;
 }
 

@@ -227,14 +227,26 @@ void MaskObserver::Observe(const Vec3& origin, const Vec3& hit, bool static_hit,
 }
 
 void MaskObserver::Finish(ChangeMask* mask) const {
-  for (auto& r : mask->regions) r.observed_added = r.observed_removed = 0;
   for (size_t i = 0; i < mask->voxels.size() && i < count_size_; ++i) {
-    MaskVoxel& v = mask->voxels[i];
-    v.observations = counts_[i].load(std::memory_order_relaxed);
+    mask->voxels[i].observations = counts_[i].load(std::memory_order_relaxed);
+  }
+  CountObserved(mask);
+}
+
+void CountObserved(ChangeMask* mask) {
+  for (auto& r : mask->regions) r.observed_added = r.observed_removed = 0;
+  for (const MaskVoxel& v : mask->voxels) {
     if (v.observations == 0 || v.change_id >= mask->regions.size()) continue;
     MaskRegion& r = mask->regions[v.change_id];
     (v.change == VoxelChange::kAdded ? r.observed_added : r.observed_removed)++;
   }
+}
+
+ChangeMask WithKindsSwapped(ChangeMask mask) {
+  for (MaskVoxel& v : mask.voxels) {
+    v.change = v.change == VoxelChange::kAdded ? VoxelChange::kRemoved : VoxelChange::kAdded;
+  }
+  return mask;
 }
 
 }  // namespace hdmap::tools::sim

@@ -271,15 +271,13 @@ Result<SimSummary> Simulator::Run(const HeaderSink& on_header, const FrameSink& 
   AttitudeErrorModel att_model(config_.attitude, drive_seed_);
   Rng odo_rng(drive_seed_, kOdometryStream);
   std::unique_ptr<MaskObserver> observer;
-  // The base drive observes the mask with the worlds' roles swapped (observe_changes_from_base):
-  // its removed voxels are surface to this drive, its added voxels empty space.
-  const bool swapped = !config_.scenario.changed && config_.observe_changes_from_base;
-  ChangeMask observed_mask = mask_;
-  if (swapped) {
-    for (MaskVoxel& v : observed_mask.voxels)
-      v.change = v.change == VoxelChange::kAdded ? VoxelChange::kRemoved : VoxelChange::kAdded;
+  if (config_.scenario.changed) {
+    observer = std::make_unique<MaskObserver>(mask_);
+  } else if (config_.observe_changes_from_base) {
+    // The worlds' roles swapped: the mask's removed voxels are surface to this drive, its added
+    // voxels empty space.
+    observer = std::make_unique<MaskObserver>(WithKindsSwapped(mask_));
   }
-  if (config_.scenario.changed || swapped) observer = std::make_unique<MaskObserver>(observed_mask);
   tbb::task_arena arena(config_.threads > 0 ? config_.threads : tbb::task_arena::automatic);
   std::vector<RaySlot> slots(static_cast<size_t>(beams) * columns);
   SimSummary summary;

@@ -64,6 +64,11 @@ ChangeMask ComputeChangeMask(const World& base, const World& changed, const std:
 /// Voxel surface occupancy of a world inside `box` (sorted, unique voxel indices). Exposed for tests.
 std::vector<Eigen::Vector3i> OccupiedVoxels(const World& world, const Aabb& box, double resolution);
 
+/// Recomputes each region's observed_added / observed_removed from its voxels' observations.
+void CountObserved(ChangeMask* mask);
+/// The mask with added and removed swapped (to observe it from a drive of the other world).
+ChangeMask WithKindsSwapped(ChangeMask mask);
+
 /// Counts observations of a mask's voxels during a drive. Thread-safe (atomic counters); the
 /// totals do not depend on the order of the calls.
 class MaskObserver {
