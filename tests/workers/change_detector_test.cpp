@@ -2,6 +2,8 @@
 // into regions and persistence across drives, on synthetic streets with known changes.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <ctime>
 #include <map>
@@ -327,20 +329,87 @@ TEST(ChangeDetector, MixedCellsTheMapSawAsSolidAreCrossedThroughItsEvidence) {
     for (const Truth& t : truth) at_truth = at_truth || Matches(r, t);
     EXPECT_TRUE(at_truth) << "region at no true change, centroid " << r.centroid.transpose();
   }
-  // A map that saw those cells through once (a grazed edge) does not qualify. One miss per cell
-  // with enough hits for the rule: a miss share under 10 %, which the prior rule
-  // (removed_max_prior_miss_ratio) does not act on.
-  auto grazed = map;
-  for (auto& [key, tile] : grazed) {
-    for (const KeyedEvidence& e : tile.SortedEvidence()) {
-      if (e.cell.hits >= cfg.mixed_min_map_hits) {
-        EXPECT_TRUE(tile.AddEvidence(e.key, {0, 1, 0}).ok());
+  // A map that saw those cells through now and then (an edge that mapping rays graze) does not
+  // qualify: misses above mixed_max_map_miss_ratio of the cell's observations, yet below the
+  // share at which the prior rule (removed_max_prior_miss_ratio) acts on its own.
+  auto grazed_by = [&](double share) {
+    auto g = map;
+    for (auto& [key, tile] : g) {
+      for (const KeyedEvidence& e : tile.SortedEvidence()) {
+        if (e.cell.hits < cfg.mixed_min_map_hits) continue;
+        const auto misses = static_cast<uint32_t>(std::ceil(share * e.cell.hits / (1.0 - share)));
+        EXPECT_TRUE(tile.AddEvidence(e.key, {0, misses, 0}).ok());
       }
     }
-  }
-  EXPECT_EQ(removed_in(RunChange(grazed, ChangedDrive(), cfg)), removed_in(without));
+    return g;
+  };
+  ASSERT_LT(cfg.mixed_max_map_miss_ratio + 0.05, cfg.removed_max_prior_miss_ratio);
+  EXPECT_EQ(removed_in(RunChange(grazed_by(cfg.mixed_max_map_miss_ratio + 0.05), ChangedDrive(), cfg)),
+            removed_in(without));
+  // A rare miss (under the ratio) still qualifies.
+  EXPECT_EQ(removed_in(RunChange(grazed_by(cfg.mixed_max_map_miss_ratio / 3), ChangedDrive(), cfg)),
+            removed_in(with_rule));
+  // Only ray segments that start within mixed_max_range of the sensor cross mixed cells (the
+  // parcel is 5–15 m from the sensor).
+  ChangeConfig near_only = cfg;
+  near_only.mixed_max_range = 2.0;
+  EXPECT_EQ(removed_in(RunChange(map, ChangedDrive(), near_only)), removed_in(without));
   // An unchanged drive against the evidence map: still no regions.
   EXPECT_TRUE(Regions(RunChange(map, DriveOf(BaseWorld(), 3), cfg)).empty());
+}
+
+TEST(ChangeDetector, AWallOnACellBoundaryInsideItsNdtVoxelIsRemovedFromBothCells) {
+  // A wall whose street face lies on y = 6.5: inside one 1 m NDT voxel (y 6–7), on the boundary
+  // of its two evidence cells. With 2 cm range noise the map holds the face in both cells, under
+  // one Gaussian. Removed, rays change side of that plane in one of the two cells; they still pass
+  // through its core in the other, so both are reported (not half the face).
+  Scene base = BaseWorld();
+  base.boxes.push_back({Vec3(1, 6.5, 0), Vec3(12, 7.1, 3), Vec3::Zero(), false, "wall"});
+  Scene changed = base;
+  changed.boxes.pop_back();
+  const auto map = BuildMap(DriveOf(base, 1));
+  const ChangeMask mask = RunChange(map, DriveOf(changed, 2));
+  size_t row[2] = {0, 0};  // removed cells of the face: y in [6.0, 6.5) and [6.5, 7.0)
+  size_t face_cells[2] = {0, 0};
+  for (const ChangeCell& c : mask.cells()) {
+    const Vec3 centre = (c.key.cast<double>() + Vec3::Constant(0.5)) * mask.resolution();
+    if (centre.x() < 2.0 || centre.x() > 11.0 || centre.z() < 0.5 || centre.z() > 2.5) continue;
+    const int r = c.key.y() == 12 ? 0 : c.key.y() == 13 ? 1 : -1;
+    if (r < 0 || !c.map_surface) continue;
+    ++face_cells[r];
+    row[r] += c.type == ChangeType::kRemoved;
+  }
+  std::printf("[boundary] removed cells: %zu of %zu in front of y = 6.5, %zu of %zu behind\n", row[0], face_cells[0],
+              row[1], face_cells[1]);
+  ASSERT_GT(face_cells[0], 20u);
+  ASSERT_GT(face_cells[1], 20u);
+  EXPECT_GE(row[0] * 10, face_cells[0] * 9);  // without the core rule: 43 of 45 and 30 of 41
+  EXPECT_GE(row[1] * 10, face_cells[1] * 9);
+}
+
+TEST(ChangeDetector, TheEvidenceLayerExplainsPointsTheCoarseGaussiansMiss) {
+  // A 1 m Gaussian of a mixed voxel (a box's edge and the pavement) does not reach every point
+  // of its surfaces. Where the map's evidence layer saw surface in that very cell, a drive's
+  // points there are no new surface. With a strict explain_sigma an unchanged drive shows
+  // "changed" cells against the Gaussians alone, and none where the evidence layer knows them.
+  ChangeConfig strict;
+  strict.explain_sigma = 1.0;
+  strict.min_explained_ratio = 0.0;  // the frames stay in: only the cells are compared
+  const auto drive = DriveOf(BaseWorld(), 3);
+  auto changed_cells = [](const ChangeMask& m) {
+    size_t n = 0;
+    for (const ChangeCell& c : m.Changes()) n += c.type == ChangeType::kChanged;
+    return n;
+  };
+  const size_t gaussians_only = changed_cells(RunChange(BaseMap(), drive, strict));
+  const auto with_evidence = WithHitEvidence(BaseMap(), DriveOf(BaseWorld(), 1));
+  const size_t evidence = changed_cells(RunChange(with_evidence, drive, strict));
+  std::printf(
+      "[evidence] changed cells of an unchanged drive (explain_sigma 1): %zu against the Gaussians, %zu "
+      "with the evidence layer\n",
+      gaussians_only, evidence);
+  EXPECT_GT(gaussians_only, 20u);
+  EXPECT_LE(evidence * 10, gaussians_only);
 }
 
 TEST(ChangeDetector, TurnedPanelIsChanged) {

@@ -52,8 +52,9 @@ struct PipelineOptions {
   bool json = false;
   bool keep = false;
   bool diagnostics = false;
-  double change_max_range = 0;  ///< > 0: override ChangeConfig::max_range
-  int mixed_min_map_hits = -1;  ///< >= 0: override ChangeConfig::mixed_min_map_hits
+  double change_max_range = 0;           ///< > 0: override ChangeConfig::max_range
+  int mixed_min_map_hits = -1;           ///< >= 0: override ChangeConfig::mixed_min_map_hits
+  double mixed_max_map_miss_ratio = -1;  ///< >= 0: override ChangeConfig::mixed_max_map_miss_ratio
 };
 
 double Percentile(std::vector<double> v, double q) {
@@ -160,6 +161,7 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
   cfg.num_threads = o.threads;
   if (o.change_max_range > 0) cfg.change.max_range = o.change_max_range;
   if (o.mixed_min_map_hits >= 0) cfg.change.mixed_min_map_hits = static_cast<uint32_t>(o.mixed_min_map_hits);
+  if (o.mixed_max_map_miss_ratio >= 0) cfg.change.mixed_max_map_miss_ratio = o.mixed_max_map_miss_ratio;
   const auto t0 = std::chrono::steady_clock::now();
   HDMAP_ASSIGN_OR_RETURN(workers::PipelineOutput out, workers::RunPipeline(in, cfg));
   r.pipeline_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -315,6 +317,46 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
             t.observed_voxels, best);
       }
     }
+    // Per true change: its decidable cells, how many the report found, and how many the detector
+    // never tracked (where the cell IoU is lost).
+    for (const auto& rec : truth.changes) {
+      size_t n[2] = {}, found[2] = {}, untracked[2] = {};
+      for (const auto& v : decidable.voxels) {
+        if (v.change_id != rec.id || v.observations == 0) continue;
+        const int a = v.change == tools::sim::VoxelChange::kAdded ? 0 : 1;
+        const Eigen::Vector3i k(v.ix, v.iy, v.iz);
+        ++n[a];
+        if (detected.count(k)) {
+          ++found[a];
+        } else if (!out.mask.Find(k)) {
+          ++untracked[a];
+        }
+      }
+      std::fprintf(stderr,
+                   "seed %llu: change #%u %s %s (%.1f m3, %.1f m from the route): added %zu/%zu found (%zu untracked), "
+                   "removed %zu/%zu found (%zu untracked)\n",
+                   static_cast<unsigned long long>(seed), rec.id,
+                   std::string(tools::sim::ChangeTypeName(rec.type)).c_str(),
+                   std::string(tools::sim::ObjectKindName(rec.kind)).c_str(), rec.volume_m3, rec.d, found[0], n[0],
+                   untracked[0], found[1], n[1], untracked[1]);
+    }
+    // Reported cells at no decidable truth (what the union loses), by the detector's type for the
+    // cell and the distance to the nearest truth cell of any change (decidable or not).
+    {
+      std::map<std::string, size_t> fp;
+      for (const auto& k : detected) {
+        if (truth_cells.count(k) || world_cells.count(k)) continue;
+        int near = 1 << 20;
+        for (const auto& w : world_cells) near = std::min(near, (w - k).cwiseAbs().maxCoeff());
+        const core::ChangeCell* c = out.mask.Find(k);
+        std::string key = c ? core::ChangeTypeName(c->type) : "unobserved";
+        key += c && c->map_surface ? " (map surface)" : " (no map surface)";
+        key += near <= 1 ? " [next to a truth cell]" : near <= 4 ? " [<= 2 m from a truth cell]" : " [farther]";
+        ++fp[key];
+      }
+      std::fprintf(stderr, "seed %llu: reported cells at no truth:\n", static_cast<unsigned long long>(seed));
+      for (const auto& [k, n] : fp) std::fprintf(stderr, "  %6zu  %s\n", n, k.c_str());
+    }
     std::fprintf(stderr, "seed %llu: truth cells missed by the report:\n", static_cast<unsigned long long>(seed));
     for (const auto& [k, n] : why) std::fprintf(stderr, "  %6zu  %s\n", n, k.c_str());
   }
@@ -464,6 +506,8 @@ void AddPipelineOptions(CLI::App* cmd) {
                   "override the change detector's max_range (m; default: ChangeConfig's)");
   cmd->add_option("--mixed-min-map-hits", o->mixed_min_map_hits,
                   "override ChangeConfig::mixed_min_map_hits (0 = off; default: ChangeConfig's)");
+  cmd->add_option("--mixed-max-map-miss-ratio", o->mixed_max_map_miss_ratio,
+                  "override ChangeConfig::mixed_max_map_miss_ratio (default: ChangeConfig's)");
   cmd->add_flag("--json", o->json, "print one JSON object");
   cmd->callback([o] { g_exit_code = RunPipelineBench(*o); });
 }

@@ -103,7 +103,8 @@ Status ChangeConfig::Validate() const {
     return Status::InvalidArgument("change: min_nvtl must be >= 0 and min_explained_ratio in [0, 1]");
   }
   if (min_observations < 1) return Status::InvalidArgument("change: min_observations must be >= 1");
-  if (!InRange01(added_min_ratio) || !InRange01(removed_min_ratio) || !InRange01(removed_max_prior_miss_ratio)) {
+  if (!InRange01(added_min_ratio) || !InRange01(removed_min_ratio) || !InRange01(removed_max_prior_miss_ratio) ||
+      !InRange01(mixed_max_map_miss_ratio)) {
     return Status::InvalidArgument("change: ratios must be in [0, 1]");
   }
   if (!(changed_normal_angle_deg > 0.0 && changed_normal_angle_deg <= 90.0)) {
@@ -116,6 +117,7 @@ Status ChangeConfig::Validate() const {
     return Status::InvalidArgument("change: plane_thin_ratio and pole_thin_ratio must be in [0, 1]");
   }
   if (changed_min_points < 3) return Status::InvalidArgument("change: changed_min_points must be >= 3");
+  if (!(mixed_max_range > 0.0)) return Status::InvalidArgument("change: mixed_max_range must be > 0");
   if (num_threads < 0) return Status::InvalidArgument("change: num_threads must be >= 0");
   return Status::Ok();
 }
@@ -439,8 +441,14 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
         continue;
       }
       const int32_t cell = cacc.getValue(ToCoord(KeyOfPoint(p, res)));
-      if (cell >= 0 && m.cells[static_cast<size_t>(cell)].map_surface && m.cells[static_cast<size_t>(cell)].gauss < 0) {
-        outcome[i] = Impl::kExplained;  // the map's evidence layer saw a surface here
+      if (cell >= 0 && m.cells[static_cast<size_t>(cell)].map_surface &&
+          (m.cells[static_cast<size_t>(cell)].gauss < 0 ||
+           (m.cells[static_cast<size_t>(cell)].map_hits > 0 &&
+            m.cells[static_cast<size_t>(cell)].map_hits >= m.cells[static_cast<size_t>(cell)].map_misses))) {
+        // The map's evidence layer saw a surface in this very cell (hits > 0 and hits >= misses:
+        // map_surface): its 1 m Gaussian may model the voxel's mixture of surfaces too coarsely
+        // to reach these points, but they are no new surface.
+        outcome[i] = Impl::kExplained;
       } else if (own >= 0 && !m.gauss[static_cast<size_t>(own)].surf.valid) {
         outcome[i] = Impl::kUnknown;  // the map has a few points here: too little to judge
       } else if (cov_acc.getValue(openvdb::Coord(nk.x(), nk.y(), 0)) == 0) {
@@ -624,8 +632,9 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
         if (!g.removable) {
           // A mixture of surfaces: crossing its Gaussian proves little, but the map's evidence
           // layer may know this cell as solid surface (mixed_min_map_hits).
-          if (cfg.mixed_min_map_hits > 0 && c.map_hits >= cfg.mixed_min_map_hits && c.map_misses == 0 &&
-              len >= res / 2) {
+          if (cfg.mixed_min_map_hits > 0 && c.map_hits >= cfg.mixed_min_map_hits &&
+              c.map_misses <= cfg.mixed_max_map_miss_ratio * static_cast<double>(c.map_hits + c.map_misses) &&
+              step.t_in < cfg.mixed_max_range && len >= res / 2) {
             out.push_back(cell_i);
             crossed_surface = true;
           }
@@ -636,7 +645,15 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
           // steeply enough, where the plane has extent.
           const Vec3 n = g.surf.Normal();
           const double s0 = n.dot(start), s1 = n.dot(start + u * len), un = u.dot(n);
-          if (s0 * s1 > 0.0 || std::abs(un) < sin_min) continue;
+          if (std::abs(un) < sin_min) continue;
+          if (s0 * s1 > 0.0) {
+            // The segment stays on one side of the plane. It still goes through the plane's core
+            // (a thin surface at a cell boundary holds both cells) when it comes within
+            // crossing_sigma of the plane and the ray does cross the plane, before its usable end.
+            const double t_cross = step.t_in - s0 / un;
+            const double core = cfg.crossing_sigma / std::sqrt(std::max(n.dot(g.surf.A() * n), 1e-12));
+            if (!(t_cross > 0.0 && t_cross < usable) || std::min(std::abs(s0), std::abs(s1)) > core) continue;
+          }
           const Vec3 at = start - u * (s0 / un);
           if (internal::MahalanobisSq(at, g.surf.A()) > crossing_sq) continue;
         } else if (internal::MinMahalanobisSq(start, u, g.surf.A(), len) > crossing_sq) {

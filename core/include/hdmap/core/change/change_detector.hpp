@@ -19,7 +19,9 @@
 /// **Evidence per frame** (each counted at most once per cell per frame):
 ///  - *hit*: the frame has static points in the cell;
 ///  - *unexplained*: most of those points are further than `explain_sigma` (Mahalanobis) from
-///    every map Gaussian in the 3×3×3 NDT neighbourhood, in covered, known places, and the ray
+///    every map Gaussian in the 3×3×3 NDT neighbourhood, in covered, known places, in a cell the
+///    map's evidence layer does not know as surface (a 1 m Gaussian of a mixed voxel models its
+///    surfaces too coarsely to reach every point of them: a car's corner beside a kerb), and the ray
 ///    to the cell did not pass through map surface the frame did not see (`ignore_disoccluded`:
 ///    a place seen only because a mapped surface in front of it is gone is new visibility, not
 ///    new surface: the facades and ground behind a removed building);
@@ -29,13 +31,16 @@
 ///    there: a ray slipping past a pole beside it proves nothing), nor passed within
 ///    `hit_clearance` of the centroid of its own points in a neighbouring cell (the ray skims the
 ///    silhouette of a pole, pillar or car corner whose Gaussian reaches into the next cell). Only two shapes can be
-///    seen through: planes (λmin ≤ plane_thin_ratio·λmid; the segment changes side inside the cell, at least
+///    seen through: planes (λmin ≤ plane_thin_ratio·λmid; the segment changes side inside the cell, or comes within
+///    `crossing_sigma` of the plane in a cell while the ray crosses it before its grazing zone (a thin wall at a cell
+///    boundary holds both cells), at least
 ///    `min_incidence_deg` to the plane, within `crossing_sigma` of the Gaussian where it crosses) and near-vertical
 ///    poles (λmid ≤ pole_thin_ratio·λmax, axis within `pole_max_tilt_deg` of vertical; the segment comes within
 ///    `crossing_sigma` of the core). Other Gaussians mix surfaces (the foot of a pole and the road, a box edge and the
 ///    ground behind it) and a ray passing them proves nothing. Cells of the evidence layer without a Gaussian are
 ///    crossed when a segment of at least half a cell goes through them (and so are the cells of
-///    mixed Gaussians that the evidence layer knows as solid: `mixed_min_map_hits`). Cells without map surface count
+///    mixed Gaussians that the evidence layer knows as solid, by rays from within `mixed_max_range`:
+///    `mixed_min_map_hits`, `mixed_max_map_miss_ratio`). Cells without map surface count
 ///    rays through them as *passed* (a cell exists once hit, or from SeedCells: seed the log's surface voxels and the
 ///    ledger's tracked cells so that passes count from the first frame on).
 /// A cell is **observed** by hits + crossings (+ passes): the normalization of every ratio.
@@ -106,10 +111,11 @@ struct ChangeConfig {
   double resolution = 0.5;  ///< evidence cell edge (m): must equal the tiles' evidence_resolution
   int ndt_layer = -1;       ///< the tiles' NDT layer for the map Gaussians (-1: the finest)
   double min_range = 1.0;   ///< points closer to the sensor are ignored (m)
-  /// Points further away are ignored (m): sparse, noisy, rarely decisive. 60 m (as far as map
-  /// builds record evidence) raised the pipeline suite's decidable cell IoU 0.547 → 0.604 but
-  /// added a false region on the demo's drive and cost 3 ms per frame (docs/benchmarks.md).
-  double max_range = 40.0;
+  /// Points further away are ignored (m), and rays end there. 60 m = as far as map builds record
+  /// evidence. The 64-beam sensor looks at most 2° up, so the upper floors of a facade 20 m off
+  /// the road are seen only from 60 m and more: 40 m left most of a removed building's cells
+  /// unobserved (pipeline suite decidable cell IoU 0.61 at 40 m, 0.66 at 60 m; docs/benchmarks.md).
+  double max_range = 60.0;
 
   // Map model.
   uint32_t map_min_points = 6;           ///< NDT voxels with fewer points are "unknown", not surface
@@ -147,6 +153,15 @@ struct ChangeConfig {
   /// that mapping rays graze (0.38–0.5 m³, 23–35 frames), with 6 one, with 10 none; on, the suite's
   /// recall goes 0.939 → 1.0 and its decidable cell IoU 0.44 → 0.55 (docs/benchmarks.md).
   uint32_t mixed_min_map_hits = 10;
+  /// ... and seen through in at most this share of them (misses / (hits + misses)): mapping rays
+  /// graze a parked car's edges now and then (1–14 misses against 24–109 hits on the suite's
+  /// moved cars). 0 = never seen through (the fifth session's rule); 0.2 raised the suite's cell
+  /// IoU 0.547 → 0.597 at 40 m with no false region; 0.3 gave a false region at 60 m.
+  double mixed_max_map_miss_ratio = 0.2;
+  /// ... by a ray segment that starts within this distance of the sensor (m). Far rays run nearly
+  /// level and pass through the empty upper part of a cell whose lower part holds a car roof or
+  /// a wall top: at 60 m without this limit the suite had five false removed regions at parked cars.
+  double mixed_max_range = 40.0;
 
   // Frame gating.
   bool require_converged = true;
