@@ -251,9 +251,12 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
     for (size_t i = 0; i < out.regions.size(); ++i) {
       const storage::ChangeRegion& g = out.regions[i];
       if (r.match.region_truth[i] >= 0) {
-        std::fprintf(stderr, "seed %llu: region at true change #%d: type %d, %.2f m3, confidence %.2f, %u frames\n",
-                     static_cast<unsigned long long>(seed), r.match.region_truth[i], static_cast<int>(g.type),
-                     g.volume_m3, g.confidence, g.supporting_frames);
+        const Vec3 c = 0.5 * (g.bbox_min + g.bbox_max), e = g.bbox_max - g.bbox_min;
+        std::fprintf(stderr,
+                     "seed %llu: region at true change #%d: type %d at (%.1f, %.1f, %.1f) size %.1f x %.1f x %.1f, "
+                     "%.2f m3, confidence %.2f, %u frames\n",
+                     static_cast<unsigned long long>(seed), r.match.region_truth[i], static_cast<int>(g.type), c.x(),
+                     c.y(), c.z(), e.x(), e.y(), e.z(), g.volume_m3, g.confidence, g.supporting_frames);
         continue;
       }
       const Vec3 c = 0.5 * (g.bbox_min + g.bbox_max), e = g.bbox_max - g.bbox_min;
