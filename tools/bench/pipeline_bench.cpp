@@ -250,8 +250,8 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
     const auto truths = tools::sim::TruthFromRecords(truth.changes, decidable);
     for (size_t i = 0; i < out.regions.size(); ++i) {
       const storage::ChangeRegion& g = out.regions[i];
+      const Vec3 c = 0.5 * (g.bbox_min + g.bbox_max), e = g.bbox_max - g.bbox_min;
       if (r.match.region_truth[i] >= 0) {
-        const Vec3 c = 0.5 * (g.bbox_min + g.bbox_max), e = g.bbox_max - g.bbox_min;
         std::fprintf(stderr,
                      "seed %llu: region at true change #%d: type %d at (%.1f, %.1f, %.1f) size %.1f x %.1f x %.1f, "
                      "%.2f m3, confidence %.2f, %u frames\n",
@@ -259,7 +259,6 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
                      c.y(), c.z(), e.x(), e.y(), e.z(), g.volume_m3, g.confidence, g.supporting_frames);
         continue;
       }
-      const Vec3 c = 0.5 * (g.bbox_min + g.bbox_max), e = g.bbox_max - g.bbox_min;
       double best = 1e9;
       std::string near;
       for (const auto& t : truths) {

@@ -19,6 +19,10 @@ constexpr size_t kRayChunk = 512;
 
 openvdb::Coord ToCoord(const VoxelKey& k) { return openvdb::Coord(k.x(), k.y(), k.z()); }
 bool InRange01(double v) { return v >= 0.0 && v <= 1.0; }
+
+// The map's evidence layer knows a cell as surface: hit by the mapping drives, and not seen
+// through more often than hit.
+bool EvidenceSurface(uint32_t hits, uint32_t misses) { return hits > 0 && hits >= misses; }
 bool Positive(double v) { return v > 0.0 && std::isfinite(v); }
 
 double MaxSigma(const Mat3& block) {
@@ -346,7 +350,7 @@ Status ChangeAccumulator::AddMapTile(const Tile& tile) {
     Impl::Cell& cell = m.cells[static_cast<size_t>(ci)];
     cell.map_hits = e.cell.hits;
     cell.map_misses = e.cell.misses;
-    if (e.cell.hits == 0 || e.cell.hits < e.cell.misses) continue;
+    if (!EvidenceSurface(e.cell.hits, e.cell.misses)) continue;
     cell.map_surface = 1;
     cover(m.NdtKey(VoxelCentre(e.key, res)));
   }
@@ -441,13 +445,11 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
         continue;
       }
       const int32_t cell = cacc.getValue(ToCoord(KeyOfPoint(p, res)));
-      if (cell >= 0 && m.cells[static_cast<size_t>(cell)].map_surface &&
-          (m.cells[static_cast<size_t>(cell)].gauss < 0 ||
-           (m.cells[static_cast<size_t>(cell)].map_hits > 0 &&
-            m.cells[static_cast<size_t>(cell)].map_hits >= m.cells[static_cast<size_t>(cell)].map_misses))) {
-        // The map's evidence layer saw a surface in this very cell (hits > 0 and hits >= misses:
-        // map_surface): its 1 m Gaussian may model the voxel's mixture of surfaces too coarsely
-        // to reach these points, but they are no new surface.
+      if (cell >= 0 &&
+          EvidenceSurface(m.cells[static_cast<size_t>(cell)].map_hits, m.cells[static_cast<size_t>(cell)].map_misses)) {
+        // The map's evidence layer saw a surface in this very cell: its 1 m Gaussian (if any) may
+        // model the voxel's mixture of surfaces too coarsely to reach these points, but they are
+        // no new surface.
         outcome[i] = Impl::kExplained;
       } else if (own >= 0 && !m.gauss[static_cast<size_t>(own)].surf.valid) {
         outcome[i] = Impl::kUnknown;  // the map has a few points here: too little to judge
