@@ -76,9 +76,8 @@ Points VoxelDownsample(const Points& points, double leaf, const Vec3& origin) {
     }
     std::vector<uint32_t> by_key(keys.size());
     for (uint32_t i = 0; i < by_key.size(); ++i) by_key[i] = i;
-    std::sort(by_key.begin(), by_key.end(), [&](uint32_t a, uint32_t b) {
-      return keys[a] != keys[b] ? keys[a] < keys[b] : a < b;
-    });
+    std::sort(by_key.begin(), by_key.end(),
+              [&](uint32_t a, uint32_t b) { return keys[a] != keys[b] ? keys[a] < keys[b] : a < b; });
     std::vector<uint32_t> src(by_key.size());
     for (size_t i = 0; i < by_key.size(); ++i) src[i] = order[by_key[i]];
     return Centroids(points, src, leaf, origin, [&](size_t i) { return keys[by_key[i]]; });
@@ -89,39 +88,15 @@ Points VoxelDownsample(const Points& points, double leaf, const Vec3& origin) {
   thread_local std::vector<uint32_t> index, ix2;
   packed.clear();
   index.clear();
-  uint64_t max_packed = 0;
   for (uint32_t i = 0; i < points.size(); ++i) {
     if (!points[i].allFinite()) continue;
     const Key k = key_of(points[i]);
     const uint64_t v = (static_cast<uint64_t>(k[0] - lo[0]) << (2 * kBits)) |
                        (static_cast<uint64_t>(k[1] - lo[1]) << kBits) | static_cast<uint64_t>(k[2] - lo[2]);
-    max_packed = std::max(max_packed, v);
     packed.push_back(v);
     index.push_back(i);
   }
-  // LSD radix sort of (packed, index) pairs on 11-bit digits, only over the digits in use.
-  constexpr int kDigit = 11;
-  constexpr size_t kBuckets = size_t{1} << kDigit;
-  pk2.resize(packed.size());
-  ix2.resize(index.size());
-  std::array<size_t, kBuckets> count;
-  for (int shift = 0; shift < 64 && (max_packed >> shift) != 0; shift += kDigit) {
-    count.fill(0);
-    for (uint64_t v : packed) ++count[(v >> shift) & (kBuckets - 1)];
-    size_t sum = 0;
-    for (size_t& c : count) {
-      const size_t n = c;
-      c = sum;
-      sum += n;
-    }
-    for (size_t i = 0; i < packed.size(); ++i) {
-      const size_t d = count[(packed[i] >> shift) & (kBuckets - 1)]++;
-      pk2[d] = packed[i];
-      ix2[d] = index[i];
-    }
-    packed.swap(pk2);
-    index.swap(ix2);
-  }
+  StableRadixSort(&packed, &index, &pk2, &ix2);
   auto unpack = [&](size_t i) {
     const uint64_t v = packed[i];
     constexpr uint64_t kMask = (uint64_t{1} << kBits) - 1;
@@ -129,6 +104,36 @@ Points VoxelDownsample(const Points& points, double leaf, const Vec3& origin) {
                static_cast<int64_t>(v & kMask) + lo[2]};
   };
   return Centroids(points, index, leaf, origin, unpack);
+}
+
+void StableRadixSort(std::vector<uint64_t>* keys_in, std::vector<uint32_t>* values_in, std::vector<uint64_t>* key_tmp,
+                     std::vector<uint32_t>* value_tmp) {
+  std::vector<uint64_t>& keys = *keys_in;
+  std::vector<uint32_t>& values = *values_in;
+  uint64_t max_key = 0;
+  for (uint64_t v : keys) max_key = std::max(max_key, v);
+  constexpr int kDigit = 11;
+  constexpr size_t kBuckets = size_t{1} << kDigit;
+  key_tmp->resize(keys.size());
+  value_tmp->resize(values.size());
+  std::array<size_t, kBuckets> count;
+  for (int shift = 0; shift < 64 && (max_key >> shift) != 0; shift += kDigit) {
+    count.fill(0);
+    for (uint64_t v : keys) ++count[(v >> shift) & (kBuckets - 1)];
+    size_t sum = 0;
+    for (size_t& c : count) {
+      const size_t n = c;
+      c = sum;
+      sum += n;
+    }
+    for (size_t i = 0; i < keys.size(); ++i) {
+      const size_t d = count[(keys[i] >> shift) & (kBuckets - 1)]++;
+      (*key_tmp)[d] = keys[i];
+      (*value_tmp)[d] = values[i];
+    }
+    keys.swap(*key_tmp);
+    values.swap(*value_tmp);
+  }
 }
 
 }  // namespace hdmap::core

@@ -266,6 +266,62 @@ TEST(ChangeDetector, SurfacesUncoveredByARemovedScreenAreNotAdded) {
   EXPECT_GT(regions[0].centroid.y(), 4.0 - 0.5);
 }
 
+TEST(ChangeDetector, WeakNewSurfaceTouchingAnAddedCellJoinsIt) {
+  // The added parcel's far side and edges are seen by few points and many grazing rays: below
+  // added_min_ratio. Hysteresis lets such a cell join the added cell it touches, one step; the
+  // strong cells stay as they are and no weak cell far from a change is reported.
+  std::vector<Truth> truth;
+  ChangedWorld(&truth);
+  ChangeConfig off;
+  off.grow_ratio_factor = 0.0;
+  const ChangeMask strong = RunChange(BaseMap(), ChangedDrive(), off);
+  const ChangeMask grown = RunChange(BaseMap(), ChangedDrive());
+  const ChangeConfig cfg;
+  auto in_box = [](const ChangeCell& c, const Truth& t, double pad) {
+    const Vec3 p = VoxelCentre(c.key, 0.5);
+    return (p.array() >= (t.lo.array() - pad)).all() && (p.array() <= (t.hi.array() + pad)).all();
+  };
+  auto is_new = [](const ChangeCell* c) {
+    return c != nullptr && (c->type == ChangeType::kAdded || c->type == ChangeType::kChanged);
+  };
+  size_t strong_new = 0, grown_new = 0, joined = 0, joined_at_truth = 0;
+  for (const ChangeCell& c : strong.cells()) {
+    const ChangeCell* g = grown.Find(c.key);
+    ASSERT_NE(g, nullptr);
+    if (c.type != ChangeType::kNone) {
+      EXPECT_EQ(g->type, c.type);  // strong cells keep their type
+      EXPECT_EQ(g->support, c.support);
+    }
+    strong_new += is_new(&c);
+    grown_new += is_new(g);
+    if (c.type != ChangeType::kNone || !is_new(g)) continue;
+    ++joined;
+    // A joined cell has weak evidence of its own and touches a strong new-surface cell.
+    EXPECT_GE(g->unexplained_frames, cfg.grow_min_observations);
+    EXPECT_GE(g->unexplained_frames, cfg.grow_ratio_factor * cfg.added_min_ratio * g->observed_frames);
+    EXPECT_TRUE(g->unexplained_frames < cfg.min_observations ||
+                g->unexplained_frames < cfg.added_min_ratio * g->observed_frames);  // weak, not strong
+    bool touches = false;
+    for (int dx = -1; dx <= 1; ++dx)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dz = -1; dz <= 1; ++dz) touches = touches || is_new(strong.Find(c.key + VoxelKey(dx, dy, dz)));
+    EXPECT_TRUE(touches) << c.key.transpose();
+    for (const Truth& t : truth) {
+      if (t.type == ChangeType::kAdded && in_box(c, t, 0.5)) {
+        ++joined_at_truth;
+        break;
+      }
+    }
+  }
+  std::printf("[grow] new-surface cells: %zu strong, %zu with hysteresis (%zu joined, %zu at an added truth)\n",
+              strong_new, grown_new, joined, joined_at_truth);
+  EXPECT_GT(joined, 0u);
+  EXPECT_EQ(grown_new, strong_new + joined);
+  EXPECT_GE(2 * joined_at_truth, joined);  // mostly at the added objects
+  // The regions do not change in number: joined cells touch a change.
+  EXPECT_EQ(Regions(grown).size(), Regions(strong).size());
+}
+
 // The base map with an evidence layer as `hdmapctl map build` fills it: per frame and 0.5 m
 // cell, one hit where the drive had points (no misses: the rule below needs "never seen through").
 std::map<TileKey, Tile> WithHitEvidence(std::map<TileKey, Tile> tiles, const std::vector<Scan>& scans) {

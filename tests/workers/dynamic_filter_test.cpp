@@ -3,12 +3,14 @@
 // (SA: static points kept, DA: dynamic points removed).
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 #include <ctime>
 #include <map>
 #include <optional>
 #include <random>
 #include <set>
+#include <tuple>
 
 #include "hdmap/core/dynamic/dynamic_filter.hpp"
 #include "hdmap/core/dynamic/ray_traversal.hpp"
@@ -87,6 +89,42 @@ TEST(DownsampleRays, OneRayPerEndVoxelWithRangeLimits) {
   EXPECT_EQ(rays[1].points, 1u);
   EXPECT_TRUE(rays[2].truncated);
   EXPECT_NEAR(rays[2].length, 80.0, 1e-9);
+}
+
+// The rays against a plain grouping by (end key, truncated), in key order: the radix sort of
+// narrow scans and the comparison sort of wide ones (spans beyond 2^21 voxels per axis) agree.
+void ExpectRaysMatchGrouping(const Points& pts, const Vec3& origin, const RaySamplingConfig& rc) {
+  std::map<std::tuple<int, int, int, bool>, std::vector<size_t>> groups;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    const double r = (pts[i] - origin).norm();
+    if (!std::isfinite(r) || r < rc.min_range || r == 0.0) continue;
+    const bool truncated = r > rc.max_range;
+    const Vec3 e = truncated ? Vec3(origin + (pts[i] - origin) * (rc.max_range / r)) : pts[i];
+    const VoxelKey k = KeyOfPoint(e, rc.resolution);
+    groups[{k.x(), k.y(), k.z(), truncated}].push_back(i);
+  }
+  const auto rays = DownsampleRays(pts, origin, rc);
+  ASSERT_EQ(rays.size(), groups.size());
+  size_t r = 0;
+  for (const auto& [key, members] : groups) {
+    const ScanRay& ray = rays[r++];
+    EXPECT_EQ(ray.end_key, VoxelKey(std::get<0>(key), std::get<1>(key), std::get<2>(key)));
+    EXPECT_EQ(ray.truncated, std::get<3>(key));
+    EXPECT_EQ(ray.points, members.size());
+  }
+}
+
+TEST(DownsampleRays, GroupsLikeAPlainSortForNarrowAndWideScans) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  Points narrow;
+  for (int i = 0; i < 20000; ++i) narrow.emplace_back(100 * u(rng), 100 * u(rng), 5 * u(rng));
+  for (int i = 0; i < 2000; ++i) narrow.push_back(narrow[static_cast<size_t>(i) * 7]);  // repeats
+  ExpectRaysMatchGrouping(narrow, Vec3(3, -2, 1.8), {0.5, 1.0, 80.0});
+  ExpectRaysMatchGrouping(narrow, Vec3(7.0e5, 5.0e6, 30.0), {0.5, 1.0, 80.0});  // beyond every point
+  Points wide;
+  for (int i = 0; i < 5000; ++i) wide.emplace_back(6.0e5 * u(rng), 6.0e5 * u(rng), 10 * u(rng));
+  ExpectRaysMatchGrouping(wide, Vec3::Zero(), {0.5, 1.0, 1.0e7});
 }
 
 TEST(DynamicConfig, ValidatesAndPhasesAreEnforced) {

@@ -55,6 +55,7 @@ struct PipelineOptions {
   double change_max_range = 0;           ///< > 0: override ChangeConfig::max_range
   int mixed_min_map_hits = -1;           ///< >= 0: override ChangeConfig::mixed_min_map_hits
   double mixed_max_map_miss_ratio = -1;  ///< >= 0: override ChangeConfig::mixed_max_map_miss_ratio
+  double grow_ratio_factor = -1;         ///< >= 0: override ChangeConfig::grow_ratio_factor
 };
 
 double Percentile(std::vector<double> v, double q) {
@@ -162,6 +163,7 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
   if (o.change_max_range > 0) cfg.change.max_range = o.change_max_range;
   if (o.mixed_min_map_hits >= 0) cfg.change.mixed_min_map_hits = static_cast<uint32_t>(o.mixed_min_map_hits);
   if (o.mixed_max_map_miss_ratio >= 0) cfg.change.mixed_max_map_miss_ratio = o.mixed_max_map_miss_ratio;
+  if (o.grow_ratio_factor >= 0) cfg.change.grow_ratio_factor = o.grow_ratio_factor;
   const auto t0 = std::chrono::steady_clock::now();
   HDMAP_ASSIGN_OR_RETURN(workers::PipelineOutput out, workers::RunPipeline(in, cfg));
   r.pipeline_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -510,6 +512,8 @@ void AddPipelineOptions(CLI::App* cmd) {
                   "override ChangeConfig::mixed_min_map_hits (0 = off; default: ChangeConfig's)");
   cmd->add_option("--mixed-max-map-miss-ratio", o->mixed_max_map_miss_ratio,
                   "override ChangeConfig::mixed_max_map_miss_ratio (default: ChangeConfig's)");
+  cmd->add_option("--grow-ratio-factor", o->grow_ratio_factor,
+                  "override ChangeConfig::grow_ratio_factor (0 = no hysteresis; default: ChangeConfig's)");
   cmd->add_flag("--json", o->json, "print one JSON object");
   cmd->callback([o] { g_exit_code = RunPipelineBench(*o); });
 }

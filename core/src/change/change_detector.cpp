@@ -108,7 +108,7 @@ Status ChangeConfig::Validate() const {
   }
   if (min_observations < 1) return Status::InvalidArgument("change: min_observations must be >= 1");
   if (!InRange01(added_min_ratio) || !InRange01(removed_min_ratio) || !InRange01(removed_max_prior_miss_ratio) ||
-      !InRange01(mixed_max_map_miss_ratio)) {
+      !InRange01(mixed_max_map_miss_ratio) || !InRange01(grow_ratio_factor)) {
     return Status::InvalidArgument("change: ratios must be in [0, 1]");
   }
   if (!(changed_normal_angle_deg > 0.0 && changed_normal_angle_deg <= 90.0)) {
@@ -184,6 +184,7 @@ struct ChangeAccumulator::Impl {
     uint32_t hit_frames = 0, unexplained_frames = 0, crossed_frames = 0;
     uint32_t last_hit_frame = 0, last_ray_frame = 0;   // frame ids start at 1
     uint32_t last_disoccluded_frame = 0;               // its ray crossed map surface before it
+    uint32_t disoccluded_frames = 0;                   // unexplained frames not counted: new visibility
     uint32_t last_occupied_frame = 0;                  // the frame had dynamic-labelled points in it
     uint32_t frame_points = 0, frame_unexplained = 0;  // scratch of the current frame
     Vec3 frame_sum = Vec3::Zero();                     // scratch: sum of the frame's points in the cell
@@ -679,6 +680,7 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
     if (2 * c.frame_unexplained <= c.frame_points) continue;
     if (c.last_disoccluded_frame == f) {
       ++st.disoccluded_cells;
+      ++c.disoccluded_frames;
       continue;
     }
     ++c.unexplained_frames;
@@ -764,6 +766,41 @@ ChangeMask ChangeAccumulator::Finish() const {
           cc.support = std::min(cc.hit_frames, g.log_frames);
           cc.confidence = confidence(static_cast<double>(cc.hit_frames) / cc.observed_frames, cc.support);
         }
+  }
+  // Hysteresis for new surface: a cell with weaker evidence (grow_ratio_factor × added_min_ratio,
+  // in at least grow_min_observations frames) joins an added or changed cell it touches
+  // (26-neighbourhood, one step). A new object's edge and far-side cells are observed less well
+  // (fewer points, more grazing passes); a weak cell alone stays no change.
+  if (cfg.grow_ratio_factor > 0.0) {
+    std::vector<size_t> grown;
+    for (size_t o = 0; o < out.size(); ++o) {
+      const ChangeCell& cc = out[o];
+      if (cc.type != ChangeType::kNone || cc.unexplained_frames < cfg.grow_min_observations ||
+          cc.unexplained_frames < cfg.grow_ratio_factor * cfg.added_min_ratio * cc.observed_frames) {
+        continue;
+      }
+      // Nor is new visibility: a cell frames saw mostly only through map surface (the ground
+      // behind a removed screen) has its weak evidence from the frames whose rays missed that
+      // surface.
+      const int32_t own = cacc.getValue(ToCoord(cc.key));
+      if (own >= 0 && m.cells[static_cast<size_t>(own)].disoccluded_frames >= cc.unexplained_frames) continue;
+      bool touches = false;
+      for (int dx = -1; dx <= 1 && !touches; ++dx)
+        for (int dy = -1; dy <= 1 && !touches; ++dy)
+          for (int dz = -1; dz <= 1 && !touches; ++dz) {
+            const int32_t ci = cacc.getValue(ToCoord(cc.key + VoxelKey(dx, dy, dz)));
+            if (ci < 0 || out_of[static_cast<size_t>(ci)] < 0) continue;
+            const ChangeType t = out[static_cast<size_t>(out_of[static_cast<size_t>(ci)])].type;
+            touches = t == ChangeType::kAdded || t == ChangeType::kChanged;
+          }
+      if (touches) grown.push_back(o);
+    }
+    for (size_t o : grown) {  // after the scan: growth is one step, not transitive
+      ChangeCell& cc = out[o];
+      cc.type = cc.map_surface ? ChangeType::kChanged : ChangeType::kAdded;
+      cc.support = cc.unexplained_frames;
+      cc.confidence = confidence(static_cast<double>(cc.support) / cc.observed_frames, cc.support);
+    }
   }
   std::sort(out.begin(), out.end(),
             [](const ChangeCell& a, const ChangeCell& b) { return VoxelKeyLess(a.key, b.key); });

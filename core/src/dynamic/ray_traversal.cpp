@@ -1,8 +1,71 @@
 #include "hdmap/core/dynamic/ray_traversal.hpp"
 
 #include <algorithm>
+#include <array>
+#include <cstdint>
+
+#include "hdmap/core/geometry/voxel_filter.hpp"
 
 namespace hdmap::core {
+
+namespace {
+
+using Entry = std::array<int32_t, 4>;  // key x y z, point index << 1 | truncated (as bits)
+
+size_t BitWidth(uint64_t v) {
+  size_t b = 0;
+  for (; v != 0; v >>= 1) ++b;
+  return b;
+}
+
+// Sorts entries by (x, y, z, truncated, index). The keys of one scan span a few hundred voxels per
+// axis, so (key − smallest key, truncated) packs into one 64-bit integer, radix sorted
+// (StableRadixSort); the sort is stable and the entries arrive in index order, so the result is
+// exactly the comparison sort's. The comparison sort of these entries was a third of the dynamic
+// and change stages' time (perf, pipeline bench seed 3). Wider spans take the comparison sort.
+void SortEntries(std::vector<Entry>* entries_in, RayScratch* scratch) {
+  std::vector<Entry>& entries = *entries_in;
+  auto it_of = [](const Entry& e) { return static_cast<uint32_t>(e[3]); };
+  if (entries.size() < 2) return;
+  Entry lo = entries[0], hi = entries[0];
+  for (const Entry& e : entries) {
+    for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], e[a]), hi[a] = std::max(hi[a], e[a]);
+  }
+  size_t bits[3];
+  for (int a = 0; a < 3; ++a) bits[a] = BitWidth(static_cast<uint64_t>(int64_t{hi[a]} - int64_t{lo[a]}));
+  if (bits[0] + bits[1] + bits[2] + 1 > 64) {
+    std::sort(entries.begin(), entries.end(), [&](const Entry& a, const Entry& b) {
+      if (a[0] != b[0]) return a[0] < b[0];
+      if (a[1] != b[1]) return a[1] < b[1];
+      if (a[2] != b[2]) return a[2] < b[2];
+      if ((it_of(a) & 1u) != (it_of(b) & 1u)) return (it_of(a) & 1u) < (it_of(b) & 1u);
+      return it_of(a) < it_of(b);
+    });
+    return;
+  }
+  std::vector<uint64_t>& packed = scratch->packed;
+  std::vector<uint64_t>& packed_tmp = scratch->packed_tmp;
+  std::vector<uint32_t>& order = scratch->order;
+  std::vector<uint32_t>& order_tmp = scratch->order_tmp;
+  packed.resize(entries.size());
+  order.resize(entries.size());
+  for (size_t i = 0; i < entries.size(); ++i) {
+    const Entry& e = entries[i];
+    uint64_t v = static_cast<uint64_t>(int64_t{e[0]} - int64_t{lo[0]});
+    v = (v << bits[1]) | static_cast<uint64_t>(int64_t{e[1]} - int64_t{lo[1]});
+    v = (v << bits[2]) | static_cast<uint64_t>(int64_t{e[2]} - int64_t{lo[2]});
+    v = (v << 1) | (it_of(e) & 1u);
+    packed[i] = v;
+    order[i] = static_cast<uint32_t>(i);
+  }
+  StableRadixSort(&packed, &order, &packed_tmp, &order_tmp);
+  std::vector<Entry>& sorted = scratch->sorted;
+  sorted.resize(entries.size());
+  for (size_t i = 0; i < order.size(); ++i) sorted[i] = entries[order[i]];
+  entries.swap(sorted);
+}
+
+}  // namespace
 
 std::vector<ScanRay> DownsampleRays(const Points& map_points, const Vec3& origin, const RaySamplingConfig& config) {
   std::vector<ScanRay> out;
@@ -20,7 +83,6 @@ void DownsampleRays(const Points& map_points, const Vec3& origin, const RaySampl
   if ((origin / res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) return;
   if (map_points.size() >= (size_t{1} << 31)) return;  // indices are packed in 31 bits
   // Sort compact (key, point) records, then gather each key's points.
-  using Entry = std::array<int32_t, 4>;  // key x y z, point index << 1 | truncated (as bits)
   std::vector<Entry>& entries = scratch->entries;
   entries.clear();
   entries.reserve(map_points.size());
@@ -44,14 +106,7 @@ void DownsampleRays(const Points& map_points, const Vec3& origin, const RaySampl
     const VoxelKey k = KeyOfPoint(e, res);
     entries.push_back({k.x(), k.y(), k.z(), static_cast<int32_t>((i << 1) | (truncated ? 1u : 0u))});
   }
-  std::sort(entries.begin(), entries.end(), [&](const Entry& a, const Entry& b) {
-    if (a[0] != b[0]) return a[0] < b[0];
-    if (a[1] != b[1]) return a[1] < b[1];
-    if (a[2] != b[2]) return a[2] < b[2];
-    // Same voxel: points before truncated ones, then by index.
-    if ((it_of(a) & 1u) != (it_of(b) & 1u)) return (it_of(a) & 1u) < (it_of(b) & 1u);
-    return it_of(a) < it_of(b);
-  });
+  SortEntries(&entries, scratch);
   auto same_group = [&](const Entry& a, const Entry& b) {
     return a[0] == b[0] && a[1] == b[1] && a[2] == b[2] && (it_of(a) & 1u) == (it_of(b) & 1u);
   };

@@ -111,11 +111,12 @@ struct ChangeConfig {
   double resolution = 0.5;  ///< evidence cell edge (m): must equal the tiles' evidence_resolution
   int ndt_layer = -1;       ///< the tiles' NDT layer for the map Gaussians (-1: the finest)
   double min_range = 1.0;   ///< points closer to the sensor are ignored (m)
-  /// Points further away are ignored (m), and rays end there. 60 m = as far as map builds record
-  /// evidence. The 64-beam sensor looks at most 2° up, so the upper floors of a facade 20 m off
-  /// the road are seen only from 60 m and more: 40 m left most of a removed building's cells
-  /// unobserved (pipeline suite decidable cell IoU 0.61 at 40 m, 0.66 at 60 m; docs/benchmarks.md).
-  double max_range = 60.0;
+  /// Points further away are ignored (m), and rays end there. The 64-beam sensor looks at most 2°
+  /// up, so the upper floors of a facade 20 m off the road are seen only from 60 m and more: 40 m
+  /// left most of a removed building's cells unobserved (pipeline suite decidable cell IoU 0.61 at
+  /// 40 m, 0.66 at 60 m, 0.68 at 80 m; 100 m gained nothing more on seed 3; docs/benchmarks.md).
+  /// 80 m = the worker's registration range.
+  double max_range = 80.0;
 
   // Map model.
   uint32_t map_min_points = 6;           ///< NDT voxels with fewer points are "unknown", not surface
@@ -180,6 +181,14 @@ struct ChangeConfig {
   /// observations (misses / (hits + misses), from the logs merged before) is never "removed":
   /// its Gaussian mixes surfaces that rays pass anyway.
   double removed_max_prior_miss_ratio = 0.3;
+  /// Hysteresis for new surface: a cell unexplained in ≥ grow_ratio_factor × added_min_ratio of
+  /// its observations, in ≥ grow_min_observations frames, that touches an added or changed cell
+  /// (26-neighbourhood) becomes one too (one step, not transitively). A new object's edge and far
+  /// side are seen by fewer points and more grazing rays. 0 disables. Pipeline suite at 80 m:
+  /// decidable cell IoU 0.69 → 0.71 with no false region; growing transitively or also removed
+  /// cells (from crossings) added more false cells than true ones (docs/benchmarks.md).
+  double grow_ratio_factor = 0.5;
+  uint32_t grow_min_observations = 2;
   double changed_normal_angle_deg = 25.0;
   uint32_t changed_min_points = 20;  ///< log points an NDT voxel needs for the normal test
 

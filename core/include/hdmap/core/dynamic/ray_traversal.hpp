@@ -132,6 +132,9 @@ std::vector<ScanRay> DownsampleRays(const Points& map_points, const Vec3& origin
 /// would otherwise be allocated and page-faulted in on every scan).
 struct RayScratch {
   std::vector<std::array<int32_t, 4>> entries;  ///< key x y z, point index << 1 | truncated
+  std::vector<std::array<int32_t, 4>> sorted;   ///< entries, sorted (swapped with entries)
+  std::vector<uint64_t> packed, packed_tmp;     ///< radix sort keys
+  std::vector<uint32_t> order, order_tmp;       ///< radix sort permutation
 };
 /// As DownsampleRays, into `out` (cleared first), reusing the capacity of `out` and `scratch`.
 void DownsampleRays(const Points& map_points, const Vec3& origin, const RaySamplingConfig& config,

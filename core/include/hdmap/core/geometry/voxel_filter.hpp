@@ -6,11 +6,21 @@
 /// centroids are accumulated relative to each voxel's corner, so UTM-scale input keeps precision.
 #pragma once
 
+#include <cstdint>
+#include <vector>
+
 #include "hdmap/core/geometry/pose.hpp"
 
 namespace hdmap::core {
 
 /// Returns one centroid per voxel of edge `leaf` (m, > 0). Empty input gives empty output.
 Points VoxelDownsample(const Points& points, double leaf, const Vec3& origin = Vec3::Zero());
+
+/// Sorts the pairs (keys[i], values[i]) by key, stably (equal keys keep their order): an LSD radix
+/// sort of 11-bit digits over the digits the largest key uses. For packed voxel keys, several times
+/// faster than a comparison sort. `key_tmp` and `value_tmp` are scratch (resized; keep them
+/// across calls to save the allocations). keys and values must have the same size.
+void StableRadixSort(std::vector<uint64_t>* keys, std::vector<uint32_t>* values, std::vector<uint64_t>* key_tmp,
+                     std::vector<uint32_t>* value_tmp);
 
 }  // namespace hdmap::core
