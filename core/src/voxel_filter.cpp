@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -88,20 +89,24 @@ Points VoxelDownsample(const Points& points, double leaf, const Vec3& origin) {
   thread_local std::vector<uint32_t> index, ix2;
   packed.clear();
   index.clear();
+  // Each axis takes only the bits its span needs (a scan: ~9 + 9 + 5), so the radix sort runs
+  // over 2–3 digits rather than 6.
+  const int by = std::bit_width(static_cast<uint64_t>(std::floor(rmax.y()) - std::floor(rmin.y())));
+  const int bz = std::bit_width(static_cast<uint64_t>(std::floor(rmax.z()) - std::floor(rmin.z())));
   for (uint32_t i = 0; i < points.size(); ++i) {
     if (!points[i].allFinite()) continue;
     const Key k = key_of(points[i]);
-    const uint64_t v = (static_cast<uint64_t>(k[0] - lo[0]) << (2 * kBits)) |
-                       (static_cast<uint64_t>(k[1] - lo[1]) << kBits) | static_cast<uint64_t>(k[2] - lo[2]);
+    const uint64_t v = (static_cast<uint64_t>(k[0] - lo[0]) << (by + bz)) |
+                       (static_cast<uint64_t>(k[1] - lo[1]) << bz) | static_cast<uint64_t>(k[2] - lo[2]);
     packed.push_back(v);
     index.push_back(i);
   }
   StableRadixSort(&packed, &index, &pk2, &ix2);
   auto unpack = [&](size_t i) {
     const uint64_t v = packed[i];
-    constexpr uint64_t kMask = (uint64_t{1} << kBits) - 1;
-    return Key{static_cast<int64_t>(v >> (2 * kBits)) + lo[0], static_cast<int64_t>((v >> kBits) & kMask) + lo[1],
-               static_cast<int64_t>(v & kMask) + lo[2]};
+    return Key{static_cast<int64_t>(v >> (by + bz)) + lo[0],
+               static_cast<int64_t>((v >> bz) & ((uint64_t{1} << by) - 1)) + lo[1],
+               static_cast<int64_t>(v & ((uint64_t{1} << bz) - 1)) + lo[2]};
   };
   return Centroids(points, index, leaf, origin, unpack);
 }

@@ -481,10 +481,14 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
   {
     auto cacc = m.cell_index->getAccessor();
     auto gacc = m.gauss_index->getConstAccessor();
+    // Work points come voxel-sorted: runs of points share a cell and an NDT voxel.
+    VoxelKey last_cell(INT32_MIN, INT32_MIN, INT32_MIN), last_nk = last_cell;
+    int32_t ci = -1, gi = -1;
     for (size_t i = 0; i < pts.size(); ++i) {
       if (outcome[i] == Impl::kSkip) continue;
       const Vec3& p = pts[i];
-      const int32_t ci = m.CellAt(cacc, KeyOfPoint(p, res));
+      const VoxelKey ck = KeyOfPoint(p, res);
+      if (ck != last_cell) ci = m.CellAt(cacc, ck), last_cell = ck;
       Impl::Cell& c = m.cells[static_cast<size_t>(ci)];
       if (c.last_hit_frame != f) {
         c.last_hit_frame = f;
@@ -497,7 +501,7 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
       c.frame_unexplained += outcome[i] == Impl::kUnexplained;
       if (explainer[i] >= 0) m.gauss[static_cast<size_t>(explainer[i])].last_explained_frame = f;
       const VoxelKey nk = m.NdtKey(p);
-      const int32_t gi = gacc.getValue(ToCoord(nk));
+      if (nk != last_nk) gi = gacc.getValue(ToCoord(nk)), last_nk = nk;
       if (gi >= 0 && m.gauss[static_cast<size_t>(gi)].surf.valid) {
         Impl::MapGauss& g = m.gauss[static_cast<size_t>(gi)];
         g.log_stats.Add(p - m.NdtCentre(nk));
@@ -631,13 +635,12 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
         // frame did not hit: in the map, what lies beyond was hidden from here.
         if (!occluded && internal::MinMahalanobisSq(start, u, g.surf.A(), len) <= crossing_sq) occluded = true;
         if (g.last_explained_frame == f) continue;  // this frame saw that surface
-        if (near_own_hit(step.key, u)) continue;    // slipping past the silhouette of a surface still there
         if (!g.removable) {
           // A mixture of surfaces: crossing its Gaussian proves little, but the map's evidence
           // layer may know this cell as solid surface (mixed_min_map_hits).
           if (cfg.mixed_min_map_hits > 0 && c.map_hits >= cfg.mixed_min_map_hits &&
               c.map_misses <= cfg.mixed_max_map_miss_ratio * static_cast<double>(c.map_hits + c.map_misses) &&
-              step.t_in < cfg.mixed_max_range && len >= res / 2) {
+              step.t_in < cfg.mixed_max_range && len >= res / 2 && !near_own_hit(step.key, u)) {
             out.push_back(cell_i);
             crossed_surface = true;
           }
@@ -662,6 +665,8 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
         } else if (internal::MinMahalanobisSq(start, u, g.surf.A(), len) > crossing_sq) {
           continue;  // a pole: the ray must pass through its core
         }
+        // Last, as it takes 26 lookups: a ray slipping past the silhouette of a surface still there.
+        if (near_own_hit(step.key, u)) continue;
         out.push_back(cell_i);
         crossed_surface = true;
       }

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cstdint>
 
 #include "hdmap/core/geometry/voxel_filter.hpp"
@@ -11,12 +12,6 @@ namespace hdmap::core {
 namespace {
 
 using Entry = std::array<int32_t, 4>;  // key x y z, point index << 1 | truncated (as bits)
-
-size_t BitWidth(uint64_t v) {
-  size_t b = 0;
-  for (; v != 0; v >>= 1) ++b;
-  return b;
-}
 
 // Sorts entries by (x, y, z, truncated, index). The keys of one scan span a few hundred voxels per
 // axis, so (key − smallest key, truncated) packs into one 64-bit integer, radix sorted
@@ -32,7 +27,7 @@ void SortEntries(std::vector<Entry>* entries_in, RayScratch* scratch) {
     for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], e[a]), hi[a] = std::max(hi[a], e[a]);
   }
   size_t bits[3];
-  for (int a = 0; a < 3; ++a) bits[a] = BitWidth(static_cast<uint64_t>(int64_t{hi[a]} - int64_t{lo[a]}));
+  for (int a = 0; a < 3; ++a) bits[a] = std::bit_width(static_cast<uint64_t>(int64_t{hi[a]} - int64_t{lo[a]}));
   if (bits[0] + bits[1] + bits[2] + 1 > 64) {
     std::sort(entries.begin(), entries.end(), [&](const Entry& a, const Entry& b) {
       if (a[0] != b[0]) return a[0] < b[0];

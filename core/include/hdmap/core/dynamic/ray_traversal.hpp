@@ -32,10 +32,16 @@
 
 namespace hdmap::core {
 
+/// floor(v) as an int, for |v| < 2^31: truncation, one lower for negative non-integers (exactly
+/// std::floor's value; a few instructions where baseline x86-64 has no rounding instruction).
+inline int FloorToInt(double v) {
+  const int i = static_cast<int>(v);
+  return i - (static_cast<double>(i) > v ? 1 : 0);
+}
+
 /// Voxel key of p at `resolution` (no range check; callers keep |p / res| < 2^31).
 inline VoxelKey KeyOfPoint(const Vec3& p, double resolution) {
-  return VoxelKey(static_cast<int>(std::floor(p.x() / resolution)), static_cast<int>(std::floor(p.y() / resolution)),
-                  static_cast<int>(std::floor(p.z() / resolution)));
+  return VoxelKey(FloorToInt(p.x() / resolution), FloorToInt(p.y() / resolution), FloorToInt(p.z() / resolution));
 }
 
 /// Centre of a voxel (map frame, m).
