@@ -567,31 +567,23 @@ Result<PipelineOutput> Pipeline::Run() {
   return Update();
 }
 
+// NDT voxel keys in VoxelKeyLess order.
+using KeySet = std::set<core::VoxelKey, bool (*)(const core::VoxelKey&, const core::VoxelKey&)>;
+
 // The NDT keys (per layer) of the voxels that contain any of `cells` (evidence resolution).
-std::vector<std::set<core::VoxelKey, bool (*)(const core::VoxelKey&, const core::VoxelKey&)>> NdtKeysOfCells(
-    const std::vector<core::TrackedRegion::CellLogs>& cells, double evidence_res, const std::vector<double>& layers) {
-  auto less = +[](const core::VoxelKey& a, const core::VoxelKey& b) {
-    return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
-  };
-  std::vector<std::set<core::VoxelKey, bool (*)(const core::VoxelKey&, const core::VoxelKey&)>> out;
+std::vector<KeySet> NdtKeysOfCells(const std::vector<core::TrackedRegion::CellLogs>& cells, double evidence_res,
+                                   const std::vector<double>& layers) {
+  std::vector<KeySet> out;
   for (double r : layers) {
-    out.emplace_back(less);
-    for (const auto& c : cells) {
-      const Vec3 centre = (c.key.cast<double>() + Vec3::Constant(0.5)) * evidence_res;
-      out.back().insert(core::VoxelKey(static_cast<int>(std::floor(centre.x() / r)),
-                                       static_cast<int>(std::floor(centre.y() / r)),
-                                       static_cast<int>(std::floor(centre.z() / r))));
-    }
+    out.emplace_back(&core::VoxelKeyLess);
+    for (const auto& c : cells) out.back().insert(core::KeyOfPoint(core::VoxelCentre(c.key, evidence_res), r));
   }
   return out;
 }
 
 // Moves the statistics of `tile`'s NDT voxels listed in `keys` into `*taken` (same key and
 // config; created on first use) and removes them from `tile`. Returns whether anything moved.
-Result<bool> TakeCells(
-    core::Tile* tile,
-    const std::vector<std::set<core::VoxelKey, bool (*)(const core::VoxelKey&, const core::VoxelKey&)>>& keys,
-    std::optional<core::Tile>* taken) {
+Result<bool> TakeCells(core::Tile* tile, const std::vector<KeySet>& keys, std::optional<core::Tile>* taken) {
   core::Tile minus(tile->key(), tile->config());
   bool any = false;
   for (size_t l = 0; l < tile->num_layers() && l < keys.size(); ++l) {
@@ -777,10 +769,7 @@ Result<PipelineOutput> Pipeline::Update() {
   RemovalMap removals;                              // old surface to remove
   // Evidence cells of regions that stay held: this log's hit/miss counts there are held aside too
   // (merged, the map would show the unconfirmed surface to the next drives' change detection).
-  auto key_less = [](const core::VoxelKey& a, const core::VoxelKey& b) {
-    return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
-  };
-  std::set<core::VoxelKey, decltype(key_less)> held_cells(key_less);
+  KeySet held_cells(&core::VoxelKeyLess);
   for (uint64_t id : touched) {
     const core::TrackedRegion* r = ledger_->Find(id);
     if (!r || r->status == core::RegionStatus::kDismissed) continue;
@@ -903,7 +892,7 @@ Result<PipelineOutput> Pipeline::Update() {
   report.summary_json = st_.ToJson();
   PipelineOutput out;
   out.regions = report.regions;
-  std::sort(changed_cells.begin(), changed_cells.end(), key_less);
+  std::sort(changed_cells.begin(), changed_cells.end(), core::VoxelKeyLess);
   changed_cells.erase(std::unique(changed_cells.begin(), changed_cells.end()), changed_cells.end());
   out.changed_cells = std::move(changed_cells);
   out.mask = mask;
