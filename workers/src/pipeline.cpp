@@ -506,6 +506,7 @@ Status Pipeline::PassChange() {
     core::Points kept, removed;
     Vec3 origin;
     LabelTally tally;
+    std::map<core::TileKey, core::Tile> delta;  // kept, in tiles: merged into delta_ in log order
   };
   HDMAP_RETURN_IF_ERROR(
       StreamFrames<ChangeFrame>(
@@ -520,6 +521,7 @@ Status Pipeline::PassChange() {
             core::Points map_pts = core::Transformed(af->pose, pts);
             c.kept = cfg_.remove_dynamic ? dynamic_->RemoveDynamic(map_pts, &c.removed) : std::move(map_pts);
             c.origin = SensorOrigin(f, rig, af->pose);
+            core::InsertIntoTiles(c.kept, in_.job_id, in_.map.tile_config, &c.delta);
             return c;
           },
           [&](const hdmap::v1::DriveLogFrame&, const storage::SensorRig&, const AcceptedFrame* af,
@@ -531,7 +533,14 @@ Status Pipeline::PassChange() {
             st_.points_dynamic += c.removed.size();
             // The points dynamic removal took out still mark their cells as occupied (not as evidence).
             HDMAP_RETURN_IF_ERROR(change_->AddFrame(c.kept, c.origin, af->stamp_ns, af->quality, &c.removed).status());
-            core::InsertIntoTiles(c.kept, in_.job_id, in_.map.tile_config, &delta_);
+            for (auto& [k, t] : c.delta) {
+              auto it = delta_.find(k);
+              if (it == delta_.end()) {
+                delta_.emplace(k, std::move(t));
+              } else {
+                HDMAP_RETURN_IF_ERROR(it->second.Merge(t));
+              }
+            }
             return Status::Ok();
           })
           .status());
