@@ -32,6 +32,16 @@ namespace {
 constexpr double kDeg = M_PI / 180.0;
 constexpr double kMinMotionDt = 0.02;
 
+// tiles[key] += tile (moved in when the key is new).
+Status MergeTileInto(const core::TileKey& key, core::Tile tile, std::map<core::TileKey, core::Tile>* tiles) {
+  auto it = tiles->find(key);
+  if (it == tiles->end()) {
+    tiles->emplace(key, std::move(tile));
+    return Status::Ok();
+  }
+  return it->second.Merge(tile);
+}
+
 double MsSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -533,14 +543,7 @@ Status Pipeline::PassChange() {
             st_.points_dynamic += c.removed.size();
             // The points dynamic removal took out still mark their cells as occupied (not as evidence).
             HDMAP_RETURN_IF_ERROR(change_->AddFrame(c.kept, c.origin, af->stamp_ns, af->quality, &c.removed).status());
-            for (auto& [k, t] : c.delta) {
-              auto it = delta_.find(k);
-              if (it == delta_.end()) {
-                delta_.emplace(k, std::move(t));
-              } else {
-                HDMAP_RETURN_IF_ERROR(it->second.Merge(t));
-              }
-            }
+            for (auto& [k, t] : c.delta) HDMAP_RETURN_IF_ERROR(MergeTileInto(k, std::move(t), &delta_));
             return Status::Ok();
           })
           .status());
@@ -695,14 +698,7 @@ Result<uint64_t> CommitRebuilding(const PipelineInput& in, size_t cache_bytes, s
 Status CollectApplication(const core::TrackedRegion& r, std::map<core::TileKey, core::Tile> held, double eres,
                           const core::TileGrid& grid, RegionPayload* pl, std::map<core::TileKey, core::Tile>* added,
                           RemovalMap* removals) {
-  for (auto& [k, t] : held) {
-    auto it = added->find(k);
-    if (it == added->end()) {
-      added->emplace(k, std::move(t));
-    } else {
-      HDMAP_RETURN_IF_ERROR(it->second.Merge(t));
-    }
-  }
+  for (auto& [k, t] : held) HDMAP_RETURN_IF_ERROR(MergeTileInto(k, std::move(t), added));
   if (r.type != core::ChangeType::kAdded) {
     for (const auto& c : r.cells) {
       const Vec3 centre = (c.key.cast<double>() + Vec3::Constant(0.5)) * eres;
@@ -795,12 +791,7 @@ Result<PipelineOutput> Pipeline::Update() {
       for (size_t l = 0; l < taken->num_layers(); ++l) {
         for (const auto& c : taken->SortedCells(l)) st_.points_held += l == 0 ? c.stats.count : 0;
       }
-      auto it = held.find(k);
-      if (it == held.end()) {
-        held.emplace(k, std::move(*taken));
-      } else {
-        HDMAP_RETURN_IF_ERROR(it->second.Merge(*taken));
-      }
+      HDMAP_RETURN_IF_ERROR(MergeTileInto(k, std::move(*taken), &held));
     }
     // Applied once confirmed: at once under auto-merge, or when an engineer accepted it before.
     auto sit = stored_.find(id);

@@ -719,7 +719,8 @@ ChangeMask ChangeAccumulator::Finish() const {
   };
 
   std::vector<ChangeCell> out;
-  std::vector<int32_t> out_of(m.cells.size(), -1);
+  std::vector<int32_t> out_of(m.cells.size(), -1);  // cell index -> index in out
+  std::vector<size_t> cell_of;                      // index in out -> cell index
   for (size_t i = 0; i < m.cells.size(); ++i) {
     const Impl::Cell& c = m.cells[i];
     ChangeCell cc;
@@ -747,6 +748,7 @@ ChangeMask ChangeAccumulator::Finish() const {
     }
     if (cc.type != ChangeType::kNone) cc.confidence = confidence(cc.support / obs, cc.support);
     out_of[i] = static_cast<int32_t>(out.size());
+    cell_of.push_back(i);
     out.push_back(cc);
   }
   // Distribution mismatch: the log's plane of an NDT voxel turned away from the map's.
@@ -787,8 +789,7 @@ ChangeMask ChangeAccumulator::Finish() const {
       // Nor is new visibility: a cell frames saw mostly only through map surface (the ground
       // behind a removed screen) has its weak evidence from the frames whose rays missed that
       // surface.
-      const int32_t own = cacc.getValue(ToCoord(cc.key));
-      if (own >= 0 && m.cells[static_cast<size_t>(own)].disoccluded_frames >= cc.unexplained_frames) continue;
+      if (m.cells[cell_of[o]].disoccluded_frames >= cc.unexplained_frames) continue;
       bool touches = false;
       for (int dx = -1; dx <= 1 && !touches; ++dx)
         for (int dy = -1; dy <= 1 && !touches; ++dy)
