@@ -17,7 +17,10 @@ using Key = std::array<int64_t, 3>;
 template <typename KeyOf>
 Points Centroids(const Points& points, const std::vector<uint32_t>& order, double leaf, const Vec3& origin,
                  const KeyOf& key_of) {
+  size_t groups = 0;
+  for (size_t i = 0; i < order.size(); ++i) groups += i == 0 || !(key_of(i) == key_of(i - 1));
   Points out;
+  out.reserve(groups);  // growing by doubling copied the output twice over (perf)
   for (size_t i = 0; i < order.size();) {
     const Key k = key_of(i);
     const Vec3 corner =

@@ -74,6 +74,41 @@ TEST(TraverseVoxels, RejectsBadInputAndStopsEarly) {
   EXPECT_EQ(TraverseVoxels(Vec3(0.1, 0.1, 0.1), Vec3(9.9, 0.1, 0.1), 0.5, [&](auto&&...) { return ++seen < 3; }), 3u);
 }
 
+TEST(TraverseVoxels, CollectOccupiedStepsKeepsTheWalkOfTheOccupiedVoxels) {
+  // Occupied: the voxels of even key sum (every other voxel of a walk, which moves one axis per
+  // step); the lookup returns a value derived from the key.
+  auto lookup = [](const VoxelKey& k) { return ((k.x() + k.y() + k.z()) & 1) == 0 ? 100 + (k.y() & 63) : -1; };
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-20.0, 20.0);
+  std::vector<OccupiedStep> got;
+  for (int trial = 0; trial < 50; ++trial) {
+    const Vec3 a(u(rng), u(rng), u(rng) / 4);
+    const Vec3 b = a + Vec3(u(rng), u(rng), u(rng) / 4).normalized() * 15.0;  // ≥ 30 voxels
+    std::vector<OccupiedStep> want;
+    uint32_t step = 0;
+    const size_t walked = TraverseVoxels(a, b, 0.5, [&](const VoxelKey& k, double t_in, double t_out) {
+      if (lookup(k) >= 0) want.push_back({k, lookup(k), step, t_in, t_out});
+      ++step;
+      return true;
+    });
+    got.push_back({VoxelKey(9, 9, 9), 1, 1, 0, 0});  // stale content is cleared
+    ASSERT_EQ(CollectOccupiedSteps(a, b, 0.5, lookup, &got), walked);
+    ASSERT_GE(walked, 30u);
+    ASSERT_FALSE(want.empty());
+    ASSERT_EQ(got.size(), want.size());
+    for (size_t i = 0; i < got.size(); ++i) {
+      EXPECT_EQ(got[i].key, want[i].key);
+      EXPECT_EQ(got[i].value, want[i].value);
+      EXPECT_EQ(got[i].step, want[i].step);
+      EXPECT_EQ(got[i].t_in, want[i].t_in);
+      EXPECT_EQ(got[i].t_out, want[i].t_out);
+      EXPECT_EQ((got[i].key.x() + got[i].key.y() + got[i].key.z()) & 1, 0);
+    }
+  }
+  EXPECT_EQ(CollectOccupiedSteps(Vec3(0, 0, 0), Vec3(NAN, 0, 0), 0.5, lookup, &got), 0u);
+  EXPECT_TRUE(got.empty());
+}
+
 TEST(DownsampleRays, OneRayPerEndVoxelWithRangeLimits) {
   Points pts;
   for (int i = 0; i < 10; ++i) pts.emplace_back(5.1 + 0.03 * i, 0.2, 0.2);  // one voxel, 10 points

@@ -10,8 +10,10 @@
 //    (from the log's per-point truth labels, which the pipeline only scores), per-frame
 //    registration error vs the true poses — beside the GNSS/INS prior's error (the baseline the
 //    registration starts from), realtime factor (drive time / processing time) and per-stage time.
+#include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -104,6 +106,7 @@ struct SeedResult {
   workers::PipelineStats stats;
   std::vector<double> err_m, err_deg, prior_err_m, prior_err_deg;
   double pipeline_s = 0, drive_s = 0;
+  double pipeline_cpu_s = 0;  // CPU time of the whole process (all threads) during RunPipeline
 };
 
 void PoseError(const Pose& truth, const Pose& est, std::vector<double>* m, std::vector<double>* deg) {
@@ -165,7 +168,9 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
   if (o.mixed_max_map_miss_ratio >= 0) cfg.change.mixed_max_map_miss_ratio = o.mixed_max_map_miss_ratio;
   if (o.grow_ratio_factor >= 0) cfg.change.grow_ratio_factor = o.grow_ratio_factor;
   const auto t0 = std::chrono::steady_clock::now();
+  const std::clock_t c0 = std::clock();  // process CPU time: nothing else runs during the pipeline
   HDMAP_ASSIGN_OR_RETURN(workers::PipelineOutput out, workers::RunPipeline(in, cfg));
+  r.pipeline_cpu_s = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
   r.pipeline_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   r.stats = out.stats;
   r.accepted = out.result.frames_accepted();
@@ -425,7 +430,8 @@ int RunPipelineBench(const PipelineOptions& o) {
   // Pooled over the suite: regions and truths summed, points summed, frame errors pooled.
   size_t regions = 0, matched_regions = 0, observable = 0, found = 0, injected = 0, observed = 0, found_observed = 0;
   uint64_t st = 0, sk = 0, dy = 0, dr = 0, frames = 0;
-  double pipeline_s = 0, drive_s = 0, ms_reg = 0, ms_dyn = 0, ms_chg = 0, ms_upd = 0, iou_sum = 0, iou_drive_sum = 0;
+  double pipeline_s = 0, pipeline_cpu_s = 0, drive_s = 0, ms_reg = 0, ms_dyn = 0, ms_chg = 0, ms_upd = 0, iou_sum = 0,
+         iou_drive_sum = 0;
   std::vector<double> em, ed, pm, pd;
   for (const auto& r : results) {
     regions += r.match.regions, matched_regions += r.match.matched_regions;
@@ -436,7 +442,7 @@ int RunPipelineBench(const PipelineOptions& o) {
     st += r.stats.labelled_static, sk += r.stats.static_kept, dy += r.stats.labelled_dynamic,
         dr += r.stats.dynamic_removed;
     frames += r.frames;
-    pipeline_s += r.pipeline_s, drive_s += r.drive_s;
+    pipeline_s += r.pipeline_s, drive_s += r.drive_s, pipeline_cpu_s += r.pipeline_cpu_s;
     ms_reg += r.stats.ms_register, ms_dyn += r.stats.ms_dynamic, ms_chg += r.stats.ms_change,
         ms_upd += r.stats.ms_update;
     iou_sum += r.cell_iou;
@@ -475,6 +481,9 @@ int RunPipelineBench(const PipelineOptions& o) {
       {"gnss_prior_err_m_p99", Percentile(pm, 0.99)},
       {"gnss_prior_err_deg_p50", Percentile(pd, 0.5)},
       {"realtime_factor", pipeline_s > 0 ? drive_s / pipeline_s : 0.0},
+      // CPU per frame (all threads) is steadier than wall time on a shared machine: steal and
+      // other tenants inflate wall time far more than CPU time.
+      {"cpu_ms_per_frame", pipeline_cpu_s * 1e3 * fpf},
       {"stage_ms_per_frame",
        {{"register", ms_reg * fpf}, {"dynamic", ms_dyn * fpf}, {"change", ms_chg * fpf}, {"update", ms_upd * fpf}}}};
   if (o.json) {
@@ -487,8 +496,8 @@ int RunPipelineBench(const PipelineOptions& o) {
         precision, recall, recall_observed, j["cell_iou"].get<double>(), j["cell_iou_observed"].get<double>(), sa, da,
         std::sqrt(sa * da), Percentile(em, 0.5), Percentile(em, 0.99), Percentile(ed, 0.5), Percentile(ed, 0.99),
         Percentile(pm, 0.5), j["realtime_factor"].get<double>());
-    std::printf("stage ms per frame: register %.1f, dynamic %.1f, change %.1f, update %.1f\n", ms_reg * fpf,
-                ms_dyn * fpf, ms_chg * fpf, ms_upd * fpf);
+    std::printf("stage ms per frame: register %.1f, dynamic %.1f, change %.1f, update %.1f; CPU %.1f ms per frame\n",
+                ms_reg * fpf, ms_dyn * fpf, ms_chg * fpf, ms_upd * fpf, pipeline_cpu_s * 1e3 * fpf);
   }
   return 0;
 }

@@ -269,7 +269,9 @@ Result<core::Points> Pipeline::WorkPoints(const hdmap::v1::DriveLogFrame& f, con
   storage::FramePointOptions po;
   po.min_range_m = cfg_.registration.min_range_m;
   po.max_range_m = cfg_.registration.max_range_m;
-  core::Points pts;
+  // Per-thread scratch: the full-resolution points (a few MB) are only an intermediate here, and a
+  // fresh buffer per frame is page-faulted in every time.
+  thread_local core::Points pts;
   thread_local storage::LidarScan scratch;
   HDMAP_ASSIGN_OR_RETURN(storage::FramePointStats fs, storage::FramePoints(f, rig, po, motion, &pts, &scratch, labels));
   (void)fs;
@@ -278,7 +280,7 @@ Result<core::Points> Pipeline::WorkPoints(const hdmap::v1::DriveLogFrame& f, con
   } else if (labels) {
     labels->clear();
   }
-  if (cfg_.work_voxel_m > 0) pts = core::VoxelDownsample(pts, cfg_.work_voxel_m);
+  if (cfg_.work_voxel_m > 0) return core::VoxelDownsample(pts, cfg_.work_voxel_m);
   return pts;
 }
 

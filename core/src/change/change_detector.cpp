@@ -565,11 +565,7 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
   internal::ForEachChunk(n_rchunks, cfg.num_threads, [&](size_t ci) {
     auto gacc = m.gauss_index->getConstAccessor();
     auto cacc = m.cell_index->getConstAccessor();
-    struct Step {
-      VoxelKey key;
-      double t_in, t_out;
-    };
-    std::vector<Step> steps;
+    std::vector<OccupiedStep> steps;
     std::vector<int32_t>& out = chunk_cells[ci];
     // Occupied neighbours win (as in dynamic removal): a ray passing within hit_clearance of the
     // centroid of this frame's points in a neighbouring cell skims the edge of a surface that is
@@ -606,18 +602,13 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
         usable -= skip;
       }
       if (usable <= 0.0) continue;
-      steps.clear();
-      TraverseVoxels(origin, ray.target, res, [&](const VoxelKey& k, double t_in, double t_out) {
-        steps.push_back({k, t_in, t_out});
-        return true;
-      });
-      const size_t n = ray.truncated ? steps.size() : (steps.empty() ? 0 : steps.size() - 1);  // not the end cell
+      const size_t walked = CollectOccupiedSteps(
+          origin, ray.target, res, [&](const VoxelKey& k) { return cacc.getValue(ToCoord(k)); }, &steps);
+      const size_t n = ray.truncated ? walked : (walked == 0 ? 0 : walked - 1);  // not the end cell
       bool crossed_surface = false, occluded = false;
-      for (size_t s = 0; s < n; ++s) {
-        const Step& step = steps[s];
-        if (step.t_in >= usable) break;
-        const int32_t cell_i = cacc.getValue(ToCoord(step.key));
-        if (cell_i < 0) continue;
+      for (const OccupiedStep& step : steps) {
+        if (step.step >= n || step.t_in >= usable) break;
+        const int32_t cell_i = step.value;
         const Impl::Cell& c = m.cells[static_cast<size_t>(cell_i)];
         if (c.last_hit_frame == f || c.last_occupied_frame == f) continue;  // hit by this frame: occupied wins
         const double len = std::min(step.t_out, usable) - step.t_in;

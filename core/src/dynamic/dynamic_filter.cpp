@@ -72,6 +72,7 @@ struct DynamicMap::Impl {
   double res = 0.5;
   double static_part_sq = 9.0;
   openvdb::Int32Grid::ConstPtr index;          // voxel key -> index into voxels (background -1)
+  openvdb::Int32Grid::Ptr dynamic_index;       // the same, dynamic voxels only: what Dynamic() reads
   std::vector<DynamicVoxel> voxels;            // index order
   std::vector<int32_t> part_of;                // voxel -> index into parts (mixed voxels), or -1
   std::vector<internal::PackedSurface> parts;  // persistent parts of mixed voxels
@@ -84,12 +85,17 @@ struct DynamicMap::Impl {
     return acc.getValue(ToCoord(*k));
   }
 
+  // `acc` reads dynamic_index. Dynamic voxels are a small share of the surface, so most points
+  // meet a sparse tree (often no leaf) instead of a dense one: per point this was the largest
+  // cost of RemoveDynamic and of the truth scoring (perf, pipeline bench). One division per axis
+  // serves the range check and the key (the same quotients KeyOfPoint computes).
   bool Dynamic(openvdb::Int32Grid::ConstAccessor& acc, const Vec3& p) const {
-    VoxelKey k;
-    const int32_t i = IndexOf(acc, p, &k);
+    const Vec3 q = p / res;
+    if (!q.allFinite() || q.cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) return false;
+    const VoxelKey k(FloorToInt(q.x()), FloorToInt(q.y()), FloorToInt(q.z()));
+    const int32_t i = acc.getValue(ToCoord(k));
     if (i < 0) return false;
     const DynamicVoxel& v = voxels[static_cast<size_t>(i)];
-    if (!v.dynamic) return false;
     if (!v.point_level) return true;
     const internal::PackedSurface& part = parts[static_cast<size_t>(part_of[static_cast<size_t>(i)])];
     return internal::MahalanobisSq(p - VoxelCentre(k, res) - part.Mean(), part.A()) > static_part_sq;
@@ -100,13 +106,13 @@ double DynamicMap::resolution() const { return impl_->res; }
 const DynamicMapStats& DynamicMap::stats() const { return impl_->stats; }
 
 bool DynamicMap::IsDynamic(const Vec3& p) const {
-  auto acc = impl_->index->getConstAccessor();
+  auto acc = impl_->dynamic_index->getConstAccessor();
   return impl_->Dynamic(acc, p);
 }
 
 std::vector<uint8_t> DynamicMap::DynamicMask(const Points& pts) const {
   std::vector<uint8_t> mask(pts.size(), 0);
-  auto acc = impl_->index->getConstAccessor();
+  auto acc = impl_->dynamic_index->getConstAccessor();
   for (size_t i = 0; i < pts.size(); ++i) mask[i] = impl_->Dynamic(acc, pts[i]) ? 1 : 0;
   return mask;
 }
@@ -114,7 +120,7 @@ std::vector<uint8_t> DynamicMap::DynamicMask(const Points& pts) const {
 Points DynamicMap::RemoveDynamic(const Points& pts, Points* removed) const {
   Points kept;
   kept.reserve(pts.size());
-  auto acc = impl_->index->getConstAccessor();
+  auto acc = impl_->dynamic_index->getConstAccessor();
   for (const Vec3& p : pts) {
     if (!p.allFinite()) continue;
     if (impl_->Dynamic(acc, p)) {
@@ -350,11 +356,7 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
     std::vector<Impl::MissEntry>& out = m.chunk_misses[ci];
     out.clear();
     auto acc = m.index->getConstAccessor();
-    struct Step {
-      VoxelKey key;
-      double t_in, t_out;
-    };
-    std::vector<Step> steps;
+    std::vector<OccupiedStep> steps;
     // Does this scan have a hit within the clearance of x (relative to the centre of `key`) in
     // `key`'s neighbourhood (with_self: `key` itself included)?
     auto near_hit = [&](const VoxelKey& key, const Vec3& x, bool with_self) {
@@ -397,18 +399,13 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
         usable -= skip;
       }
       if (usable <= 0.0) continue;
-      steps.clear();
-      TraverseVoxels(origin, ray.target, res, [&](const VoxelKey& k, double t_in, double t_out) {
-        steps.push_back({k, t_in, t_out});
-        return true;
-      });
-      chunk_steps[ci] += steps.size();
-      const size_t n = steps.size() > drop ? steps.size() - drop : 0;
-      for (size_t s = 0; s < n; ++s) {
-        const Step& step = steps[s];
-        if (step.t_in >= usable) break;
-        const int32_t i = acc.getValue(ToCoord(step.key));
-        if (i < 0) continue;
+      const size_t walked = CollectOccupiedSteps(
+          origin, ray.target, res, [&](const VoxelKey& k) { return acc.getValue(ToCoord(k)); }, &steps);
+      chunk_steps[ci] += walked;
+      const size_t n = walked > drop ? walked - drop : 0;
+      for (const OccupiedStep& step : steps) {
+        if (step.step >= n || step.t_in >= usable) break;
+        const int32_t i = step.value;
         const internal::PackedSurface& sf = m.surfaces[static_cast<size_t>(i)];
         if (!sf.valid) continue;
         const double len = std::min(step.t_out, usable) - step.t_in;
@@ -568,6 +565,12 @@ DynamicMap DynamicAccumulator::Classify() {
     }
     grown += added;
     if (added == 0) break;
+  }
+  impl->dynamic_index = openvdb::Int32Grid::create(-1);
+  {
+    auto dacc = impl->dynamic_index->getAccessor();
+    for (size_t i = 0; i < n; ++i)
+      if (impl->voxels[i].dynamic) dacc.setValue(ToCoord(impl->voxels[i].key), static_cast<int32_t>(i));
   }
   impl->stats.voxels = n;
   impl->stats.dynamic_voxels = seeds + mixed + grown;

@@ -111,6 +111,32 @@ size_t TraverseVoxels(const Vec3& from, const Vec3& to, double resolution, Visit
   return visited;
 }
 
+/// A voxel of a ray walk that holds a record: `value` is what the lookup returned (≥ 0), `step`
+/// its position in the walk (0 = the start voxel), t_in / t_out as in TraverseVoxels.
+struct OccupiedStep {
+  VoxelKey key;
+  int32_t value;
+  uint32_t step;
+  double t_in, t_out;
+};
+
+/// Walks `from` → `to` as TraverseVoxels does and keeps, in walk order, only the voxels where
+/// `lookup(const VoxelKey&) -> int32_t` returns ≥ 0 (into `out`, cleared first). Returns the
+/// number of voxels walked. Most voxels a ray crosses are empty space (94 % on the simulated
+/// suite), so the caller's per-voxel work, and the buffer, cover only the rest.
+template <typename Lookup>
+size_t CollectOccupiedSteps(const Vec3& from, const Vec3& to, double resolution, Lookup&& lookup,
+                            std::vector<OccupiedStep>* out) {
+  out->clear();
+  uint32_t step = 0;
+  return TraverseVoxels(from, to, resolution, [&](const VoxelKey& k, double t_in, double t_out) {
+    const int32_t v = lookup(k);
+    if (v >= 0) out->push_back({k, v, step, t_in, t_out});
+    ++step;
+    return true;
+  });
+}
+
 /// One downsampled ray of a scan (map frame).
 struct ScanRay {
   Vec3 target = Vec3::Zero();  ///< centroid of the scan's points in the end voxel (truncated: on the max_range sphere)
