@@ -14,23 +14,39 @@ using Key = std::array<int64_t, 3>;
 
 // One centroid per run of equal keys in `order` (indices into points, grouped by key, each run in
 // ascending index order). Sums relative to the voxel's corner, so UTM-scale input keeps precision.
-template <typename KeyOf>
+// The sums are taken in one pass over the points in input order, each point added to its voxel's
+// sum: per voxel the same additions in the same (ascending index) order as walking the runs, so
+// the same bits, but the points are read sequentially. Gathering them in key order was a cache
+// miss per point and most of this function's time (perf, pipeline bench).
+// `key_of(i)`: the key at sorted position i; `same(i, j)`: positions i and j hold the same key.
+template <typename KeyOf, typename Same>
 Points Centroids(const Points& points, const std::vector<uint32_t>& order, double leaf, const Vec3& origin,
-                 const KeyOf& key_of) {
+                 const KeyOf& key_of, const Same& same) {
+  constexpr uint32_t kNone = UINT32_MAX;
+  thread_local std::vector<uint32_t> group_of, count;
+  thread_local Points sum;
+  group_of.assign(points.size(), kNone);
+  count.clear();
+  Points out;  // the voxels' corners first, then the centroids
   size_t groups = 0;
-  for (size_t i = 0; i < order.size(); ++i) groups += i == 0 || !(key_of(i) == key_of(i - 1));
-  Points out;
-  out.reserve(groups);  // growing by doubling copied the output twice over (perf)
+  for (size_t i = 0; i < order.size(); ++i) groups += i == 0 || !same(i, i - 1);
+  out.reserve(groups);
   for (size_t i = 0; i < order.size();) {
     const Key k = key_of(i);
-    const Vec3 corner =
-        origin + Vec3(static_cast<double>(k[0]), static_cast<double>(k[1]), static_cast<double>(k[2])) * leaf;
-    Vec3 sum = Vec3::Zero();
+    const auto g = static_cast<uint32_t>(out.size());
+    out.push_back(origin +
+                  Vec3(static_cast<double>(k[0]), static_cast<double>(k[1]), static_cast<double>(k[2])) * leaf);
     size_t j = i;
-    for (; j < order.size() && key_of(j) == k; ++j) sum += points[order[j]] - corner;
-    out.push_back(corner + sum / static_cast<double>(j - i));
+    for (; j < order.size() && same(j, i); ++j) group_of[order[j]] = g;
+    count.push_back(static_cast<uint32_t>(j - i));
     i = j;
   }
+  sum.assign(out.size(), Vec3::Zero());
+  for (size_t p = 0; p < points.size(); ++p) {
+    const uint32_t g = group_of[p];
+    if (g != kNone) sum[g] += points[p] - out[g];
+  }
+  for (size_t g = 0; g < out.size(); ++g) out[g] += sum[g] / static_cast<double>(count[g]);
   return out;
 }
 
@@ -90,7 +106,9 @@ Points VoxelDownsample(const Points& points, double leaf, const Vec3& origin) {
               [&](uint32_t a, uint32_t b) { return keys[a] != keys[b] ? keys[a] < keys[b] : a < b; });
     std::vector<uint32_t> src(by_key.size());
     for (size_t i = 0; i < by_key.size(); ++i) src[i] = order[by_key[i]];
-    return Centroids(points, src, leaf, origin, [&](size_t i) { return keys[by_key[i]]; });
+    return Centroids(
+        points, src, leaf, origin, [&](size_t i) { return keys[by_key[i]]; },
+        [&](size_t i, size_t j) { return keys[by_key[i]] == keys[by_key[j]]; });
   }
   // Scratch kept per thread: fresh multi-megabyte buffers per scan cost more in page faults than
   // the sort itself.
@@ -117,7 +135,7 @@ Points VoxelDownsample(const Points& points, double leaf, const Vec3& origin) {
                static_cast<int64_t>((v >> bz) & ((uint64_t{1} << by) - 1)) + lo[1],
                static_cast<int64_t>(v & ((uint64_t{1} << bz) - 1)) + lo[2]};
   };
-  return Centroids(points, index, leaf, origin, unpack);
+  return Centroids(points, index, leaf, origin, unpack, [&](size_t i, size_t j) { return packed[i] == packed[j]; });
 }
 
 void StableRadixSort(std::vector<uint64_t>* keys_in, std::vector<uint32_t>* values_in, std::vector<uint64_t>* key_tmp,
