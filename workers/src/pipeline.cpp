@@ -703,7 +703,7 @@ Status CollectApplication(const core::TrackedRegion& r, std::map<core::TileKey, 
   for (auto& [k, t] : held) HDMAP_RETURN_IF_ERROR(MergeTileInto(k, std::move(t), added));
   if (r.type != core::ChangeType::kAdded) {
     for (const auto& c : r.cells) {
-      const Vec3 centre = (c.key.cast<double>() + Vec3::Constant(0.5)) * eres;
+      const Vec3 centre = core::VoxelCentre(c.key, eres);
       (*removals)[grid.KeyOf(centre)].push_back(&r);
     }
   }
@@ -820,7 +820,7 @@ Result<PipelineOutput> Pipeline::Update() {
   std::map<core::TileKey, std::vector<core::KeyedEvidence>> evidence;
   for (const auto& e : mask.EvidenceDelta()) {
     if (held_cells.count(e.key)) continue;
-    const Vec3 centre = (e.key.cast<double>() + Vec3::Constant(0.5)) * eres;
+    const Vec3 centre = core::VoxelCentre(e.key, eres);
     evidence[grid_.KeyOf(centre)].push_back(e);
   }
   std::set<core::TileKey> keys;
@@ -861,7 +861,7 @@ Result<PipelineOutput> Pipeline::Update() {
     Vec3 centroid = Vec3::Zero();
     std::set<core::TileKey> tiles;
     for (const auto& c : r->cells) {
-      const Vec3 centre = (c.key.cast<double>() + Vec3::Constant(0.5)) * eres;
+      const Vec3 centre = core::VoxelCentre(c.key, eres);
       centroid += centre;
       tiles.insert(grid_.KeyOf(centre));
     }

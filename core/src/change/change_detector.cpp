@@ -417,7 +417,8 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
       const Vec3& p = pts[i];
       if (!p.allFinite()) continue;
       const double r2 = (p - origin).squaredNorm();
-      if (r2 < min_sq || r2 > max_sq || (p / res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) continue;
+      VoxelKey ck;
+      if (r2 < min_sq || r2 > max_sq || !CheckedKeyOfPoint(p, res, &ck)) continue;
       if (!m.Loaded(p, &tk, &loaded)) continue;
       const VoxelKey nk = m.NdtKey(p);
       const int32_t own = gacc.getValue(ToCoord(nk));
@@ -445,7 +446,7 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
         outcome[i] = Impl::kExplained;
         continue;
       }
-      const int32_t cell = cacc.getValue(ToCoord(KeyOfPoint(p, res)));
+      const int32_t cell = cacc.getValue(ToCoord(ck));
       if (cell >= 0 &&
           EvidenceSurface(m.cells[static_cast<size_t>(cell)].map_hits, m.cells[static_cast<size_t>(cell)].map_misses)) {
         // The map's evidence layer saw a surface in this very cell: its 1 m Gaussian (if any) may
@@ -528,10 +529,11 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
     for (const Vec3& p : *dynamic_points) {
       if (!p.allFinite()) continue;
       const double r2 = (p - origin).squaredNorm();
-      if (r2 < min_sq || r2 > max_sq || (p / res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) continue;
+      VoxelKey ck;
+      if (r2 < min_sq || r2 > max_sq || !CheckedKeyOfPoint(p, res, &ck)) continue;
       if (!m.Loaded(p, &tk, &loaded)) continue;
       ++st.dynamic_points;
-      const int32_t ci = cacc.getValue(ToCoord(KeyOfPoint(p, res)));
+      const int32_t ci = cacc.getValue(ToCoord(ck));
       if (ci >= 0) m.cells[static_cast<size_t>(ci)].last_occupied_frame = f;
       const VoxelKey nk = m.NdtKey(p);
       for (int dx = -1; dx <= 1; ++dx)

@@ -80,19 +80,17 @@ struct DynamicMap::Impl {
 
   // Index of the surface voxel containing p (its key in *k), or -1 (none, or p non-finite / out of range).
   int32_t IndexOf(openvdb::Int32Grid::ConstAccessor& acc, const Vec3& p, VoxelKey* k) const {
-    if (!p.allFinite() || (p / res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) return -1;
-    *k = KeyOfPoint(p, res);
+    if (!CheckedKeyOfPoint(p, res, k)) return -1;
     return acc.getValue(ToCoord(*k));
   }
 
   // `acc` reads dynamic_index. Dynamic voxels are a small share of the surface, so most points
   // meet a sparse tree (often no leaf) instead of a dense one: per point this was the largest
   // cost of RemoveDynamic and of the truth scoring (perf, pipeline bench). One division per axis
-  // serves the range check and the key (the same quotients KeyOfPoint computes).
+  // serves the range check and the key (CheckedKeyOfPoint).
   bool Dynamic(openvdb::Int32Grid::ConstAccessor& acc, const Vec3& p) const {
-    const Vec3 q = p / res;
-    if (!q.allFinite() || q.cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) return false;
-    const VoxelKey k(FloorToInt(q.x()), FloorToInt(q.y()), FloorToInt(q.z()));
+    VoxelKey k;
+    if (!CheckedKeyOfPoint(p, res, &k)) return false;
     const int32_t i = acc.getValue(ToCoord(k));
     if (i < 0) return false;
     const DynamicVoxel& v = voxels[static_cast<size_t>(i)];
@@ -270,8 +268,8 @@ Status DynamicAccumulator::AddSurfaceScan(const Points& pts, const Vec3& origin)
   for (const Vec3& p : pts) {
     if (!p.allFinite()) continue;
     const double r2 = (p - origin).squaredNorm();
-    if (r2 < min_sq || r2 > max_sq || (p / res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) continue;
-    const VoxelKey k = KeyOfPoint(p, res);
+    VoxelKey k;
+    if (r2 < min_sq || r2 > max_sq || !CheckedKeyOfPoint(p, res, &k)) continue;
     const openvdb::Coord c = ToCoord(k);
     int32_t i = acc.getValue(c);
     if (i < 0) {
@@ -475,8 +473,8 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
     for (const Vec3& p : pts) {
       if (!p.allFinite()) continue;
       const double r2 = (p - origin).squaredNorm();
-      if (r2 < min_sq || r2 > max_sq || (p / res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) continue;
-      const VoxelKey k = KeyOfPoint(p, res);
+      VoxelKey k;
+      if (r2 < min_sq || r2 > max_sq || !CheckedKeyOfPoint(p, res, &k)) continue;
       const int32_t i = acc.getValue(ToCoord(k));
       if (i < 0 || !std::binary_search(co_missed.begin(), co_missed.end(), i)) continue;
       m.parts[static_cast<size_t>(m.part_of[static_cast<size_t>(i)])].Add(p - VoxelCentre(k, res));

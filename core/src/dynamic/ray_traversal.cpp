@@ -97,8 +97,8 @@ void DownsampleRays(const Points& map_points, const Vec3& origin, const RaySampl
     if (r2 < min_sq || r2 == 0.0) continue;
     const bool truncated = r2 > max_sq;
     const Vec3 e = end_point(i, truncated);
-    if ((e / res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) continue;
-    const VoxelKey k = KeyOfPoint(e, res);
+    VoxelKey k;
+    if (!CheckedKeyOfPoint(e, res, &k)) continue;
     entries.push_back({k.x(), k.y(), k.z(), static_cast<int32_t>((i << 1) | (truncated ? 1u : 0u))});
   }
   SortEntries(&entries, scratch);

@@ -44,13 +44,26 @@ inline VoxelKey KeyOfPoint(const Vec3& p, double resolution) {
   return VoxelKey(FloorToInt(p.x() / resolution), FloorToInt(p.y() / resolution), FloorToInt(p.z() / resolution));
 }
 
-/// Centre of a voxel (map frame, m).
-inline Vec3 VoxelCentre(const VoxelKey& k, double resolution) {
-  return (k.cast<double>() + Vec3::Constant(0.5)) * resolution;
-}
-
 /// Keys further than this from the origin (in voxels) are rejected (int32 keys, OpenVDB coords).
 inline constexpr double kMaxVoxelKeyMagnitude = 1.0e9;
+
+/// KeyOfPoint with its range check: false (key untouched) for a non-finite p or |p / res| beyond
+/// kMaxVoxelKeyMagnitude on some axis. One division per axis serves both (the same quotients
+/// KeyOfPoint computes, so the same key); per-point loops called the two separately.
+inline bool CheckedKeyOfPoint(const Vec3& p, double resolution, VoxelKey* key) {
+  const Vec3 q = p / resolution;
+  if (!q.allFinite() || q.cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) return false;
+  *key = VoxelKey(FloorToInt(q.x()), FloorToInt(q.y()), FloorToInt(q.z()));
+  return true;
+}
+
+/// Centre of a voxel (map frame, m).
+inline Vec3 VoxelCentre(const VoxelKey& k, double resolution) {
+  // Spelled per axis: GCC kept the Eigen expression's assignment loop out of line (a call per
+  // voxel in the ray loops, perf). Same operations, same values.
+  return Vec3((static_cast<double>(k.x()) + 0.5) * resolution, (static_cast<double>(k.y()) + 0.5) * resolution,
+              (static_cast<double>(k.z()) + 0.5) * resolution);
+}
 
 /// Visits every voxel the segment `from` → `to` passes through, in order from `from`'s voxel to
 /// `to`'s voxel, calling `visit(const VoxelKey& key, double t_in, double t_out)` where t is the
