@@ -72,7 +72,8 @@ struct DynamicMap::Impl {
   double res = 0.5;
   double static_part_sq = 9.0;
   openvdb::Int32Grid::ConstPtr index;          // voxel key -> index into voxels (background -1)
-  openvdb::Int32Grid::Ptr dynamic_index;       // the same, dynamic voxels only: what Dynamic() reads
+  openvdb::Int32Grid::Ptr dynamic_index;       // dynamic voxels only, what Dynamic() reads: 0 for a whole
+                                               // voxel, -2 - p for a mixed one (p: index into parts)
   std::vector<DynamicVoxel> voxels;            // index order
   std::vector<int32_t> part_of;                // voxel -> index into parts (mixed voxels), or -1
   std::vector<internal::PackedSurface> parts;  // persistent parts of mixed voxels
@@ -87,15 +88,15 @@ struct DynamicMap::Impl {
   // `acc` reads dynamic_index. Dynamic voxels are a small share of the surface, so most points
   // meet a sparse tree (often no leaf) instead of a dense one: per point this was the largest
   // cost of RemoveDynamic and of the truth scoring (perf, pipeline bench). One division per axis
-  // serves the range check and the key (CheckedKeyOfPoint).
+  // serves the range check and the key (CheckedKeyOfPoint). The grid's value says all that is
+  // needed, so no voxel record is read (that read was a cache miss per point).
   bool Dynamic(openvdb::Int32Grid::ConstAccessor& acc, const Vec3& p) const {
     VoxelKey k;
     if (!CheckedKeyOfPoint(p, res, &k)) return false;
-    const int32_t i = acc.getValue(ToCoord(k));
-    if (i < 0) return false;
-    const DynamicVoxel& v = voxels[static_cast<size_t>(i)];
-    if (!v.point_level) return true;
-    const internal::PackedSurface& part = parts[static_cast<size_t>(part_of[static_cast<size_t>(i)])];
+    const int32_t v = acc.getValue(ToCoord(k));
+    if (v == -1) return false;
+    if (v >= 0) return true;
+    const internal::PackedSurface& part = parts[static_cast<size_t>(-2 - v)];
     return internal::MahalanobisSq(p - VoxelCentre(k, res) - part.Mean(), part.A()) > static_part_sq;
   }
 };
@@ -568,7 +569,8 @@ DynamicMap DynamicAccumulator::Classify() {
   {
     auto dacc = impl->dynamic_index->getAccessor();
     for (size_t i = 0; i < n; ++i)
-      if (impl->voxels[i].dynamic) dacc.setValue(ToCoord(impl->voxels[i].key), static_cast<int32_t>(i));
+      if (impl->voxels[i].dynamic)
+        dacc.setValue(ToCoord(impl->voxels[i].key), impl->voxels[i].point_level ? -2 - impl->part_of[i] : 0);
   }
   impl->stats.voxels = n;
   impl->stats.dynamic_voxels = seeds + mixed + grown;

@@ -40,7 +40,7 @@ inline int FloorToInt(double v) {
 }
 
 /// Voxel key of p at `resolution` (no range check; callers keep |p / res| < 2^31).
-inline VoxelKey KeyOfPoint(const Vec3& p, double resolution) {
+[[gnu::always_inline]] inline VoxelKey KeyOfPoint(const Vec3& p, double resolution) {
   return VoxelKey(FloorToInt(p.x() / resolution), FloorToInt(p.y() / resolution), FloorToInt(p.z() / resolution));
 }
 
@@ -50,7 +50,7 @@ inline constexpr double kMaxVoxelKeyMagnitude = 1.0e9;
 /// KeyOfPoint with its range check: false (key untouched) for a non-finite p or |p / res| beyond
 /// kMaxVoxelKeyMagnitude on some axis. One division per axis serves both (the same quotients
 /// KeyOfPoint computes, so the same key); per-point loops called the two separately.
-inline bool CheckedKeyOfPoint(const Vec3& p, double resolution, VoxelKey* key) {
+[[gnu::always_inline]] inline bool CheckedKeyOfPoint(const Vec3& p, double resolution, VoxelKey* key) {
   const Vec3 q = p / resolution;
   if (!q.allFinite() || q.cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) return false;
   *key = VoxelKey(FloorToInt(q.x()), FloorToInt(q.y()), FloorToInt(q.z()));
