@@ -73,16 +73,9 @@ Points VoxelDownsample(const Points& points, double leaf, const Vec3& origin) {
     ++finite;
   }
   if (finite == 0) return {};
-  // floor as truncation corrected for negative non-integers: std::floor's value, without a libm
-  // call or rounding instruction on baseline x86-64 (|r| < 2^63: finite points within the
-  // packable span, or the comparison-sort path's int64 keys as before).
-  auto floor64 = [](double v) {
-    const int64_t i = static_cast<int64_t>(v);
-    return i - (static_cast<double>(i) > v ? 1 : 0);
-  };
   auto key_of = [&](const Vec3& p) {
     const Vec3 r = (p - origin) * inv;
-    return Key{floor64(r.x()), floor64(r.y()), floor64(r.z())};
+    return Key{FloorTo<int64_t>(r.x()), FloorTo<int64_t>(r.y()), FloorTo<int64_t>(r.z())};
   };
   constexpr int kBits = 21;
   constexpr double kSpan = static_cast<double>(int64_t{1} << kBits);

@@ -75,7 +75,6 @@ struct DynamicMap::Impl {
   openvdb::Int32Grid::Ptr dynamic_index;       // dynamic voxels only, what Dynamic() reads: 0 for a whole
                                                // voxel, -2 - p for a mixed one (p: index into parts)
   std::vector<DynamicVoxel> voxels;            // index order
-  std::vector<int32_t> part_of;                // voxel -> index into parts (mixed voxels), or -1
   std::vector<internal::PackedSurface> parts;  // persistent parts of mixed voxels
   DynamicMapStats stats;
 
@@ -494,7 +493,7 @@ DynamicMap DynamicAccumulator::Classify() {
   impl->index = m.index;  // frozen: phase 2 never changes the grid
   const size_t n = m.keys.size();
   impl->voxels.resize(n);
-  impl->part_of.assign(n, -1);
+  std::vector<int32_t> dynamic_value(n, 0);  // in dynamic_index: 0 (whole voxel) or -2 - part (mixed)
   auto ratio_ok = [](uint32_t misses, uint32_t hits, double ratio) {
     return static_cast<double>(misses) >= ratio * static_cast<double>(hits + misses);
   };
@@ -524,7 +523,7 @@ DynamicMap DynamicAccumulator::Classify() {
     }
     if (part.valid) {
       v.dynamic = v.point_level = true;
-      impl->part_of[i] = static_cast<int32_t>(impl->parts.size());
+      dynamic_value[i] = -2 - static_cast<int32_t>(impl->parts.size());
       impl->parts.push_back(part);
       ++mixed;
     } else if (c.misses >= cfg.min_misses && ratio_ok(c.misses, c.hits, cfg.min_miss_ratio)) {
@@ -569,8 +568,7 @@ DynamicMap DynamicAccumulator::Classify() {
   {
     auto dacc = impl->dynamic_index->getAccessor();
     for (size_t i = 0; i < n; ++i)
-      if (impl->voxels[i].dynamic)
-        dacc.setValue(ToCoord(impl->voxels[i].key), impl->voxels[i].point_level ? -2 - impl->part_of[i] : 0);
+      if (impl->voxels[i].dynamic) dacc.setValue(ToCoord(impl->voxels[i].key), dynamic_value[i]);
   }
   impl->stats.voxels = n;
   impl->stats.dynamic_voxels = seeds + mixed + grown;

@@ -28,20 +28,14 @@
 #include <vector>
 
 #include "hdmap/core/geometry/pose.hpp"
+#include "hdmap/core/geometry/voxel_filter.hpp"
 #include "hdmap/core/ndt/voxel_stats.hpp"
 
 namespace hdmap::core {
 
-/// floor(v) as an int, for |v| < 2^31: truncation, one lower for negative non-integers (exactly
-/// std::floor's value; a few instructions where baseline x86-64 has no rounding instruction).
-inline int FloorToInt(double v) {
-  const int i = static_cast<int>(v);
-  return i - (static_cast<double>(i) > v ? 1 : 0);
-}
-
 /// Voxel key of p at `resolution` (no range check; callers keep |p / res| < 2^31).
 [[gnu::always_inline]] inline VoxelKey KeyOfPoint(const Vec3& p, double resolution) {
-  return VoxelKey(FloorToInt(p.x() / resolution), FloorToInt(p.y() / resolution), FloorToInt(p.z() / resolution));
+  return VoxelKey(FloorTo<int>(p.x() / resolution), FloorTo<int>(p.y() / resolution), FloorTo<int>(p.z() / resolution));
 }
 
 /// Keys further than this from the origin (in voxels) are rejected (int32 keys, OpenVDB coords).
@@ -53,7 +47,7 @@ inline constexpr double kMaxVoxelKeyMagnitude = 1.0e9;
 [[gnu::always_inline]] inline bool CheckedKeyOfPoint(const Vec3& p, double resolution, VoxelKey* key) {
   const Vec3 q = p / resolution;
   if (!q.allFinite() || q.cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) return false;
-  *key = VoxelKey(FloorToInt(q.x()), FloorToInt(q.y()), FloorToInt(q.z()));
+  *key = VoxelKey(FloorTo<int>(q.x()), FloorTo<int>(q.y()), FloorTo<int>(q.z()));
   return true;
 }
 

@@ -13,6 +13,15 @@
 
 namespace hdmap::core {
 
+/// floor(v) as the integer type Int, for v within Int's range: truncation, one lower for negative
+/// non-integers (exactly std::floor's value, in a few instructions where baseline x86-64 has no
+/// rounding instruction). The voxel keys of every module are computed with it.
+template <typename Int>
+inline Int FloorTo(double v) {
+  const Int i = static_cast<Int>(v);
+  return i - (static_cast<double>(i) > v ? 1 : 0);
+}
+
 /// Returns one centroid per voxel of edge `leaf` (m, > 0). Empty input gives empty output.
 Points VoxelDownsample(const Points& points, double leaf, const Vec3& origin = Vec3::Zero());
 
