@@ -8,8 +8,11 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
+#include <map>
 #include <random>
+#include <sstream>
 
 #include <nlohmann/json.hpp>
 
@@ -29,7 +32,7 @@ struct PairSpec {
   bool xyz_bin = false;
   double source_leaf = 0.5, target_leaf = 0.2, resolution = 1.0;
   bool outdoor = true;
-  Pose init = Pose::Identity();   // absolute initial guess; if offset_init, init = ref * offset
+  Pose init = Pose::Identity();  // absolute initial guess; if offset_init, init = ref * offset
   bool offset_init = false;
 };
 
@@ -44,10 +47,51 @@ struct Options {
   std::string only;
   std::vector<double> resolutions_factor = {3.0, 1.0};  // coarse-to-fine levels as multiples of the pair resolution
   int neighbors = 7;
+  core::NdtMapConfig map;  // cell statistics (min points, eigenvalue floor)
+  double outlier_ratio = core::NdtConfig{}.outlier_ratio;
+  bool keyframes = false;       // --keyframes: every KITTI 07 keyframe pair i<j instead of the table
+  double identity_prior = 0.0;  // --identity-prior: ndt_omp's covariance (see BuildTarget)
 };
+
+// The target pyramid. With --identity-prior k, k times the identity (m²) is added to each cell's
+// sum of outer products before the covariance is formed: ndt_omp's VoxelGridCovariance does this
+// with k = 1 (its Leaf starts cov_ at Identity and then accumulates Σxxᵀ into it), so each cell's
+// covariance gains about k/n m² per axis, far more for sparse cells than dense ones. The option
+// exists to reproduce ndt_omp's optimum with this engine (docs/benchmarks.md); 0 is the plain
+// sample covariance that hdmap uses.
+Result<core::NdtPyramid> BuildTarget(const core::Points& target, std::vector<double> res, const Options& o) {
+  if (o.identity_prior == 0.0) return core::NdtPyramid::Build(target, std::move(res), o.map);
+  std::sort(res.begin(), res.end(), std::greater<>());
+  std::vector<core::NdtMap> levels;
+  for (double r : res) {
+    core::NdtMapConfig c = o.map;
+    c.resolution = r;
+    auto stats = core::NdtMap::Accumulate(target, r);
+    for (auto& ks : stats) {
+      ks.stats.sum_sq[0] += o.identity_prior;
+      ks.stats.sum_sq[3] += o.identity_prior;
+      ks.stats.sum_sq[5] += o.identity_prior;
+    }
+    auto m = core::NdtMap::FromStats(stats, c);
+    if (!m.ok()) return m.status();
+    levels.push_back(std::move(*m));
+  }
+  return core::NdtPyramid(std::move(levels));
+}
 
 double RotErrDeg(const Pose& a, const Pose& b) { return core::RotationAngle(a.linear(), b.linear()) / kDeg; }
 double TransErr(const Pose& a, const Pose& b) { return (a.translation() - b.translation()).norm(); }
+// The error's components: the rotation vector of R_ref^T R_est (source axes, degrees) and the
+// translation difference (target axes, m), for telling which direction a pair leaves free.
+std::vector<double> RotErrVecDeg(const Pose& est, const Pose& ref) {
+  const Eigen::AngleAxisd aa(ref.linear().transpose() * est.linear());
+  const core::Vec3 v = aa.axis() * aa.angle() / kDeg;
+  return {v.x(), v.y(), v.z()};
+}
+std::vector<double> TransErrVec(const Pose& est, const Pose& ref) {
+  const core::Vec3 d = est.translation() - ref.translation();
+  return {d.x(), d.y(), d.z()};
+}
 
 pcl::PointCloud<pcl::PointXYZ>::Ptr ToPcl(const core::Points& pts) {
   auto c = std::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
@@ -58,10 +102,15 @@ pcl::PointCloud<pcl::PointXYZ>::Ptr ToPcl(const core::Points& pts) {
   return c;
 }
 
+// The baselines' start for the KITTI 07 keyframe pairs: the reference composed with this offset.
+Pose Kitti07StartOffset() { return core::PoseFromXyzRpy(0.5, -0.3, 0.1, 1 * kDeg, -1 * kDeg, 3 * kDeg); }
+
 std::vector<PairSpec> Pairs() {
   std::vector<PairSpec> v;
-  v.push_back({"hdl32e", "koide3_ndt_omp/251371071.pcd", "koide3_ndt_omp/251370668.pcd", "koide3_fast_gicp/relative.txt"});
-  PairSpec room{"room", "pcl_data/room_scan2.pcd", "pcl_data/room_scan1.pcd", "references/room_scan2_to_1_gicp_ref.txt"};
+  v.push_back(
+      {"hdl32e", "koide3_ndt_omp/251371071.pcd", "koide3_ndt_omp/251370668.pcd", "koide3_fast_gicp/relative.txt"});
+  PairSpec room{"room", "pcl_data/room_scan2.pcd", "pcl_data/room_scan1.pcd",
+                "references/room_scan2_to_1_gicp_ref.txt"};
   room.source_leaf = 0.2;
   room.target_leaf = 0.05;
   room.outdoor = false;
@@ -78,7 +127,7 @@ std::vector<PairSpec> Pairs() {
                "references/kitti07_T_" + std::to_string(i) + "_" + std::to_string(i + 1) + "_graph.txt"};
     k.xyz_bin = true;
     k.offset_init = true;
-    k.init = core::PoseFromXyzRpy(0.5, -0.3, 0.1, 1 * kDeg, -1 * kDeg, 3 * kDeg);
+    k.init = Kitti07StartOffset();
     v.push_back(k);
   }
   return v;
@@ -88,8 +137,8 @@ struct PclNdt {
   pcl::NormalDistributionsTransform<pcl::PointXYZ, pcl::PointXYZ> ndt;
   pcl::PointCloud<pcl::PointXYZ>::Ptr source;
   // The configuration that converges on PCL 1.13 (it compares the squared step with epsilon).
-  PclNdt(const pcl::PointCloud<pcl::PointXYZ>::Ptr& target, const pcl::PointCloud<pcl::PointXYZ>::Ptr& src,
-         double res) : source(src) {
+  PclNdt(const pcl::PointCloud<pcl::PointXYZ>::Ptr& target, const pcl::PointCloud<pcl::PointXYZ>::Ptr& src, double res)
+      : source(src) {
     ndt.setTransformationEpsilon(1e-4);
     ndt.setStepSize(0.1);
     ndt.setResolution(static_cast<float>(res));
@@ -119,17 +168,169 @@ std::vector<Pose> Perturbations(int n, unsigned seed) {
   return v;
 }
 
+// PCL GICP as the table runs it (reference only): max correspondence 1 m, 64 iterations, eps 1e-6.
+struct PclGicp {
+  pcl::GeneralizedIterativeClosestPoint<pcl::PointXYZ, pcl::PointXYZ> gicp;
+  pcl::PointCloud<pcl::PointXYZ>::Ptr source;
+  PclGicp(const core::Points& target, const core::Points& src) : source(ToPcl(src)) {
+    gicp.setInputTarget(ToPcl(target));
+    gicp.setMaxCorrespondenceDistance(1.0);
+    gicp.setMaximumIterations(64);
+    gicp.setTransformationEpsilon(1e-6);
+  }
+  Pose Align(const Pose& init) {
+    gicp.setInputSource(source);
+    pcl::PointCloud<pcl::PointXYZ> out;
+    gicp.align(out, init.matrix().cast<float>());
+    Pose T;
+    T.matrix() = gicp.getFinalTransformation().cast<double>();
+    return T;
+  }
+};
+
 bool Success(const Pose& est, const Pose& ref) { return TransErr(est, ref) < 0.1 && RotErrDeg(est, ref) < 0.5; }
 
+// --keyframes: how well does the data pin down each KITTI 07 keyframe's pose? Every pair i<j of
+// the five keyframes is registered (source j into target i, the table's preprocessing and start
+// offset) by this engine and PCL GICP (PCL NDT too unless --skip-pcl). Each result i→4 implies a
+// pose for keyframe 4, anchored at graph.txt's pose of i; the spread of those poses over i and
+// over methods measures how well keyframe 4's orientation is determined, which bounds how
+// precisely graph.txt's relative poses can grade a single pair.
+// One graph.txt line, "vN x y z qx qy qz qw"; false if it does not parse.
+bool PoseFromGraphLine(const std::string& line, Pose* T) {
+  std::istringstream in(line);
+  std::string name;
+  double x, y, z, qx, qy, qz, qw;
+  if (!(in >> name >> x >> y >> z >> qx >> qy >> qz >> qw)) return false;
+  *T = Pose::Identity();
+  T->linear() = Eigen::Quaterniond(qw, qx, qy, qz).normalized().toRotationMatrix();
+  T->translation() = core::Vec3(x, y, z);
+  return true;
+}
+
+int RunKeyframes(const Options& o) {
+  const std::string dir = o.data + "/koide3_gtsam_points/kitti_07_dump";
+  std::ifstream graph(dir + "/graph.txt");
+  std::vector<Pose> V;
+  for (std::string line; std::getline(graph, line);) {
+    Pose T;
+    if (line.empty()) continue;
+    if (!PoseFromGraphLine(line, &T)) {
+      std::fprintf(stderr, "hdmap-bench ndt --keyframes: bad line in %s/graph.txt: %s\n", dir.c_str(), line.c_str());
+      return 3;
+    }
+    V.push_back(T);
+  }
+  if (V.size() != 5) {
+    std::fprintf(stderr, "hdmap-bench ndt --keyframes: cannot read 5 poses from %s/graph.txt\n", dir.c_str());
+    return 3;
+  }
+  tools::CloudReadOptions ro;
+  ro.bin_fields = tools::BinFields::kXyz;
+  std::vector<core::Points> scans;
+  for (int k = 0; k < 5; ++k) {
+    auto c = tools::ReadCloud(dir + "/00000" + std::to_string(k) + "/points.bin", ro);
+    if (!c.ok()) {
+      std::fprintf(stderr, "hdmap-bench ndt --keyframes: %s\n", c.status().ToString().c_str());
+      return 3;
+    }
+    scans.push_back(c->points);
+  }
+  const Pose offset = Kitti07StartOffset();
+  core::NdtConfig cfg;
+  cfg.neighbors = static_cast<core::NeighborMode>(o.neighbors);
+  cfg.outlier_ratio = o.outlier_ratio;
+  std::vector<std::string> methods = {"ours", "pcl_gicp"};
+  if (!o.skip_pcl) methods.push_back("pcl_ndt");
+  // est[m][i][j]: method m's T_i_j
+  std::map<std::string, std::map<std::pair<int, int>, Pose>> est;
+  nlohmann::json pairs = nlohmann::json::array();
+  if (!o.json)
+    std::printf("%-6s %6s  %-8s %28s %9s %8s\n", "pair", "dist_m", "method", "rot err (rx ry rz, deg)", "rot_deg",
+                "trans_cm");
+  for (int i = 0; i < 5; ++i) {
+    const core::Points target = core::VoxelDownsample(scans[i], 0.2);
+    std::vector<double> res;
+    for (double f : o.resolutions_factor) res.push_back(f * 1.0);
+    auto pyr = BuildTarget(target, res, o);
+    if (!pyr.ok()) return 3;
+    for (int j = i + 1; j < 5; ++j) {
+      const core::Points source = core::VoxelDownsample(scans[j], 0.5);
+      const Pose T_ref = V[i].inverse() * V[j];
+      const Pose init = T_ref * offset;
+      for (const auto& m : methods) {
+        Pose T = init;
+        if (m == "ours") {
+          auto a = core::Align(*pyr, source, init, cfg);
+          if (a.ok()) T = a->transform;
+        } else if (m == "pcl_ndt") {
+          PclNdt pcl(ToPcl(target), ToPcl(source), 1.0);
+          T = pcl.Align(init, nullptr);
+        } else {
+          T = PclGicp(target, source).Align(init);
+        }
+        est[m][{i, j}] = T;
+        const auto ev = RotErrVecDeg(T, T_ref);
+        const double dist = T_ref.translation().norm();
+        pairs.push_back({{"target", i},
+                         {"source", j},
+                         {"method", m},
+                         {"distance_m", dist},
+                         {"rot_err_deg", RotErrDeg(T, T_ref)},
+                         {"rot_err_xyz_deg", ev},
+                         {"trans_err_m", TransErr(T, T_ref)}});
+        if (!o.json) {
+          std::printf("%d->%d  %6.1f  %-8s %9.3f %9.3f %9.3f %9.3f %8.1f\n", i, j, dist, m.c_str(), ev[0], ev[1], ev[2],
+                      RotErrDeg(T, T_ref), 100 * TransErr(T, T_ref));
+          std::fflush(stdout);
+        }
+      }
+    }
+  }
+  // Keyframe 4's orientation implied by each i→4 result, against graph.txt's, in keyframe 4's axes;
+  // per method, the span of those four orientations (max - min per axis).
+  nlohmann::json via = nlohmann::json::array();
+  nlohmann::json spans = nlohmann::json::object();
+  if (!o.json) {
+    std::printf(
+        "keyframe 4's orientation implied by i->4 (anchored at graph.txt's pose i) minus graph.txt's "
+        "(rx ry rz, deg, keyframe-4 axes):\n");
+  }
+  for (const auto& m : methods) {
+    core::Vec3 lo = core::Vec3::Constant(1e9), hi = -lo;
+    for (int i = 0; i < 4; ++i) {
+      const Pose V4 = V[i] * est[m][{i, 4}];
+      const auto d = RotErrVecDeg(V4, V[4]);
+      const core::Vec3 v(d[0], d[1], d[2]);
+      lo = lo.cwiseMin(v);
+      hi = hi.cwiseMax(v);
+      via.push_back({{"method", m}, {"via", i}, {"rot_diff_xyz_deg", d}});
+      if (!o.json) std::printf("  %-8s via %d: %7.3f %7.3f %7.3f\n", m.c_str(), i, d[0], d[1], d[2]);
+    }
+    const core::Vec3 span = hi - lo;
+    spans[m] = {span.x(), span.y(), span.z()};
+    if (!o.json) std::printf("  %-8s span:  %7.3f %7.3f %7.3f\n", m.c_str(), span.x(), span.y(), span.z());
+  }
+  if (o.json)
+    std::cout << nlohmann::json{{"pairs", pairs}, {"keyframe4", via}, {"keyframe4_span_deg", spans}}.dump()
+              << std::endl;
+  return 0;
+}
+
 int Run(const Options& o) {
+  if (!(o.identity_prior >= 0.0) || !std::isfinite(o.identity_prior)) {
+    std::fprintf(stderr, "hdmap-bench ndt: --identity-prior must be a finite number >= 0\n");
+    return 2;
+  }
+  if (o.keyframes) return RunKeyframes(o);
   if (!std::filesystem::exists(o.data + "/README.md")) {
     std::fprintf(stderr, "hdmap-bench ndt: no real data at %s (pass --data DIR)\n", o.data.c_str());
     return 3;
   }
   nlohmann::json pairs = nlohmann::json::array();
   if (!o.json) {
-    std::printf("%-13s %7s %7s %5s %8s %8s %7s %8s %8s %8s %8s %7s %7s %8s %8s\n", "pair", "ours_ms", "ours2_ms", "iter",
-                "pcl_ms", "speedup", "rot_deg", "trans_m", "pcl_rot", "pcl_tr", "gicp_ms", "gicp_r", "gicp_t",
+    std::printf("%-13s %7s %7s %5s %8s %8s %7s %8s %8s %8s %8s %7s %7s %8s %8s\n", "pair", "ours_ms", "ours2_ms",
+                "iter", "pcl_ms", "speedup", "rot_deg", "trans_m", "pcl_rot", "pcl_tr", "gicp_ms", "gicp_r", "gicp_t",
                 "success", "pcl_succ");
   }
   for (const auto& spec : Pairs()) {
@@ -151,13 +352,14 @@ int Run(const Options& o) {
 
     std::vector<double> res;
     for (double f : o.resolutions_factor) res.push_back(f * spec.resolution);
-    auto pyr = core::NdtPyramid::Build(target, res);
+    auto pyr = BuildTarget(target, res, o);
     if (!pyr.ok()) {
       std::fprintf(stderr, "%s: %s\n", spec.name.c_str(), pyr.status().ToString().c_str());
       return 3;
     }
     core::NdtConfig cfg;
     cfg.neighbors = static_cast<core::NeighborMode>(o.neighbors);
+    cfg.outlier_ratio = o.outlier_ratio;
     std::vector<double> t1, t2;
     core::Alignment a;
     for (int r = 0; r < o.runs; ++r) {
@@ -192,19 +394,9 @@ int Run(const Options& o) {
     }
     double gicp_ms = 0, gicp_rot = 0, gicp_tr = 0;
     if (!o.skip_gicp) {
-      pcl::GeneralizedIterativeClosestPoint<pcl::PointXYZ, pcl::PointXYZ> gicp;
-      gicp.setInputTarget(ToPcl(target));
-      gicp.setMaxCorrespondenceDistance(1.0);
-      gicp.setMaximumIterations(64);
-      gicp.setTransformationEpsilon(1e-6);
-      pcl::PointCloud<pcl::PointXYZ> out;
-      auto s = ToPcl(source);
-      gicp_ms = TimeMs([&] {
-        gicp.setInputSource(s);
-        gicp.align(out, init.matrix().cast<float>());
-      });
+      PclGicp gicp(target, source);
       Pose Tg;
-      Tg.matrix() = gicp.getFinalTransformation().cast<double>();
+      gicp_ms = TimeMs([&] { Tg = gicp.Align(init); });
       gicp_rot = RotErrDeg(Tg, T_ref);
       gicp_tr = TransErr(Tg, T_ref);
     }
@@ -220,6 +412,8 @@ int Run(const Options& o) {
                         {"speedup", pcl_ms > 0 ? pcl_ms / ours : 0.0},
                         {"rot_err_deg", RotErrDeg(a.transform, T_ref)},
                         {"trans_err_m", TransErr(a.transform, T_ref)},
+                        {"rot_err_xyz_deg", RotErrVecDeg(a.transform, T_ref)},
+                        {"trans_err_xyz_m", TransErrVec(a.transform, T_ref)},
                         {"pcl_rot_err_deg", pcl_rot},
                         {"pcl_trans_err_m", pcl_tr},
                         {"gicp_ms", gicp_ms},
@@ -267,6 +461,16 @@ void AddNdtBench(CLI::App& app) {
   cmd->add_option("--levels", o->resolutions_factor, "resolution levels as multiples of the pair's resolution")
       ->capture_default_str();
   cmd->add_option("--neighbors", o->neighbors, "1, 7 or 27")->capture_default_str();
+  cmd->add_flag("--keyframes", o->keyframes,
+                "register every KITTI 07 keyframe pair i<j (ours, PCL GICP, PCL NDT) and show how well keyframe 4's "
+                "pose is determined");
+  cmd->add_option("--identity-prior", o->identity_prior,
+                  "add this x identity (m^2) to each target cell's sum of outer products (ndt_omp does 1)")
+      ->capture_default_str();
+  cmd->add_option("--outlier-ratio", o->outlier_ratio, "NdtConfig::outlier_ratio")->capture_default_str();
+  cmd->add_option("--min-points", o->map.min_points, "NdtMapConfig::min_points")->capture_default_str();
+  cmd->add_option("--eigen-floor", o->map.eigenvalue_floor_ratio, "NdtMapConfig::eigenvalue_floor_ratio")
+      ->capture_default_str();
   cmd->callback([o] { g_exit_code = Run(*o); });
 }
 
