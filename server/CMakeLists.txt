@@ -12,6 +12,6 @@ hdmap_add_library(hdmap_server
     src/upload_reactor.cpp
     src/stream_reactors.cpp
   PUBLIC_DEPS hdmap::core hdmap::storage gRPC::grpc++
-  PRIVATE_DEPS hdmap::proto_grpc hdmap::logio hdmap::codec hdmap::geo hdmap::workers gRPC::grpc++_reflection spdlog::spdlog
+  PRIVATE_DEPS hdmap::proto_grpc hdmap::projector_yaml hdmap::logio hdmap::codec hdmap::geo hdmap::workers gRPC::grpc++_reflection spdlog::spdlog
                yaml-cpp nlohmann_json::nlohmann_json OpenSSL::Crypto)
 hdmap_add_executable(hdmapd SOURCES src/hdmapd_main.cpp DEPS hdmap::server hdmap::proto_grpc CLI11::CLI11)

@@ -13,6 +13,7 @@
 #include <sstream>
 
 #include "convert.hpp"
+#include "hdmap/storage/projector_yaml.hpp"
 #include "hdmap/version.hpp"
 #include "hdmap/workers/worker.hpp"
 #include "projection.hpp"
@@ -171,7 +172,7 @@ Result<MapStatic> ServiceContext::GetMapStatic(const std::string& map_id, const 
     if (it != map_static.end()) return it->second;
   }
   HDMAP_ASSIGN_OR_RETURN(storage::MapInfo m, GetMap(map_id, field));
-  auto proj = ProjectorInfoFromYamlText(m.projector_yaml);
+  auto proj = storage::ParseProjectorInfoYaml(m.projector_yaml);
   if (!proj.ok()) return Status::DataLoss("map '" + map_id + "': stored projection: " + proj.status().message());
   MapStatic st{m.tile_config, *proj};
   std::lock_guard<std::mutex> lock(maps_mu);
@@ -193,7 +194,7 @@ Result<std::shared_ptr<const std::string>> ServiceContext::TileBlob(const std::s
 
 Result<hdmap::v1::MapInfo> ServiceContext::MapToProto(const storage::MapInfo& m) const {
   hdmap::v1::MapInfo p = ToProtoNoProjection(m);
-  auto proj = ProjectorInfoFromYamlText(m.projector_yaml);
+  auto proj = storage::ParseProjectorInfoYaml(m.projector_yaml);
   if (!proj.ok()) return Status::DataLoss("map '" + m.map_id + "': stored projection: " + proj.status().message());
   *p.mutable_projection() = ProjectionToProto(*proj);
   return p;
@@ -279,7 +280,7 @@ class MapServiceImpl final : public MapService::CallbackService {
       HDMAP_ASSIGN_OR_RETURN(core::TileConfig tiles, TileConfigFromProto(req->tile_layout()));
       storage::MapInfo m;
       m.map_id = req->map_id();
-      m.projector_yaml = ProjectorInfoToYamlText(proj);
+      m.projector_yaml = storage::ProjectorInfoToYaml(proj);
       m.tile_config = tiles;
       HDMAP_RETURN_IF_ERROR(Settings(req->settings(), &m.review_policy, &m.confirmations_k));
       m.created_ns = NowNs();
@@ -411,9 +412,9 @@ class MapServiceImpl final : public MapService::CallbackService {
       }
       // A worker runs it (workers::RevertJob). Idempotent: Enqueue returns the existing job for
       // the same (map, "revert:<job>").
-      HDMAP_ASSIGN_OR_RETURN(storage::Job j, c_->stores->jobs->Enqueue(
-                                                 m.map_id, std::string(workers::kRevertJobPrefix) + req->job_id(),
-                                                 "revert"));
+      HDMAP_ASSIGN_OR_RETURN(
+          storage::Job j,
+          c_->stores->jobs->Enqueue(m.map_id, std::string(workers::kRevertJobPrefix) + req->job_id(), "revert"));
       *resp->mutable_job() = ToProtoNoResult(j);
       return ParseJobResult(j, resp->mutable_job());
     });
@@ -572,9 +573,9 @@ class MapServiceImpl final : public MapService::CallbackService {
       // A worker applies it (workers::ApplyReviewedRegion). Idempotent per region: Enqueue returns
       // the existing job for the same (map, "review:<region>").
       if (apply) {
-        HDMAP_RETURN_IF_ERROR(c_->stores->jobs
-                                  ->Enqueue(m.map_id, std::string(workers::kReviewJobPrefix) + r.region_id, "review")
-                                  .status());
+        HDMAP_RETURN_IF_ERROR(
+            c_->stores->jobs->Enqueue(m.map_id, std::string(workers::kReviewJobPrefix) + r.region_id, "review")
+                .status());
       }
       return Status::Ok();
     });
@@ -648,7 +649,7 @@ struct MapServer::State {
   std::unique_ptr<MapServiceImpl> service;
   std::unique_ptr<grpc::Server> server;
   std::shared_ptr<std::function<void()>> sweep_keepalive;  // the periodic upload-expiry task
-  std::vector<std::unique_ptr<workers::Worker>> workers;  // in-process job workers
+  std::vector<std::unique_ptr<workers::Worker>> workers;   // in-process job workers
   std::mutex shutdown_mu;
   bool shut_down = false;
 };
@@ -758,7 +759,7 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
     ctx.executor->PostAfter(interval, *sweep);
     // In-process workers: the map's geo-referencing comes from its stored projector YAML.
     workers::ProjectorFn projector = [](const storage::MapInfo& m) -> Result<core::MapProjector> {
-      HDMAP_ASSIGN_OR_RETURN(core::ProjectorInfo info, ProjectorInfoFromYamlText(m.projector_yaml));
+      HDMAP_ASSIGN_OR_RETURN(core::ProjectorInfo info, storage::ParseProjectorInfoYaml(m.projector_yaml));
       return core::MapProjector::Create(info);
     };
     for (int i = 0; i < config.workers.threads; ++i) {

@@ -1,11 +1,8 @@
 #include "projection.hpp"
 
-#include <yaml-cpp/yaml.h>
-
 #include <algorithm>
 #include <charconv>
 #include <cmath>
-#include <set>
 
 namespace hdmap::server {
 namespace {
@@ -121,73 +118,6 @@ hdmap::v1::Projection ProjectionToProto(const core::ProjectorInfo& info) {
   if (core::UsesMgrsGrid(info.projector_type)) p.set_mgrs_grid(info.mgrs_grid);
   if (core::UsesScaleFactor(info.projector_type)) p.set_scale_factor(info.scale_factor);
   return p;
-}
-
-std::string ProjectorInfoToYamlText(const core::ProjectorInfo& info) {
-  std::string y = "projector_type: " + std::string(core::ProjectorTypeName(info.projector_type)) + "\n";
-  y += "vertical_datum: " + std::string(core::VerticalDatumName(info.vertical_datum)) + "\n";
-  if (core::UsesMgrsGrid(info.projector_type)) y += "mgrs_grid: " + info.mgrs_grid + "\n";
-  if (core::UsesMapOrigin(info.projector_type)) {
-    y += "map_origin:\n";
-    y += "  latitude: " + Num(info.map_origin.latitude_deg) + "\n";
-    y += "  longitude: " + Num(info.map_origin.longitude_deg) + "\n";
-    y += "  altitude: " + Num(info.map_origin.altitude_m) + "\n";
-  }
-  if (core::UsesScaleFactor(info.projector_type)) y += "scale_factor: " + Num(info.scale_factor) + "\n";
-  return y;
-}
-
-Result<core::ProjectorInfo> ProjectorInfoFromYamlText(const std::string& text) {
-  core::ProjectorInfo info;
-  try {
-    const YAML::Node root = YAML::Load(text);
-    if (!root.IsMap()) return Status::InvalidArgument("projector yaml: not a mapping");
-    std::set<std::string> seen;
-    auto number = [](const YAML::Node& n, const std::string& key) -> Result<double> {
-      double v = 0;
-      if (!n.IsScalar() || !YAML::convert<double>::decode(n, v)) {
-        return Status::InvalidArgument("projector yaml: " + key + " is not a number");
-      }
-      return v;
-    };
-    bool have_type = false;
-    for (const auto& kv : root) {
-      const std::string key = kv.first.Scalar();
-      if (!seen.insert(key).second) return Status::InvalidArgument("projector yaml: duplicate key " + key);
-      if (key == "projector_type") {
-        HDMAP_ASSIGN_OR_RETURN(info.projector_type, core::ParseProjectorType(kv.second.Scalar()));
-        have_type = true;
-      } else if (key == "vertical_datum") {
-        HDMAP_ASSIGN_OR_RETURN(info.vertical_datum, core::ParseVerticalDatum(kv.second.Scalar()));
-      } else if (key == "mgrs_grid") {
-        info.mgrs_grid = kv.second.Scalar();
-      } else if (key == "scale_factor") {
-        HDMAP_ASSIGN_OR_RETURN(info.scale_factor, number(kv.second, key));
-      } else if (key == "map_origin") {
-        if (!kv.second.IsMap()) return Status::InvalidArgument("projector yaml: map_origin is not a mapping");
-        for (const auto& o : kv.second) {
-          const std::string k = o.first.Scalar();
-          if (k == "latitude") {
-            HDMAP_ASSIGN_OR_RETURN(info.map_origin.latitude_deg, number(o.second, "map_origin.latitude"));
-          } else if (k == "longitude") {
-            HDMAP_ASSIGN_OR_RETURN(info.map_origin.longitude_deg, number(o.second, "map_origin.longitude"));
-          } else if (k == "altitude") {
-            HDMAP_ASSIGN_OR_RETURN(info.map_origin.altitude_m, number(o.second, "map_origin.altitude"));
-          } else {
-            return Status::InvalidArgument("projector yaml: unknown key map_origin." + k);
-          }
-        }
-      } else {
-        return Status::InvalidArgument("projector yaml: unknown key " + key);
-      }
-    }
-    if (!have_type) return Status::InvalidArgument("projector yaml: missing projector_type");
-  } catch (const YAML::Exception& e) {
-    return Status::InvalidArgument(std::string("projector yaml: ") + e.what());
-  }
-  if (!core::UsesScaleFactor(info.projector_type)) info.scale_factor = core::kUtmScaleFactor;
-  HDMAP_RETURN_IF_ERROR(core::ValidateProjectorInfo(info));
-  return info;
 }
 
 Result<std::optional<MapBoxD>> RegionToMapBox(const hdmap::v1::Region& region, const std::string& field,

@@ -1,11 +1,7 @@
-// Map geo-referencing on the server side: hdmap.v1.Projection <-> core::ProjectorInfo, the
-// stored form (MapInfo.projector_yaml: the text of an Autoware map_projector_info.yaml, so any
-// reader of that file, e.g. tools/common's, reads it back), and query regions in lat/lon turned
-// into map-frame boxes.
-//
-// Why a second YAML reader/writer next to tools/common/map_projector_yaml: the layering table
-// forbids server/ to include hdmap/tools/. This one writes the same keys and reads back only
-// what it (or Autoware's format) writes, strictly.
+// Map geo-referencing on the server side: hdmap.v1.Projection <-> core::ProjectorInfo, and
+// query regions in lat/lon turned into map-frame boxes. The stored form (MapInfo.projector_yaml,
+// the text of an Autoware map_projector_info.yaml) is storage's codec,
+// hdmap/storage/projector_yaml.hpp, the same one the tools use for the file.
 #pragma once
 
 #include <optional>
@@ -22,10 +18,6 @@ namespace hdmap::server {
 /// Errors: INVALID_ARGUMENT naming the field under `field` (e.g. "projection.origin_latitude_deg").
 Result<core::ProjectorInfo> ProjectionFromProto(const hdmap::v1::Projection& p, const std::string& field);
 hdmap::v1::Projection ProjectionToProto(const core::ProjectorInfo& info);
-
-std::string ProjectorInfoToYamlText(const core::ProjectorInfo& info);
-/// Errors: INVALID_ARGUMENT (DATA_LOSS is the caller's choice for stored text).
-Result<core::ProjectorInfo> ProjectorInfoFromYamlText(const std::string& text);
 
 /// An x/y box in the map frame.
 struct MapBoxD {
