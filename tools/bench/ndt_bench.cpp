@@ -60,17 +60,14 @@ struct Options {
 // exists to reproduce ndt_omp's optimum with this engine (docs/benchmarks.md); 0 is the plain
 // sample covariance that hdmap uses.
 Result<core::NdtPyramid> BuildTarget(const core::Points& target, std::vector<double> res, const Options& o) {
-  if (o.identity_prior == 0.0) return core::NdtPyramid::Build(target, std::move(res), o.map);
-  std::sort(res.begin(), res.end(), std::greater<>());
+  std::sort(res.begin(), res.end(), std::greater<>());  // coarse to fine, as NdtPyramid::Build
   std::vector<core::NdtMap> levels;
   for (double r : res) {
     core::NdtMapConfig c = o.map;
     c.resolution = r;
-    auto stats = core::NdtMap::Accumulate(target, r);
+    auto stats = core::NdtMap::Accumulate(target, r);  // what NdtMap::Build accumulates
     for (auto& ks : stats) {
-      ks.stats.sum_sq[0] += o.identity_prior;
-      ks.stats.sum_sq[3] += o.identity_prior;
-      ks.stats.sum_sq[5] += o.identity_prior;
+      for (int d : {0, 3, 5}) ks.stats.sum_sq[d] += o.identity_prior;  // the diagonal xx, yy, zz
     }
     auto m = core::NdtMap::FromStats(stats, c);
     if (!m.ok()) return m.status();
@@ -102,8 +99,20 @@ pcl::PointCloud<pcl::PointXYZ>::Ptr ToPcl(const core::Points& pts) {
   return c;
 }
 
-// The baselines' start for the KITTI 07 keyframe pairs: the reference composed with this offset.
-Pose Kitti07StartOffset() { return core::PoseFromXyzRpy(0.5, -0.3, 0.1, 1 * kDeg, -1 * kDeg, 3 * kDeg); }
+constexpr const char* kKitti07Dir = "koide3_gtsam_points/kitti_07_dump";
+std::string Kitti07Scan(int k) { return std::string(kKitti07Dir) + "/00000" + std::to_string(k) + "/points.bin"; }
+
+// KITTI 07 keyframe j registered into keyframe i: outdoor preprocessing, and the baselines' start
+// (the reference composed with a fixed offset). The reference file exists for adjacent keyframes
+// (j = i + 1); --keyframes derives the others from graph.txt.
+PairSpec Kitti07Pair(int i, int j) {
+  const std::string ij = std::to_string(i) + "_" + std::to_string(j);
+  PairSpec k{"kitti07_" + ij, Kitti07Scan(j), Kitti07Scan(i), "references/kitti07_T_" + ij + "_graph.txt"};
+  k.xyz_bin = true;
+  k.offset_init = true;
+  k.init = core::PoseFromXyzRpy(0.5, -0.3, 0.1, 1 * kDeg, -1 * kDeg, 3 * kDeg);
+  return k;
+}
 
 std::vector<PairSpec> Pairs() {
   std::vector<PairSpec> v;
@@ -120,16 +129,7 @@ std::vector<PairSpec> Pairs() {
                "references/kitti00_T_0_1_gicp_ref.txt"};
   k00.xyz_bin = true;
   v.push_back(k00);
-  for (int i = 0; i < 4; ++i) {
-    PairSpec k{"kitti07_" + std::to_string(i) + "_" + std::to_string(i + 1),
-               "koide3_gtsam_points/kitti_07_dump/00000" + std::to_string(i + 1) + "/points.bin",
-               "koide3_gtsam_points/kitti_07_dump/00000" + std::to_string(i) + "/points.bin",
-               "references/kitti07_T_" + std::to_string(i) + "_" + std::to_string(i + 1) + "_graph.txt"};
-    k.xyz_bin = true;
-    k.offset_init = true;
-    k.init = Kitti07StartOffset();
-    v.push_back(k);
-  }
+  for (int i = 0; i < 4; ++i) v.push_back(Kitti07Pair(i, i + 1));
   return v;
 }
 
@@ -209,7 +209,7 @@ bool PoseFromGraphLine(const std::string& line, Pose* T) {
 }
 
 int RunKeyframes(const Options& o) {
-  const std::string dir = o.data + "/koide3_gtsam_points/kitti_07_dump";
+  const std::string dir = o.data + "/" + kKitti07Dir;
   std::ifstream graph(dir + "/graph.txt");
   std::vector<Pose> V;
   for (std::string line; std::getline(graph, line);) {
@@ -225,18 +225,19 @@ int RunKeyframes(const Options& o) {
     std::fprintf(stderr, "hdmap-bench ndt --keyframes: cannot read 5 poses from %s/graph.txt\n", dir.c_str());
     return 3;
   }
+  const PairSpec spec = Kitti07Pair(0, 1);  // the preprocessing and start of every keyframe pair
   tools::CloudReadOptions ro;
   ro.bin_fields = tools::BinFields::kXyz;
-  std::vector<core::Points> scans;
+  std::vector<core::Points> targets, sources;  // each keyframe downsampled as a target and as a source
   for (int k = 0; k < 5; ++k) {
-    auto c = tools::ReadCloud(dir + "/00000" + std::to_string(k) + "/points.bin", ro);
+    auto c = tools::ReadCloud(o.data + "/" + Kitti07Scan(k), ro);
     if (!c.ok()) {
       std::fprintf(stderr, "hdmap-bench ndt --keyframes: %s\n", c.status().ToString().c_str());
       return 3;
     }
-    scans.push_back(c->points);
+    targets.push_back(core::VoxelDownsample(c->points, spec.target_leaf));
+    sources.push_back(core::VoxelDownsample(c->points, spec.source_leaf));
   }
-  const Pose offset = Kitti07StartOffset();
   core::NdtConfig cfg;
   cfg.neighbors = static_cast<core::NeighborMode>(o.neighbors);
   cfg.outlier_ratio = o.outlier_ratio;
@@ -249,22 +250,22 @@ int RunKeyframes(const Options& o) {
     std::printf("%-6s %6s  %-8s %28s %9s %8s\n", "pair", "dist_m", "method", "rot err (rx ry rz, deg)", "rot_deg",
                 "trans_cm");
   for (int i = 0; i < 5; ++i) {
-    const core::Points target = core::VoxelDownsample(scans[i], 0.2);
+    const core::Points& target = targets[i];
     std::vector<double> res;
-    for (double f : o.resolutions_factor) res.push_back(f * 1.0);
+    for (double f : o.resolutions_factor) res.push_back(f * spec.resolution);
     auto pyr = BuildTarget(target, res, o);
     if (!pyr.ok()) return 3;
     for (int j = i + 1; j < 5; ++j) {
-      const core::Points source = core::VoxelDownsample(scans[j], 0.5);
+      const core::Points& source = sources[j];
       const Pose T_ref = V[i].inverse() * V[j];
-      const Pose init = T_ref * offset;
+      const Pose init = T_ref * spec.init;
       for (const auto& m : methods) {
         Pose T = init;
         if (m == "ours") {
           auto a = core::Align(*pyr, source, init, cfg);
           if (a.ok()) T = a->transform;
         } else if (m == "pcl_ndt") {
-          PclNdt pcl(ToPcl(target), ToPcl(source), 1.0);
+          PclNdt pcl(ToPcl(target), ToPcl(source), spec.resolution);
           T = pcl.Align(init, nullptr);
         } else {
           T = PclGicp(target, source).Align(init);
