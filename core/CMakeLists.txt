@@ -4,10 +4,13 @@ hdmap_add_library(hdmap_core
   SOURCES
     src/status.cpp
     src/voxel_filter.cpp
+    src/motion.cpp
+    src/registration/frame_registrar.cpp
+    src/tile/tile_cells.cpp
     src/ndt/ndt_map.cpp
     src/ndt/ndt_matcher.cpp
     src/tile/tile.cpp
-    src/dynamic/ray_traversal.cpp
+    src/geometry/ray_traversal.cpp
     src/dynamic/dynamic_filter.cpp
     src/change/change_detector.cpp
     src/change/change_regions.cpp

@@ -18,6 +18,7 @@ hdmap_add_library(hdmap_storage
     src/sqlite.cpp
     src/schema.cpp
     src/sha256.cpp
+    src/tile_write.cpp
     src/engine.cpp
     src/regions.cpp
     src/tile_store.cpp

@@ -42,6 +42,7 @@ auth:
   enabled: false
 workers:
   threads: 1
+  score_truth_labels: true  # the simulator's logs carry per-point truth: score the dynamic filter
 YAML
 "$hdmapd" --config "$work/hdmap.yaml" --print-port > "$work/port" 2> "$work/hdmapd.log" &
 pid=$!

@@ -1,6 +1,21 @@
-# workers/: the processing pipeline (register -> dynamic removal -> change mask -> tile update).
-# hdmap_workers may link storage, codec and core only (docs/architecture.md).
+# workers/: the jobs a worker runs (drive logs through the stages register -> dynamic -> change ->
+# publish; review apply; revert) and the job loop. hdmap_workers may link storage, codec and core
+# only (docs/architecture.md).
 hdmap_add_library(hdmap_workers
-  SOURCES src/pipeline.cpp src/tile_cache.cpp src/region_codec.cpp src/worker.cpp
-  PUBLIC_DEPS hdmap::core hdmap::geo hdmap::storage hdmap::logio hdmap::proto
-  PRIVATE_DEPS hdmap::codec TBB::tbb)
+  SOURCES
+    src/pipeline.cpp
+    src/stages/log_frames.cpp
+    src/stages/register_stage.cpp
+    src/stages/dynamic_stage.cpp
+    src/stages/change_stage.cpp
+    src/stages/publish_stage.cpp
+    src/stages/commit.cpp
+    src/review_apply.cpp
+    src/revert.cpp
+    src/truth_scorer.cpp
+    src/job_result_proto.cpp
+    src/tile_cache.cpp
+    src/region_codec.cpp
+    src/worker.cpp
+  PUBLIC_DEPS hdmap::core hdmap::geo hdmap::storage hdmap::logio
+  PRIVATE_DEPS hdmap::proto hdmap::codec TBB::tbb)

@@ -1,4 +1,4 @@
-// hdmapctl jobs list|show|watch|cancel: the processing jobs of committed drive logs.
+// hdmapctl jobs list|show|watch|cancel|revert: the jobs of a map (drive logs, review applies, reverts).
 #include <functional>
 #include <iomanip>
 #include <iostream>
@@ -17,7 +17,17 @@ std::string StateName(hdmap::v1::JobState s) {
 
 void PrintJobLine(const hdmap::v1::Job& j) {
   std::cout << std::left << std::setw(24) << j.job_id() << " " << std::setw(10) << StateName(j.state()) << " map "
-            << j.map_id() << " log " << j.log_id() << " vehicle " << j.vehicle_id();
+            << j.map_id();
+  switch (j.kind()) {
+    case hdmap::v1::JOB_KIND_REVIEW_APPLY:
+      std::cout << " apply region " << j.target_id();
+      break;
+    case hdmap::v1::JOB_KIND_REVERT:
+      std::cout << " revert job " << j.target_id();
+      break;
+    default:
+      std::cout << " log " << j.log_id() << " vehicle " << j.vehicle_id();
+  }
   if (!j.progress().stage().empty()) {
     std::cout << " [" << j.progress().stage() << " " << j.progress().frames_done() << "/" << j.progress().frames_total()
               << "]";
@@ -136,14 +146,15 @@ void AddJobsCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
   watch->callback([id, &g, exit_code] { *exit_code = RunWatch(*id, g); });
   auto* cancel = jobs->add_subcommand("cancel", "cancel a job");
   cancel->add_option("id", *id, "job id")->required();
-  cancel->callback([id, &g, exit_code] { *exit_code = RunJobCall(g, [id](client::MapClient& c) { return c.CancelJob(*id); });
-  });
+  cancel->callback(
+      [id, &g, exit_code] { *exit_code = RunJobCall(g, [id](client::MapClient& c) { return c.CancelJob(*id); }); });
   auto map = std::make_shared<std::string>();
   auto* revert = jobs->add_subcommand(
       "revert", "undo what an applied job committed, in a new map version (prints the revert job; watch it)");
   revert->add_option("id", *id, "the applied job's id")->required();
   revert->add_option("--map", *map, "the map it was applied to")->required();
-  revert->callback([map, id, &g, exit_code] { *exit_code = RunJobCall(g, [map, id](client::MapClient& c) { return c.RevertJob(*map, *id); });
+  revert->callback([map, id, &g, exit_code] {
+    *exit_code = RunJobCall(g, [map, id](client::MapClient& c) { return c.RevertJob(*map, *id); });
   });
 }
 

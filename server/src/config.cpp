@@ -130,8 +130,8 @@ Status ValidateServerConfig(const ServerConfig& c) {
   HDMAP_RETURN_IF_ERROR(range("workers.threads", c.workers.threads, 0, 64));
   HDMAP_RETURN_IF_ERROR(range("workers.pipeline_threads", c.workers.pipeline_threads, 0, 256));
   HDMAP_RETURN_IF_ERROR(range("workers.lease_ms", c.workers.lease_ms, int64_t{1000}, int64_t{86400000}));
-  HDMAP_RETURN_IF_ERROR(range("workers.tile_cache_bytes", c.workers.tile_cache_bytes, uint64_t{1} << 20,
-                              uint64_t{1} << 40));
+  HDMAP_RETURN_IF_ERROR(
+      range("workers.tile_cache_bytes", c.workers.tile_cache_bytes, uint64_t{1} << 20, uint64_t{1} << 40));
   return Status::Ok();
 }
 
@@ -244,19 +244,25 @@ Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::st
        }},
       {"workers",
        [&](const YAML::Node& n, const std::string& k) {
-         return Section(n, k,
-                        {{"threads", [&](const YAML::Node& v, const std::string& kk) {
-                            return ReadInt(v, kk, 0, 1 << 20, &c.workers.threads);
-                          }},
-                         {"pipeline_threads", [&](const YAML::Node& v, const std::string& kk) {
-                            return ReadInt(v, kk, 0, 1 << 20, &c.workers.pipeline_threads);
-                          }},
-                         {"lease_ms", [&](const YAML::Node& v, const std::string& kk) {
-                            return ReadInt<int64_t>(v, kk, 0, kI64Max, &c.workers.lease_ms);
-                          }},
-                         {"tile_cache_bytes", [&](const YAML::Node& v, const std::string& kk) {
-                            return ReadInt<uint64_t>(v, kk, 0, kU64Max, &c.workers.tile_cache_bytes);
-                          }}});
+         return Section(
+             n, k,
+             {{"threads", [&](const YAML::Node& v,
+                              const std::string& kk) { return ReadInt(v, kk, 0, 1 << 20, &c.workers.threads); }},
+              {"pipeline_threads",
+               [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadInt(v, kk, 0, 1 << 20, &c.workers.pipeline_threads);
+               }},
+              {"lease_ms",
+               [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadInt<int64_t>(v, kk, 0, kI64Max, &c.workers.lease_ms);
+               }},
+              {"tile_cache_bytes",
+               [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadInt<uint64_t>(v, kk, 0, kU64Max, &c.workers.tile_cache_bytes);
+               }},
+              {"score_truth_labels", [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadBool(v, kk, &c.workers.score_truth_labels);
+               }}});
        }},
   };
   Status s;

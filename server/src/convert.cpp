@@ -110,12 +110,26 @@ std::optional<storage::JobState> FromProto(hdmap::v1::JobState s) {
   }
 }
 
+hdmap::v1::JobKind ToProto(storage::JobKind k) {
+  switch (k) {
+    case storage::JobKind::kDriveLog:
+      return hdmap::v1::JOB_KIND_DRIVE_LOG;
+    case storage::JobKind::kReviewApply:
+      return hdmap::v1::JOB_KIND_REVIEW_APPLY;
+    case storage::JobKind::kRevert:
+      return hdmap::v1::JOB_KIND_REVERT;
+  }
+  return hdmap::v1::JOB_KIND_UNSPECIFIED;
+}
+
 hdmap::v1::Job ToProtoNoResult(const storage::Job& j) {
   hdmap::v1::Job p;
   p.set_job_id(j.job_id);
   p.set_map_id(j.map_id);
   p.set_log_id(j.log_id);
   p.set_vehicle_id(j.vehicle_id);
+  p.set_kind(ToProto(j.kind));
+  p.set_target_id(j.target_id);
   p.set_state(ToProto(j.state));
   p.set_attempts(j.attempts);
   p.mutable_progress()->set_stage(j.progress.stage);

@@ -24,6 +24,7 @@ hdmap::v1::UploadState ToProto(storage::UploadState s);
 hdmap::v1::UploadInfo ToProto(const storage::UploadInfo& u);
 
 hdmap::v1::JobState ToProto(storage::JobState s);
+hdmap::v1::JobKind ToProto(storage::JobKind k);
 std::optional<storage::JobState> FromProto(hdmap::v1::JobState s);
 /// Job without its result (ParseJobResult adds it).
 hdmap::v1::Job ToProtoNoResult(const storage::Job& j);

@@ -410,11 +410,10 @@ class MapServiceImpl final : public MapService::CallbackService {
         return Status::FailedPrecondition("job " + req->job_id() + " was never applied to map " + m.map_id +
                                           ": nothing to revert");
       }
-      // A worker runs it (workers::RevertJob). Idempotent: Enqueue returns the existing job for
-      // the same (map, "revert:<job>").
-      HDMAP_ASSIGN_OR_RETURN(
-          storage::Job j,
-          c_->stores->jobs->Enqueue(m.map_id, std::string(workers::kRevertJobPrefix) + req->job_id(), "revert"));
+      // A worker runs it (workers::RevertJob). Idempotent: Enqueue returns the existing revert job
+      // of the same map and target.
+      HDMAP_ASSIGN_OR_RETURN(storage::Job j,
+                             c_->stores->jobs->Enqueue(storage::JobSpec::Revert(m.map_id, req->job_id())));
       *resp->mutable_job() = ToProtoNoResult(j);
       return ParseJobResult(j, resp->mutable_job());
     });
@@ -571,11 +570,9 @@ class MapServiceImpl final : public MapService::CallbackService {
                          r.state == storage::RegionState::kConfirmed && r.review == storage::ReviewState::kAccepted;
       resp->set_apply_pending(apply);
       // A worker applies it (workers::ApplyReviewedRegion). Idempotent per region: Enqueue returns
-      // the existing job for the same (map, "review:<region>").
+      // the existing review-apply job of the same map and region.
       if (apply) {
-        HDMAP_RETURN_IF_ERROR(
-            c_->stores->jobs->Enqueue(m.map_id, std::string(workers::kReviewJobPrefix) + r.region_id, "review")
-                .status());
+        HDMAP_RETURN_IF_ERROR(c_->stores->jobs->Enqueue(storage::JobSpec::ReviewApply(m.map_id, r.region_id)).status());
       }
       return Status::Ok();
     });
@@ -768,6 +765,7 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
       wc.lease_ms = config.workers.lease_ms;
       wc.pipeline.num_threads = config.workers.pipeline_threads;
       wc.pipeline.tile_cache_bytes = config.workers.tile_cache_bytes;
+      wc.score_truth_labels = config.workers.score_truth_labels;
       auto w = std::make_unique<workers::Worker>(*ctx.stores, projector, wc);
       w->Start();
       s->state_->workers.push_back(std::move(w));

@@ -6,6 +6,7 @@
 
 #include "convert.hpp"
 #include "hdmap/codec/tile_codec.hpp"
+#include "hdmap/storage/tile_write.hpp"
 #include "service.hpp"
 
 namespace hdmap::server {
@@ -176,14 +177,8 @@ class ImportReactor final : public StreamReactor<grpc::ServerReadReactor<ImportB
                                      " m) differs from the map's tile_layout");
     }
     // Re-encoded under this map's id (tiles may have been built before the map was named).
-    codec::EncodeOptions eo;
-    eo.map_id = map_id_;
-    eo.profile = codec::Profile::kExact;
-    storage::TileWrite w;
+    HDMAP_ASSIGN_OR_RETURN(storage::TileWrite w, storage::EncodeTileWrite(decoded->tile, map_id_));
     w.key = key;
-    HDMAP_ASSIGN_OR_RETURN(w.exact_blob, codec::EncodeTile(decoded->tile, eo));
-    eo.profile = codec::Profile::kCompact;
-    HDMAP_ASSIGN_OR_RETURN(w.compact_blob, codec::EncodeTile(decoded->tile, eo));
     bytes_ += w.exact_blob.size() + w.compact_blob.size();
     if (bytes_ > c_->config.limits.max_import_bytes) {
       return Status::ResourceExhausted("the import exceeds limits.max_import_bytes (" +

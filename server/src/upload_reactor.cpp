@@ -49,21 +49,18 @@ std::string ServiceContext::CheckpointPath(const std::string& upload_id) const {
 Status ServiceContext::PersistCheckpoint(const std::string& upload_id, const std::string& checkpoint) const {
   const std::string path = CheckpointPath(upload_id);
   if (path.empty()) return Status::Ok();
-  return storage::WriteFileAtomically(*storage::PosixFileSystem(), path, checkpoint)
-      .WithContext("upload checkpoint");
+  return storage::WriteFileAtomically(*storage::PosixFileSystem(), path, checkpoint).WithContext("upload checkpoint");
 }
 
 std::string ServiceContext::FindJobOfLog(const storage::UploadRequest& r) const {
   storage::JobFilter f;
   f.map_id = r.map_id;
-  f.vehicle_id = r.vehicle_id;
-  f.limit = 1000;
+  f.kind = storage::JobKind::kDriveLog;
+  f.log_id = r.log_id;
+  f.limit = 1;
   auto jobs = stores->jobs->List(f);
-  if (!jobs.ok()) return {};
-  for (const auto& j : *jobs) {
-    if (j.log_id == r.log_id) return j.job_id;
-  }
-  return {};
+  if (!jobs.ok() || jobs->empty()) return {};
+  return jobs->front().job_id;
 }
 
 Result<std::string> ServiceContext::EnsureJob(const std::string& upload_id) {

@@ -15,7 +15,7 @@ constexpr size_t kMaxErrorBytes = 64u << 10;
 
 constexpr const char* kJobSelect =
     "SELECT job_id, map_id, log_id, vehicle_id, state, attempts, lease_owner, lease_expiry_ns, stage, frames_done, "
-    "frames_total, eta_s, result, error, cancel_requested, created_ns, updated_ns FROM jobs ";
+    "frames_total, eta_s, result, error, cancel_requested, created_ns, updated_ns, kind, target_id FROM jobs ";
 
 Job ReadJobRow(const sql::Stmt& s) {
   Job j;
@@ -36,6 +36,8 @@ Job ReadJobRow(const sql::Stmt& s) {
   j.cancel_requested = s.Int(14) != 0;
   j.created_ns = s.Int(15);
   j.updated_ns = s.Int(16);
+  j.kind = static_cast<JobKind>(s.Int(17));
+  j.target_id = s.Text(18);
   return j;
 }
 
@@ -62,6 +64,26 @@ const char* StateName(JobState s) {
   return "unknown";
 }
 
+Status ValidateSpec(const JobSpec& spec) {
+  HDMAP_RETURN_IF_ERROR(ValidateMapId(spec.map_id));
+  switch (spec.kind) {
+    case JobKind::kDriveLog:
+      HDMAP_RETURN_IF_ERROR(ValidateId("log_id", spec.log_id));
+      HDMAP_RETURN_IF_ERROR(ValidateId("vehicle_id", spec.vehicle_id));
+      if (!spec.target_id.empty()) return Status::InvalidArgument("target_id: a drive-log job takes none");
+      return Status::Ok();
+    case JobKind::kReviewApply:
+    case JobKind::kRevert:
+      HDMAP_RETURN_IF_ERROR(ValidateId("target_id", spec.target_id));
+      if (!spec.log_id.empty() || !spec.vehicle_id.empty()) {
+        return Status::InvalidArgument(std::string("log_id, vehicle_id: a ") + JobKindName(spec.kind) +
+                                       " job takes none");
+      }
+      return Status::Ok();
+  }
+  return Status::InvalidArgument("kind: unknown job kind " + std::to_string(static_cast<int>(spec.kind)));
+}
+
 Status ValidateLease(int64_t lease_ms) {
   if (lease_ms <= 0 || lease_ms > kMaxLeaseMs) return Status::InvalidArgument("lease_ms: must be in (0, 24 h]");
   return Status::Ok();
@@ -86,10 +108,10 @@ class SqliteJobQueue final : public JobQueue {
  public:
   explicit SqliteJobQueue(std::shared_ptr<Engine> e) : e_(std::move(e)) {}
 
-  Result<Job> Enqueue(const std::string& map_id, const std::string& log_id, const std::string& vehicle_id) override {
-    HDMAP_RETURN_IF_ERROR(ValidateMapId(map_id));
-    HDMAP_RETURN_IF_ERROR(ValidateId("log_id", log_id));
-    HDMAP_RETURN_IF_ERROR(ValidateId("vehicle_id", vehicle_id));
+  using JobQueue::Enqueue;
+  Result<Job> Enqueue(const JobSpec& spec) override {
+    HDMAP_RETURN_IF_ERROR(ValidateSpec(spec));
+    const std::string& map_id = spec.map_id;
     const int64_t now = e_->Now();
     const std::string new_id = e_->NewId("job-");
     Job out;
@@ -100,8 +122,12 @@ class SqliteJobQueue final : public JobQueue {
         if (!row) return Status::NotFound("map '" + map_id + "' not found");
       }
       {
-        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare(std::string(kJobSelect) + "WHERE map_id = ?1 AND log_id = ?2"));
-        HDMAP_ASSIGN_OR_RETURN(bool row, s.Bind(1, map_id).Bind(2, log_id).Step());
+        HDMAP_ASSIGN_OR_RETURN(
+            sql::Stmt s, c.Prepare(std::string(kJobSelect) + "WHERE map_id = ?1 AND kind = ?2 AND log_id = ?3 AND "
+                                                             "target_id = ?4"));
+        HDMAP_ASSIGN_OR_RETURN(
+            bool row,
+            s.Bind(1, map_id).Bind(2, static_cast<int>(spec.kind)).Bind(3, spec.log_id).Bind(4, spec.target_id).Step());
         if (row) {
           out = ReadJobRow(s);
           return Status::Ok();
@@ -110,8 +136,15 @@ class SqliteJobQueue final : public JobQueue {
       {
         HDMAP_ASSIGN_OR_RETURN(sql::Stmt s,
                                c.Prepare("INSERT INTO jobs(job_id, map_id, log_id, vehicle_id, state, created_ns, "
-                                         "updated_ns) VALUES (?1, ?2, ?3, ?4, 0, ?5, ?5)"));
-        HDMAP_RETURN_IF_ERROR(s.Bind(1, new_id).Bind(2, map_id).Bind(3, log_id).Bind(4, vehicle_id).Bind(5, now).Run());
+                                         "updated_ns, kind, target_id) VALUES (?1, ?2, ?3, ?4, 0, ?5, ?5, ?6, ?7)"));
+        HDMAP_RETURN_IF_ERROR(s.Bind(1, new_id)
+                                  .Bind(2, map_id)
+                                  .Bind(3, spec.log_id)
+                                  .Bind(4, spec.vehicle_id)
+                                  .Bind(5, now)
+                                  .Bind(6, static_cast<int>(spec.kind))
+                                  .Bind(7, spec.target_id)
+                                  .Run());
       }
       HDMAP_ASSIGN_OR_RETURN(out, LoadJob(c, new_id));
       return Status::Ok();
@@ -266,11 +299,13 @@ class SqliteJobQueue final : public JobQueue {
           sql::Stmt s,
           c.Prepare(std::string(kJobSelect) + "WHERE (?1 IS NULL OR map_id = ?1) AND (?2 IS NULL OR vehicle_id = ?2) "
                                               "AND (?3 IS NULL OR log_id = ?3) AND (?4 IS NULL OR state = ?4) "
+                                              "AND (?6 IS NULL OR kind = ?6) "
                                               "ORDER BY created_ns DESC, rowid DESC LIMIT ?5"));
       if (filter.map_id) s.Bind(1, *filter.map_id);
       if (filter.vehicle_id) s.Bind(2, *filter.vehicle_id);
       if (filter.log_id) s.Bind(3, *filter.log_id);
       if (filter.state) s.Bind(4, static_cast<int>(*filter.state));
+      if (filter.kind) s.Bind(6, static_cast<int>(*filter.kind));
       s.Bind(5, ClampLimit(filter.limit));
       while (true) {
         HDMAP_ASSIGN_OR_RETURN(bool row, s.Step());
@@ -287,6 +322,18 @@ class SqliteJobQueue final : public JobQueue {
 };
 
 }  // namespace
+
+const char* JobKindName(JobKind k) {
+  switch (k) {
+    case JobKind::kDriveLog:
+      return "drive_log";
+    case JobKind::kReviewApply:
+      return "review_apply";
+    case JobKind::kRevert:
+      return "revert";
+  }
+  return "unknown";
+}
 
 std::shared_ptr<JobQueue> NewSqliteJobQueue(std::shared_ptr<Engine> engine) {
   return std::make_shared<SqliteJobQueue>(std::move(engine));

@@ -1,6 +1,8 @@
 // Schema history of the embedded store. Never edit a migration that has shipped: add a new one.
 //   v1  maps, content-addressed blobs, tile versions, applied jobs, uploads, committed logs, jobs
 //   v2  change reports (reports, regions, report_regions) and job progress columns
+//   v3  typed job kinds: jobs.kind and jobs.target_id (review-apply and revert jobs were
+//       "review:<region>" / "revert:<job>" log ids with vehicle "review" / "revert")
 #include "schema.hpp"
 
 #include <string>
@@ -163,12 +165,22 @@ constexpr const char* kV2 =
 
 #undef HDMAP_REGION_COLUMNS
 
+constexpr const char* kV3 =
+    "ALTER TABLE jobs ADD COLUMN kind INTEGER NOT NULL DEFAULT 0 CHECK(kind IN (0, 1, 2));\n"
+    "ALTER TABLE jobs ADD COLUMN target_id TEXT NOT NULL DEFAULT '';\n"
+    "DROP INDEX jobs_by_map_log;\n"
+    "UPDATE jobs SET kind = 1, target_id = substr(log_id, 8), log_id = '', vehicle_id = ''\n"
+    "  WHERE substr(log_id, 1, 7) = 'review:' AND vehicle_id = 'review';\n"
+    "UPDATE jobs SET kind = 2, target_id = substr(log_id, 8), log_id = '', vehicle_id = ''\n"
+    "  WHERE substr(log_id, 1, 7) = 'revert:' AND vehicle_id = 'revert';\n"
+    "CREATE UNIQUE INDEX jobs_by_map_kind_log ON jobs(map_id, kind, log_id, target_id);\n";
+
 struct Migration {
   int version;
   const char* sql;
 };
 
-constexpr Migration kMigrations[] = {{1, kV1}, {2, kV2}};
+constexpr Migration kMigrations[] = {{1, kV1}, {2, kV2}, {3, kV3}};
 static_assert(sizeof(kMigrations) / sizeof(kMigrations[0]) == kEmbeddedSchemaVersion,
               "one migration per schema version");
 

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "hdmap/core/geometry/pose.hpp"
+#include "hdmap/storage/log/frame_geometry.hpp"
 #include "hdmap/storage/log/lidar_points.hpp"
 #include "hdmap/storage/log/log_reader.hpp"
 #include "hdmap/storage/log/log_writer.hpp"
@@ -162,11 +163,7 @@ inline Pose PoseOf(const hdmap::v1::Transform& t) {
   return T;
 }
 
-inline void SetPose(const Pose& T, hdmap::v1::Transform* out) {
-  out->clear_m();
-  for (int r = 0; r < 4; ++r)
-    for (int k = 0; k < 4; ++k) out->add_m(T.matrix()(r, k));
-}
+inline void SetPose(const Pose& T, hdmap::v1::Transform* out) { *out = storage::TransformFromPose(T); }
 
 /// Translation and rotation (deg) between two poses.
 inline double TransErr(const Pose& a, const Pose& b) { return (a.translation() - b.translation()).norm(); }

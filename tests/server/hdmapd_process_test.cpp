@@ -11,8 +11,8 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
-#include "testing/cli_run.hpp"
 #include "service_fixtures.hpp"
+#include "testing/cli_run.hpp"
 #include "testing/server_process.hpp"
 
 namespace {
@@ -247,7 +247,8 @@ TEST(HdmapdProcess, CliAgainstTheRealServer) {
   // Reverting a job: the applied one gets a queued revert job; one never applied is refused.
   auto rv = Cli(eng + "--json jobs revert " + job_id + " --map city", dir.path());
   ASSERT_EQ(rv.exit_code, 0) << rv.err;
-  EXPECT_EQ(rv.Json()["job"]["log_id"], "revert:" + job_id);
+  EXPECT_EQ(rv.Json()["job"]["kind"], "JOB_KIND_REVERT");
+  EXPECT_EQ(rv.Json()["job"]["target_id"], job_id);
   EXPECT_EQ(rv.Json()["job"]["state"], "JOB_QUEUED");
   auto rv_bad = Cli(eng + "jobs revert never-applied --map city", dir.path());
   EXPECT_NE(rv_bad.exit_code, 0);

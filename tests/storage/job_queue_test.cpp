@@ -60,6 +60,41 @@ TEST_F(JobQueueTest, EnqueueIsIdempotentPerLog) {
   HDMAP_EXPECT_CODE(stores_.jobs->Get("job-none").status(), kNotFound);
 }
 
+TEST_F(JobQueueTest, JobKindsAreTypedAndIdempotentPerTarget) {
+  Job drive = Enqueue("log-1");
+  EXPECT_EQ(drive.kind, JobKind::kDriveLog);
+  EXPECT_EQ(drive.target_id, "");
+  auto apply = stores_.jobs->Enqueue(JobSpec::ReviewApply("m1", "reg-1"));
+  ASSERT_TRUE(apply.ok()) << apply.status().ToString();
+  EXPECT_EQ(apply->kind, JobKind::kReviewApply);
+  EXPECT_EQ(apply->target_id, "reg-1");
+  EXPECT_EQ(apply->log_id, "");
+  EXPECT_EQ(stores_.jobs->Enqueue(JobSpec::ReviewApply("m1", "reg-1"))->job_id, apply->job_id);
+  // The same target under another kind is another job; so is another target.
+  auto revert = stores_.jobs->Enqueue(JobSpec::Revert("m1", "reg-1"));
+  ASSERT_TRUE(revert.ok()) << revert.status().ToString();
+  EXPECT_NE(revert->job_id, apply->job_id);
+  EXPECT_NE(stores_.jobs->Enqueue(JobSpec::ReviewApply("m1", "reg-2"))->job_id, apply->job_id);
+  // A drive log whose id looks like an old review job is just a drive log.
+  Job odd = Enqueue("review:reg-1");
+  EXPECT_EQ(odd.kind, JobKind::kDriveLog);
+  EXPECT_NE(odd.job_id, apply->job_id);
+  // Fields a kind does not take are refused.
+  JobSpec bad = JobSpec::Revert("m1", "job-x");
+  bad.log_id = "log-1";
+  HDMAP_EXPECT_CODE(stores_.jobs->Enqueue(bad).status(), kInvalidArgument);
+  bad = JobSpec::DriveLog("m1", "log-9", "veh-1");
+  bad.target_id = "reg-1";
+  HDMAP_EXPECT_CODE(stores_.jobs->Enqueue(bad).status(), kInvalidArgument);
+  HDMAP_EXPECT_CODE(stores_.jobs->Enqueue(JobSpec::ReviewApply("m1", "")).status(), kInvalidArgument);
+  JobFilter f;
+  f.kind = JobKind::kReviewApply;
+  auto listed = stores_.jobs->List(f);
+  ASSERT_TRUE(listed.ok());
+  ASSERT_EQ(listed->size(), 2u);
+  for (const Job& j : *listed) EXPECT_EQ(j.kind, JobKind::kReviewApply);
+}
+
 TEST_F(JobQueueTest, LeasesGoOldestFirstAndExpire) {
   const Job a = Enqueue("log-a");
   const Job b = Enqueue("log-b");

@@ -161,6 +161,11 @@ TEST(SchemaTest, AVersion1DatabaseIsMigratedWithItsData) {
     db.Exec(
         "INSERT INTO jobs(job_id, map_id, log_id, vehicle_id, state, created_ns, updated_ns) "
         "VALUES ('job-old', 'm1', 'log-old', 'veh-1', 0, 1, 1)");
+    // Before v3, review-apply and revert jobs were spelled as log ids.
+    db.Exec(
+        "INSERT INTO jobs(job_id, map_id, log_id, vehicle_id, state, created_ns, updated_ns) "
+        "VALUES ('job-rev', 'm1', 'review:reg-7', 'review', 3, 2, 2), "
+        "('job-undo', 'm1', 'revert:job-old', 'revert', 3, 3, 3)");
     // Blob files in the documented layout: blobs/<first 2 hex digits>/<remaining 62>.
     for (const std::string* b : {&w.exact_blob, &w.compact_blob}) {
       const std::string sha = Sha256Of(*b);
@@ -180,9 +185,27 @@ TEST(SchemaTest, AVersion1DatabaseIsMigratedWithItsData) {
   EXPECT_EQ(*s->tiles->ReadTileBlob("m1", {3, 4}, 1, 1), w.exact_blob);
   EXPECT_EQ(*s->tiles->ReadTileBlob("m1", {3, 4}, 1, 2), w.compact_blob);
 
+  // v3: the jobs' kinds and targets, from the old log-id spelling; idempotent under the new keys.
+  auto rev = s->jobs->Get("job-rev");
+  ASSERT_TRUE(rev.ok()) << rev.status().ToString();
+  EXPECT_EQ(rev->kind, JobKind::kReviewApply);
+  EXPECT_EQ(rev->target_id, "reg-7");
+  EXPECT_EQ(rev->log_id, "");
+  EXPECT_EQ(rev->vehicle_id, "");
+  auto undo = s->jobs->Get("job-undo");
+  ASSERT_TRUE(undo.ok()) << undo.status().ToString();
+  EXPECT_EQ(undo->kind, JobKind::kRevert);
+  EXPECT_EQ(undo->target_id, "job-old");
+  EXPECT_EQ(s->jobs->Enqueue(JobSpec::ReviewApply("m1", "reg-7"))->job_id, "job-rev");
+  EXPECT_EQ(s->jobs->Enqueue(JobSpec::Revert("m1", "job-old"))->job_id, "job-undo");
+  JobFilter reverts;
+  reverts.kind = JobKind::kRevert;
+  ASSERT_EQ(s->jobs->List(reverts)->size(), 1u);
+
   // The v2 additions work on the migrated data: job progress columns and change reports.
   auto job = s->jobs->Get("job-old");
   ASSERT_TRUE(job.ok()) << job.status().ToString();
+  EXPECT_EQ(job->kind, JobKind::kDriveLog);
   EXPECT_EQ(job->progress.stage, "");
   auto leased = s->jobs->Lease("w1", 10'000);
   ASSERT_TRUE(leased.ok() && leased->has_value());

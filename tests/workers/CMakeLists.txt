@@ -1,10 +1,3 @@
-# Algorithms the workers orchestrate: dynamic removal (core/dynamic) and change detection
-# (core/change), on synthetic scenes from tests/workers/synthetic_lidar.hpp. docs/change.md.
-hdmap_add_test(change_test
-  SOURCES dynamic_filter_test.cpp change_detector_test.cpp change_regions_test.cpp
-  DEPS hdmap::core
-  LABELS unit)
-
 # The pipeline end to end: simulator logs, a base map built like `hdmapctl map build`, a real
 # embedded store (docs/workers.md).
 hdmap_add_test(pipeline_test

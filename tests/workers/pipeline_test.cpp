@@ -160,30 +160,29 @@ TEST_F(PipelineTest, RegistersRemovesActorsFindsChangesAndCommitsOnce) {
     return Status::Ok();
   });
   ASSERT_TRUE(out.ok()) << out.status().ToString();
-  std::printf("[pipeline] %s\n", out->stats.ToJson().c_str());
+  std::printf("[pipeline] %s\n", out->result.stats.ToJson().c_str());
   EXPECT_EQ(stages, (std::vector<std::string>{"register", "dynamic", "change", "update"}));
 
   // Registration: most frames accepted, each within 15 cm / 0.3° of the truth (GNSS noise ~1 m).
   const auto& r = out->result;
-  EXPECT_EQ(r.frames_total(), truth.frames);
-  EXPECT_GE(r.frames_accepted(), r.frames_total() * 9 / 10);
+  EXPECT_EQ(r.stats.frames_total, truth.frames);
+  EXPECT_EQ(r.frames.size(), truth.frames);
+  EXPECT_GE(r.stats.frames_accepted, r.stats.frames_total * 9 / 10);
   size_t checked = 0;
-  for (const auto& q : r.frames()) {
-    if (!q.accepted()) continue;
-    Eigen::Matrix4d m;
-    for (int i = 0; i < 16; ++i) m(i / 4, i % 4) = q.t_map_vehicle().m(i);
-    const Pose est(m);
-    const Pose err = truth.T_world_vehicle.at(q.index()).inverse() * est;
-    EXPECT_LT(err.translation().norm(), 0.15) << "frame " << q.index();
-    EXPECT_LT(Eigen::AngleAxisd(err.linear()).angle(), 0.3 * M_PI / 180) << "frame " << q.index();
+  for (const auto& q : r.frames) {
+    if (!q.accepted) continue;
+    ASSERT_TRUE(q.alignment.has_value()) << "frame " << q.index;
+    const Pose err = truth.T_world_vehicle.at(q.index).inverse() * q.alignment->transform;
+    EXPECT_LT(err.translation().norm(), 0.15) << "frame " << q.index;
+    EXPECT_LT(Eigen::AngleAxisd(err.linear()).angle(), 0.3 * M_PI / 180) << "frame " << q.index;
     ++checked;
   }
   EXPECT_GT(checked, 0u);
   // Dynamic removal removed points (the actors), and the commit wrote tiles and a report.
-  EXPECT_GT(out->stats.points_dynamic, 0u);
-  EXPECT_GT(out->stats.tiles_updated, 0u);
-  EXPECT_GT(out->result.map_version(), 1u);
-  auto report = s.reports->GetReport(out->result.report_id());
+  EXPECT_GT(out->result.stats.points_dynamic, 0u);
+  EXPECT_GT(out->result.stats.tiles_updated, 0u);
+  EXPECT_GT(out->result.stats.map_version, 1u);
+  auto report = s.reports->GetReport(out->result.stats.report_id);
   ASSERT_TRUE(report.ok()) << report.status().ToString();
   // Regions against the truth (docs/benchmarks.md matching rule; K = 1: all confirmed).
   std::vector<tools::sim::DetectedBox> boxes;
@@ -221,7 +220,7 @@ TEST_F(PipelineTest, RegistersRemovesActorsFindsChangesAndCommitsOnce) {
   const uint64_t version = s.tiles->GetMap("sim").value().map_version;
   auto again = RunPipeline(in, cfg);
   ASSERT_TRUE(again.ok());
-  EXPECT_TRUE(again->stats.already_applied);
+  EXPECT_TRUE(again->result.stats.already_applied);
   EXPECT_EQ(s.tiles->GetMap("sim").value().map_version, version);
 }
 
@@ -253,7 +252,7 @@ TEST_F(PipelineTest, ReviewPolicyHoldsConfirmedChangesUntilAcceptedThenAWorkerAp
   EXPECT_EQ(s.tiles->GetMap("sim").value().map_version, before);
   // Accepted: the apply job (as ReviewChange enqueues it) commits the region's tiles in one commit.
   ASSERT_TRUE(s.reports->Review("sim", r.region_id, storage::ReviewState::kAccepted, "ok", "engineer").ok());
-  auto job = s.jobs->Enqueue("sim", std::string(kReviewJobPrefix) + r.region_id, "review");
+  auto job = s.jobs->Enqueue(storage::JobSpec::ReviewApply("sim", r.region_id));
   ASSERT_TRUE(job.ok());
   auto applied = w.RunOnce();
   ASSERT_TRUE(applied.ok() && applied->leased);
@@ -270,7 +269,7 @@ TEST_F(PipelineTest, ReviewPolicyHoldsConfirmedChangesUntilAcceptedThenAWorkerAp
   in.job_id = "apply-again";
   auto again = ApplyReviewedRegion(in, r.region_id, {});
   ASSERT_TRUE(again.ok()) << again.status().ToString();
-  EXPECT_TRUE(again->stats.already_applied);
+  EXPECT_TRUE(again->result.stats.already_applied);
   EXPECT_EQ(s.tiles->GetMap("sim").value().map_version, before + 1);
 }
 
@@ -352,11 +351,9 @@ TEST_F(PipelineTest, ABadGnssStartIsFoundByTheBootstrapGridNotChainedFromAWrongM
   auto worst = [&](const PipelineOutput& out, size_t* accepted) {
     double e = 0;
     *accepted = 0;
-    for (const auto& q : out.result.frames()) {
-      if (!q.accepted()) continue;
-      Eigen::Matrix4d m;
-      for (int i = 0; i < 16; ++i) m(i / 4, i % 4) = q.t_map_vehicle().m(i);
-      e = std::max(e, (truth.T_world_vehicle.at(q.index()).inverse() * Pose(m)).translation().norm());
+    for (const auto& q : out.result.frames) {
+      if (!q.accepted) continue;
+      e = std::max(e, (truth.T_world_vehicle.at(q.index).inverse() * q.alignment->transform).translation().norm());
       ++*accepted;
     }
     return e;
@@ -382,17 +379,17 @@ TEST_F(PipelineTest, ABadGnssStartIsFoundByTheBootstrapGridNotChainedFromAWrongM
   std::printf(
       "[boot] worst accepted frame error %.3f m over %zu frames (%llu bootstrapped); prior only: %.3f m "
       "over %zu frames\n",
-      e, accepted, static_cast<unsigned long long>(out->stats.bootstrap_frames), e_old, accepted_old);
+      e, accepted, static_cast<unsigned long long>(out->result.stats.bootstrap_frames), e_old, accepted_old);
   EXPECT_GT(prior_err.head<2>().norm(), 3.0);  // the premise
   EXPECT_GT(e_old, 1.0);                       // and what it did before (measured 4.2 m, 37 frames)
   EXPECT_LT(e, 0.15);
   EXPECT_GE(accepted, 58u);
-  EXPECT_GE(out->stats.bootstrap_frames, 1u);
+  EXPECT_GE(out->result.stats.bootstrap_frames, 1u);
   // Bad bootstrap settings are refused.
-  for (auto bad : {+[](RegistrationConfig* r) { r->bootstrap_steps = 6; },
-                   +[](RegistrationConfig* r) { r->bootstrap_step_m = 0; },
-                   +[](RegistrationConfig* r) { r->max_bootstrap_correction_m = -1; },
-                   +[](RegistrationConfig* r) { r->reset_after_rejections = 0; }}) {
+  for (auto bad :
+       {+[](RegistrationConfig* r) { r->bootstrap_steps = 6; }, +[](RegistrationConfig* r) { r->bootstrap_step_m = 0; },
+        +[](RegistrationConfig* r) { r->max_bootstrap_correction_m = -1; },
+        +[](RegistrationConfig* r) { r->reset_after_rejections = 0; }}) {
     PipelineConfig c;
     bad(&c.registration);
     EXPECT_EQ(c.Validate().code(), StatusCode::kInvalidArgument);
@@ -516,8 +513,8 @@ TEST_F(PipelineTest, ConcurrentCommitsKeepBothContributionsAndARevertSubtractsOn
   });
   ASSERT_TRUE(out.ok()) << out.status().ToString();
   ASSERT_TRUE(other_done);
-  EXPECT_EQ(out->result.map_version(), base_version + 2);
-  EXPECT_GT(out->stats.regions_applied, 0u) << "the drive should apply change regions (removed surface too)";
+  EXPECT_EQ(out->result.stats.map_version, base_version + 2);
+  EXPECT_GT(out->result.stats.regions_applied, 0u) << "the drive should apply change regions (removed surface too)";
   const auto with_other = TilesAt(s, base_version + 1);
   const auto after = TilesAt(s, std::nullopt);
   size_t written = 0;
@@ -535,7 +532,7 @@ TEST_F(PipelineTest, ConcurrentCommitsKeepBothContributionsAndARevertSubtractsOn
   EXPECT_EQ(RevertJob(rin, "nope", cfg).status().code(), StatusCode::kFailedPrecondition);
   EXPECT_EQ(s.tiles->GetMap("sim").value().map_version, base_version + 2);
   // Revert the drive through the worker, as hdmapd's RevertJob enqueues it.
-  auto job = s.jobs->Enqueue("sim", std::string(kRevertJobPrefix) + "job-r", "revert");
+  auto job = s.jobs->Enqueue(storage::JobSpec::Revert("sim", "job-r"));
   ASSERT_TRUE(job.ok());
   Worker w = NewWorker(s);
   auto run = w.RunOnce();
@@ -553,7 +550,7 @@ TEST_F(PipelineTest, ConcurrentCommitsKeepBothContributionsAndARevertSubtractsOn
   rin.job_id = job->job_id;
   auto again = RevertJob(rin, "job-r", cfg);
   ASSERT_TRUE(again.ok()) << again.status().ToString();
-  EXPECT_TRUE(again->stats.already_applied);
+  EXPECT_TRUE(again->result.stats.already_applied);
   // Reverting the revert re-applies the drive: the map is the drive's version again.
   rin.job_id = "revert:" + job->job_id;
   auto redo = RevertJob(rin, job->job_id, cfg);
@@ -597,19 +594,22 @@ TEST_F(PipelineTest, ResultsAreIdenticalForOneAndTwoThreads) {
   }
   const auto& a = outs[0].result;
   const auto& b = outs[1].result;
-  ASSERT_EQ(a.frames_size(), b.frames_size());
-  EXPECT_GT(a.frames_accepted(), 0u);
-  EXPECT_EQ(a.frames_accepted(), b.frames_accepted());
-  for (int i = 0; i < a.frames_size(); ++i) {
-    EXPECT_EQ(a.frames(i).accepted(), b.frames(i).accepted()) << i;
-    EXPECT_EQ(a.frames(i).t_map_vehicle().SerializeAsString(), b.frames(i).t_map_vehicle().SerializeAsString()) << i;
+  ASSERT_EQ(a.frames.size(), b.frames.size());
+  EXPECT_GT(a.stats.frames_accepted, 0u);
+  EXPECT_EQ(a.stats.frames_accepted, b.stats.frames_accepted);
+  for (size_t i = 0; i < a.frames.size(); ++i) {
+    EXPECT_EQ(a.frames[i].accepted, b.frames[i].accepted) << i;
+    ASSERT_EQ(a.frames[i].alignment.has_value(), b.frames[i].alignment.has_value()) << i;
+    if (a.frames[i].alignment) {
+      EXPECT_TRUE(a.frames[i].alignment->transform.matrix() == b.frames[i].alignment->transform.matrix()) << i;
+    }
   }
   ASSERT_EQ(outs[0].regions.size(), outs[1].regions.size());
   for (size_t i = 0; i < outs[0].regions.size(); ++i) {
     EXPECT_EQ(outs[0].regions[i].bbox_min, outs[1].regions[i].bbox_min);
     EXPECT_EQ(outs[0].regions[i].bbox_max, outs[1].regions[i].bbox_max);
   }
-  EXPECT_EQ(outs[0].stats.points_dynamic, outs[1].stats.points_dynamic);
+  EXPECT_EQ(outs[0].result.stats.points_dynamic, outs[1].result.stats.points_dynamic);
   EXPECT_EQ(hashes[0], hashes[1]) << "the committed tiles differ between 1 and 2 threads";
 }
 

@@ -117,7 +117,9 @@ TEST(WorkerService, HdmapdProcessesAnUploadedLogWithItsOwnWorker) {
   EXPECT_EQ(client->RevertJob("svc", "no-such-job").status().code(), StatusCode::kFailedPrecondition);
   auto revert = client->RevertJob("svc", up->job_id);
   ASSERT_TRUE(revert.ok()) << revert.status().ToString();
-  EXPECT_EQ(revert->log_id(), "revert:" + up->job_id);
+  EXPECT_EQ(revert->kind(), hdmap::v1::JOB_KIND_REVERT);
+  EXPECT_EQ(revert->target_id(), up->job_id);
+  EXPECT_EQ(revert->log_id(), "");
   auto revert_again = client->RevertJob("svc", up->job_id);
   ASSERT_TRUE(revert_again.ok());
   EXPECT_EQ(revert_again->job_id(), revert->job_id());

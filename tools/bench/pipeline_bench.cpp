@@ -37,6 +37,7 @@
 #include "hdmap/tools/sim/output.hpp"
 #include "hdmap/tools/sim/simulator.hpp"
 #include "hdmap/workers/pipeline.hpp"
+#include "hdmap/workers/truth_scorer.hpp"
 
 namespace hdmap::bench {
 namespace {
@@ -104,6 +105,8 @@ struct SeedResult {
   // Cell diagnostics: observed truth cells by kind, detected cells, and those in both.
   size_t truth_added = 0, truth_removed = 0, found_added = 0, found_removed = 0, detected = 0;
   workers::PipelineStats stats;
+  uint64_t labelled_static = 0, static_kept = 0, labelled_dynamic = 0, dynamic_removed = 0;  // truth scoring
+  double dynamic_sa = -1, dynamic_da = -1;
   std::vector<double> err_m, err_deg, prior_err_m, prior_err_deg;
   double pipeline_s = 0, drive_s = 0;
   double pipeline_cpu_s = 0;  // CPU time of the whole process (all threads) during RunPipeline
@@ -160,7 +163,9 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
 
   HDMAP_ASSIGN_OR_RETURN(core::MapProjector projector, core::MapProjector::Create(proj));
   HDMAP_ASSIGN_OR_RETURN(storage::MapInfo map, stores.tiles->GetMap("bench"));
+  workers::TruthLabelScorer scorer;
   workers::PipelineInput in{stores, map, projector, "bench-job", "drive"};
+  in.observer = &scorer;
   workers::PipelineConfig cfg;
   cfg.num_threads = o.threads;
   if (o.change_max_range > 0) cfg.change.max_range = o.change_max_range;
@@ -172,15 +177,16 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
   HDMAP_ASSIGN_OR_RETURN(workers::PipelineOutput out, workers::RunPipeline(in, cfg));
   r.pipeline_cpu_s = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
   r.pipeline_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  r.stats = out.stats;
-  r.accepted = out.result.frames_accepted();
+  r.stats = out.result.stats;
+  r.accepted = r.stats.frames_accepted;
+  r.labelled_static = scorer.labelled_static(), r.static_kept = scorer.static_kept();
+  r.labelled_dynamic = scorer.labelled_dynamic(), r.dynamic_removed = scorer.dynamic_removed();
+  r.dynamic_sa = scorer.sa(), r.dynamic_da = scorer.da();
 
   // Registration vs truth, and the GNSS/INS prior (the baseline) vs truth.
-  for (const auto& q : out.result.frames()) {
-    if (!q.accepted()) continue;
-    Eigen::Matrix4d m;
-    for (int i = 0; i < 16; ++i) m(i / 4, i % 4) = q.t_map_vehicle().m(i);
-    PoseError(truth.T_world_vehicle.at(q.index()), Pose(m), &r.err_m, &r.err_deg);
+  for (const auto& q : out.result.frames) {
+    if (!q.accepted) continue;
+    PoseError(truth.T_world_vehicle.at(q.index), q.alignment->transform, &r.err_m, &r.err_deg);
   }
   {
     HDMAP_ASSIGN_OR_RETURN(auto reader, storage::LogReader::Open(dir + "/drive.hdlog"));
@@ -415,7 +421,7 @@ int RunPipelineBench(const PipelineOptions& o) {
           static_cast<unsigned long long>(r->frames), r->match.regions, r->match.matched_regions, r->match.truths,
           r->match.observable_truths, r->match.matched_observable_truths, r->match_drive.observable_truths,
           r->match_drive.matched_observable_truths, r->match.precision, r->match.recall, r->match_drive.recall,
-          r->cell_iou, r->cell_iou_drive, r->stats.dynamic_sa, r->stats.dynamic_da, Percentile(r->err_m, 0.5),
+          r->cell_iou, r->cell_iou_drive, r->dynamic_sa, r->dynamic_da, Percentile(r->err_m, 0.5),
           Percentile(r->err_deg, 0.5), Percentile(r->prior_err_m, 0.5), Percentile(r->prior_err_deg, 0.5),
           r->pipeline_s, r->drive_s, r->found_added, r->truth_added, r->found_removed, r->truth_removed, r->detected);
       std::fflush(stdout);
@@ -439,8 +445,7 @@ int RunPipelineBench(const PipelineOptions& o) {
     observed += r.match_drive.observable_truths, found_observed += r.match_drive.matched_observable_truths;
     iou_drive_sum += r.cell_iou_drive;
     injected += r.injected;
-    st += r.stats.labelled_static, sk += r.stats.static_kept, dy += r.stats.labelled_dynamic,
-        dr += r.stats.dynamic_removed;
+    st += r.labelled_static, sk += r.static_kept, dy += r.labelled_dynamic, dr += r.dynamic_removed;
     frames += r.frames;
     pipeline_s += r.pipeline_s, drive_s += r.drive_s, pipeline_cpu_s += r.pipeline_cpu_s;
     ms_reg += r.stats.ms_register, ms_dyn += r.stats.ms_dynamic, ms_chg += r.stats.ms_change,

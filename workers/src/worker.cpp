@@ -2,6 +2,9 @@
 
 #include <chrono>
 
+#include "hdmap/workers/truth_scorer.hpp"
+#include "job_result_proto.hpp"
+
 namespace hdmap::workers {
 namespace {
 
@@ -25,13 +28,16 @@ Result<WorkerRun> Worker::RunOnce() {
   run.leased = true;
   run.job_id = job.job_id;
 
+  // A heartbeat (with the progress) at each stage change, else at most every heartbeat_ms.
   int64_t last_beat = 0;
+  std::string last_stage;
   Status stop_reason = Status::Ok();
   ProgressFn progress = [&](const storage::JobProgress& p) -> Status {
     if (stopping_.load()) return Status(StatusCode::kAborted, "worker stopping");
     const int64_t now = NowMs();
-    if (now - last_beat < config_.heartbeat_ms && p.stage == "register" && p.frames_done > 0) return Status::Ok();
+    if (p.stage == last_stage && now - last_beat < config_.heartbeat_ms) return Status::Ok();
     last_beat = now;
+    last_stage = p.stage;
     Status s = stores_.jobs->Heartbeat(job.job_id, config_.worker_id, config_.lease_ms, p);
     if (!s.ok()) stop_reason = s;
     return s;
@@ -46,20 +52,25 @@ Result<WorkerRun> Worker::RunOnce() {
     if (!projector.ok()) {
       out = projector.status().WithContext("map " + job.map_id + " geo-referencing");
     } else {
+      TruthLabelScorer scorer;
       PipelineInput in{stores_, *map, *projector, job.job_id, job.log_id};
-      const std::string review = kReviewJobPrefix, revert = kRevertJobPrefix;
-      if (job.log_id.rfind(review, 0) == 0) {
-        out = ApplyReviewedRegion(in, job.log_id.substr(review.size()), config_.pipeline);
-      } else if (job.log_id.rfind(revert, 0) == 0) {
-        out = RevertJob(in, job.log_id.substr(revert.size()), config_.pipeline);
-      } else {
-        out = RunPipeline(in, config_.pipeline, progress);
+      if (config_.score_truth_labels) in.observer = &scorer;
+      switch (job.kind) {
+        case storage::JobKind::kReviewApply:
+          out = ApplyReviewedRegion(in, job.target_id, config_.pipeline, progress);
+          break;
+        case storage::JobKind::kRevert:
+          out = RevertJob(in, job.target_id, config_.pipeline, progress);
+          break;
+        case storage::JobKind::kDriveLog:
+          out = RunPipeline(in, config_.pipeline, progress);
+          break;
       }
     }
   }
   if (out.ok()) {
     std::string bytes;
-    out->result.SerializeToString(&bytes);
+    ToProto(out->result).SerializeToString(&bytes);
     HDMAP_RETURN_IF_ERROR(
         stores_.jobs->Finish(job.job_id, config_.worker_id, storage::JobState::kSucceeded, bytes, ""));
     run.final_state = storage::JobState::kSucceeded;
@@ -72,8 +83,8 @@ Result<WorkerRun> Worker::RunOnce() {
     return run;
   }
   if (err.code() == StatusCode::kCancelled) {
-    HDMAP_RETURN_IF_ERROR(stores_.jobs->Finish(job.job_id, config_.worker_id, storage::JobState::kCancelled, "",
-                                               "cancelled by request"));
+    HDMAP_RETURN_IF_ERROR(
+        stores_.jobs->Finish(job.job_id, config_.worker_id, storage::JobState::kCancelled, "", "cancelled by request"));
     run.final_state = storage::JobState::kCancelled;
     return run;
   }

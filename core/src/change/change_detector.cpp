@@ -7,9 +7,9 @@
 #include <limits>
 #include <set>
 
-#include "../dynamic/parallel_chunks.hpp"
-#include "../dynamic/surface_gaussian.hpp"
-#include "hdmap/core/dynamic/ray_traversal.hpp"
+#include "../common/parallel_chunks.hpp"
+#include "../common/surface_gaussian.hpp"
+#include "hdmap/core/geometry/ray_traversal.hpp"
 
 namespace hdmap::core {
 namespace {

@@ -6,7 +6,7 @@
 #include <map>
 #include <unordered_map>
 
-#include "hdmap/core/dynamic/ray_traversal.hpp"
+#include "hdmap/core/geometry/ray_traversal.hpp"
 
 namespace hdmap::core {
 namespace {

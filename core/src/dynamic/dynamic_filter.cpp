@@ -6,8 +6,8 @@
 #include <cmath>
 #include <cstdlib>
 
-#include "parallel_chunks.hpp"
-#include "surface_gaussian.hpp"
+#include "../common/parallel_chunks.hpp"
+#include "../common/surface_gaussian.hpp"
 
 namespace hdmap::core {
 namespace {

@@ -20,38 +20,17 @@ Pose PoseFromTransform(const hdmap::v1::Transform& t) {
   return T;
 }
 
-namespace {
-// The motion's fraction s given its rotation as angle-axis (computed once per frame).
-Pose Interpolate(const Eigen::AngleAxisd& aa, const VehicleMotion& m, double s) {
-  Pose T = Pose::Identity();
-  T.linear() = Eigen::AngleAxisd(aa.angle() * s, aa.axis()).toRotationMatrix();
-  T.translation() = m.delta.translation() * s;
-  return T;
-}
-}  // namespace
-
-Pose InterpolateMotion(const VehicleMotion& m, double s) { return Interpolate(Eigen::AngleAxisd(m.delta.linear()), m, s); }
-
-VehicleMotion MotionFromOdometry(const hdmap::v1::DriveLogFrame& f, double dt) {
-  VehicleMotion m;
-  if (!f.has_odometry() || !(dt > 0)) return m;
-  const double v = f.odometry().speed_mps(), w = f.odometry().yaw_rate_rps();
-  if (!std::isfinite(v) || !std::isfinite(w)) return m;
-  const double yaw = w * dt;
-  m.delta.linear() = core::RotationFromRpy(0, 0, yaw);
-  m.delta.translation() = Vec3(v * dt * std::cos(yaw / 2), v * dt * std::sin(yaw / 2), 0.0);
-  m.dt = dt;
-  m.valid = true;
-  return m;
+hdmap::v1::Transform TransformFromPose(const Pose& T) {
+  hdmap::v1::Transform t;
+  const Eigen::Matrix4d m = T.matrix();
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) t.add_m(m(r, c));
+  return t;
 }
 
-VehicleMotion MotionBetween(const Pose& a, const Pose& b, double dt_ab) {
-  VehicleMotion m;
-  if (!(dt_ab > 0)) return m;
-  m.delta = a.inverse() * b;
-  m.dt = dt_ab;
-  m.valid = true;
-  return m;
+core::VehicleMotion MotionFromOdometry(const hdmap::v1::DriveLogFrame& f, double dt) {
+  if (!f.has_odometry()) return {};
+  return core::MotionFromWheelOdometry(f.odometry().speed_mps(), f.odometry().yaw_rate_rps(), dt);
 }
 
 bool HasGnssFix(const hdmap::v1::DriveLogFrame& f) {
@@ -67,8 +46,7 @@ SensorRig SensorRig::FromHeader(const hdmap::v1::DriveLogHeader& header) {
   return rig;
 }
 
-Result<Pose> GnssInsPose(const hdmap::v1::DriveLogFrame& f, const core::MapProjector& projector,
-                         const SensorRig& rig) {
+Result<Pose> GnssInsPose(const hdmap::v1::DriveLogFrame& f, const core::MapProjector& projector, const SensorRig& rig) {
   if (!HasGnssFix(f)) {
     return Status::FailedPrecondition("frame " + std::to_string(f.index()) + " has no GNSS fix and INS attitude");
   }
@@ -86,7 +64,7 @@ Result<Pose> GnssInsPose(const hdmap::v1::DriveLogFrame& f, const core::MapProje
 }
 
 Result<FramePointStats> FramePoints(const hdmap::v1::DriveLogFrame& f, const SensorRig& rig,
-                                    const FramePointOptions& options, const VehicleMotion& motion,
+                                    const FramePointOptions& options, const core::VehicleMotion& motion,
                                     core::Points* out, LidarScan* scratch, std::vector<uint8_t>* labels) {
   auto sit = rig.T_vehicle_sensor.find(f.sensor_id());
   if (sit == rig.T_vehicle_sensor.end()) {
@@ -117,7 +95,7 @@ Result<FramePointStats> FramePoints(const hdmap::v1::DriveLogFrame& f, const Sen
     if (st.deskewed) {
       const double o = scratch->time_offset[i];
       if (std::isfinite(o)) {
-        if (o != last_offset) T_offset = Interpolate(aa, motion, o / motion.dt), last_offset = o;
+        if (o != last_offset) T_offset = core::InterpolateMotion(aa, motion, o / motion.dt), last_offset = o;
         pv = T_offset * pv;
       }
     }

@@ -5,16 +5,12 @@
 #include <filesystem>
 #include <fstream>
 
+#include "hdmap/storage/log/frame_geometry.hpp"
 #include "hdmap/storage/log/lidar_points.hpp"
 
 namespace hdmap::tools::internal {
 
-void SetTransform(const core::Pose& T, hdmap::v1::Transform* out) {
-  out->clear_m();
-  const Eigen::Matrix4d m = T.matrix();
-  for (int r = 0; r < 4; ++r)
-    for (int c = 0; c < 4; ++c) out->add_m(r == 3 ? (c == 3 ? 1.0 : 0.0) : m(r, c));
-}
+void SetTransform(const core::Pose& T, hdmap::v1::Transform* out) { *out = storage::TransformFromPose(T); }
 
 hdmap::v1::DriveLogHeader MakeImportHeader(const ImportLogOptions& o, const std::string& out_log,
                                            const std::string& default_model, uint32_t default_beams,

@@ -8,8 +8,8 @@
 #include <map>
 
 #include "file_util.hpp"
-#include "hdmap/core/dynamic/ray_traversal.hpp"
 #include "hdmap/core/geo/map_projector.hpp"
+#include "hdmap/core/geometry/ray_traversal.hpp"
 #include "hdmap/core/geometry/voxel_filter.hpp"
 #include "hdmap/storage/log/frame_geometry.hpp"
 #include "hdmap/storage/log/lidar_points.hpp"
@@ -27,7 +27,7 @@ using core::Vec3;
 constexpr double kDeg = M_PI / 180.0;
 constexpr double kMinMotionDt = 0.02;  // s: shorter spans between frames give no motion estimate
 
-using Motion = storage::VehicleMotion;
+using Motion = core::VehicleMotion;
 using storage::HasGnssFix;
 using storage::MotionFromOdometry;
 
@@ -93,9 +93,9 @@ Pose Builder::Predict(const hdmap::v1::DriveLogFrame& f, const Pose& prior) {
     predicted = *last_pose_ * MotionFromOdometry(f, dt).delta;
   } else if (before_last_pose_ && last_t_ns_ > before_last_t_ns_ && dt > 0) {
     // Constant velocity: the last motion, scaled to this interval.
-    const Motion m = storage::MotionBetween(*before_last_pose_, *last_pose_,
-                                            static_cast<double>(last_t_ns_ - before_last_t_ns_) * 1e-9);
-    predicted = *last_pose_ * storage::InterpolateMotion(m, dt / m.dt);
+    const Motion m = core::MotionBetween(*before_last_pose_, *last_pose_,
+                                         static_cast<double>(last_t_ns_ - before_last_t_ns_) * 1e-9);
+    predicted = *last_pose_ * core::InterpolateMotion(m, dt / m.dt);
   }
   // Drift against GNSS, averaged over the last fixes so their white noise does not trigger it.
   gnss_offsets_.push_back(prior.translation() - predicted.translation());

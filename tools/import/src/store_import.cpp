@@ -5,7 +5,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "hdmap/codec/tile_codec.hpp"
+#include "hdmap/storage/tile_write.hpp"
 #include "hdmap/tools/import/map_dir.hpp"
 #include "hdmap/tools/map_projector_yaml.hpp"
 
@@ -26,13 +26,8 @@ Result<uint64_t> ImportMapDirIntoStore(const std::string& map_dir, const storage
   commit.job_id = options.import_id.empty() ? "import-" + mi.map_id + "-base" : options.import_id;
   for (const auto& e : dir.tiles()) {
     HDMAP_ASSIGN_OR_RETURN(core::Tile t, dir.LoadTile(e.key));
-    storage::TileWrite w;
+    HDMAP_ASSIGN_OR_RETURN(storage::TileWrite w, storage::EncodeTileWrite(t, mi.map_id));
     w.key = e.key;
-    codec::EncodeOptions eo;
-    eo.map_id = mi.map_id;
-    HDMAP_ASSIGN_OR_RETURN(w.exact_blob, codec::EncodeTile(t, eo));
-    eo.profile = codec::Profile::kCompact;
-    HDMAP_ASSIGN_OR_RETURN(w.compact_blob, codec::EncodeTile(t, eo));
     commit.tiles.push_back(std::move(w));
   }
   return stores.tiles->CommitJob(commit);

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "hdmap/core/dynamic/ray_traversal.hpp"
+#include "hdmap/core/geometry/ray_traversal.hpp"
 
 namespace hdmap::tools {
 

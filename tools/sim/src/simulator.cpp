@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstring>
 
+#include "hdmap/storage/log/frame_geometry.hpp"
 #include "hdmap/version.hpp"
 
 namespace hdmap::tools::sim {
@@ -40,12 +41,7 @@ struct ActiveActor {
   ActorState a, b;  // exact states at the frame's knots t0 and t0 + period
 };
 
-void SetTransform(const core::Pose& T, hdmap::v1::Transform* out) {
-  out->clear_m();
-  for (int r = 0; r < 4; ++r) {
-    for (int c = 0; c < 4; ++c) out->add_m(T.matrix()(r, c));
-  }
-}
+void SetTransform(const core::Pose& T, hdmap::v1::Transform* out) { *out = storage::TransformFromPose(T); }
 
 void SetDiagonal(const Vec3& v, google::protobuf::RepeatedField<double>* out) {
   out->Clear();

@@ -74,6 +74,9 @@ struct WorkersConfig {
   int pipeline_threads = 0;                  ///< TBB threads per job for NDT, rays, change (0 = all cores), [0, 256]
   int64_t lease_ms = 120000;                 ///< a job's lease without heartbeat, [1000, 86400000]
   uint64_t tile_cache_bytes = 512ull << 20;  ///< decoded map tiles per job, [1 MiB, 1 TiB]
+  /// Score the dynamic filter against the logs' per-point truth labels (simulator logs) into each
+  /// job's summary (workers::TruthLabelScorer): for the demo and evaluations, off in production.
+  bool score_truth_labels = false;
 };
 
 struct ServerConfig {

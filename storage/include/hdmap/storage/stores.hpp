@@ -235,11 +235,39 @@ struct JobProgress {
   double eta_s = 0.0;
 };
 
+/// What a job does.
+enum class JobKind : int {
+  kDriveLog = 0,     ///< process the drive log `log_id` (uploaded by `vehicle_id`)
+  kReviewApply = 1,  ///< apply the change region `target_id`, accepted by an engineer
+  kRevert = 2,       ///< undo the applied job `target_id`
+};
+const char* JobKindName(JobKind k);  ///< "drive_log", "review_apply", "revert"
+
+/// A job to enqueue. Drive-log jobs name a log and vehicle and no target; review-apply and
+/// revert jobs name a target and no log or vehicle.
+struct JobSpec {
+  std::string map_id;
+  JobKind kind = JobKind::kDriveLog;
+  std::string log_id, vehicle_id;
+  std::string target_id;
+  static JobSpec DriveLog(std::string map_id, std::string log_id, std::string vehicle_id) {
+    return {std::move(map_id), JobKind::kDriveLog, std::move(log_id), std::move(vehicle_id), {}};
+  }
+  static JobSpec ReviewApply(std::string map_id, std::string region_id) {
+    return {std::move(map_id), JobKind::kReviewApply, {}, {}, std::move(region_id)};
+  }
+  static JobSpec Revert(std::string map_id, std::string job_id) {
+    return {std::move(map_id), JobKind::kRevert, {}, {}, std::move(job_id)};
+  }
+};
+
 struct Job {
   std::string job_id;
   std::string map_id;
-  std::string log_id;
-  std::string vehicle_id;
+  JobKind kind = JobKind::kDriveLog;
+  std::string log_id;      ///< drive-log jobs
+  std::string vehicle_id;  ///< drive-log jobs
+  std::string target_id;   ///< review-apply jobs: the region; revert jobs: the job reverted
   JobState state = JobState::kQueued;
   uint32_t attempts = 0;
   std::string lease_owner;
@@ -253,6 +281,7 @@ struct Job {
 
 struct JobFilter {
   std::optional<std::string> map_id, vehicle_id, log_id;
+  std::optional<JobKind> kind;
   std::optional<JobState> state;
   uint32_t limit = 100;
 };
@@ -260,10 +289,15 @@ struct JobFilter {
 class JobQueue {
  public:
   virtual ~JobQueue() = default;
-  /// Idempotent per (map_id, log_id): a second call returns the existing job (whatever its
-  /// state), so a crash between CommitUpload and SetUploadJob never creates a second job.
-  /// Errors: NOT_FOUND (map), INVALID_ARGUMENT (ids).
-  virtual Result<Job> Enqueue(const std::string& map_id, const std::string& log_id, const std::string& vehicle_id) = 0;
+  /// Idempotent per (map_id, kind, log_id, target_id): a second call returns the existing job
+  /// (whatever its state), so a crash between CommitUpload and SetUploadJob never creates a
+  /// second job, nor a repeated review or revert request a second apply. Errors: NOT_FOUND
+  /// (map), INVALID_ARGUMENT (ids, or fields the kind does not take).
+  virtual Result<Job> Enqueue(const JobSpec& spec) = 0;
+  /// A drive-log job (JobSpec::DriveLog).
+  Result<Job> Enqueue(const std::string& map_id, const std::string& log_id, const std::string& vehicle_id) {
+    return Enqueue(JobSpec::DriveLog(map_id, log_id, vehicle_id));
+  }
   /// Leases the oldest queued (or lease-expired running) job, or nullopt; `attempts` counts
   /// leases. A lease-expired job that already had the configured maximum of attempts fails
   /// instead ("lease expired N times"); a lease-expired job with a cancel request is cancelled.
@@ -317,7 +351,7 @@ class ReportStore {
 // ------------------------------------------------------------------------------ embedded store
 
 /// Version of the SQLite schema this binary writes (docs/storage.md lists the history).
-inline constexpr int kEmbeddedSchemaVersion = 2;
+inline constexpr int kEmbeddedSchemaVersion = 3;
 
 struct EmbeddedStoreConfig {
   std::string root;                ///< directory: hdmap.db (SQLite, WAL) + blobs/ + logs/ + uploads/

@@ -1,8 +1,8 @@
 /// @file worker.hpp
-/// @brief The job loop: lease a job from the JobQueue, run the pipeline on its log, heart-beat
-/// progress while it runs, and finish it (succeeded with its JobResult, failed with the reason,
-/// or cancelled). hdmapd runs `workers.threads` of these in-process (the default deployment);
-/// the same class serves a separate worker process over a shared store.
+/// @brief The job loop: lease a job from the JobQueue, run it by its kind (RunPipeline for a
+/// drive log, ApplyReviewedRegion, RevertJob), heart-beat progress while it runs, and finish it (succeeded with its
+/// JobResult, failed with the reason, or cancelled). hdmapd runs `workers.threads` of these in-process (the default
+/// deployment); the same class serves a separate worker process over a shared store.
 ///
 /// Failure semantics: a pipeline error fails the job with the error's message (and the per-frame
 /// result so far when registration ran), never leaves a partial map (the pipeline commits
@@ -31,6 +31,9 @@ struct WorkerConfig {
   int64_t heartbeat_ms = 2'000;      ///< heartbeats (and progress) at most this often
   int64_t idle_poll_ms = 200;        ///< when the queue is empty, look again after this
   PipelineConfig pipeline;
+  /// Score the dynamic filter against the logs' truth labels (TruthLabelScorer) and add the
+  /// figures to each drive-log job's summary: for simulator logs (the demo, evaluations).
+  bool score_truth_labels = false;
 };
 
 /// What RunOnce did.

@@ -72,8 +72,8 @@
 #include <memory>
 #include <vector>
 
-#include "hdmap/core/dynamic/ray_traversal.hpp"
 #include "hdmap/core/geometry/pose.hpp"
+#include "hdmap/core/geometry/ray_traversal.hpp"
 #include "hdmap/core/ndt/voxel_stats.hpp"
 #include "hdmap/core/status.hpp"
 

@@ -24,23 +24,27 @@
 #include <Eigen/Eigenvalues>
 
 #include "hdmap/core/geometry/pose.hpp"
+#include "hdmap/core/geometry/voxel_key.hpp"
 
 namespace hdmap::core {
 
-/// Integer voxel coordinates: voxel (i,j,k) spans [i,i+1)·res × [j,j+1)·res × [k,k+1)·res.
-using VoxelKey = Eigen::Vector3i;
-
 struct VoxelStats {
   uint64_t count = 0;
-  double sum[3] = {0, 0, 0};                 ///< Σx (local coordinates, m)
-  double sum_sq[6] = {0, 0, 0, 0, 0, 0};     ///< Σxxᵀ upper triangle: xx xy xz yy yz zz (m²)
+  double sum[3] = {0, 0, 0};              ///< Σx (local coordinates, m)
+  double sum_sq[6] = {0, 0, 0, 0, 0, 0};  ///< Σxxᵀ upper triangle: xx xy xz yy yz zz (m²)
 
   /// Adds one point given relative to this voxel's local origin.
   void Add(const Vec3& p) {
     ++count;
-    sum[0] += p.x(); sum[1] += p.y(); sum[2] += p.z();
-    sum_sq[0] += p.x() * p.x(); sum_sq[1] += p.x() * p.y(); sum_sq[2] += p.x() * p.z();
-    sum_sq[3] += p.y() * p.y(); sum_sq[4] += p.y() * p.z(); sum_sq[5] += p.z() * p.z();
+    sum[0] += p.x();
+    sum[1] += p.y();
+    sum[2] += p.z();
+    sum_sq[0] += p.x() * p.x();
+    sum_sq[1] += p.x() * p.y();
+    sum_sq[2] += p.x() * p.z();
+    sum_sq[3] += p.y() * p.y();
+    sum_sq[4] += p.y() * p.z();
+    sum_sq[5] += p.z() * p.z();
   }
   /// Adds another voxel's statistics (same local origin).
   void Merge(const VoxelStats& o) {
@@ -73,8 +77,12 @@ struct VoxelStats {
     return m;
   }
   void SetSumSq(const Mat3& m) {
-    sum_sq[0] = m(0, 0); sum_sq[1] = m(0, 1); sum_sq[2] = m(0, 2);
-    sum_sq[3] = m(1, 1); sum_sq[4] = m(1, 2); sum_sq[5] = m(2, 2);
+    sum_sq[0] = m(0, 0);
+    sum_sq[1] = m(0, 1);
+    sum_sq[2] = m(0, 2);
+    sum_sq[3] = m(1, 1);
+    sum_sq[4] = m(1, 2);
+    sum_sq[5] = m(2, 2);
   }
   /// Mean relative to the local origin (requires count > 0).
   Vec3 Mean() const { return Sum() / static_cast<double>(count); }
@@ -86,8 +94,10 @@ struct VoxelStats {
   }
   bool operator==(const VoxelStats& o) const {
     if (count != o.count) return false;
-    for (int i = 0; i < 3; ++i) if (sum[i] != o.sum[i]) return false;
-    for (int i = 0; i < 6; ++i) if (sum_sq[i] != o.sum_sq[i]) return false;
+    for (int i = 0; i < 3; ++i)
+      if (sum[i] != o.sum[i]) return false;
+    for (int i = 0; i < 6; ++i)
+      if (sum_sq[i] != o.sum_sq[i]) return false;
     return true;
   }
 };

@@ -18,6 +18,7 @@
 #include <string>
 
 #include "hdmap/core/geo/map_projector.hpp"
+#include "hdmap/core/geometry/motion.hpp"
 #include "hdmap/core/geometry/pose.hpp"
 #include "hdmap/core/status.hpp"
 #include "hdmap/storage/log/lidar_points.hpp"
@@ -28,21 +29,12 @@ namespace hdmap::storage {
 /// A Transform message as a pose (the rotation re-orthonormalized). Callers validate the message
 /// first (16 finite values; DriveLogValidator).
 core::Pose PoseFromTransform(const hdmap::v1::Transform& t);
+/// A pose as a Transform message (its 4×4 matrix, row-major).
+hdmap::v1::Transform TransformFromPose(const core::Pose& T);
 
-/// The vehicle's motion over `dt` seconds, as T_vehicle(t0)_vehicle(t0 + dt).
-struct VehicleMotion {
-  core::Pose delta = core::Pose::Identity();
-  double dt = 0.0;
-  bool valid = false;
-};
-
-/// T_v(0)_v(s·dt) for a fraction s (any real: linear in the rotation angle and the translation,
-/// which extrapolates beyond [0, 1]).
-core::Pose InterpolateMotion(const VehicleMotion& m, double s);
 /// Motion from the frame's wheel odometry (speed, yaw rate: a planar arc), invalid without it.
-VehicleMotion MotionFromOdometry(const hdmap::v1::DriveLogFrame& f, double dt);
-/// Constant velocity: the motion between two poses `dt_ab` apart, for use over another interval.
-VehicleMotion MotionBetween(const core::Pose& a, const core::Pose& b, double dt_ab);
+/// (core::MotionFromWheelOdometry over the frame's odometry message).
+core::VehicleMotion MotionFromOdometry(const hdmap::v1::DriveLogFrame& f, double dt);
 
 /// The frame has a GNSS fix (not NONE) and an INS attitude.
 bool HasGnssFix(const hdmap::v1::DriveLogFrame& f);
@@ -67,8 +59,8 @@ struct FramePointOptions {
 
 /// What FramePoints did.
 struct FramePointStats {
-  size_t read = 0;     ///< points in the frame
-  size_t kept = 0;     ///< after the range gate and non-finite removal
+  size_t read = 0;  ///< points in the frame
+  size_t kept = 0;  ///< after the range gate and non-finite removal
   bool deskewed = false;
 };
 
@@ -77,7 +69,7 @@ struct FramePointStats {
 /// kept points, in the same order (0 where the frame has none). Errors: INVALID_ARGUMENT for a
 /// sensor id not in the rig; DATA_LOSS for a malformed point payload.
 Result<FramePointStats> FramePoints(const hdmap::v1::DriveLogFrame& f, const SensorRig& rig,
-                                    const FramePointOptions& options, const VehicleMotion& motion,
+                                    const FramePointOptions& options, const core::VehicleMotion& motion,
                                     core::Points* out, LidarScan* scratch, std::vector<uint8_t>* labels = nullptr);
 
 }  // namespace hdmap::storage

@@ -11,13 +11,13 @@
 #include <set>
 #include <tuple>
 
+#include "core/synthetic_lidar.hpp"
 #include "hdmap/core/change/change_detector.hpp"
 #include "hdmap/core/change/change_regions.hpp"
 #include "hdmap/core/dynamic/dynamic_filter.hpp"
 #include "hdmap/core/ndt/ndt_matcher.hpp"
 #include "hdmap/core/tile/tile.hpp"
 #include "testing/scenes.hpp"
-#include "workers/synthetic_lidar.hpp"
 
 namespace hdmap::core {
 namespace {

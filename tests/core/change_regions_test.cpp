@@ -5,11 +5,11 @@
 #include <cstdio>
 #include <map>
 
+#include "core/synthetic_lidar.hpp"
 #include "hdmap/core/change/change_detector.hpp"
 #include "hdmap/core/change/change_regions.hpp"
-#include "hdmap/core/dynamic/ray_traversal.hpp"
+#include "hdmap/core/geometry/ray_traversal.hpp"
 #include "hdmap/core/tile/tile.hpp"
-#include "workers/synthetic_lidar.hpp"
 
 namespace hdmap::core {
 namespace {

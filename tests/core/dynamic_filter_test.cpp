@@ -12,9 +12,9 @@
 #include <set>
 #include <tuple>
 
+#include "core/synthetic_lidar.hpp"
 #include "hdmap/core/dynamic/dynamic_filter.hpp"
-#include "hdmap/core/dynamic/ray_traversal.hpp"
-#include "workers/synthetic_lidar.hpp"
+#include "hdmap/core/geometry/ray_traversal.hpp"
 
 namespace hdmap::core {
 namespace {

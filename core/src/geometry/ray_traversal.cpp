@@ -1,4 +1,4 @@
-#include "hdmap/core/dynamic/ray_traversal.hpp"
+#include "hdmap/core/geometry/ray_traversal.hpp"
 
 #include <algorithm>
 #include <array>

@@ -1,0 +1,222 @@
+// Stage 4: the log's change mask clustered into regions and matched with the map's tracked
+// regions; evidence in regions not applied yet held aside, confirmed regions applied per the
+// review policy; the new tile versions and the report committed atomically.
+#include <algorithm>
+
+#include "hdmap/codec/tile_codec.hpp"
+#include "hdmap/core/tile/tile_cells.hpp"
+#include "stages.hpp"
+
+namespace hdmap::workers::stages {
+namespace {
+
+storage::ChangeType ToStoreType(core::ChangeType t) {
+  switch (t) {
+    case core::ChangeType::kRemoved:
+      return storage::ChangeType::kRemoved;
+    case core::ChangeType::kChanged:
+      return storage::ChangeType::kChanged;
+    default:
+      return storage::ChangeType::kAdded;
+  }
+}
+
+// What the regions a log touched do to the commit.
+struct RegionEffects {
+  std::map<core::TileKey, core::Tile> applied_add;  // held evidence being applied
+  RemovalMap removals;                              // old surface to remove
+  // Evidence cells of regions that stay held: the log's hit/miss counts there are held aside too
+  // (merged, the map would show the unconfirmed surface to the next drives' change detection).
+  core::VoxelKeySet held_cells = core::MakeVoxelKeySet();
+};
+
+// Per region the log touched: its static points move from the log's delta into the region's
+// held evidence until the region is applied, which happens once it is confirmed, at once under
+// auto-merge or when an engineer accepted it before.
+Result<RegionEffects> HoldOrApply(const JobContext& ctx, const std::set<uint64_t>& touched, ChangeEvidence& ev,
+                                  TrackedRegions& tracked, Publication* pub) {
+  const core::TileConfig& tc = ctx.in.map.tile_config;
+  const double eres = tc.evidence_resolution;
+  const bool auto_merge = ctx.in.map.review_policy == storage::ReviewPolicy::kAutoMerge;
+  RegionEffects fx;
+  for (uint64_t id : touched) {
+    const core::TrackedRegion* r = tracked.ledger->Find(id);
+    if (!r || r->status == core::RegionStatus::kDismissed) continue;
+    RegionPayload& pl = tracked.payloads[id];
+    const bool was_applied = pl.applied;
+    pl.region = *r;
+    if (was_applied) continue;  // the map already shows the change: this log's points merge normally
+    const auto keys = core::NdtKeysOfCells(CellKeys(*r), eres, tc.ndt_resolutions);
+    HDMAP_ASSIGN_OR_RETURN(auto held, DecodeHeld(pl));
+    for (auto& [k, dt] : ev.delta) {
+      std::optional<core::Tile> taken;
+      HDMAP_ASSIGN_OR_RETURN(bool moved, core::TakeCells(&dt, keys, &taken));
+      if (!moved) continue;
+      for (const auto& c : taken->SortedCells(0)) pub->points_held += c.stats.count;
+      HDMAP_RETURN_IF_ERROR(core::MergeTileInto(k, std::move(*taken), &held));
+    }
+    auto sit = tracked.stored.find(id);
+    const bool accepted = sit != tracked.stored.end() && sit->second.review == storage::ReviewState::kAccepted;
+    if (r->status == core::RegionStatus::kConfirmed && (auto_merge || accepted)) {
+      HDMAP_RETURN_IF_ERROR(
+          CollectApplication(*r, std::move(held), eres, ctx.grid, &pl, &fx.applied_add, &fx.removals));
+      held.clear();
+      ++pub->regions_applied;
+    }
+    if (!pl.applied) {
+      for (const auto& c : r->cells) fx.held_cells.insert(c.key);
+    }
+    pl.held_tiles.clear();
+    for (const auto& [k, t] : held) {
+      codec::EncodeOptions eo;
+      eo.profile = codec::Profile::kExact;
+      eo.map_id = ctx.in.map.map_id;
+      HDMAP_ASSIGN_OR_RETURN(pl.held_tiles[k], codec::EncodeTile(t, eo));
+    }
+  }
+  return fx;
+}
+
+// The report's row of one tracked region.
+storage::ChangeRegion RegionRow(const JobContext& ctx, const core::TrackedRegion& r, uint64_t id,
+                                const TrackedRegions& tracked, const core::ChangeRegion* detection) {
+  const double eres = ctx.in.map.tile_config.evidence_resolution;
+  storage::ChangeRegion cr;
+  auto sit = tracked.stored.find(id);
+  if (sit != tracked.stored.end()) cr = sit->second;
+  cr.region_id = sit != tracked.stored.end() ? sit->second.region_id : "reg-" + std::to_string(id);
+  cr.map_id = ctx.in.map.map_id;
+  cr.type = ToStoreType(r.type);
+  cr.bbox_min = r.bbox_min;
+  cr.bbox_max = r.bbox_max;
+  cr.volume_m3 = static_cast<double>(r.cells.size()) * eres * eres * eres;
+  cr.confidence = std::clamp(r.confidence, 0.0, 1.0);
+  core::Vec3 centroid = core::Vec3::Zero();
+  std::set<core::TileKey> tiles;
+  for (const auto& c : r.cells) {
+    const core::Vec3 centre = core::VoxelCentre(c.key, eres);
+    centroid += centre;
+    tiles.insert(ctx.grid.KeyOf(centre));
+  }
+  if (!r.cells.empty()) centroid /= static_cast<double>(r.cells.size());
+  auto geo = ctx.in.projector.Reverse(centroid);
+  if (geo.ok()) cr.centroid_lat_deg = geo->lat_deg, cr.centroid_lon_deg = geo->lon_deg;
+  cr.tiles.assign(tiles.begin(), tiles.end());
+  if (detection) {
+    cr.supporting_frames = std::max(cr.supporting_frames, detection->supporting_frames);
+    if (std::find(cr.job_ids.begin(), cr.job_ids.end(), ctx.in.job_id) == cr.job_ids.end()) {
+      cr.job_ids.push_back(ctx.in.job_id);
+    }
+  }
+  cr.supporting_logs = static_cast<uint32_t>(r.supporting_logs.size());
+  cr.state =
+      r.status == core::RegionStatus::kConfirmed ? storage::RegionState::kConfirmed : storage::RegionState::kCandidate;
+  cr.first_seen_ns = r.first_seen_ns;
+  cr.last_seen_ns = r.last_seen_ns;
+  auto pit = tracked.payloads.find(id);
+  cr.held_evidence = EncodeRegionPayload(pit != tracked.payloads.end() ? pit->second : RegionPayload{});
+  return cr;
+}
+
+}  // namespace
+
+Result<TrackedRegions> LoadTrackedRegions(const JobContext& ctx) {
+  storage::ReportFilter rf;
+  rf.map_id = ctx.in.map.map_id;
+  rf.limit = 10000;
+  HDMAP_ASSIGN_OR_RETURN(std::vector<storage::ChangeRegion> stored, ctx.in.stores.reports->ListRegions(rf));
+  TrackedRegions out;
+  std::vector<core::TrackedRegion> regions;
+  std::set<std::string> logs;
+  uint64_t next_id = 1;
+  for (auto& s : stored) {
+    if (s.review == storage::ReviewState::kRejected) continue;  // discarded by an engineer
+    auto p = DecodeRegionPayload(s.held_evidence);
+    if (!p.ok()) return p.status().WithContext("region " + s.region_id);
+    next_id = std::max(next_id, p->region.id + 1);
+    for (const auto& l : p->region.supporting_logs) logs.insert(l);
+    for (const auto& l : p->region.contradicting_logs) logs.insert(l);
+    regions.push_back(p->region);
+    out.stored[p->region.id] = std::move(s);
+    out.payloads[p->region.id] = std::move(*p);
+  }
+  std::sort(regions.begin(), regions.end(), [](const auto& a, const auto& b) { return a.id < b.id; });
+  core::LedgerConfig lc = ctx.cfg.ledger;
+  lc.confirm_logs = std::max<uint32_t>(1, ctx.in.map.confirmations_k);
+  HDMAP_ASSIGN_OR_RETURN(
+      core::ChangeLedger ledger,
+      core::ChangeLedger::FromRegions(lc, ctx.in.map.tile_config.evidence_resolution, std::move(regions),
+                                      std::vector<std::string>(logs.begin(), logs.end()), next_id));
+  out.ledger.emplace(std::move(ledger));
+  return out;
+}
+
+Result<Publication> Publish(const JobContext& ctx, ChangeEvidence& ev, TrackedRegions& tracked, TileCache& cache,
+                            const SummaryFn& summary) {
+  const core::TileConfig& tc = ctx.in.map.tile_config;
+  const std::string& map_id = ctx.in.map.map_id;
+  Publication pub;
+  HDMAP_ASSIGN_OR_RETURN(std::vector<core::ChangeRegion> detections, core::ClusterChanges(ev.mask, ctx.cfg.cluster));
+  HDMAP_ASSIGN_OR_RETURN(core::LedgerUpdate upd, tracked.ledger->AddLog(ctx.in.log_id, detections, &ev.mask));
+  pub.regions_created = upd.created.size();
+  pub.regions_updated = upd.updated.size();
+  pub.regions_confirmed = upd.confirmed.size();
+  std::map<uint64_t, const core::ChangeRegion*> detection_of;
+  for (size_t i = 0; i < upd.region_of_detection.size() && i < detections.size(); ++i) {
+    detection_of[upd.region_of_detection[i]] = &detections[i];
+  }
+  std::set<uint64_t> touched(upd.created.begin(), upd.created.end());
+  touched.insert(upd.updated.begin(), upd.updated.end());
+  touched.insert(upd.confirmed.begin(), upd.confirmed.end());
+  touched.insert(upd.contradicted.begin(), upd.contradicted.end());
+  HDMAP_ASSIGN_OR_RETURN(RegionEffects fx, HoldOrApply(ctx, touched, ev, tracked, &pub));
+
+  // New tile versions: map tile − removed surface + the log's static delta + applied held
+  // evidence + the log's evidence counts outside held cells.
+  std::map<core::TileKey, std::vector<core::KeyedEvidence>> evidence;
+  for (const auto& e : ev.mask.EvidenceDelta()) {
+    if (fx.held_cells.count(e.key)) continue;
+    evidence[ctx.grid.KeyOf(core::VoxelCentre(e.key, tc.evidence_resolution))].push_back(e);
+  }
+  std::set<core::TileKey> keys;
+  for (const auto& [k, t] : ev.delta) {
+    if (t.NumCells(0) > 0) keys.insert(k);
+  }
+  for (const auto& [k, t] : fx.applied_add) keys.insert(k);
+  for (const auto& [k, r] : fx.removals) keys.insert(k);
+  for (const auto& [k, e] : evidence) keys.insert(k);
+  const BuildWritesFn build = [&](TileCache& snapshot) {
+    return BuildTileWrites(snapshot, tc, map_id, keys, ev.delta, fx.applied_add, fx.removals, evidence, nullptr);
+  };
+  storage::JobCommit commit;
+  commit.map_id = map_id;
+  commit.job_id = ctx.in.job_id;
+  HDMAP_ASSIGN_OR_RETURN(commit.tiles, BuildTileWrites(cache, tc, map_id, keys, ev.delta, fx.applied_add, fx.removals,
+                                                       evidence, &pub.points_merged));
+  pub.tiles_updated = commit.tiles.size();
+
+  // The report: every region this log created, updated, confirmed or contradicted.
+  storage::ChangeReport& report = commit.report.emplace();
+  report.map_id = map_id;
+  report.job_id = ctx.in.job_id;
+  report.created_ns = NowNs();
+  for (uint64_t id : touched) {
+    const core::TrackedRegion* r = tracked.ledger->Find(id);
+    if (!r) continue;
+    auto det = detection_of.find(id);
+    const core::ChangeRegion* detection = det != detection_of.end() ? det->second : nullptr;
+    report.regions.push_back(RegionRow(ctx, *r, id, tracked, detection));
+    if (detection) {
+      for (const auto& c : r->cells) pub.changed_cells.push_back(c.key);
+    }
+  }
+  std::sort(pub.changed_cells.begin(), pub.changed_cells.end(), core::VoxelKeyLess);
+  pub.changed_cells.erase(std::unique(pub.changed_cells.begin(), pub.changed_cells.end()), pub.changed_cells.end());
+  pub.regions = report.regions;
+  report.summary_json = summary(pub);
+  HDMAP_ASSIGN_OR_RETURN(pub.map_version, CommitRebuilding(ctx.in, ctx.cfg.tile_cache_bytes, &commit, build));
+  pub.report_id = ReportIdOf(map_id, ctx.in.job_id);
+  return pub;
+}
+
+}  // namespace hdmap::workers::stages
