@@ -2,7 +2,7 @@
 hdmap_add_library(hdmap_client
   SOURCES src/map_client.cpp src/tile_cache.cpp
   PUBLIC_DEPS hdmap::core hdmap::proto
-  PRIVATE_DEPS hdmap::proto_grpc hdmap::codec nlohmann_json::nlohmann_json OpenSSL::Crypto ZLIB::ZLIB)
+  PRIVATE_DEPS hdmap::proto_grpc hdmap::codec hdmap::digest nlohmann_json::nlohmann_json ZLIB::ZLIB)
 
 # libcairo2-dev (pkg-config cairo): `hdmapctl changes render` draws its PNG with it.
 pkg_check_modules(CAIRO QUIET IMPORTED_TARGET cairo)

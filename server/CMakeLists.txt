@@ -13,5 +13,5 @@ hdmap_add_library(hdmap_server
     src/stream_reactors.cpp
   PUBLIC_DEPS hdmap::core hdmap::storage gRPC::grpc++
   PRIVATE_DEPS hdmap::proto_grpc hdmap::projector_yaml hdmap::logio hdmap::codec hdmap::geo hdmap::workers gRPC::grpc++_reflection spdlog::spdlog
-               yaml-cpp nlohmann_json::nlohmann_json OpenSSL::Crypto)
+               yaml-cpp nlohmann_json::nlohmann_json hdmap::digest)
 hdmap_add_executable(hdmapd SOURCES src/hdmapd_main.cpp DEPS hdmap::server hdmap::proto_grpc CLI11::CLI11)

@@ -2,9 +2,10 @@
 #   codec/  hdmap_codec   tile <-> bytes; linked by the client, so no SQLite here
 #   log/    hdmap_logio   drive-log reader/writer (protobuf messages as the on-disk format)
 #   projector/ hdmap_projector_yaml  map_projector_info.yaml text <-> ProjectorInfo (server and tools)
+#   digest/ hdmap_digest  SHA-256 hex (storage, server, client)
 #   (this folder) hdmap_storage: the SQLite/file stores (the server issue)
 # gRPC and PCL are never linked here.
-foreach(sub codec log projector)
+foreach(sub codec log projector digest)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${sub}/CMakeLists.txt)
     add_subdirectory(${sub})
   endif()
@@ -17,7 +18,6 @@ hdmap_add_library(hdmap_storage
     src/posix_file_system.cpp
     src/sqlite.cpp
     src/schema.cpp
-    src/sha256.cpp
     src/tile_write.cpp
     src/engine.cpp
     src/regions.cpp
@@ -27,4 +27,4 @@ hdmap_add_library(hdmap_storage
     src/report_store.cpp
     src/embedded_store.cpp
   PUBLIC_DEPS hdmap::core
-  PRIVATE_DEPS hdmap::codec SQLite::SQLite3 OpenSSL::Crypto Threads::Threads)
+  PRIVATE_DEPS hdmap::codec hdmap::digest SQLite::SQLite3 Threads::Threads)

@@ -1,8 +1,8 @@
 #include "hdmap/client/map_client.hpp"
 
 #include <grpcpp/grpcpp.h>
-#include <openssl/evp.h>
 #include <zlib.h>
+#include "hdmap/digest/sha256.hpp"
 
 #include <atomic>
 #include <chrono>
@@ -75,26 +75,17 @@ Result<LogFileInfo> InspectLogFile(const std::string& path) {
   // Whole-file SHA-256.
   in.clear();
   in.seekg(0);
-  EVP_MD_CTX* md = EVP_MD_CTX_new();
-  EVP_DigestInit_ex(md, EVP_sha256(), nullptr);
+  digest::Sha256 sha;
   std::vector<char> buf(1 << 20);
   uint64_t total = 0;
   while (in) {
     in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
     const auto n = in.gcount();
     if (n <= 0) break;
-    EVP_DigestUpdate(md, buf.data(), static_cast<size_t>(n));
+    sha.Update(std::string_view(buf.data(), static_cast<size_t>(n)));
     total += static_cast<uint64_t>(n);
   }
-  unsigned char digest[EVP_MAX_MD_SIZE];
-  unsigned int dlen = 0;
-  EVP_DigestFinal_ex(md, digest, &dlen);
-  EVP_MD_CTX_free(md);
-  static const char* kHex = "0123456789abcdef";
-  for (unsigned int i = 0; i < dlen; ++i) {
-    info.sha256_hex.push_back(kHex[digest[i] >> 4]);
-    info.sha256_hex.push_back(kHex[digest[i] & 15]);
-  }
+  info.sha256_hex = sha.FinalHex();
   info.size_bytes = total;
   return info;
 }

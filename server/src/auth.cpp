@@ -1,7 +1,7 @@
 #include "hdmap/server/auth.hpp"
 
-#include <openssl/evp.h>
 #include <yaml-cpp/yaml.h>
+#include "hdmap/digest/sha256.hpp"
 
 #include <cctype>
 #include <fstream>
@@ -32,31 +32,9 @@ Result<Role> ParseRole(std::string_view name) {
   return Status::InvalidArgument("role '" + std::string(name) + "' is not one of vehicle, engineer, reader, admin");
 }
 
-std::string Sha256Hex(std::string_view data) {
-  unsigned char md[EVP_MAX_MD_SIZE];
-  unsigned int len = 0;
-  EVP_Digest(data.data(), data.size(), md, &len, EVP_sha256(), nullptr);
-  static const char* kHex = "0123456789abcdef";
-  std::string out;
-  out.reserve(2 * len);
-  for (unsigned int i = 0; i < len; ++i) {
-    out.push_back(kHex[md[i] >> 4]);
-    out.push_back(kHex[md[i] & 15]);
-  }
-  return out;
-}
+std::string Sha256Hex(std::string_view data) { return digest::Sha256Hex(data); }
 
-namespace {
-
-bool IsLowerHex64(const std::string& s) {
-  if (s.size() != 64) return false;
-  for (char c : s) {
-    if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'))) return false;
-  }
-  return true;
-}
-
-}  // namespace
+namespace {}  // namespace
 
 Result<TokenStore> TokenStore::Parse(std::string_view yaml_text, const std::string& source) {
   YAML::Node root;
@@ -111,7 +89,8 @@ Result<TokenStore> TokenStore::Parse(std::string_view yaml_text, const std::stri
         }
         if (p.name.empty()) return err(at + ".name", "required");
         if (!have_role) return err(at + ".role", "required");
-        if (!IsLowerHex64(hash)) return err(at + ".sha256", "expected 64 lowercase hex digits (hdmapd --hash-token)");
+        if (!digest::IsLowerSha256Hex(hash))
+          return err(at + ".sha256", "expected 64 lowercase hex digits (hdmapd --hash-token)");
         if (p.role == Role::kVehicle && p.vehicle_id.empty()) {
           return err(at + ".vehicle_id", "required for role vehicle");
         }

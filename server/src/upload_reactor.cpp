@@ -15,6 +15,7 @@
 #include <sstream>
 
 #include "convert.hpp"
+#include "hdmap/digest/sha256.hpp"
 #include "hdmap/storage/file_system.hpp"
 #include "log_stream_validator.hpp"
 #include "service.hpp"
@@ -120,14 +121,6 @@ void ServiceContext::SweepUploads() {
 // --------------------------------------------------------------------------- the reactor
 
 namespace {
-
-bool IsLowerHex64(const std::string& s) {
-  if (s.size() != 64) return false;
-  for (char c : s) {
-    if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'))) return false;
-  }
-  return true;
-}
 
 class UploadReactor final : public grpc::ServerBidiReactor<UploadDriveLogRequest, UploadDriveLogResponse>,
                             public StoppableStream {
@@ -268,7 +261,7 @@ class UploadReactor final : public grpc::ServerBidiReactor<UploadDriveLogRequest
                                        " exceeds limits.max_upload_bytes " +
                                        std::to_string(c_->config.limits.max_upload_bytes));
       }
-      if (!IsLowerHex64(b.sha256_hex())) {
+      if (!digest::IsLowerSha256Hex(b.sha256_hex())) {
         return Status::InvalidArgument("begin.sha256_hex must be 64 lowercase hex digits (SHA-256 of the file)");
       }
       if (vehicle && b.vehicle_id() != principal_.vehicle_id) {

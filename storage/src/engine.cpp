@@ -9,8 +9,8 @@
 #include <thread>
 
 #include "hdmap/codec/tile_codec.hpp"
+#include "hdmap/digest/sha256.hpp"
 #include "schema.hpp"
-#include "sha256.hpp"
 
 namespace hdmap::storage {
 namespace {
@@ -171,7 +171,7 @@ std::string Engine::LogFilePath(const std::string& log_id) const { return JoinPa
 
 Result<BlobRef> Engine::WriteBlob(std::string_view bytes, std::string content_hash) {
   BlobRef ref;
-  ref.sha256 = Sha256Hex(bytes);
+  ref.sha256 = digest::Sha256Hex(bytes);
   ref.content_hash = std::move(content_hash);
   ref.bytes = bytes.size();
   const std::string path = BlobPath(ref.sha256);

@@ -9,7 +9,7 @@
 #include <cctype>
 
 #include "engine.hpp"
-#include "sha256.hpp"
+#include "hdmap/digest/sha256.hpp"
 #include "store_factories.hpp"
 
 namespace hdmap::storage {
@@ -74,7 +74,7 @@ class SqliteLogStore final : public LogStore {
       return Status::InvalidArgument("size_bytes: " + std::to_string(request.size_bytes) + " exceeds the limit of " +
                                      std::to_string(e_->config().max_upload_bytes));
     }
-    if (!IsSha256Hex(request.sha256_hex)) return Status::InvalidArgument("sha256_hex: must be 64 hex digits");
+    if (!digest::IsSha256Hex(request.sha256_hex)) return Status::InvalidArgument("sha256_hex: must be 64 hex digits");
     const std::string sha = Lower(request.sha256_hex);
     const int64_t now = e_->Now();
     const std::string new_id = e_->NewId("up-");
@@ -209,7 +209,7 @@ class SqliteLogStore final : public LogStore {
     HDMAP_RETURN_IF_ERROR(PreparePart(info));
     const std::string part = e_->PartPath(upload_id);
     // Verify what is stored, not what was received: the hash is read back from the file.
-    Sha256 h;
+    digest::Sha256 h;
     uint64_t done = 0;
     while (done < size) {
       HDMAP_ASSIGN_OR_RETURN(std::string chunk, e_->fs().ReadRange(part, done, std::min(kHashReadBytes, size - done)));

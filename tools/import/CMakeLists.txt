@@ -18,4 +18,4 @@ hdmap_add_library(hdmap_import
     src/autoware.cpp
     src/store_import.cpp
   PUBLIC_DEPS hdmap::mapdir hdmap::cloud_io hdmap::logio hdmap::core hdmap::storage
-  PRIVATE_DEPS hdmap::mapmeta yaml-cpp OpenSSL::Crypto)
+  PRIVATE_DEPS hdmap::mapmeta hdmap::digest yaml-cpp)

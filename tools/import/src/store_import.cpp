@@ -1,6 +1,6 @@
 #include "hdmap/tools/import/store_import.hpp"
 
-#include <openssl/sha.h>
+#include "hdmap/digest/sha256.hpp"
 
 #include <fstream>
 #include <sstream>
@@ -41,11 +41,8 @@ Result<storage::UploadInfo> PutLogIntoStore(const storage::Stores& stores, const
   std::stringstream ss;
   ss << in.rdbuf();
   const std::string bytes = ss.str();
-  unsigned char d[SHA256_DIGEST_LENGTH];
-  SHA256(reinterpret_cast<const unsigned char*>(bytes.data()), bytes.size(), d);
-  static const char* hex = "0123456789abcdef";
   storage::UploadRequest r;
-  for (unsigned char c : d) r.sha256_hex += hex[c >> 4], r.sha256_hex += hex[c & 15];
+  r.sha256_hex = digest::Sha256Hex(bytes);
   r.log_id = log_id;
   r.vehicle_id = vehicle_id;
   r.map_id = map_id;

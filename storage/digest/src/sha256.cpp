@@ -1,10 +1,10 @@
-#include "sha256.hpp"
+#include "hdmap/digest/sha256.hpp"
 
 #include <openssl/evp.h>
 
 #include "hdmap/core/status.hpp"
 
-namespace hdmap::storage {
+namespace hdmap::digest {
 
 struct Sha256::Ctx {
   EVP_MD_CTX* md = nullptr;
@@ -53,4 +53,12 @@ bool IsSha256Hex(std::string_view s) {
   return true;
 }
 
-}  // namespace hdmap::storage
+bool IsLowerSha256Hex(std::string_view s) {
+  if (s.size() != 64) return false;
+  for (char c : s) {
+    if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'))) return false;
+  }
+  return true;
+}
+
+}  // namespace hdmap::digest
