@@ -15,7 +15,7 @@ hdmap_add_library(hdmap_workers
     src/truth_scorer.cpp
     src/job_result_proto.cpp
     src/tile_cache.cpp
-    src/region_codec.cpp
+    src/region_payload.cpp
     src/worker.cpp
   PUBLIC_DEPS hdmap::core hdmap::geo hdmap::storage hdmap::logio
   PRIVATE_DEPS hdmap::proto hdmap::codec TBB::tbb)

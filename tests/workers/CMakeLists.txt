@@ -10,3 +10,9 @@ hdmap_add_test(worker_service_test
   SOURCES worker_service_test.cpp
   DEPS hdmap::server hdmap::client hdmap::sim hdmap::import hdmap::codec hdmap::proto
   LABELS integration)
+
+# The persisted change-region payload: round trip, golden file, damaged bytes.
+hdmap_add_test(region_payload_test
+  SOURCES region_payload_test.cpp
+  DEPS hdmap::workers hdmap::codec
+  LABELS unit)

@@ -18,13 +18,13 @@
 #include <string>
 #include <vector>
 
-#include "../region_codec.hpp"
 #include "hdmap/core/change/change_detector.hpp"
 #include "hdmap/core/change/change_regions.hpp"
 #include "hdmap/core/dynamic/dynamic_filter.hpp"
 #include "hdmap/core/registration/frame_registrar.hpp"
 #include "hdmap/core/tile/tile.hpp"
 #include "hdmap/workers/pipeline.hpp"
+#include "hdmap/workers/region_payload.hpp"
 #include "hdmap/workers/tile_cache.hpp"
 
 namespace hdmap::workers::stages {

@@ -1,4 +1,4 @@
-#include "region_codec.hpp"
+#include "hdmap/workers/region_payload.hpp"
 
 #include <cstring>
 
@@ -104,8 +104,8 @@ Result<RegionPayload> DecodeRegionPayload(std::string_view bytes) {
   bool ok = rd.U64(&r.id) && rd.U8(&type) && rd.U8(&status) && rd.U8(&applied);
   for (int i = 0; ok && i < 3; ++i) ok = rd.F64(&r.bbox_min[i]);
   for (int i = 0; ok && i < 3; ++i) ok = rd.F64(&r.bbox_max[i]);
-  ok = ok && rd.U32(&r.cells_added) && rd.U32(&r.cells_removed) && rd.U32(&r.cells_changed) &&
-       rd.F64(&r.confidence) && rd.I64(&r.first_seen_ns) && rd.I64(&r.last_seen_ns);
+  ok = ok && rd.U32(&r.cells_added) && rd.U32(&r.cells_removed) && rd.U32(&r.cells_changed) && rd.F64(&r.confidence) &&
+       rd.I64(&r.first_seen_ns) && rd.I64(&r.last_seen_ns);
   if (!ok || type > 3 || status > 2 || applied > 1) return bad;
   r.type = static_cast<core::ChangeType>(type);
   r.status = static_cast<core::RegionStatus>(status);
