@@ -4,6 +4,7 @@
 hdmap_add_library(hdmap_workers
   SOURCES
     src/pipeline.cpp
+    src/pipeline_settings.cpp
     src/stages/log_frames.cpp
     src/stages/register_stage.cpp
     src/stages/dynamic_stage.cpp

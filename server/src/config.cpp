@@ -2,6 +2,8 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "hdmap/workers/pipeline_settings.hpp"
+
 #include <charconv>
 #include <filesystem>
 #include <fstream>
@@ -83,6 +85,44 @@ std::string Resolve(const std::string& path, const std::string& base_dir) {
 
 Status Section(const YAML::Node& n, const std::string& key, const std::map<std::string, Handler>& h) {
   return ReadMap(n, key, h);
+}
+
+// `workers.pipeline`: the keys of workers::PipelineSettings, as nested sections.
+Status ReadPipeline(const YAML::Node& n, const std::string& key, workers::PipelineConfig* cfg) {
+  const std::vector<workers::PipelineSetting> settings = workers::PipelineSettings(cfg);
+  auto leaf = [](const workers::PipelineSetting& s) -> Handler {
+    return [&s](const YAML::Node& v, const std::string& k) -> Status {
+      double value = 0;
+      if (std::holds_alternative<bool*>(s.field)) {
+        bool b = false;
+        HDMAP_RETURN_IF_ERROR(ReadBool(v, k, &b));
+        value = b ? 1 : 0;
+      } else {
+        const std::string t = Scalar(v);
+        const auto [p, ec] = std::from_chars(t.data(), t.data() + t.size(), value);
+        if (t.empty() || ec != std::errc() || p != t.data() + t.size()) {
+          return KeyError(k, "'" + t + "' is not a number");
+        }
+      }
+      Status st = s.Set(value);
+      return st.ok() ? st : KeyError(k, st.message().substr(s.key.size() + 2));
+    };
+  };
+  std::map<std::string, std::map<std::string, Handler>> sections;
+  std::map<std::string, Handler> top;
+  for (const auto& s : settings) {
+    const size_t dot = s.key.find('.');
+    if (dot == std::string::npos) {
+      top[s.key] = leaf(s);
+    } else {
+      sections[s.key.substr(0, dot)][s.key.substr(dot + 1)] = leaf(s);
+    }
+  }
+  for (const auto& [name, handlers] : sections) {
+    top[name] = [&h = handlers](const YAML::Node& v, const std::string& k) { return Section(v, k, h); };
+  }
+  HDMAP_RETURN_IF_ERROR(Section(n, key, top));
+  return cfg->Validate().WithContext(key);
 }
 
 }  // namespace
@@ -260,9 +300,12 @@ Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::st
                [&](const YAML::Node& v, const std::string& kk) {
                  return ReadInt<uint64_t>(v, kk, 0, kU64Max, &c.workers.tile_cache_bytes);
                }},
-              {"score_truth_labels", [&](const YAML::Node& v, const std::string& kk) {
+              {"score_truth_labels",
+               [&](const YAML::Node& v, const std::string& kk) {
                  return ReadBool(v, kk, &c.workers.score_truth_labels);
-               }}});
+               }},
+              {"pipeline",
+               [&](const YAML::Node& v, const std::string& kk) { return ReadPipeline(v, kk, &c.workers.pipeline); }}});
        }},
   };
   Status s;

@@ -17,6 +17,7 @@
 #include "hdmap/server/config.hpp"
 #include "hdmap/server/map_service.hpp"
 #include "hdmap/version.hpp"
+#include "hdmap/workers/pipeline_settings.hpp"
 
 namespace {
 volatile std::sig_atomic_t g_stop = 0;
@@ -45,7 +46,7 @@ int main(int argc, char** argv) {
   CLI::App app{"hdmapd: the hdmap map service"};
   std::string config_path, listen, data_dir, tokens, log_level;
   std::string health_address;
-  bool print_port = false, hash_token = false;
+  bool print_port = false, hash_token = false, describe_pipeline = false;
   app.add_option("--config", config_path, "YAML config file (deploy/hdmap.example.yaml)");
   app.add_option("--listen", listen, "host:port to listen on, overrides server.listen (port 0: any free port)");
   app.add_option("--data-dir", data_dir, "store directory, overrides storage.root");
@@ -53,12 +54,18 @@ int main(int argc, char** argv) {
   app.add_option("--log-level", log_level, "trace|debug|info|warn|error|off, overrides server.log_level");
   app.add_flag("--print-port", print_port, "print the bound port on stdout once listening");
   app.add_flag("--hash-token", hash_token, "read a token from stdin, print its SHA-256 for the tokens file, exit");
+  app.add_flag("--describe-pipeline", describe_pipeline,
+               "print every workers.pipeline setting with its default, range and meaning (Markdown), exit");
   app.add_option("--health-check", health_address,
                  "check a running hdmapd at host:port (grpc.health.v1), exit 0 if SERVING");
   app.set_version_flag("--version", std::string("hdmapd ") + hdmap::kVersion);
   CLI11_PARSE(app, argc, argv);
 
   if (!health_address.empty()) return HealthCheck(health_address);
+  if (describe_pipeline) {
+    std::printf("%s", hdmap::workers::DescribePipelineSettings().c_str());
+    return 0;
+  }
   if (hash_token) {
     std::string token;
     std::getline(std::cin, token);

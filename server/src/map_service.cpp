@@ -763,6 +763,7 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
       workers::WorkerConfig wc;
       wc.worker_id = "hdmapd-" + std::to_string(::getpid()) + "-" + std::to_string(i);
       wc.lease_ms = config.workers.lease_ms;
+      wc.pipeline = config.workers.pipeline;
       wc.pipeline.num_threads = config.workers.pipeline_threads;
       wc.pipeline.tile_cache_bytes = config.workers.tile_cache_bytes;
       wc.score_truth_labels = config.workers.score_truth_labels;

@@ -2,9 +2,13 @@
 // key), relative paths, and the example config in deploy/ that hdmapd ships with.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <fstream>
+#include <sstream>
 
 #include "hdmap/server/config.hpp"
+#include "hdmap/workers/pipeline_settings.hpp"
 #include "testing/temp_dir.hpp"
 
 namespace {
@@ -109,3 +113,88 @@ TEST(ServerConfig, ValidateCatchesValuesSetInCode) {
 }
 
 }  // namespace
+
+// workers.pipeline: every setting of the table is reachable by its key, out-of-range values and
+// unknown keys fail naming the key, and docs/workers.md lists every key.
+TEST(ServerConfig, EveryPipelineSettingIsReachableFromYaml) {
+  hdmap::workers::PipelineConfig defaults;
+  const auto table = hdmap::workers::PipelineSettings(&defaults);
+  ASSERT_GT(table.size(), 80u);
+  size_t refused = 0;
+  for (const auto& s : table) {
+    // A value inside the range that differs from the default (the range's midpoint, rounded for
+    // integers; the other value for flags).
+    double v = 0;
+    const bool flag = std::holds_alternative<bool*>(s.field);
+    if (flag) {
+      v = s.ValueText() == "true" ? 0 : 1;
+    } else {
+      const bool integer = !std::holds_alternative<double*>(s.field);
+      v = 0.5 * (s.min + std::min(s.max, s.min + 100.0));
+      if (integer) v = std::floor(v);
+      std::ostringstream o;
+      o << v;
+      if (s.ValueText() == o.str()) v = integer ? v + 1 : 0.5 * (v + s.max);
+      if (v > s.max) v = s.min;
+    }
+    std::string yaml = "workers:\n  pipeline:\n";
+    const size_t dot = s.key.find('.');
+    std::ostringstream vt;
+    vt.precision(17);
+    vt << v;
+    const std::string text = flag ? (v != 0 ? "true" : "false") : vt.str();
+    if (dot == std::string::npos) {
+      yaml += "    " + s.key + ": " + text + "\n";
+    } else {
+      yaml += "    " + s.key.substr(0, dot) + ":\n      " + s.key.substr(dot + 1) + ": " + text + "\n";
+    }
+    auto c = ParseServerConfig(yaml);
+    if (!c.ok()) {
+      // A few values only make sense with others (PipelineConfig::Validate): the error names the section.
+      EXPECT_NE(c.status().message().find("workers.pipeline"), std::string::npos)
+          << s.key << ": " << c.status().ToString();
+      std::printf("[pipeline settings] %s: %s\n", s.key.c_str(), c.status().ToString().c_str());
+      ++refused;
+      continue;
+    }
+    hdmap::workers::PipelineConfig loaded = c->workers.pipeline;
+    const auto lt = hdmap::workers::PipelineSettings(&loaded);
+    const auto it = std::find_if(lt.begin(), lt.end(), [&](const auto& x) { return x.key == s.key; });
+    ASSERT_NE(it, lt.end());
+    EXPECT_NE(it->ValueText(), s.ValueText()) << s.key << " was not set by " << yaml;
+  }
+  EXPECT_LE(refused, 4u) << "most settings must be settable alone";
+  // Out of range, wrong type, unknown keys: errors naming the full key.
+  auto far = ParseServerConfig("workers:\n  pipeline:\n    registration:\n      max_correction_m: 1000\n");
+  ASSERT_FALSE(far.ok());
+  EXPECT_NE(far.status().message().find("workers.pipeline.registration.max_correction_m"), std::string::npos)
+      << far.status().ToString();
+  auto frac = ParseServerConfig("workers:\n  pipeline:\n    registration:\n      bootstrap_steps: 1.5\n");
+  ASSERT_FALSE(frac.ok());
+  EXPECT_NE(frac.status().message().find("integer"), std::string::npos) << frac.status().ToString();
+  auto word = ParseServerConfig("workers:\n  pipeline:\n    change:\n      max_range_m: far\n");
+  ASSERT_FALSE(word.ok());
+  EXPECT_NE(word.status().message().find("workers.pipeline.change.max_range_m"), std::string::npos);
+  auto unknown = ParseServerConfig("workers:\n  pipeline:\n    change:\n      max_range: 40\n");
+  ASSERT_FALSE(unknown.ok());
+  EXPECT_NE(unknown.status().message().find("unknown key"), std::string::npos) << unknown.status().ToString();
+  auto section = ParseServerConfig("workers:\n  pipeline:\n    changes: {}\n");
+  EXPECT_FALSE(section.ok());
+  // A cross-field rule of the core configs, caught at load.
+  auto cross = ParseServerConfig("workers:\n  pipeline:\n    registration:\n      min_range_m: 90\n");
+  ASSERT_FALSE(cross.ok());
+  EXPECT_NE(cross.status().message().find("workers.pipeline"), std::string::npos) << cross.status().ToString();
+  // Two settings at once reach their fields.
+  auto two = ParseServerConfig(
+      "workers:\n  pipeline:\n    work_voxel_m: 0.2\n    change:\n      max_range_m: 60\n"
+      "    cluster:\n      min_supporting_frames: 5\n");
+  ASSERT_TRUE(two.ok()) << two.status().ToString();
+  EXPECT_EQ(two->workers.pipeline.work_voxel_m, 0.2);
+  EXPECT_EQ(two->workers.pipeline.change.max_range, 60.0);
+  EXPECT_EQ(two->workers.pipeline.cluster.min_supporting_frames, 5u);
+
+  std::ifstream in(std::string(HDMAP_SOURCE_DIR) + "/docs/workers.md");
+  const std::string docs((std::istreambuf_iterator<char>(in)), {});
+  for (const auto& s : table)
+    EXPECT_NE(docs.find("`" + s.key + "`"), std::string::npos) << s.key << " is not in docs/workers.md";
+}

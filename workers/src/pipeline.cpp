@@ -73,6 +73,10 @@ Status PipelineConfig::Validate() const {
   }
   HDMAP_RETURN_IF_ERROR(dynamic.Validate());
   HDMAP_RETURN_IF_ERROR(change.Validate());
+  if (cluster.connectivity != 6 && cluster.connectivity != 18 && cluster.connectivity != 26) {
+    return Status::InvalidArgument("cluster: connectivity must be 6, 18 or 26");
+  }
+  HDMAP_RETURN_IF_ERROR(ledger.Validate());
   if (tile_cache_bytes == 0) return Status::InvalidArgument("pipeline config: tile_cache_bytes must be > 0");
   return Status::Ok();
 }

@@ -33,19 +33,19 @@ Result<FrameRegistrar> FrameRegistrar::Create(const RegistrationConfig& config, 
 }
 
 std::optional<Pose> FrameRegistrar::Predict(const FrameToRegister& f, bool* bootstrap) {
-  if (rejected_in_row_ >= cfg_.reset_after_rejections) last_pose_.reset(), before_last_pose_.reset();
-  const double dt = last_pose_ ? static_cast<double>(f.stamp_ns - last_t_) * 1e-9 : 0.0;
-  *bootstrap = !(last_pose_ && dt > 0);
+  if (rejected_in_row_ >= cfg_.reset_after_rejections) has_last_ = has_before_last_ = false;
+  const double dt = has_last_ ? static_cast<double>(f.stamp_ns - last_t_) * 1e-9 : 0.0;
+  *bootstrap = !(has_last_ && dt > 0);
   if (*bootstrap) return f.prior;
   VehicleMotion m =
       f.odometry ? MotionFromWheelOdometry(f.odometry->speed_mps, f.odometry->yaw_rate_rps, dt) : VehicleMotion{};
-  if (!m.valid && before_last_pose_ && last_t_ - before_last_t_ > 0) {
+  if (!m.valid && has_before_last_ && last_t_ - before_last_t_ > 0) {
     const VehicleMotion cv =
-        MotionBetween(*before_last_pose_, *last_pose_, static_cast<double>(last_t_ - before_last_t_) * 1e-9);
+        MotionBetween(before_last_pose_, last_pose_, static_cast<double>(last_t_ - before_last_t_) * 1e-9);
     m.delta = InterpolateMotion(cv, dt / cv.dt);
     m.valid = true;
   }
-  Pose predicted = *last_pose_ * (m.valid ? m.delta : Pose::Identity());
+  Pose predicted = last_pose_ * (m.valid ? m.delta : Pose::Identity());
   if (f.prior && (predicted.translation() - f.prior->translation()).norm() > cfg_.max_gnss_deviation_m) {
     predicted = *f.prior;
   }
@@ -93,8 +93,10 @@ Result<FrameRegistration> FrameRegistrar::Register(const FrameToRegister& f, con
   out.accepted = true;
   rejected_in_row_ = 0;
   before_last_pose_ = last_pose_;
+  has_before_last_ = has_last_;
   before_last_t_ = last_t_;
   last_pose_ = a.transform;
+  has_last_ = true;
   last_t_ = f.stamp_ns;
   return out;
 }

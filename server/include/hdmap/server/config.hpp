@@ -20,6 +20,7 @@
 #include <string_view>
 
 #include "hdmap/core/status.hpp"
+#include "hdmap/workers/pipeline.hpp"
 
 namespace hdmap::server {
 
@@ -77,6 +78,10 @@ struct WorkersConfig {
   /// Score the dynamic filter against the logs' per-point truth labels (simulator logs) into each
   /// job's summary (workers::TruthLabelScorer): for the demo and evaluations, off in production.
   bool score_truth_labels = false;
+  /// The drive-log pipeline's settings (`workers.pipeline`: sections registration, ndt, dynamic,
+  /// change, cluster, ledger; every key, default and range in workers/pipeline_settings.hpp and
+  /// docs/workers.md). num_threads and tile_cache_bytes come from the fields above.
+  workers::PipelineConfig pipeline;
 };
 
 struct ServerConfig {

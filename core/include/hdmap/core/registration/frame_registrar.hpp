@@ -95,7 +95,9 @@ class FrameRegistrar {
   explicit FrameRegistrar(const RegistrationConfig& config) : cfg_(config) {}
   std::optional<Pose> Predict(const FrameToRegister& frame, bool* bootstrap);
   RegistrationConfig cfg_;
-  std::optional<Pose> last_pose_, before_last_pose_;
+  // The motion chain: the last two accepted poses (has_*: whether they are set).
+  Pose last_pose_ = Pose::Identity(), before_last_pose_ = Pose::Identity();
+  bool has_last_ = false, has_before_last_ = false;
   int64_t last_t_ = 0, before_last_t_ = 0;
   int rejected_in_row_ = 0;
 };
