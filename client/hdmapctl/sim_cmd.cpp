@@ -164,7 +164,11 @@ void AddSimCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
   cmd->add_option("--vehicle-id", c.vehicle_id, "vehicle id")->capture_default_str();
   cmd->add_option("--map-id", c.map_id, "map id (default sim-map-s<seed>)");
   cmd->add_flag("--log-poses", c.log_true_poses, "store the true vehicle pose in each frame (T_local_vehicle)");
-  cmd->add_option("--frames", c.max_frames, "stop after N frames (-1 = the whole route)")->capture_default_str();
+  cmd->add_option("--frames", c.max_frames, "stop after N sweeps (-1 = the whole route)")->capture_default_str();
+  cmd->add_option("--keyframes-m", c.keyframes.every_m,
+                  "write a keyframe log: a frame each time the vehicle moved this far (m; 0: every sweep)");
+  cmd->add_option("--keyframes-deg", c.keyframes.every_deg, "... or turned this much (deg)");
+  cmd->add_option("--keyframes-s", c.keyframes.every_s, "... or this much time passed (s)");
   cmd->add_option("--threads", c.threads, "ray-casting threads (0 = all cores)")->capture_default_str();
   cmd->add_flag("--overwrite", o->overwrite, "replace an existing DIR/log.hdlog");
   cmd->add_flag("--no-sync", o->no_sync, "do not fsync the log (throwaway logs)");

@@ -149,6 +149,57 @@ TEST(Simulator, SameSeedGivesTheSameBytesOnAnyThreadCount) {
   EXPECT_EQ(RunToDirectory(**s1, a.path(), oo, nullptr).status().code(), StatusCode::kAlreadyExists);
 }
 
+// A keyframe log is the full-rate log's subset: every written frame is the full-rate frame of the
+// same sweep (same timestamp, points, GNSS/INS and odometry noise), re-indexed 0, 1, ..., and
+// consecutive frames are at least every_m apart (and at most one sweep's travel more).
+TEST(Simulator, KeyframeLogsAreTheFullRateFramesEveryFewMetres) {
+  SimConfig cfg = SmallConfig("changed+dynamic");
+  cfg.lidar.azimuth_resolution_deg = 2.0;
+  std::map<int64_t, std::string> full;  // by timestamp, the frame without its index
+  std::map<int64_t, Vec3> where;
+  {
+    auto sim = Simulator::Create(cfg);
+    ASSERT_TRUE(sim.ok()) << sim.status().ToString();
+    auto r = (*sim)->Run(Ignore, [&](const v1::DriveLogFrame& f, const FrameTruth& t) {
+      v1::DriveLogFrame g = f;
+      g.clear_index();
+      full[f.timestamp_ns()] = g.SerializeAsString();
+      where[f.timestamp_ns()] = t.T_world_vehicle.translation();
+      return Status::Ok();
+    });
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+  }
+  cfg.keyframes.every_m = 3.0;
+  auto sim = Simulator::Create(cfg);
+  ASSERT_TRUE(sim.ok());
+  std::vector<int64_t> stamps;
+  uint64_t next_index = 0;
+  auto r = (*sim)->Run(Ignore, [&](const v1::DriveLogFrame& f, const FrameTruth& t) {
+    EXPECT_EQ(f.index(), next_index++);
+    EXPECT_EQ(t.index, f.index());
+    v1::DriveLogFrame g = f;
+    g.clear_index();
+    auto it = full.find(f.timestamp_ns());
+    EXPECT_NE(it, full.end()) << "a keyframe at a time the full-rate log has no frame";
+    if (it != full.end()) {
+      EXPECT_TRUE(it->second == g.SerializeAsString()) << "keyframe " << f.index();
+    }
+    stamps.push_back(f.timestamp_ns());
+    return Status::Ok();
+  });
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_GT(stamps.size(), 5u);
+  EXPECT_LT(stamps.size() * 2, full.size());  // ~1 m per sweep: a third of the sweeps
+  EXPECT_EQ(stamps.front(), full.begin()->first);
+  for (size_t i = 1; i < stamps.size(); ++i) {
+    const double d = (where[stamps[i]] - where[stamps[i - 1]]).norm();
+    EXPECT_GE(d, 3.0) << i;
+    EXPECT_LT(d, 3.0 + 2.5) << i;  // at most one sweep's travel beyond the threshold
+  }
+  cfg.keyframes.every_m = -1;
+  EXPECT_FALSE(ValidateConfig(cfg).ok());
+}
+
 TEST(Simulator, WritesAValidLogWithTimeOffsetsAndLabels) {
   testing::TempDir dir;
   SimConfig cfg = SmallConfig("dynamic");

@@ -59,6 +59,7 @@ struct PipelineOptions {
   int mixed_min_map_hits = -1;           ///< >= 0: override ChangeConfig::mixed_min_map_hits
   double mixed_max_map_miss_ratio = -1;  ///< >= 0: override ChangeConfig::mixed_max_map_miss_ratio
   double grow_ratio_factor = -1;         ///< >= 0: override ChangeConfig::grow_ratio_factor
+  tools::sim::KeyframeConfig keyframes;  ///< the changed drive as a keyframe log
 };
 
 double Percentile(std::vector<double> v, double q) {
@@ -76,6 +77,7 @@ struct DriveTruth {
   tools::sim::ChangeMask mask;
   uint64_t frames = 0;
   double seconds = 0;
+  double drive_s = 0;  // the drive's duration (first to last written frame, plus one sweep)
 };
 
 Result<DriveTruth> Simulate(const tools::sim::SimConfig& cfg, const std::string& path) {
@@ -85,6 +87,7 @@ Result<DriveTruth> Simulate(const tools::sim::SimConfig& cfg, const std::string&
                              cfg, path,
                              [&](const hdmap::v1::DriveLogFrame& f, const tools::sim::FrameTruth& t) {
                                truth.T_world_vehicle[f.index()] = t.T_world_vehicle;
+                               truth.drive_s = t.time_s + 1.0 / cfg.lidar.rate_hz;
                                return Status::Ok();
                              },
                              &truth.changes));
@@ -154,10 +157,11 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
   drive.scenario = {.changed = true, .dynamic = true};
   drive.drive_seed = seed + 100;
   drive.map_id = "bench";
+  drive.keyframes = o.keyframes;  // the uploaded drive only; the map comes from the full-rate base drive
   HDMAP_ASSIGN_OR_RETURN(DriveTruth truth, Simulate(drive, dir + "/drive.hdlog"));
   r.injected = truth.changes.size();
   r.frames = truth.frames;
-  r.drive_s = static_cast<double>(truth.frames) / drive.lidar.rate_hz;
+  r.drive_s = truth.drive_s;
   HDMAP_RETURN_IF_ERROR(
       tools::PutLogIntoStore(stores, dir + "/drive.hdlog", "drive", drive.vehicle_id, "bench").status());
 
@@ -466,6 +470,8 @@ int RunPipelineBench(const PipelineOptions& o) {
       {"seeds", o.seeds},
       {"length_m", o.length_m},
       {"beams", o.beams},
+      {"keyframes",
+       {{"every_m", o.keyframes.every_m}, {"every_deg", o.keyframes.every_deg}, {"every_s", o.keyframes.every_s}}},
       {"injected_changes", injected},
       {"decidable_changes", observable},
       {"observed_changes", observed},
@@ -517,6 +523,10 @@ void AddPipelineOptions(CLI::App* cmd) {
   cmd->add_option("--threads", o->threads, "threads (simulator and pipeline; 0 = all cores)")->capture_default_str();
   cmd->add_option("--dir", o->dir, "directory for the temporary stores (default: the system temp dir)");
   cmd->add_flag("--keep", o->keep, "keep each seed's logs, map and store");
+  cmd->add_option("--keyframes-m", o->keyframes.every_m,
+                  "the changed drive as keyframes: a frame each time the vehicle moved this far (m; 0: off)");
+  cmd->add_option("--keyframes-deg", o->keyframes.every_deg, "... or turned this much (deg; 0: off)");
+  cmd->add_option("--keyframes-s", o->keyframes.every_s, "... or this much time passed (s; 0: off)");
   cmd->add_flag("--diagnostics", o->diagnostics,
                 "per seed, the regions at no true change and why the truth cells the report missed were "
                 "missed (stderr)");

@@ -146,6 +146,9 @@ Status ValidateConfig(const SimConfig& c) {
   if (!(c.odometry_speed_sigma_mps >= 0 && c.odometry_yaw_rate_sigma_rps >= 0))
     return bad("odometry sigmas must be >= 0");
   if (c.max_frames < -1) return bad("max_frames must be >= -1");
+  for (double v : {c.keyframes.every_m, c.keyframes.every_deg, c.keyframes.every_s}) {
+    if (!(v >= 0) || !std::isfinite(v)) return bad("keyframes: every_m, every_deg and every_s must be >= 0 and finite");
+  }
   if (c.observe_changes_from_base && c.scenario.changed) {
     return bad("observe_changes_from_base is for the base scenario (the changed drive observes its own mask)");
   }
@@ -281,9 +284,30 @@ Result<SimSummary> Simulator::Run(const HeaderSink& on_header, const FrameSink& 
   FrameTruth truth;
   const uint64_t seed = drive_seed_;
 
+  uint64_t written = 0;  // frames written so far: the next frame's index
+  std::optional<core::Pose> last_key;
+  double last_key_t = 0;
   for (uint64_t k = 0; k < frames_; ++k) {
     const double t0 = static_cast<double>(k) * period;
     const core::Pose T0 = trajectory_->VehiclePose(t0) * T_vs;
+    if (config_.keyframes.enabled() && last_key) {
+      const KeyframeConfig& kc = config_.keyframes;
+      const core::Pose V = trajectory_->VehiclePose(t0);
+      const bool key =
+          (kc.every_m > 0 && (V.translation() - last_key->translation()).norm() >= kc.every_m) ||
+          (kc.every_deg > 0 && core::RotationAngle(V.linear(), last_key->linear()) * 180.0 / M_PI >= kc.every_deg) ||
+          (kc.every_s > 0 && t0 - last_key_t >= kc.every_s - 1e-9);
+      if (!key) {
+        // Skipped: the noise processes run on as in the full-rate log.
+        Vec3 bias;
+        (void)gnss_model.Next(period, &bias);
+        (void)att_model.Next(period);
+        (void)odo_rng.Normal(), (void)odo_rng.Normal();
+        continue;
+      }
+    }
+    last_key = trajectory_->VehiclePose(t0);
+    last_key_t = t0;
     // Actors near the sensor during this sweep, with their states at the sweep's knots.
     std::vector<ActiveActor> active;
     for (size_t i = 0; i < actors_->size(); ++i) {
@@ -476,10 +500,10 @@ Result<SimSummary> Simulator::Run(const HeaderSink& on_header, const FrameSink& 
     frame.mutable_odometry()->set_yaw_rate_rps(yaw_rate + config_.odometry_yaw_rate_sigma_rps * ns2);
     frame.set_sensor_id(lc.sensor_id);
     frame.set_timestamp_ns(ts_ns);
-    frame.set_index(k);
+    frame.set_index(written);
     if (config_.log_true_poses) SetTransform(T_wv, frame.mutable_t_local_vehicle());
 
-    truth.index = k;
+    truth.index = written++;
     truth.timestamp_ns = ts_ns;
     truth.time_s = tf;
     truth.T_world_vehicle = T_wv;

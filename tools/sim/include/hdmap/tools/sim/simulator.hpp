@@ -64,6 +64,19 @@ struct GeoOrigin {
   double height_m = 560.0;  ///< ellipsoidal
 };
 
+/// Keyframe output: of the sensor's sweeps only those are written where the vehicle moved at least
+/// `every_m`, turned at least `every_deg` or `every_s` passed since the last written one (any
+/// threshold reached; 0 disables it; all 0: every sweep). The first sweep is always written.
+/// Written frames are indexed 0, 1, … in order; their timestamps, poses and noise are those of
+/// the same sweeps in the full-rate log (the GNSS/INS and odometry noise keep running over the
+/// skipped sweeps), so a keyframe log is a subset of the full-rate one.
+struct KeyframeConfig {
+  double every_m = 0.0;
+  double every_deg = 0.0;
+  double every_s = 0.0;
+  bool enabled() const { return every_m > 0 || every_deg > 0 || every_s > 0; }
+};
+
 struct SimConfig {
   Scenario scenario;
   uint64_t seed = 1;                   ///< world: route, city, changes
@@ -95,7 +108,8 @@ struct SimConfig {
   /// mapping drive knew nothing of (observations 0) is one a map built from this drive cannot
   /// decide a change at. SimSummary::mask then holds these counts; the drive is unchanged.
   bool observe_changes_from_base = false;
-  int64_t max_frames = -1;  ///< stop after this many frames (-1: the whole route)
+  KeyframeConfig keyframes;
+  int64_t max_frames = -1;  ///< stop after this many sweeps (-1: the whole route)
   int threads = 0;          ///< TBB threads for ray casting (0: all cores)
 };
 
