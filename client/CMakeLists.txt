@@ -1,6 +1,6 @@
 # hdmap_client: the C++ client library (proto + codec only; never storage, workers or server).
 hdmap_add_library(hdmap_client
-  SOURCES src/map_client.cpp src/tile_cache.cpp
+  SOURCES src/map_client.cpp src/local_tile_cache.cpp
   PUBLIC_DEPS hdmap::core hdmap::proto
   PRIVATE_DEPS hdmap::proto_grpc hdmap::codec hdmap::digest nlohmann_json::nlohmann_json ZLIB::ZLIB)
 

@@ -15,7 +15,7 @@ hdmap_add_library(hdmap_workers
     src/revert.cpp
     src/truth_scorer.cpp
     src/job_result_proto.cpp
-    src/tile_cache.cpp
+    src/map_snapshot.cpp
     src/region_payload.cpp
     src/worker.cpp
   PUBLIC_DEPS hdmap::core hdmap::geo hdmap::storage hdmap::logio

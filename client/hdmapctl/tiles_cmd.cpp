@@ -1,9 +1,9 @@
 // hdmapctl tiles list|fetch: the versioned tiles of a map; `fetch` keeps a local cache
-// (client/tile_cache.hpp) and transfers only tiles newer than the cached versions.
+// (client/local_tile_cache.hpp) and transfers only tiles newer than the cached versions.
 #include <iomanip>
 #include <iostream>
 
-#include "hdmap/client/tile_cache.hpp"
+#include "hdmap/client/local_tile_cache.hpp"
 #include "service_common.hpp"
 #include "tile_file_cmd.hpp"
 
@@ -48,7 +48,7 @@ int RunFetch(const TileFlags& f, const GlobalOptions& g) {
   if (f.cache.empty()) return UsageError("tiles fetch: --cache DIR is required");
   auto region = ParseRegion(f.bbox, f.latlon);
   if (!region.ok()) return Fail(region.status());
-  auto cache = client::TileCache::Open(f.cache, f.map, f.exact);
+  auto cache = client::LocalTileCache::Open(f.cache, f.map, f.exact);
   if (!cache.ok()) return Fail(cache.status());
   auto client = ConnectService(g);
   if (!client.ok()) return Fail(client.status());

@@ -10,7 +10,7 @@
 #include <filesystem>
 #include <thread>
 
-#include "hdmap/client/tile_cache.hpp"
+#include "hdmap/client/local_tile_cache.hpp"
 #include "hdmap/storage/log/log_reader.hpp"
 #include "hdmap/v1/map_service.grpc.pb.h"
 #include "service_fixtures.hpp"
@@ -260,7 +260,7 @@ TEST_F(ServiceTest, VerticalSlice) {
 
   // --- tile cache: first sync fetches all, the second nothing
   const std::string cache_dir = dir_.path() + "/cache";
-  auto cache = hdmap::client::TileCache::Open(cache_dir, "city");
+  auto cache = hdmap::client::LocalTileCache::Open(cache_dir, "city");
   ASSERT_TRUE(cache.ok()) << cache.status().ToString();
   auto s1 = hdmap::client::SyncTiles(*reader_, *cache);
   ASSERT_TRUE(s1.ok()) << s1.status().ToString();
@@ -321,7 +321,7 @@ TEST_F(ServiceTest, VerticalSlice) {
   EXPECT_EQ(s3->deleted, 1u);
   EXPECT_EQ(s3->cached, 3u);
   EXPECT_EQ(s3->map_version, *mv);
-  auto reopened = hdmap::client::TileCache::Open(cache_dir, "city");
+  auto reopened = hdmap::client::LocalTileCache::Open(cache_dir, "city");
   ASSERT_TRUE(reopened.ok());
   EXPECT_EQ(reopened->map_version(), *mv);
   EXPECT_EQ(reopened->tiles().at({1, 0}).version, 2u);

@@ -20,8 +20,8 @@
 #include "hdmap/tools/sim/evaluate.hpp"
 #include "hdmap/tools/sim/output.hpp"
 #include "hdmap/tools/sim/simulator.hpp"
+#include "hdmap/workers/map_snapshot.hpp"
 #include "hdmap/workers/pipeline.hpp"
-#include "hdmap/workers/tile_cache.hpp"
 #include "hdmap/workers/worker.hpp"
 
 namespace hdmap::workers {
@@ -616,7 +616,7 @@ TEST_F(PipelineTest, ResultsAreIdenticalForOneAndTwoThreads) {
 TEST_F(PipelineTest, TileCacheStaysWithinItsBound) {
   storage::Stores s = OpenStoreWithBaseMap("store3", 1);
   auto map = s.tiles->GetMap("sim").value();
-  auto cache = TileCache::Open(s.tiles, map, 1);  // smaller than any tile: one resident at a time
+  auto cache = MapSnapshot::Open(s.tiles, map, 1);  // smaller than any tile: one resident at a time
   ASSERT_TRUE(cache.ok());
   ASSERT_GE(cache->versions().size(), 2u);
   size_t largest = 0;

@@ -19,7 +19,7 @@ Result<PipelineOutput> RunPipeline(const PipelineInput& in, const PipelineConfig
   const stages::ProgressReporter progress(progress_fn);
   HDMAP_ASSIGN_OR_RETURN(std::string log_path, in.stores.logs->LogPath(in.log_id));
   const stages::JobContext ctx{in, cfg, core::TileGrid(in.map.tile_config.tile_size), log_path, progress};
-  HDMAP_ASSIGN_OR_RETURN(TileCache cache, TileCache::Open(in.stores.tiles, in.map, cfg.tile_cache_bytes));
+  HDMAP_ASSIGN_OR_RETURN(MapSnapshot cache, MapSnapshot::Open(in.stores.tiles, in.map, cfg.tile_cache_bytes));
   if (cache.versions().empty()) {
     return Status::FailedPrecondition("map " + in.map.map_id + " has no tiles yet: import a base map first");
   }

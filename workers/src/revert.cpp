@@ -60,7 +60,7 @@ Result<PipelineOutput> RevertJob(const PipelineInput& input, const std::string& 
       HDMAP_RETURN_IF_ERROR(progress.Report("revert", contributions.size(), written->size()));
     }
   }
-  const stages::BuildWritesFn build = [&](TileCache& cache) -> Result<std::vector<storage::TileWrite>> {
+  const stages::BuildWritesFn build = [&](MapSnapshot& cache) -> Result<std::vector<storage::TileWrite>> {
     std::vector<storage::TileWrite> writes;
     for (const Contribution& c : contributions) {
       HDMAP_ASSIGN_OR_RETURN(std::shared_ptr<const core::Tile> latest, cache.Get(c.key));
@@ -87,7 +87,7 @@ Result<PipelineOutput> RevertJob(const PipelineInput& input, const std::string& 
     }
     return writes;
   };
-  HDMAP_ASSIGN_OR_RETURN(TileCache cache, TileCache::Open(input.stores.tiles, input.map, config.tile_cache_bytes));
+  HDMAP_ASSIGN_OR_RETURN(MapSnapshot cache, MapSnapshot::Open(input.stores.tiles, input.map, config.tile_cache_bytes));
   storage::JobCommit commit;
   commit.map_id = input.map.map_id;
   commit.job_id = input.job_id;

@@ -26,7 +26,7 @@ Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std
     return out;
   }
   const auto t0 = std::chrono::steady_clock::now();
-  HDMAP_ASSIGN_OR_RETURN(TileCache cache, TileCache::Open(input.stores.tiles, input.map, config.tile_cache_bytes));
+  HDMAP_ASSIGN_OR_RETURN(MapSnapshot cache, MapSnapshot::Open(input.stores.tiles, input.map, config.tile_cache_bytes));
   const core::TileConfig& tc = input.map.tile_config;
   HDMAP_ASSIGN_OR_RETURN(auto held, stages::DecodeHeld(pl));
   const core::TrackedRegion tracked = pl.region;
@@ -37,7 +37,7 @@ Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std
   std::set<core::TileKey> keys;
   for (const auto& [k, t] : added) keys.insert(k);
   for (const auto& [k, r] : removals) keys.insert(k);
-  const stages::BuildWritesFn build = [&](TileCache& snapshot) {
+  const stages::BuildWritesFn build = [&](MapSnapshot& snapshot) {
     return stages::BuildTileWrites(snapshot, tc, input.map.map_id, keys, {}, added, removals, {}, nullptr);
   };
   HDMAP_RETURN_IF_ERROR(progress.Report("apply", 0, keys.size()));

@@ -13,7 +13,7 @@ namespace {
 // map has none) and seeded with the log's static surface and the tracked regions' cells.
 Result<core::ChangeAccumulator> ChangeDetectorFor(const JobContext& ctx, const RegisteredLog& log,
                                                   const core::DynamicMap& dynamic, const core::ChangeLedger& ledger,
-                                                  TileCache& cache) {
+                                                  MapSnapshot& cache) {
   core::ChangeConfig cc = ctx.cfg.change;
   cc.num_threads = ctx.cfg.num_threads;
   cc.resolution = ctx.in.map.tile_config.evidence_resolution;
@@ -39,7 +39,7 @@ Result<core::ChangeAccumulator> ChangeDetectorFor(const JobContext& ctx, const R
 }  // namespace
 
 Result<ChangeEvidence> DetectChanges(const JobContext& ctx, const RegisteredLog& log, const core::DynamicMap& dynamic,
-                                     const core::ChangeLedger& ledger, TileCache& cache, FrameObserver* observer) {
+                                     const core::ChangeLedger& ledger, MapSnapshot& cache, FrameObserver* observer) {
   const auto t0 = std::chrono::steady_clock::now();
   HDMAP_ASSIGN_OR_RETURN(core::ChangeAccumulator detector, ChangeDetectorFor(ctx, log, dynamic, ledger, cache));
   ChangeEvidence out;

@@ -16,7 +16,7 @@ std::vector<core::VoxelKey> CellKeys(const core::TrackedRegion& r) {
 std::string ReportIdOf(const std::string& map_id, const std::string& job_id) { return "rep:" + map_id + ":" + job_id; }
 
 Result<std::vector<storage::TileWrite>> BuildTileWrites(
-    TileCache& cache, const core::TileConfig& tc, const std::string& map_id, const std::set<core::TileKey>& keys,
+    MapSnapshot& cache, const core::TileConfig& tc, const std::string& map_id, const std::set<core::TileKey>& keys,
     const std::map<core::TileKey, core::Tile>& delta, const std::map<core::TileKey, core::Tile>& added,
     const RemovalMap& removals, const std::map<core::TileKey, std::vector<core::KeyedEvidence>>& evidence,
     uint64_t* points_merged) {
@@ -59,7 +59,7 @@ Result<uint64_t> CommitRebuilding(const PipelineInput& in, size_t cache_bytes, s
                                   const BuildWritesFn& build) {
   Result<uint64_t> r = in.stores.tiles->CommitJob(*commit);
   for (int attempt = 1; attempt < kCommitAttempts && !r.ok() && r.status().code() == StatusCode::kAborted; ++attempt) {
-    HDMAP_ASSIGN_OR_RETURN(TileCache fresh, TileCache::Open(in.stores.tiles, in.map, cache_bytes));
+    HDMAP_ASSIGN_OR_RETURN(MapSnapshot fresh, MapSnapshot::Open(in.stores.tiles, in.map, cache_bytes));
     HDMAP_ASSIGN_OR_RETURN(commit->tiles, build(fresh));
     r = in.stores.tiles->CommitJob(*commit);
   }

@@ -151,7 +151,7 @@ Result<TrackedRegions> LoadTrackedRegions(const JobContext& ctx) {
   return out;
 }
 
-Result<Publication> Publish(const JobContext& ctx, ChangeEvidence& ev, TrackedRegions& tracked, TileCache& cache,
+Result<Publication> Publish(const JobContext& ctx, ChangeEvidence& ev, TrackedRegions& tracked, MapSnapshot& cache,
                             const SummaryFn& summary) {
   const core::TileConfig& tc = ctx.in.map.tile_config;
   const std::string& map_id = ctx.in.map.map_id;
@@ -185,7 +185,7 @@ Result<Publication> Publish(const JobContext& ctx, ChangeEvidence& ev, TrackedRe
   for (const auto& [k, t] : fx.applied_add) keys.insert(k);
   for (const auto& [k, r] : fx.removals) keys.insert(k);
   for (const auto& [k, e] : evidence) keys.insert(k);
-  const BuildWritesFn build = [&](TileCache& snapshot) {
+  const BuildWritesFn build = [&](MapSnapshot& snapshot) {
     return BuildTileWrites(snapshot, tc, map_id, keys, ev.delta, fx.applied_add, fx.removals, evidence, nullptr);
   };
   storage::JobCommit commit;

@@ -12,7 +12,7 @@ namespace {
 // that set of tiles changes.
 class TargetCache {
  public:
-  TargetCache(const JobContext& ctx, TileCache& cache) : ctx_(ctx), cache_(cache) {}
+  TargetCache(const JobContext& ctx, MapSnapshot& cache) : ctx_(ctx), cache_(cache) {}
 
   Result<const core::NdtPyramid*> Around(const core::Pose& predicted) {
     const core::Vec3 c = predicted.translation();
@@ -48,7 +48,7 @@ class TargetCache {
 
  private:
   const JobContext& ctx_;
-  TileCache& cache_;
+  MapSnapshot& cache_;
   std::vector<core::TileKey> keys_;
   std::optional<core::NdtPyramid> pyramid_;
 };
@@ -68,7 +68,7 @@ Status TooFewRegistered(const RegisteredLog& log, double min_ratio) {
 
 }  // namespace
 
-Result<RegisteredLog> Register(const JobContext& ctx, TileCache& cache) {
+Result<RegisteredLog> Register(const JobContext& ctx, MapSnapshot& cache) {
   const auto t0 = std::chrono::steady_clock::now();
   const RegistrationConfig& rc = ctx.cfg.registration;
   RegisteredLog log;

@@ -23,9 +23,9 @@
 #include "hdmap/core/dynamic/dynamic_filter.hpp"
 #include "hdmap/core/registration/frame_registrar.hpp"
 #include "hdmap/core/tile/tile.hpp"
+#include "hdmap/workers/map_snapshot.hpp"
 #include "hdmap/workers/pipeline.hpp"
 #include "hdmap/workers/region_payload.hpp"
-#include "hdmap/workers/tile_cache.hpp"
 
 namespace hdmap::workers::stages {
 
@@ -76,7 +76,7 @@ struct RegisteredLog {
 
 /// Stage 1. Errors: reading the log, the store's, FAILED_PRECONDITION when the log has no frames
 /// or too few registered (RegistrationConfig::min_accepted_ratio; the message counts the reasons).
-Result<RegisteredLog> Register(const JobContext& ctx, TileCache& cache);
+Result<RegisteredLog> Register(const JobContext& ctx, MapSnapshot& cache);
 
 /// Stage 2: consumes `log.surfaces`.
 Result<core::DynamicMap> ClassifyDynamic(const JobContext& ctx, RegisteredLog& log, double* ms);
@@ -97,7 +97,7 @@ struct ChangeEvidence {
 };
 /// Stage 3. `observer` (optional) sees each accepted frame's dynamic split.
 Result<ChangeEvidence> DetectChanges(const JobContext& ctx, const RegisteredLog& log, const core::DynamicMap& dynamic,
-                                     const core::ChangeLedger& ledger, TileCache& cache, FrameObserver* observer);
+                                     const core::ChangeLedger& ledger, MapSnapshot& cache, FrameObserver* observer);
 
 struct Publication {
   uint64_t map_version = 0;
@@ -110,8 +110,8 @@ struct Publication {
 /// Stage 4. `summary` makes the report's summary_json from the publication's counts (called
 /// once, before the commit).
 using SummaryFn = std::function<std::string(const Publication&)>;
-Result<Publication> Publish(const JobContext& ctx, ChangeEvidence& evidence, TrackedRegions& tracked, TileCache& cache,
-                            const SummaryFn& summary);
+Result<Publication> Publish(const JobContext& ctx, ChangeEvidence& evidence, TrackedRegions& tracked,
+                            MapSnapshot& cache, const SummaryFn& summary);
 
 // ---- commit helpers (publish, review apply, revert) ----
 
@@ -121,14 +121,14 @@ using RemovalMap = std::map<core::TileKey, std::vector<const core::TrackedRegion
 /// surface in `removals`' cells, plus `delta` and `added` and the `evidence` counts.
 /// `points_merged` (optional) grows by the delta's points.
 Result<std::vector<storage::TileWrite>> BuildTileWrites(
-    TileCache& cache, const core::TileConfig& tc, const std::string& map_id, const std::set<core::TileKey>& keys,
+    MapSnapshot& cache, const core::TileConfig& tc, const std::string& map_id, const std::set<core::TileKey>& keys,
     const std::map<core::TileKey, core::Tile>& delta, const std::map<core::TileKey, core::Tile>& added,
     const RemovalMap& removals, const std::map<core::TileKey, std::vector<core::KeyedEvidence>>& evidence,
     uint64_t* points_merged);
 
 /// Commits `commit`; when another job committed one of its tiles since the snapshot (ABORTED),
 /// rebuilds the writes with `build` on a fresh snapshot and tries again (the deltas are sums).
-using BuildWritesFn = std::function<Result<std::vector<storage::TileWrite>>(TileCache&)>;
+using BuildWritesFn = std::function<Result<std::vector<storage::TileWrite>>(MapSnapshot&)>;
 Result<uint64_t> CommitRebuilding(const PipelineInput& in, size_t cache_bytes, storage::JobCommit* commit,
                                   const BuildWritesFn& build);
 

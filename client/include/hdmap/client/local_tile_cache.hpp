@@ -1,4 +1,4 @@
-/// @file tile_cache.hpp
+/// @file local_tile_cache.hpp
 /// @brief A local, crash-safe cache of one map's tiles, kept fresh with FetchUpdatedTiles: only
 /// tiles newer than the cached versions (plus deletions) are transferred.
 ///
@@ -13,7 +13,7 @@
 /// received blob is checked against its content hash (codec::ContentHash) and its header key.
 ///
 /// @code
-///   HDMAP_ASSIGN_OR_RETURN(TileCache cache, TileCache::Open("/var/cache/hdmap", "city"));
+///   HDMAP_ASSIGN_OR_RETURN(LocalTileCache cache, LocalTileCache::Open("/var/cache/hdmap", "city"));
 ///   HDMAP_ASSIGN_OR_RETURN(SyncStats s, SyncTiles(*client, cache, region));
 ///   HDMAP_ASSIGN_OR_RETURN(std::string blob, cache.ReadBlob({3, -2}));
 /// @endcode
@@ -40,12 +40,12 @@ struct CachedTile {
   std::string file;  ///< file name under tiles/
 };
 
-class TileCache {
+class LocalTileCache {
  public:
   /// Opens (creating) `<dir>/<map_id>`. `exact`: cache the exact profile instead of compact;
   /// a cache opened with the other profile is INVALID_ARGUMENT. Errors: UNAVAILABLE (I/O),
   /// DATA_LOSS (unreadable manifest).
-  static Result<TileCache> Open(const std::string& dir, const std::string& map_id, bool exact = false);
+  static Result<LocalTileCache> Open(const std::string& dir, const std::string& map_id, bool exact = false);
 
   const std::string& map_id() const { return map_id_; }
   bool exact() const { return exact_; }
@@ -83,6 +83,6 @@ struct SyncStats {
 
 /// FetchUpdatedTiles with the cache's held versions over `region` (unset: whole map), then
 /// Save. The server sends only newer tiles and deletions.
-Result<SyncStats> SyncTiles(MapClient& client, TileCache& cache, const hdmap::v1::Region& region = {});
+Result<SyncStats> SyncTiles(MapClient& client, LocalTileCache& cache, const hdmap::v1::Region& region = {});
 
 }  // namespace hdmap::client

@@ -1,4 +1,4 @@
-#include "hdmap/workers/tile_cache.hpp"
+#include "hdmap/workers/map_snapshot.hpp"
 
 #include "hdmap/codec/tile_codec.hpp"
 
@@ -13,10 +13,10 @@ size_t EstimateTileBytes(const core::Tile& tile) {
   return bytes;
 }
 
-Result<TileCache> TileCache::Open(std::shared_ptr<storage::TileStore> store, const storage::MapInfo& map,
-                                  size_t max_bytes) {
+Result<MapSnapshot> MapSnapshot::Open(std::shared_ptr<storage::TileStore> store, const storage::MapInfo& map,
+                                      size_t max_bytes) {
   if (!store) return Status::InvalidArgument("tile cache: no tile store");
-  TileCache c;
+  MapSnapshot c;
   c.store_ = std::move(store);
   c.map_id_ = map.map_id;
   c.max_bytes_ = max_bytes;
@@ -34,12 +34,12 @@ Result<TileCache> TileCache::Open(std::shared_ptr<storage::TileStore> store, con
   return c;
 }
 
-uint64_t TileCache::VersionOf(core::TileKey key) const {
+uint64_t MapSnapshot::VersionOf(core::TileKey key) const {
   auto it = versions_.find(key);
   return it == versions_.end() ? 0 : it->second;
 }
 
-Result<std::shared_ptr<const core::Tile>> TileCache::Get(core::TileKey key) {
+Result<std::shared_ptr<const core::Tile>> MapSnapshot::Get(core::TileKey key) {
   auto vit = versions_.find(key);
   if (vit == versions_.end()) return std::shared_ptr<const core::Tile>();
   auto rit = resident_.find(key);
@@ -67,7 +67,7 @@ Result<std::shared_ptr<const core::Tile>> TileCache::Get(core::TileKey key) {
   return tile;
 }
 
-void TileCache::Evict() {
+void MapSnapshot::Evict() {
   // Never evict the tile just loaded (the front), even when it alone exceeds the bound.
   while (bytes_ > max_bytes_ && lru_.size() > 1) {
     const core::TileKey victim = lru_.back();

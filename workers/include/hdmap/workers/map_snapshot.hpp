@@ -1,5 +1,5 @@
-/// @file tile_cache.hpp
-/// @brief A bounded LRU cache of decoded map tiles for one job: the map as of one map version
+/// @file map_snapshot.hpp
+/// @brief One job's view of a map: the map as of one map version, its tiles in a bounded LRU cache
 /// (a snapshot taken when the cache is created, so a job sees one consistent map even while other
 /// jobs commit), tiles read from the TileStore (exact profile) and decoded on first use.
 ///
@@ -27,11 +27,11 @@ namespace hdmap::workers {
 /// index-grid share; per evidence cell the same for the counts).
 size_t EstimateTileBytes(const core::Tile& tile);
 
-class TileCache {
+class MapSnapshot {
  public:
   /// Snapshot of the map's tiles at its current map version. Errors: the store's.
-  static Result<TileCache> Open(std::shared_ptr<storage::TileStore> store, const storage::MapInfo& map,
-                                size_t max_bytes);
+  static Result<MapSnapshot> Open(std::shared_ptr<storage::TileStore> store, const storage::MapInfo& map,
+                                  size_t max_bytes);
 
   /// The tile at `key`, or nullptr when the map has no such tile. Errors: DATA_LOSS (corrupt blob).
   Result<std::shared_ptr<const core::Tile>> Get(core::TileKey key);
@@ -47,7 +47,7 @@ class TileCache {
   uint64_t evictions() const { return evictions_; }
 
  private:
-  TileCache() = default;
+  MapSnapshot() = default;
   void Evict();
   std::shared_ptr<storage::TileStore> store_;
   std::string map_id_;

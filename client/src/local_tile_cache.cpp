@@ -1,4 +1,4 @@
-#include "hdmap/client/tile_cache.hpp"
+#include "hdmap/client/local_tile_cache.hpp"
 
 #include <fcntl.h>
 #include <unistd.h>
@@ -60,11 +60,11 @@ Result<std::string> ReadAll(const std::string& path) {
 
 }  // namespace
 
-Result<TileCache> TileCache::Open(const std::string& dir, const std::string& map_id, bool exact) {
+Result<LocalTileCache> LocalTileCache::Open(const std::string& dir, const std::string& map_id, bool exact) {
   if (map_id.empty() || map_id.find('/') != std::string::npos || map_id[0] == '.') {
     return Status::InvalidArgument("tile cache: bad map id '" + map_id + "'");
   }
-  TileCache c;
+  LocalTileCache c;
   c.root_ = (fs::path(dir) / map_id).string();
   c.map_id_ = map_id;
   c.exact_ = exact;
@@ -100,7 +100,7 @@ Result<TileCache> TileCache::Open(const std::string& dir, const std::string& map
   return c;
 }
 
-std::vector<hdmap::v1::HeldTile> TileCache::Held() const {
+std::vector<hdmap::v1::HeldTile> LocalTileCache::Held() const {
   std::vector<hdmap::v1::HeldTile> out;
   out.reserve(tiles_.size());
   for (const auto& [k, t] : tiles_) {
@@ -113,13 +113,13 @@ std::vector<hdmap::v1::HeldTile> TileCache::Held() const {
   return out;
 }
 
-std::string TileCache::TilePath(core::TileKey key) const {
+std::string LocalTileCache::TilePath(core::TileKey key) const {
   const auto it = tiles_.find(key);
   if (it == tiles_.end()) return {};
   return root_ + "/tiles/" + it->second.file;
 }
 
-Status TileCache::Stage(const hdmap::v1::TileUpdate& u) {
+Status LocalTileCache::Stage(const hdmap::v1::TileUpdate& u) {
   const core::TileKey key{u.info().key().ix(), u.info().key().iy()};
   const auto it = tiles_.find(key);
   if (u.info().deleted()) {
@@ -154,7 +154,7 @@ Status TileCache::Stage(const hdmap::v1::TileUpdate& u) {
   return Status::Ok();
 }
 
-Status TileCache::Save(uint64_t map_version) {
+Status LocalTileCache::Save(uint64_t map_version) {
   nlohmann::json j;
   j["format"] = kFormat;
   j["map_id"] = map_id_;
@@ -181,7 +181,7 @@ Status TileCache::Save(uint64_t map_version) {
   return Status::Ok();
 }
 
-Result<std::string> TileCache::ReadBlob(core::TileKey key) const {
+Result<std::string> LocalTileCache::ReadBlob(core::TileKey key) const {
   const auto it = tiles_.find(key);
   if (it == tiles_.end()) {
     return Status::NotFound("tile (" + std::to_string(key.ix) + ", " + std::to_string(key.iy) + ") is not cached");
@@ -193,7 +193,7 @@ Result<std::string> TileCache::ReadBlob(core::TileKey key) const {
   return blob;
 }
 
-Result<SyncStats> SyncTiles(MapClient& client, TileCache& cache, const hdmap::v1::Region& region) {
+Result<SyncStats> SyncTiles(MapClient& client, LocalTileCache& cache, const hdmap::v1::Region& region) {
   hdmap::v1::FetchUpdatedTilesRequest req;
   req.set_map_id(cache.map_id());
   *req.mutable_region() = region;
