@@ -11,8 +11,8 @@ hdmap_add_library(hdmap_core
     src/ndt/ndt_matcher.cpp
     src/tile/tile.cpp
     src/geometry/ray_traversal.cpp
-    src/dynamic/dynamic_filter.cpp
-    src/change/change_detector.cpp
+    src/dynamic/dynamic_accumulator.cpp
+    src/change/change_accumulator.cpp
     src/change/change_regions.cpp
   PUBLIC_DEPS Eigen3::Eigen
   PRIVATE_DEPS OpenVDB::openvdb TBB::tbb)

@@ -12,9 +12,9 @@
 #include <tuple>
 
 #include "core/synthetic_lidar.hpp"
-#include "hdmap/core/change/change_detector.hpp"
+#include "hdmap/core/change/change_accumulator.hpp"
 #include "hdmap/core/change/change_regions.hpp"
-#include "hdmap/core/dynamic/dynamic_filter.hpp"
+#include "hdmap/core/dynamic/dynamic_accumulator.hpp"
 #include "hdmap/core/ndt/ndt_matcher.hpp"
 #include "hdmap/core/tile/tile.hpp"
 #include "testing/scenes.hpp"

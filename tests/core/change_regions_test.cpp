@@ -6,7 +6,7 @@
 #include <map>
 
 #include "core/synthetic_lidar.hpp"
-#include "hdmap/core/change/change_detector.hpp"
+#include "hdmap/core/change/change_accumulator.hpp"
 #include "hdmap/core/change/change_regions.hpp"
 #include "hdmap/core/geometry/ray_traversal.hpp"
 #include "hdmap/core/tile/tile.hpp"

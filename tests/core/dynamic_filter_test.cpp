@@ -13,7 +13,7 @@
 #include <tuple>
 
 #include "core/synthetic_lidar.hpp"
-#include "hdmap/core/dynamic/dynamic_filter.hpp"
+#include "hdmap/core/dynamic/dynamic_accumulator.hpp"
 #include "hdmap/core/geometry/ray_traversal.hpp"
 
 namespace hdmap::core {

@@ -18,9 +18,9 @@
 #include <string>
 #include <vector>
 
-#include "hdmap/core/change/change_detector.hpp"
+#include "hdmap/core/change/change_accumulator.hpp"
 #include "hdmap/core/change/change_regions.hpp"
-#include "hdmap/core/dynamic/dynamic_filter.hpp"
+#include "hdmap/core/dynamic/dynamic_accumulator.hpp"
 #include "hdmap/core/registration/frame_registrar.hpp"
 #include "hdmap/core/tile/tile.hpp"
 #include "hdmap/workers/map_snapshot.hpp"

@@ -38,7 +38,7 @@
 #include <string>
 #include <vector>
 
-#include "hdmap/core/change/change_detector.hpp"
+#include "hdmap/core/change/change_accumulator.hpp"
 #include "hdmap/core/geometry/pose.hpp"
 #include "hdmap/core/status.hpp"
 #include "hdmap/core/tile/tile.hpp"
@@ -56,9 +56,8 @@ struct ClusterConfig {
   double merge_gap_m = 2.0;
   /// Regions whose best-supported cell has fewer supporting frames are dropped (after merging):
   /// a surface glimpsed in a handful of frames through a gap is weaker evidence than the cells'
-  /// min_observations alone can tell. 20 frames = 2 s at 10 Hz (the count is in frames: scale it
-  /// with the frame rate); chosen on the benchmark suite and checked on held-out seeds
-  /// (docs/change.md). 0 keeps all.
+  /// min_observations alone can tell. 20 frames = 2 s at 10 Hz: the count is in frames, so a
+  /// keyframe log cannot reach it (issue 20). 0 keeps all.
   uint32_t min_supporting_frames = 20;
 };
 

@@ -1,4 +1,4 @@
-#include "hdmap/core/dynamic/dynamic_filter.hpp"
+#include "hdmap/core/dynamic/dynamic_accumulator.hpp"
 
 #include <openvdb/openvdb.h>
 

@@ -1,4 +1,4 @@
-/// @file dynamic_filter.hpp
+/// @file dynamic_accumulator.hpp
 /// @brief Dynamic-object removal by ray casting registered scans through a voxel grid over one
 /// drive log: voxels hit in some scans and seen through in others are dynamic; their points are
 /// removed before anything is merged into the map.
@@ -116,13 +116,12 @@ struct DynamicConfig {
   /// A voxel hit in at least this share of the scans that saw it (hits / (hits + misses)) is
   /// *persistent*: with co-misses it is mixed, and hysteresis never grows into it.
   double persistent_hit_share = 0.6;
-  /// Co-misses that make a persistent voxel mixed (judged point by point). One stray co-miss
-  /// made static voxels mixed, their persistent part then describing only what that scan saw
-  /// (docs/benchmarks.md, pipeline: "Dynamic removal, what changed").
+  /// Co-misses that make a persistent voxel mixed (judged point by point): a single stray co-miss
+  /// would make a static voxel mixed, its persistent part describing only what that scan saw.
   uint32_t min_mixed_scans = 3;
-  /// ... and their least share of the voxel's hits (co-misses / hits). Off by default: 0.1 gave
-  /// the best SA on the simulator suite (0.9952 at seed 5) but let static drives confirm a
-  /// changed drive's regions in the three-log pipeline test (docs/benchmarks.md).
+  /// ... and their least share of the voxel's hits (co-misses / hits). Off by default: higher
+  /// values keep more static points but let unchanged drives confirm a changed drive's regions
+  /// (the three-log pipeline test).
   double min_mixed_share = 0.0;
   double static_part_sigma = 2.5;  ///< in a mixed voxel, points within this Mahalanobis distance of
                                    ///< its persistent part are static

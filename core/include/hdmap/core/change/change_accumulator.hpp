@@ -1,4 +1,4 @@
-/// @file change_detector.hpp
+/// @file change_accumulator.hpp
 /// @brief Change masks: per evidence cell (the tiles' evidence resolution, default 0.5 m), one
 /// drive log's static evidence compared with the map: *added*, *removed* or *changed* surface.
 ///
@@ -111,11 +111,9 @@ struct ChangeConfig {
   double resolution = 0.5;  ///< evidence cell edge (m): must equal the tiles' evidence_resolution
   int ndt_layer = -1;       ///< the tiles' NDT layer for the map Gaussians (-1: the finest)
   double min_range = 1.0;   ///< points closer to the sensor are ignored (m)
-  /// Points further away are ignored (m), and rays end there. The 64-beam sensor looks at most 2°
-  /// up, so the upper floors of a facade 20 m off the road are seen only from 60 m and more: 40 m
-  /// left most of a removed building's cells unobserved (pipeline suite decidable cell IoU 0.61 at
-  /// 40 m, 0.66 at 60 m, 0.68 at 80 m; 100 m gained nothing more on seed 3; docs/benchmarks.md).
-  /// 80 m = the worker's registration range.
+  /// Points further away are ignored (m), and rays end there. A sensor that looks at most 2° up
+  /// sees the upper floors of a facade 20 m off the road only from 60 m and more (docs/change.md,
+  /// section 2). 80 m = the worker's registration range.
   double max_range = 80.0;
 
   // Map model.
@@ -149,19 +147,15 @@ struct ChangeConfig {
   /// a corner, a roof edge) cannot be crossed through the Gaussian. They are crossed cell by cell
   /// instead when the map's own evidence layer saw the cell hit in at least this many mapping
   /// frames and never seen through, and the ray runs at least half a cell through it (maps without
-  /// an evidence layer never qualify; 0 disables). 10 = 1 s of mapping frames at 10 Hz: with 3 the
-  /// pipeline suite had six false removed regions at the edges of facades, trees and parked cars
-  /// that mapping rays graze (0.38–0.5 m³, 23–35 frames), with 6 one, with 10 none; on, the suite's
-  /// recall goes 0.939 → 1.0 and its decidable cell IoU 0.44 → 0.55 (docs/benchmarks.md).
+  /// an evidence layer never qualify; 0 disables). Lower values let in the grazed edges of parked
+  /// cars, fences and trees (docs/change.md, section 2).
   uint32_t mixed_min_map_hits = 10;
   /// ... and seen through in at most this share of them (misses / (hits + misses)): mapping rays
-  /// graze a parked car's edges now and then (1–14 misses against 24–109 hits on the suite's
-  /// moved cars). 0 = never seen through (the fifth session's rule); 0.2 raised the suite's cell
-  /// IoU 0.547 → 0.597 at 40 m with no false region; 0.3 gave a false region at 60 m.
+  /// graze a parked car's edges now and then. 0 = never seen through.
   double mixed_max_map_miss_ratio = 0.2;
   /// ... by a ray segment that starts within this distance of the sensor (m). Far rays run nearly
   /// level and pass through the empty upper part of a cell whose lower part holds a car roof or
-  /// a wall top: at 60 m without this limit the suite had five false removed regions at parked cars.
+  /// a wall top.
   double mixed_max_range = 40.0;
 
   // Frame gating.
@@ -184,9 +178,7 @@ struct ChangeConfig {
   /// Hysteresis for new surface: a cell unexplained in ≥ grow_ratio_factor × added_min_ratio of
   /// its observations, in ≥ grow_min_observations frames, that touches an added or changed cell
   /// (26-neighbourhood) becomes one too (one step, not transitively). A new object's edge and far
-  /// side are seen by fewer points and more grazing rays. 0 disables. Pipeline suite at 80 m:
-  /// decidable cell IoU 0.69 → 0.71 with no false region; growing transitively or also removed
-  /// cells (from crossings) added more false cells than true ones (docs/benchmarks.md).
+  /// side are seen by fewer points and more grazing rays. 0 disables (docs/change.md).
   double grow_ratio_factor = 0.5;
   uint32_t grow_min_observations = 2;
   double changed_normal_angle_deg = 25.0;

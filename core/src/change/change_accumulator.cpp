@@ -1,4 +1,4 @@
-#include "hdmap/core/change/change_detector.hpp"
+#include "hdmap/core/change/change_accumulator.hpp"
 
 #include <openvdb/openvdb.h>
 
