@@ -105,7 +105,7 @@ Status ReadPipeline(const YAML::Node& n, const std::string& key, workers::Pipeli
         }
       }
       Status st = s.Set(value);
-      return st.ok() ? st : KeyError(k, st.message().substr(s.key.size() + 2));
+      return st.ok() ? st : KeyError(k, st.message());
     };
   };
   std::map<std::string, std::map<std::string, Handler>> sections;

@@ -53,7 +53,7 @@ std::string PipelineSetting::ValueText() const {
 Status PipelineSetting::Set(double value) const {
   const std::string range = Range(min, max);
   if (!std::isfinite(value) || value < min || value > max) {
-    return Status::InvalidArgument(key + ": " + Num(value) + " is outside " + range);
+    return Status::InvalidArgument(Num(value) + " is outside " + range);
   }
   return std::visit(
       [&](auto* p) -> Status {
@@ -61,10 +61,10 @@ Status PipelineSetting::Set(double value) const {
         if constexpr (std::is_same_v<T, double>) {
           *p = value;
         } else if constexpr (std::is_same_v<T, bool>) {
-          if (value != 0 && value != 1) return Status::InvalidArgument(key + ": expected true or false");
+          if (value != 0 && value != 1) return Status::InvalidArgument("expected true or false");
           *p = value != 0;
         } else {
-          if (value != std::floor(value)) return Status::InvalidArgument(key + ": expected an integer in " + range);
+          if (value != std::floor(value)) return Status::InvalidArgument("expected an integer in " + range);
           *p = static_cast<T>(value);
         }
         return Status::Ok();

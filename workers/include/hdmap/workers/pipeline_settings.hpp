@@ -24,8 +24,8 @@ struct PipelineSetting {
   std::string doc;          ///< one line: meaning and unit
   /// The current value as text (the default, on a default-constructed config).
   std::string ValueText() const;
-  /// Sets the field from a number (bool: 0/1). Errors: INVALID_ARGUMENT naming the key and range
-  /// (non-integer for an integer field, out of range, non-finite).
+  /// Sets the field from a number (bool: 0/1). Errors: INVALID_ARGUMENT saying what is wrong
+  /// (out of range, non-finite, non-integer for an integer field); the caller names the key.
   Status Set(double value) const;
 };
 
