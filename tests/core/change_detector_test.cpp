@@ -119,11 +119,11 @@ ChangeMask RunChange(const std::map<TileKey, Tile>& tiles, const std::vector<Sca
   return acc.Finish();
 }
 
-// These synthetic drives are 16–30 frames long, a fraction of a real pass by an object (the
-// default support floor, 20 frames, is 2 s at 10 Hz): the floor is scaled to them.
+// These synthetic drives weigh every frame 1 look over 16–30 frames, a fraction of a real pass
+// by an object (the default support floor is 20 looks, 20 m of travel): the floor is scaled to them.
 ClusterConfig ShortDriveClusters() {
   ClusterConfig c;
-  c.min_supporting_frames = 10;
+  c.min_support_looks = 10;
   return c;
 }
 
@@ -297,10 +297,10 @@ TEST(ChangeDetector, WeakNewSurfaceTouchingAnAddedCellJoinsIt) {
     if (c.type != ChangeType::kNone || !is_new(g)) continue;
     ++joined;
     // A joined cell has weak evidence of its own and touches a strong new-surface cell.
-    EXPECT_GE(g->unexplained_frames, cfg.grow_min_observations);
-    EXPECT_GE(g->unexplained_frames, cfg.grow_ratio_factor * cfg.added_min_ratio * g->observed_frames);
-    EXPECT_TRUE(g->unexplained_frames < cfg.min_observations ||
-                g->unexplained_frames < cfg.added_min_ratio * g->observed_frames);  // weak, not strong
+    EXPECT_GE(g->unexplained_looks, cfg.grow_min_looks);
+    EXPECT_GE(g->unexplained_looks, cfg.grow_ratio_factor * cfg.added_min_ratio * g->observed_looks);
+    EXPECT_TRUE(g->unexplained_looks < cfg.min_support_looks ||
+                g->unexplained_looks < cfg.added_min_ratio * g->observed_looks);  // weak, not strong
     bool touches = false;
     for (int dx = -1; dx <= 1; ++dx)
       for (int dy = -1; dy <= 1; ++dy)
@@ -619,6 +619,77 @@ TEST(ChangeDetector, FullChainIgnoresTrafficAndFindsTheRemovedPole) {
   bool pole = false;
   for (const auto& r : regions) pole = pole || (Matches(r, truth[0]) && r.type == ChangeType::kRemoved);
   EXPECT_TRUE(pole);
+}
+
+TEST(ChangeDetector, FrameLooksWeighTheTravelEachFrameStandsFor) {
+  ChangeConfig cfg;
+  EXPECT_EQ(FrameLooks({}, cfg).size(), 0u);
+  EXPECT_EQ(FrameLooks({Vec3(1, 2, 3)}, cfg), std::vector<double>{1.0});
+  // 0, 1, 3, 3, 23 m along x: ends weigh the way to their neighbour; a standstill the floor; a
+  // 20 m gap the cap.
+  const auto w = FrameLooks({Vec3(0, 0, 0), Vec3(1, 0, 0), Vec3(3, 0, 0), Vec3(3, 0, 0), Vec3(23, 0, 0)}, cfg);
+  ASSERT_EQ(w.size(), 5u);
+  EXPECT_DOUBLE_EQ(w[0], 1.0);
+  EXPECT_DOUBLE_EQ(w[1], 1.5);
+  EXPECT_DOUBLE_EQ(w[2], 1.0);
+  EXPECT_DOUBLE_EQ(w[3], cfg.max_looks_per_frame);  // halfway to 23 m: 10 m, at the cap
+  EXPECT_DOUBLE_EQ(w[4], cfg.max_looks_per_frame);
+  cfg.look_spacing_m = 2.0;
+  EXPECT_DOUBLE_EQ(FrameLooks({Vec3(0, 0, 0), Vec3(0, 1, 0)}, cfg)[0], 0.5);
+  const auto still = FrameLooks({Vec3(5, 5, 0), Vec3(5, 5, 0), Vec3(5, 5, 0)}, cfg);
+  for (double x : still) EXPECT_DOUBLE_EQ(x, cfg.min_looks_per_frame);
+}
+
+// The same changed street driven as a dense log (0.5 m between frames, 10 Hz at 5 m/s) and as
+// keyframes every 6 m: weighted by their looks, both give the same regions with the default
+// support thresholds; counted in frames (every frame one look), the keyframes find nothing.
+TEST(ChangeDetector, KeyframesFindTheChangesOfTheDenseLogWhenWeighedInLooks) {
+  std::vector<Truth> truth;
+  const Scene world = ChangedWorld(&truth);
+  const auto dense = testing::Drive(world, Lidar(), kStart, kEnd, 73, 10.0, 7);  // 0.5 m apart
+  std::vector<Scan> keyframes;
+  for (size_t i = 0; i < dense.size(); i += 12) keyframes.push_back(dense[i]);  // 6 m apart
+  ASSERT_EQ(keyframes.size(), 7u);
+  auto run = [&](const std::vector<Scan>& scans, bool weigh) {
+    std::vector<Vec3> origins;
+    for (const Scan& s : scans) origins.push_back(s.origin);
+    const std::vector<double> looks = FrameLooks(origins, ChangeConfig{});
+    ChangeAccumulator acc = NewAccumulator(BaseMap());
+    int64_t stamp = 1'000'000'000;
+    for (size_t i = 0; i < scans.size(); ++i) {
+      EXPECT_TRUE(acc.AddFrame(scans[i].points, scans[i].origin, stamp += 100'000'000, GoodQuality(), nullptr,
+                               weigh ? looks[i] : 1.0)
+                      .ok());
+    }
+    auto r = ClusterChanges(acc.Finish());  // default thresholds: 20 looks per region
+    EXPECT_TRUE(r.ok());
+    return r.ok() ? *r : std::vector<ChangeRegion>{};
+  };
+  auto found = [&](const std::vector<ChangeRegion>& regions) {
+    size_t n = 0;
+    for (const Truth& t : truth) {
+      bool hit = false;
+      for (const auto& r : regions)
+        hit = hit || (Matches(r, t) && (r.type == t.type || r.type == ChangeType::kChanged));
+      n += hit;
+    }
+    for (const auto& r : regions) {
+      bool any = false;
+      for (const Truth& t : truth) any = any || Matches(r, t);
+      EXPECT_TRUE(any) << "false region at " << r.centroid.transpose();
+    }
+    return n;
+  };
+  const auto dense_regions = run(dense, true);
+  const auto key_regions = run(keyframes, true);
+  const auto key_in_frames = run(keyframes, false);
+  PrintRegions("dense", dense_regions);
+  PrintRegions("keyframes", key_regions);
+  std::printf("[looks] truths=%zu found: dense %zu, keyframes in looks %zu, keyframes in frames %zu\n", truth.size(),
+              found(dense_regions), found(key_regions), found(key_in_frames));
+  EXPECT_EQ(found(dense_regions), truth.size());
+  EXPECT_EQ(found(key_regions), truth.size());
+  EXPECT_EQ(found(key_in_frames), 0u);
 }
 
 TEST(ChangeDetector, RejectsBadInput) {

@@ -102,7 +102,7 @@ TEST(ClusterChanges, NearbyRegionsMergeAndWeaklySupportedOnesAreDropped) {
     cells.push_back(Cell(40, 0, z, ChangeType::kAdded, 6));
   }
   const ChangeMask mask = MaskOf(cells);
-  auto r = ClusterChanges(mask);  // defaults: merge_gap_m 2.0 (4 cells), min_supporting_frames 20
+  auto r = ClusterChanges(mask);  // defaults: merge_gap_m 2.0 (4 cells), min_support_looks 20
   ASSERT_TRUE(r.ok());
   ASSERT_EQ(r->size(), 2u);
   EXPECT_EQ((*r)[0].num_cells(), 6u);  // post and plate: one region
@@ -121,7 +121,7 @@ TEST(ClusterChanges, NearbyRegionsMergeAndWeaklySupportedOnesAreDropped) {
   // Without merging and support floor: four regions (the 6-frame patch included).
   ClusterConfig plain;
   plain.merge_gap_m = 0.0;
-  plain.min_supporting_frames = 0;
+  plain.min_support_looks = 0;
   r = ClusterChanges(mask, plain);
   ASSERT_TRUE(r.ok());
   ASSERT_EQ(r->size(), 4u);
@@ -212,7 +212,7 @@ LogResult RunLog(const Scene& world, unsigned seed, const ChangeLedger* ledger =
   // A short synthetic drive (kFrames frames): the support floor (20 frames = 2 s at 10 Hz by
   // default) is scaled to it.
   ClusterConfig cc;
-  cc.min_supporting_frames = 10;
+  cc.min_support_looks = 10;
   r.regions = std::move(ClusterChanges(r.mask, cc)).value();
   for (const auto& g : r.regions) {
     std::printf("[ledger] log seed %u: %s region centroid=(%.2f %.2f %.2f) cells=%u frames=%u conf=%.2f\n", seed,

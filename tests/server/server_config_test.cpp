@@ -187,11 +187,11 @@ TEST(ServerConfig, EveryPipelineSettingIsReachableFromYaml) {
   // Two settings at once reach their fields.
   auto two = ParseServerConfig(
       "workers:\n  pipeline:\n    work_voxel_m: 0.2\n    change:\n      max_range_m: 60\n"
-      "    cluster:\n      min_supporting_frames: 5\n");
+      "    cluster:\n      min_support_looks: 5\n");
   ASSERT_TRUE(two.ok()) << two.status().ToString();
   EXPECT_EQ(two->workers.pipeline.work_voxel_m, 0.2);
   EXPECT_EQ(two->workers.pipeline.change.max_range, 60.0);
-  EXPECT_EQ(two->workers.pipeline.cluster.min_supporting_frames, 5u);
+  EXPECT_EQ(two->workers.pipeline.cluster.min_support_looks, 5.0);
 
   std::ifstream in(std::string(HDMAP_SOURCE_DIR) + "/docs/workers.md");
   const std::string docs((std::istreambuf_iterator<char>(in)), {});

@@ -233,7 +233,7 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
   if (o.diagnostics) {
     // Why each observed truth cell the report missed was missed, by what the detector recorded
     // there (out.mask), and how far it lies from the nearest reported cell.
-    const uint32_t min_obs = workers::PipelineConfig{}.change.min_observations;
+    const double min_looks = workers::PipelineConfig{}.change.min_support_looks;
     std::map<std::string, size_t> why;
     for (const auto& v : decidable.voxels) {
       if (v.observations == 0) continue;
@@ -251,13 +251,13 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
                 : "untracked: no frame hit or crossed it (no crossable map surface there, or rays only from beyond the "
                   "detector's range)";
       } else if (!added) {
-        key += !c->map_surface               ? "no map surface there (the map never had it)"
-               : c->crossed_frames < min_obs ? "map surface crossed in < min_observations frames"
-                                             : "map surface crossed, below the ratio or seen through before";
+        key += !c->map_surface                ? "no map surface there (the map never had it)"
+               : c->crossed_looks < min_looks ? "map surface crossed in < min_support_looks looks"
+                                              : "map surface crossed, below the ratio or seen through before";
       } else {
-        key += c->unexplained_frames == 0        ? "hits explained by the map or new visibility only"
-               : c->unexplained_frames < min_obs ? "unexplained in < min_observations frames"
-                                                 : "unexplained, below the ratio";
+        key += c->unexplained_frames == 0         ? "hits explained by the map or new visibility only"
+               : c->unexplained_looks < min_looks ? "unexplained in < min_support_looks looks"
+                                                  : "unexplained, below the ratio";
       }
       key += near <= 2 ? " [<= 1 m from a region]" : " [farther]";
       ++why[key];

@@ -176,13 +176,18 @@ std::vector<PipelineSetting> PipelineSettings(PipelineConfig* c) {
   t.Add("change.min_nvtl", &g.min_nvtl, 0, kBig, "frames below this NVTL are skipped (0: off)");
   t.Add("change.min_explained_ratio", &g.min_explained_ratio, 0, 1, "frames with fewer explained points are skipped");
   t.Add("change.min_tested_points", &g.min_tested_points, 0, kBig, "the explained-ratio gate needs this many points");
-  t.Add("change.min_observations", &g.min_observations, 1, kBig, "supporting frames a change needs");
-  t.Add("change.added_min_ratio", &g.added_min_ratio, 0, 1, "added: unexplained frames / observed frames");
-  t.Add("change.removed_min_ratio", &g.removed_min_ratio, 0, 1, "removed: crossed frames / observed frames");
+  t.Add("change.look_spacing_m", &g.look_spacing_m, 1e-3, 1000,
+        "a frame weighs its sensor travel in looks of this (m)");
+  t.Add("change.min_looks_per_frame", &g.min_looks_per_frame, 0, 1000, "... at least this (standstill)");
+  t.Add("change.max_looks_per_frame", &g.max_looks_per_frame, 0, 1000, "... at most this (gaps)");
+  t.Add("change.min_support_looks", &g.min_support_looks, 1e-3, 1e6, "looks supporting a change");
+  t.Add("change.min_support_frames", &g.min_support_frames, 1, kBig, "... from at least this many frames");
+  t.Add("change.added_min_ratio", &g.added_min_ratio, 0, 1, "added: unexplained looks / observed looks");
+  t.Add("change.removed_min_ratio", &g.removed_min_ratio, 0, 1, "removed: crossed looks / observed looks");
   t.Add("change.removed_max_prior_miss_ratio", &g.removed_max_prior_miss_ratio, 0, 1,
         "removed cells whose map evidence was already missed this often are not removals");
   t.Add("change.grow_ratio_factor", &g.grow_ratio_factor, 0, 1, "hysteresis: neighbours join at this × the ratios");
-  t.Add("change.grow_min_observations", &g.grow_min_observations, 0, kBig, "... with this many supporting frames");
+  t.Add("change.grow_min_looks", &g.grow_min_looks, 0, 1e6, "... with this many supporting looks");
   t.Add("change.changed_normal_angle_deg", &g.changed_normal_angle_deg, 0.1, 90,
         "a surface turned more is changed (deg)");
   t.Add("change.changed_min_points", &g.changed_min_points, 0, kBig, "log points a voxel needs for the normal test");
@@ -192,14 +197,14 @@ std::vector<PipelineSetting> PipelineSettings(PipelineConfig* c) {
   t.Add("cluster.min_cells", &k.min_cells, 1, kBig, "smaller clusters are dropped");
   t.Add("cluster.pure_type_share", &k.pure_type_share, 0, 1, "share of cells that names a region's type");
   t.Add("cluster.merge_gap_m", &k.merge_gap_m, 0, 100, "regions this close are merged (m; 0: off)");
-  t.Add("cluster.min_supporting_frames", &k.min_supporting_frames, 0, kBig, "regions with less support are dropped");
+  t.Add("cluster.min_support_looks", &k.min_support_looks, 0, 1e6, "regions with less support (looks) are dropped");
 
   auto& l = c->ledger;
   t.Add("ledger.match_dilation_cells", &l.match_dilation_cells, 0, 8, "tracked cells dilated this much when matching");
   t.Add("ledger.match_iou", &l.match_iou, 1e-6, 1, "or boxes overlapping this much");
   t.Add("ledger.contradiction_share", &l.contradiction_share, 1e-6, 1,
         "a log that saw this share of a region unchanged contradicts it");
-  t.Add("ledger.min_observed_frames", &l.min_observed_frames, 0, kBig, "... each cell seen in this many frames");
+  t.Add("ledger.min_observed_looks", &l.min_observed_looks, 0, 1e6, "... each cell seen in this many looks");
   t.Add("ledger.dismiss_after_contradictions", &l.dismiss_after_contradictions, 0, kBig,
         "contradicting logs that dismiss a region (0: never)");
   return out;

@@ -106,7 +106,14 @@ Status ChangeConfig::Validate() const {
   if (!(min_nvtl >= 0.0) || !InRange01(min_explained_ratio)) {
     return Status::InvalidArgument("change: min_nvtl must be >= 0 and min_explained_ratio in [0, 1]");
   }
-  if (min_observations < 1) return Status::InvalidArgument("change: min_observations must be >= 1");
+  if (!(min_support_looks > 0.0) || min_support_frames < 1) {
+    return Status::InvalidArgument("change: min_support_looks must be > 0 and min_support_frames >= 1");
+  }
+  if (!(grow_min_looks >= 0.0)) return Status::InvalidArgument("change: grow_min_looks must be >= 0");
+  if (!(look_spacing_m > 0.0) || !(min_looks_per_frame >= 0.0) || !(max_looks_per_frame >= min_looks_per_frame)) {
+    return Status::InvalidArgument(
+        "change: look_spacing_m must be > 0 and 0 <= min_looks_per_frame <= max_looks_per_frame");
+  }
   if (!InRange01(added_min_ratio) || !InRange01(removed_min_ratio) || !InRange01(removed_max_prior_miss_ratio) ||
       !InRange01(mixed_max_map_miss_ratio) || !InRange01(grow_ratio_factor)) {
     return Status::InvalidArgument("change: ratios must be in [0, 1]");
@@ -163,6 +170,20 @@ std::vector<KeyedEvidence> ChangeMask::EvidenceDelta() const {
   return out;
 }
 
+std::vector<double> FrameLooks(const std::vector<Vec3>& pos, const ChangeConfig& cfg) {
+  std::vector<double> out(pos.size(), 1.0);
+  if (pos.size() < 2) return out;
+  for (size_t i = 0; i < pos.size(); ++i) {
+    const double before = i > 0 ? (pos[i] - pos[i - 1]).norm() : 0.0;
+    const double after = i + 1 < pos.size() ? (pos[i + 1] - pos[i]).norm() : 0.0;
+    const double travel = i == 0 ? after : i + 1 == pos.size() ? before : 0.5 * (before + after);
+    const double looks = travel / cfg.look_spacing_m;
+    out[i] = std::isfinite(looks) ? std::clamp(looks, cfg.min_looks_per_frame, cfg.max_looks_per_frame)
+                                  : cfg.min_looks_per_frame;
+  }
+  return out;
+}
+
 // ---------------------------------------------------------------------------------------------
 // ChangeAccumulator
 
@@ -175,6 +196,7 @@ struct ChangeAccumulator::Impl {
     bool removable = false;
     VoxelStats log_stats;  // this log's static points in the voxel (relative to its centre)
     uint32_t log_frames = 0, last_log_frame = 0, last_explained_frame = 0;
+    double log_looks = 0.0;
   };
   struct Cell {
     VoxelKey key;
@@ -182,9 +204,10 @@ struct ChangeAccumulator::Impl {
     uint8_t map_surface = 0;
     uint32_t map_hits = 0, map_misses = 0;  // the map's evidence layer (earlier logs)
     uint32_t hit_frames = 0, unexplained_frames = 0, crossed_frames = 0;
-    uint32_t last_hit_frame = 0, last_ray_frame = 0;   // frame ids start at 1
-    uint32_t last_disoccluded_frame = 0;               // its ray crossed map surface before it
-    uint32_t disoccluded_frames = 0;                   // unexplained frames not counted: new visibility
+    uint32_t last_hit_frame = 0, last_ray_frame = 0;  // frame ids start at 1
+    uint32_t last_disoccluded_frame = 0;              // its ray crossed map surface before it
+    uint32_t disoccluded_frames = 0;                  // unexplained frames not counted: new visibility
+    double hit_looks = 0.0, unexplained_looks = 0.0, crossed_looks = 0.0, disoccluded_looks = 0.0;
     uint32_t last_occupied_frame = 0;                  // the frame had dynamic-labelled points in it
     uint32_t frame_points = 0, frame_unexplained = 0;  // scratch of the current frame
     Vec3 frame_sum = Vec3::Zero();                     // scratch: sum of the frame's points in the cell
@@ -373,10 +396,12 @@ Status ChangeAccumulator::SeedCells(const Points& centres) {
 }
 
 Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Vec3& origin, int64_t stamp_ns,
-                                                     const FrameQuality& q, const Points* dynamic_points) {
+                                                     const FrameQuality& q, const Points* dynamic_points,
+                                                     double looks) {
   Impl& m = *impl_;
   const ChangeConfig& cfg = m.config;
   if (!origin.allFinite()) return Status::InvalidArgument("change: non-finite sensor origin");
+  if (!(looks >= 0.0 && looks < 1e6)) return Status::InvalidArgument("change: looks must be finite and >= 0");
   if (!m.have_layout) return Status::FailedPrecondition("change: AddFrame before any map tile was added");
   FrameChangeStats st;
   ++m.stats.frames;
@@ -509,6 +534,7 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
         if (g.last_log_frame != f) {
           g.last_log_frame = f;
           ++g.log_frames;
+          g.log_looks += looks;
         }
       }
     }
@@ -516,6 +542,7 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
   for (int32_t ci : touched) {
     Impl::Cell& c = m.cells[static_cast<size_t>(ci)];
     ++c.hit_frames;
+    c.hit_looks += looks;
     c.last_observed_ns = std::max(c.last_observed_ns, stamp_ns);
   }
 
@@ -679,9 +706,11 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
     if (c.last_disoccluded_frame == f) {
       ++st.disoccluded_cells;
       ++c.disoccluded_frames;
+      c.disoccluded_looks += looks;
       continue;
     }
     ++c.unexplained_frames;
+    c.unexplained_looks += looks;
     if (c.first_support_ns == 0 || stamp_ns < c.first_support_ns) c.first_support_ns = stamp_ns;
     c.last_support_ns = std::max(c.last_support_ns, stamp_ns);
   }
@@ -691,6 +720,7 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
       if (c.last_ray_frame == f) continue;
       c.last_ray_frame = f;
       ++c.crossed_frames;
+      c.crossed_looks += looks;
       c.last_observed_ns = std::max(c.last_observed_ns, stamp_ns);
       if (c.map_surface) {
         ++st.crossed_cells;
@@ -706,9 +736,12 @@ ChangeMask ChangeAccumulator::Finish() const {
   const Impl& m = *impl_;
   const ChangeConfig& cfg = m.config;
   ChangeMaskStats stats = m.stats;
-  const double n0 = static_cast<double>(cfg.min_observations);
-  auto confidence = [&](double ratio, uint32_t support) {
-    return std::clamp(ratio, 0.0, 1.0) * (1.0 - std::exp(-static_cast<double>(support) / n0));
+  auto confidence = [&](double ratio, double support_looks) {
+    return std::clamp(ratio, 0.0, 1.0) * (1.0 - std::exp(-support_looks / cfg.min_support_looks));
+  };
+  // A change needs min_support_looks of independent looks from at least min_support_frames frames.
+  auto supported = [&](double looks, uint32_t frames) {
+    return looks >= cfg.min_support_looks && frames >= cfg.min_support_frames;
   };
 
   std::vector<ChangeCell> out;
@@ -723,23 +756,29 @@ ChangeMask ChangeAccumulator::Finish() const {
     cc.unexplained_frames = c.unexplained_frames;
     cc.crossed_frames = c.crossed_frames;
     cc.observed_frames = c.hit_frames + c.crossed_frames;
+    cc.unexplained_looks = c.unexplained_looks;
+    cc.crossed_looks = c.crossed_looks;
+    cc.observed_looks = c.hit_looks + c.crossed_looks;
     cc.first_support_ns = c.first_support_ns;
     cc.last_support_ns = c.last_support_ns;
     cc.last_observed_ns = c.last_observed_ns;
     if (cc.observed_frames == 0) continue;
-    const double obs = static_cast<double>(cc.observed_frames);
+    const double obs = cc.observed_looks;
     // Seen through before, by the logs that built the map: crossing it again is no change.
     const uint32_t prior = c.map_hits + c.map_misses;
     const bool seen_through_before = prior > 0 && c.map_misses > cfg.removed_max_prior_miss_ratio * prior;
-    if (cc.map_surface && !seen_through_before && c.crossed_frames >= cfg.min_observations &&
-        c.crossed_frames >= cfg.removed_min_ratio * obs) {
+    if (cc.map_surface && !seen_through_before && supported(c.crossed_looks, c.crossed_frames) &&
+        c.crossed_looks >= cfg.removed_min_ratio * obs) {
       cc.type = ChangeType::kRemoved;
       cc.support = c.crossed_frames;
-    } else if (c.unexplained_frames >= cfg.min_observations && c.unexplained_frames >= cfg.added_min_ratio * obs) {
+      cc.support_looks = c.crossed_looks;
+    } else if (supported(c.unexplained_looks, c.unexplained_frames) &&
+               c.unexplained_looks >= cfg.added_min_ratio * obs) {
       cc.type = cc.map_surface ? ChangeType::kChanged : ChangeType::kAdded;
       cc.support = c.unexplained_frames;
+      cc.support_looks = c.unexplained_looks;
     }
-    if (cc.type != ChangeType::kNone) cc.confidence = confidence(cc.support / obs, cc.support);
+    if (cc.type != ChangeType::kNone) cc.confidence = confidence(cc.support_looks / obs, cc.support_looks);
     out_of[i] = static_cast<int32_t>(out.size());
     cell_of.push_back(i);
     out.push_back(cc);
@@ -748,7 +787,7 @@ ChangeMask ChangeAccumulator::Finish() const {
   const double cos_max = std::cos(cfg.changed_normal_angle_deg * M_PI / 180.0);
   auto cacc = m.cell_index->getConstAccessor();
   for (const Impl::MapGauss& g : m.gauss) {
-    if (!g.surf.valid || !g.surf.planar || g.log_frames < cfg.min_observations ||
+    if (!g.surf.valid || !g.surf.planar || !supported(g.log_looks, g.log_frames) ||
         g.log_stats.count < cfg.changed_min_points) {
       continue;
     }
@@ -761,28 +800,30 @@ ChangeMask ChangeAccumulator::Finish() const {
           const int32_t ci = cacc.getValue(ToCoord(g.key * m.sub + VoxelKey(dx, dy, dz)));
           if (ci < 0 || out_of[static_cast<size_t>(ci)] < 0) continue;
           ChangeCell& cc = out[static_cast<size_t>(out_of[static_cast<size_t>(ci)])];
-          if (cc.type != ChangeType::kNone || cc.hit_frames < cfg.min_observations) continue;
+          const double hit_looks = m.cells[static_cast<size_t>(ci)].hit_looks;
+          if (cc.type != ChangeType::kNone || !supported(hit_looks, cc.hit_frames)) continue;
           cc.type = ChangeType::kChanged;
           cc.support = std::min(cc.hit_frames, g.log_frames);
-          cc.confidence = confidence(static_cast<double>(cc.hit_frames) / cc.observed_frames, cc.support);
+          cc.support_looks = std::min(hit_looks, g.log_looks);
+          cc.confidence = confidence(hit_looks / cc.observed_looks, cc.support_looks);
         }
   }
   // Hysteresis for new surface: a cell with weaker evidence (grow_ratio_factor × added_min_ratio,
-  // in at least grow_min_observations frames) joins an added or changed cell it touches
+  // in at least grow_min_looks looks) joins an added or changed cell it touches
   // (26-neighbourhood, one step). A new object's edge and far-side cells are observed less well
   // (fewer points, more grazing passes); a weak cell alone stays no change.
   if (cfg.grow_ratio_factor > 0.0) {
     std::vector<size_t> grown;
     for (size_t o = 0; o < out.size(); ++o) {
       const ChangeCell& cc = out[o];
-      if (cc.type != ChangeType::kNone || cc.unexplained_frames < cfg.grow_min_observations ||
-          cc.unexplained_frames < cfg.grow_ratio_factor * cfg.added_min_ratio * cc.observed_frames) {
+      if (cc.type != ChangeType::kNone || cc.unexplained_frames == 0 || cc.unexplained_looks < cfg.grow_min_looks ||
+          cc.unexplained_looks < cfg.grow_ratio_factor * cfg.added_min_ratio * cc.observed_looks) {
         continue;
       }
       // Nor is new visibility: a cell frames saw mostly only through map surface (the ground
       // behind a removed screen) has its weak evidence from the frames whose rays missed that
       // surface.
-      if (m.cells[cell_of[o]].disoccluded_frames >= cc.unexplained_frames) continue;
+      if (m.cells[cell_of[o]].disoccluded_looks >= cc.unexplained_looks) continue;
       bool touches = false;
       for (int dx = -1; dx <= 1 && !touches; ++dx)
         for (int dy = -1; dy <= 1 && !touches; ++dy)
@@ -798,7 +839,8 @@ ChangeMask ChangeAccumulator::Finish() const {
       ChangeCell& cc = out[o];
       cc.type = cc.map_surface ? ChangeType::kChanged : ChangeType::kAdded;
       cc.support = cc.unexplained_frames;
-      cc.confidence = confidence(static_cast<double>(cc.support) / cc.observed_frames, cc.support);
+      cc.support_looks = cc.unexplained_looks;
+      cc.confidence = confidence(cc.support_looks / cc.observed_looks, cc.support_looks);
     }
   }
   std::sort(out.begin(), out.end(),

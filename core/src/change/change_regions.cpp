@@ -79,6 +79,9 @@ Result<std::vector<ChangeRegion>> ClusterChanges(const ChangeMask& mask, const C
   if (!(config.merge_gap_m >= 0.0 && config.merge_gap_m <= 100.0)) {
     return Status::InvalidArgument("cluster: merge_gap_m must be in [0, 100]");
   }
+  if (!(config.min_support_looks >= 0.0 && config.min_support_looks < 1e9)) {
+    return Status::InvalidArgument("cluster: min_support_looks must be finite and >= 0");
+  }
   const std::vector<ChangeCell> changes = mask.Changes();  // sorted by key
   const double res = mask.resolution();
   const TileGrid grid(mask.tile_size());
@@ -165,9 +168,10 @@ Result<std::vector<ChangeRegion>> ClusterChanges(const ChangeMask& mask, const C
       r.cells_added += c.type == ChangeType::kAdded;
       r.cells_removed += c.type == ChangeType::kRemoved;
       r.cells_changed += c.type == ChangeType::kChanged;
-      conf_sum += c.confidence * c.support;
-      weight += c.support;
+      conf_sum += c.confidence * c.support_looks;
+      weight += c.support_looks;
       r.supporting_frames = std::max(r.supporting_frames, c.support);
+      r.support_looks = std::max(r.support_looks, c.support_looks);
       if (c.first_support_ns != 0 && (r.first_seen_ns == 0 || c.first_support_ns < r.first_seen_ns)) {
         r.first_seen_ns = c.first_support_ns;
       }
@@ -192,7 +196,7 @@ Result<std::vector<ChangeRegion>> ClusterChanges(const ChangeMask& mask, const C
                    ? (best == r.cells_added ? ChangeType::kAdded : ChangeType::kRemoved)
                    : ChangeType::kChanged;
     }
-    if (r.supporting_frames < config.min_supporting_frames) continue;
+    if (r.support_looks < config.min_support_looks) continue;
     regions.push_back(std::move(r));
   }
   return regions;
@@ -203,6 +207,9 @@ Result<std::vector<ChangeRegion>> ClusterChanges(const ChangeMask& mask, const C
 
 Status LedgerConfig::Validate() const {
   if (confirm_logs < 1) return Status::InvalidArgument("ledger: confirm_logs (K) must be >= 1");
+  if (!(min_observed_looks >= 0.0 && min_observed_looks < 1e9)) {
+    return Status::InvalidArgument("ledger: min_observed_looks must be finite and >= 0");
+  }
   if (match_dilation_cells < 0 || match_dilation_cells > 8) {
     return Status::InvalidArgument("ledger: match_dilation_cells must be in [0, 8]");
   }
@@ -398,7 +405,7 @@ Result<LedgerUpdate> ChangeLedger::AddLog(const std::string& log_id, const std::
       size_t seen_unchanged = 0;
       for (const auto& c : r.cells) {
         const ChangeCell* oc = observations->Find(c.key);
-        if (oc && oc->type == ChangeType::kNone && oc->observed_frames >= config_.min_observed_frames) ++seen_unchanged;
+        if (oc && oc->type == ChangeType::kNone && oc->observed_looks >= config_.min_observed_looks) ++seen_unchanged;
       }
       if (static_cast<double>(seen_unchanged) < config_.contradiction_share * static_cast<double>(r.cells.size())) {
         continue;

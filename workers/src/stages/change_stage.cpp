@@ -44,6 +44,12 @@ Result<ChangeEvidence> DetectChanges(const JobContext& ctx, const RegisteredLog&
   HDMAP_ASSIGN_OR_RETURN(core::ChangeAccumulator detector, ChangeDetectorFor(ctx, log, dynamic, ledger, cache));
   ChangeEvidence out;
   const bool remove_dynamic = ctx.cfg.remove_dynamic;
+  // Each accepted frame's weight in looks, from the registered trajectory (the sensor's lever arm
+  // is fixed, so the vehicle's travel is the sensor's).
+  std::vector<core::Vec3> positions;
+  positions.reserve(log.accepted.size());
+  for (const auto& af : log.accepted) positions.push_back(af.pose.translation());
+  const std::vector<double> looks = core::FrameLooks(positions, ctx.cfg.change);
   // Prepared in parallel: the work points in the map frame split by the dynamic filter, the kept
   // ones in tiles.
   struct ChangeFrame {
@@ -70,7 +76,9 @@ Result<ChangeEvidence> DetectChanges(const JobContext& ctx, const RegisteredLog&
                      ChangeFrame&& c) -> Status {
     out.points_dynamic += c.removed.size();
     // The points dynamic removal took out still mark their cells as occupied (not as evidence).
-    HDMAP_RETURN_IF_ERROR(detector.AddFrame(c.kept, c.origin, af->stamp_ns, af->quality, &c.removed).status());
+    const double frame_looks = looks[static_cast<size_t>(af - log.accepted.data())];
+    HDMAP_RETURN_IF_ERROR(
+        detector.AddFrame(c.kept, c.origin, af->stamp_ns, af->quality, &c.removed, frame_looks).status());
     for (auto& [k, t] : c.delta) HDMAP_RETURN_IF_ERROR(core::MergeTileInto(k, std::move(t), &out.delta));
     return Status::Ok();
   };

@@ -45,7 +45,15 @@
 ///    ledger's tracked cells so that passes count from the first frame on).
 /// A cell is **observed** by hits + crossings (+ passes): the normalization of every ratio.
 ///
-/// **Classification** (`Finish`), a change needs at least `min_observations` supporting frames:
+/// **Looks, not frames.** Every count above is also kept in *looks*: each frame weighs the
+/// independent look at the scene it adds (`AddFrame`'s `looks`, from `FrameLooks`: the sensor
+/// travel the frame stands for, in units of `look_spacing_m`). Frames from one place see the same
+/// rays, so a 10 Hz log, a 2 Hz log and keyframes every few metres of the same drive give each
+/// cell about the same looks, and every threshold and ratio below is in looks. Frame counts stay
+/// in the mask for the evidence layer and for `min_support_frames`.
+///
+/// **Classification** (`Finish`), a change needs `min_support_looks` looks of support from at
+/// least `min_support_frames` frames:
 ///  - *removed*: map surface, crossed in ≥ removed_min_ratio of its observations, and not seen
 ///    through already by the logs the map was built from (its evidence layer's miss share ≤
 ///    removed_max_prior_miss_ratio);
@@ -53,7 +61,7 @@
 ///  - *changed*: map surface but unexplained points (as added), or a distribution mismatch: the
 ///    log's Gaussian of an NDT voxel and the map's are both planar and their normals differ by
 ///    more than `changed_normal_angle_deg` (its observed cells become changed).
-/// Confidence = ratio × (1 − exp(−support / min_observations)).
+/// Confidence = ratio × (1 − exp(−support_looks / min_support_looks)).
 ///
 /// **Frame gating**: "the map is wrong here" must not be confused with "this frame is hard to
 /// localize". A frame contributes nothing (no hits, no crossings) when it did not converge, is
@@ -167,20 +175,27 @@ struct ChangeConfig {
   double min_explained_ratio = 0.5;   ///< of the frame's tested points
   uint32_t min_tested_points = 200;   ///< the ratio gate needs at least this many tested points
 
+  // Looks (FrameLooks): a frame weighs the sensor travel it stands for, half the way to the frame
+  // before plus half the way to the one after, in looks of this many metres ...
+  double look_spacing_m = 1.0;
+  double min_looks_per_frame = 0.05;  ///< ... at least this (a vehicle at a standstill) ...
+  double max_looks_per_frame = 10.0;  ///< ... and at most this (a gap in the log is no evidence)
+
   // Classification.
-  uint32_t min_observations = 3;   ///< supporting frames a change needs
-  double added_min_ratio = 0.6;    ///< unexplained frames / observed frames
-  double removed_min_ratio = 0.7;  ///< crossed frames / observed frames
+  double min_support_looks = 3.0;   ///< looks supporting a change (3 m of travel) ...
+  uint32_t min_support_frames = 2;  ///< ... from at least this many frames
+  double added_min_ratio = 0.6;     ///< unexplained looks / observed looks
+  double removed_min_ratio = 0.7;   ///< crossed looks / observed looks
   /// A cell the map's own evidence layer saw through in more than this share of its
   /// observations (misses / (hits + misses), from the logs merged before) is never "removed":
   /// its Gaussian mixes surfaces that rays pass anyway.
   double removed_max_prior_miss_ratio = 0.3;
   /// Hysteresis for new surface: a cell unexplained in ≥ grow_ratio_factor × added_min_ratio of
-  /// its observations, in ≥ grow_min_observations frames, that touches an added or changed cell
+  /// its observations, in ≥ grow_min_looks looks, that touches an added or changed cell
   /// (26-neighbourhood) becomes one too (one step, not transitively). A new object's edge and far
   /// side are seen by fewer points and more grazing rays. 0 disables (docs/change.md).
   double grow_ratio_factor = 0.5;
-  uint32_t grow_min_observations = 2;
+  double grow_min_looks = 2.0;
   double changed_normal_angle_deg = 25.0;
   uint32_t changed_min_points = 20;  ///< log points an NDT voxel needs for the normal test
 
@@ -212,7 +227,10 @@ struct ChangeCell {
   uint32_t crossed_frames = 0;   ///< map-surface cells: crossed; others: passed through
   uint32_t observed_frames = 0;  ///< hit_frames + crossed_frames
   uint32_t support = 0;          ///< frames supporting `type`
-  double confidence = 0.0;       ///< [0, 1]; 0 for kNone
+  double unexplained_looks = 0.0, crossed_looks = 0.0;
+  double observed_looks = 0.0;  ///< the looks of the observed frames (see the file comment)
+  double support_looks = 0.0;   ///< looks supporting `type`
+  double confidence = 0.0;      ///< [0, 1]; 0 for kNone
   int64_t first_support_ns = 0, last_support_ns = 0, last_observed_ns = 0;
 };
 
@@ -246,6 +264,14 @@ class ChangeMask {
   ChangeMaskStats stats_;
 };
 
+/// The looks of a log's frames, from their sensor positions in log order (map frame): frame i
+/// stands for the travel from halfway to frame i−1 to halfway to frame i+1 (the whole way to its
+/// one neighbour at either end; 1 look for a single frame), divided by look_spacing_m and
+/// clamped to [min_looks_per_frame, max_looks_per_frame]. A spinning LiDAR that turns in place
+/// casts the same rays, so only positions count. The sum over a stretch of road is its length
+/// in looks, whatever the frame rate.
+std::vector<double> FrameLooks(const std::vector<Vec3>& sensor_positions, const ChangeConfig& config);
+
 /// Accumulates one log's change evidence against the map.
 class ChangeAccumulator {
  public:
@@ -273,10 +299,12 @@ class ChangeAccumulator {
   /// are no evidence, but their cells count as occupied in this frame and the map Gaussians
   /// they lie on as seen, so rays through them cross nothing: dynamic removal also takes some
   /// points of static thin structures (tree crowns, car roofs, edges), and without them the map
-  /// surface there looks seen through. Errors: INVALID_ARGUMENT for a non-finite origin;
+  /// surface there looks seen through. `looks`: the frame's weight (FrameLooks; 1 for frames
+  /// look_spacing_m apart). Errors: INVALID_ARGUMENT for a non-finite origin or negative looks;
   /// FAILED_PRECONDITION before any tile was added.
   Result<FrameChangeStats> AddFrame(const Points& static_points, const Vec3& sensor_origin, int64_t stamp_ns,
-                                    const FrameQuality& quality, const Points* dynamic_points = nullptr);
+                                    const FrameQuality& quality, const Points* dynamic_points = nullptr,
+                                    double looks = 1.0);
   /// The change mask of the evidence so far.
   ChangeMask Finish() const;
 

@@ -10,8 +10,8 @@
 /// moved a little or turned: removed, added and changed cells side by side). Regions with fewer than `min_cells`
 /// cells are dropped (isolated cells are noise more often than change). Regions whose boxes are
 /// at most `merge_gap_m` apart are then merged (one change event seen in pieces: the walls of a
-/// removed building, a sign's plate and post), and regions whose best cell has fewer than
-/// `min_supporting_frames` supporting frames are dropped (glimpses). Geometry is in the map
+/// removed building, a sign's plate and post), and regions whose best cell has less than
+/// `min_support_looks` looks of support are dropped (glimpses). Geometry is in the map
 /// frame: the axis-aligned box of the cells, the mean of the cell centres (the worker turns it
 /// into lat/lon with the map projector), the volume of the cells (cells × resolution³: the
 /// observed, surface-bearing volume, not the box's), and the map tiles the cells lie in.
@@ -54,11 +54,10 @@ struct ClusterConfig {
   /// seen as several pieces (the walls of a removed building and the ground they uncovered, a
   /// sign's plate and post). 0 disables. Rounded down to whole cells.
   double merge_gap_m = 2.0;
-  /// Regions whose best-supported cell has fewer supporting frames are dropped (after merging):
-  /// a surface glimpsed in a handful of frames through a gap is weaker evidence than the cells'
-  /// min_observations alone can tell. 20 frames = 2 s at 10 Hz: the count is in frames, so a
-  /// keyframe log cannot reach it (issue 20). 0 keeps all.
-  uint32_t min_supporting_frames = 20;
+  /// Regions whose best-supported cell has less support, in looks (ChangeConfig: 1 look = 1 m of
+  /// sensor travel), are dropped (after merging): a surface glimpsed through a gap from a short
+  /// stretch of road is weaker evidence than the cells' own thresholds can tell. 0 keeps all.
+  double min_support_looks = 20.0;
 };
 
 /// One change region of one log.
@@ -70,6 +69,7 @@ struct ChangeRegion {
   uint32_t cells_added = 0, cells_removed = 0, cells_changed = 0;
   double confidence = 0.0;         ///< support-weighted mean of the cells' confidences
   uint32_t supporting_frames = 0;  ///< support of the best-supported cell (a lower bound on the frames)
+  double support_looks = 0.0;      ///< support of the best-supported cell, in looks
   int64_t first_seen_ns = 0, last_seen_ns = 0;
   std::vector<TileKey> tiles;   ///< tiles the cells lie in, sorted
   std::vector<VoxelKey> cells;  ///< sorted keys at the mask's resolution
@@ -109,7 +109,7 @@ struct LedgerConfig {
   double match_iou = 0.1;        ///< or boxes overlapping this much
   double contradiction_share =
       0.5;  ///< a log contradicts a region when it observed this share of its cells unchanged ...
-  uint32_t min_observed_frames = 3;           ///< ... each in at least this many frames
+  double min_observed_looks = 3.0;            ///< ... each in at least this many looks
   uint32_t dismiss_after_contradictions = 0;  ///< 0: never dismiss automatically
   Status Validate() const;
 };
