@@ -16,3 +16,10 @@ hdmap_add_test(region_payload_test
   SOURCES region_payload_test.cpp
   DEPS hdmap::workers hdmap::codec
   LABELS unit)
+
+# Map truth on a real KITTI city drive with injected changes (../shared/data/real; skipped
+# without it): full rate and keyframes, poses without GNSS.
+hdmap_add_test(real_drive_test
+  SOURCES real_drive_test.cpp
+  DEPS hdmap::workers hdmap::sim hdmap::import hdmap::codec
+  LABELS integration)

@@ -11,6 +11,7 @@ hdmap_add_library(hdmap_sim
     src/changes.cpp
     src/mask.cpp
     src/actors.cpp
+    src/inject.cpp
     src/sensors.cpp
     src/simulator.cpp
     src/output.cpp

@@ -37,8 +37,14 @@ std::optional<Pose> FrameRegistrar::Predict(const FrameToRegister& f, bool* boot
   const double dt = has_last_ ? static_cast<double>(f.stamp_ns - last_t_) * 1e-9 : 0.0;
   *bootstrap = !(has_last_ && dt > 0);
   if (*bootstrap) return f.prior;
-  VehicleMotion m =
-      f.odometry ? MotionFromWheelOdometry(f.odometry->speed_mps, f.odometry->yaw_rate_rps, dt) : VehicleMotion{};
+  VehicleMotion m;
+  if (f.local_pose && last_local_) {
+    m.delta = last_local_->inverse() * *f.local_pose;
+    m.dt = dt;
+    m.valid = true;
+  } else if (f.odometry) {
+    m = MotionFromWheelOdometry(f.odometry->speed_mps, f.odometry->yaw_rate_rps, dt);
+  }
   if (!m.valid && has_before_last_ && last_t_ - before_last_t_ > 0) {
     const VehicleMotion cv =
         MotionBetween(before_last_pose_, last_pose_, static_cast<double>(last_t_ - before_last_t_) * 1e-9);
@@ -96,6 +102,7 @@ Result<FrameRegistration> FrameRegistrar::Register(const FrameToRegister& f, con
   has_before_last_ = has_last_;
   before_last_t_ = last_t_;
   last_pose_ = a.transform;
+  last_local_ = f.local_pose;
   has_last_ = true;
   last_t_ = f.stamp_ns;
   return out;

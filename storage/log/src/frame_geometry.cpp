@@ -43,6 +43,9 @@ SensorRig SensorRig::FromHeader(const hdmap::v1::DriveLogHeader& header) {
   if (header.has_t_vehicle_gnss() && header.t_vehicle_gnss().m_size() == 16) {
     rig.T_vehicle_gnss = PoseFromTransform(header.t_vehicle_gnss());
   }
+  if (header.has_t_map_local() && header.t_map_local().m_size() == 16) {
+    rig.T_map_local = PoseFromTransform(header.t_map_local());
+  }
   return rig;
 }
 

@@ -127,6 +127,7 @@ Status ValidateHeader(const DriveLogHeader& h, const FrameLimits& l) {
     }
   }
   HDMAP_RETURN_IF_ERROR(ValidateTransform(h.t_vehicle_gnss(), "DriveLogHeader.T_vehicle_gnss", true, l));
+  HDMAP_RETURN_IF_ERROR(ValidateTransform(h.t_map_local(), "DriveLogHeader.T_map_local", true, l));
   if (std::abs(h.lidar_gnss_time_offset_ns()) > l.max_lidar_gnss_time_offset_ns) {
     return Bad("DriveLogHeader.lidar_gnss_time_offset_ns", "is " + std::to_string(h.lidar_gnss_time_offset_ns()) +
                                                                " ns (max magnitude " +

@@ -1,6 +1,7 @@
 // Stage 1: every frame registered against the map around its predicted pose
 // (core::FrameRegistrar); accepted frames feed the dynamic filter's surfaces.
 #include <map>
+#include <sstream>
 
 #include "hdmap/core/geometry/voxel_filter.hpp"
 #include "log_frames.hpp"
@@ -66,6 +67,26 @@ Status TooFewRegistered(const RegisteredLog& log, double min_ratio) {
                                     std::to_string(static_cast<int>(min_ratio * 100)) + "%); rejected: " + why);
 }
 
+// A log none of whose frames could be placed on the map (no GNSS fix, no anchor for its own
+// poses) fails with the frames named, rather than as "too few registered".
+Status CheckPlaced(const RegisteredLog& log) {
+  if (!log.accepted.empty()) return Status::Ok();
+  std::ostringstream msg;
+  msg << "the log cannot be placed on the map: frames ";
+  size_t count = 0;
+  for (size_t i = 0; i < log.frames.size(); ++i) {
+    if (log.frames[i].reject_reason != "no_gnss") return Status::Ok();
+    if (i > 0 && log.frames[i].index == log.frames[i - 1].index + 1) continue;
+    // The start of a run of consecutive indices, and its end.
+    size_t j = i;
+    while (j + 1 < log.frames.size() && log.frames[j + 1].index == log.frames[j].index + 1) ++j;
+    msg << (count++ ? ", " : "") << log.frames[i].index;
+    if (j > i) msg << "-" << log.frames[j].index;
+  }
+  msg << " have no GNSS fix and the log gives no anchor for its own poses (DriveLogHeader.T_map_local)";
+  return Status::FailedPrecondition(msg.str());
+}
+
 }  // namespace
 
 Result<RegisteredLog> Register(const JobContext& ctx, MapSnapshot& cache) {
@@ -81,7 +102,7 @@ Result<RegisteredLog> Register(const JobContext& ctx, MapSnapshot& cache) {
   const core::TargetFn target = [&](const core::Pose& predicted) { return targets.Around(predicted); };
   // Prepared ahead, in parallel: the GNSS/INS prior, the work points and the alignment source.
   struct RegFrame {
-    std::optional<core::Pose> prior;
+    std::optional<core::Pose> prior, local_pose;
     core::Points pts, source;
   };
   auto prepare = [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
@@ -90,6 +111,11 @@ Result<RegisteredLog> Register(const JobContext& ctx, MapSnapshot& cache) {
     if (storage::HasGnssFix(f)) {
       auto p = storage::GnssInsPose(f, ctx.in.projector, rig);
       if (p.ok()) r.prior = *p;
+    }
+    if (f.has_t_local_vehicle()) {
+      r.local_pose = storage::PoseFromTransform(f.t_local_vehicle());
+      // No fix: the log's own pose, anchored in the map by its header.
+      if (!r.prior && rig.T_map_local) r.prior = *rig.T_map_local * *r.local_pose;
     }
     HDMAP_ASSIGN_OR_RETURN(r.pts, WorkPoints(ctx.cfg, f, rig));
     r.source = core::VoxelDownsample(r.pts, rc.source_voxel_m);
@@ -101,6 +127,7 @@ Result<RegisteredLog> Register(const JobContext& ctx, MapSnapshot& cache) {
     core::FrameToRegister in;
     in.stamp_ns = f.timestamp_ns();
     in.prior = r.prior;
+    in.local_pose = r.local_pose;
     if (f.has_odometry()) in.odometry = core::WheelOdometry{f.odometry().speed_mps(), f.odometry().yaw_rate_rps()};
     in.source = &r.source;
     HDMAP_ASSIGN_OR_RETURN(core::FrameRegistration reg, registrar.Register(in, target));
@@ -126,6 +153,7 @@ Result<RegisteredLog> Register(const JobContext& ctx, MapSnapshot& cache) {
   HDMAP_ASSIGN_OR_RETURN(const uint64_t n, StreamFrames<RegFrame>(ctx, "register", nullptr, 0, prepare, consume));
   log.ms = MsSince(t0);
   if (n == 0) return Status::FailedPrecondition("the log has no frames");
+  HDMAP_RETURN_IF_ERROR(CheckPlaced(log));
   const double ratio = static_cast<double>(log.accepted.size()) / static_cast<double>(n);
   if (ratio < rc.min_accepted_ratio) return TooFewRegistered(log, rc.min_accepted_ratio);
   return log;

@@ -4,9 +4,10 @@
 /// acceptance gates, and a bootstrap search when the motion chain holds no trusted pose.
 ///
 /// Per frame (FrameRegistrar::Register):
-///  1. *prediction*: the previous registered pose moved by the frame's wheel odometry over the
-///     interval, else by constant velocity from the two poses before; replaced by the GNSS/INS
-///     prior when it lies farther than max_gnss_deviation_m from it. With no previous pose (the
+///  1. *prediction*: the previous registered pose moved by the motion since it: from the frames'
+///     own poses in the log's local frame when both carry one (odometry, an INS solution), else
+///     the frame's wheel odometry over the interval, else constant velocity from the two poses
+///     before; replaced by the prior when it lies farther than max_gnss_deviation_m from it. With no previous pose (the
 ///     first frame, or after reset_after_rejections rejections in a row) the prediction is the
 ///     prior: a *bootstrap* frame.
 ///  2. *alignment* from the prediction; a bootstrap frame is also aligned from a grid of starts
@@ -65,7 +66,8 @@ struct WheelOdometry {
 /// One frame to register.
 struct FrameToRegister {
   int64_t stamp_ns = 0;
-  std::optional<Pose> prior;              ///< GNSS/INS T_map_vehicle, when the frame has a fix
+  std::optional<Pose> prior;              ///< T_map_vehicle from GNSS/INS, or from an anchored local pose
+  std::optional<Pose> local_pose;         ///< T_local_vehicle, when the frame carries one
   std::optional<WheelOdometry> odometry;  ///< when the frame carries it
   const Points* source = nullptr;         ///< vehicle frame, downsampled to source_voxel_m
 };
@@ -97,6 +99,7 @@ class FrameRegistrar {
   RegistrationConfig cfg_;
   // The motion chain: the last two accepted poses (has_*: whether they are set).
   Pose last_pose_ = Pose::Identity(), before_last_pose_ = Pose::Identity();
+  std::optional<Pose> last_local_;  // the last accepted frame's local pose
   bool has_last_ = false, has_before_last_ = false;
   int64_t last_t_ = 0, before_last_t_ = 0;
   int rejected_in_row_ = 0;

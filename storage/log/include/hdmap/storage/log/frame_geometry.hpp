@@ -15,6 +15,7 @@
 #pragma once
 
 #include <map>
+#include <optional>
 #include <string>
 
 #include "hdmap/core/geo/map_projector.hpp"
@@ -43,6 +44,7 @@ bool HasGnssFix(const hdmap::v1::DriveLogFrame& f);
 struct SensorRig {
   std::map<std::string, core::Pose, std::less<>> T_vehicle_sensor;
   core::Pose T_vehicle_gnss = core::Pose::Identity();
+  std::optional<core::Pose> T_map_local;  ///< the header's anchor of its local frame, when set
   static SensorRig FromHeader(const hdmap::v1::DriveLogHeader& header);
 };
 
