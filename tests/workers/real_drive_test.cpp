@@ -229,6 +229,20 @@ class RealDriveTest : public ::testing::Test {
     scans_ = nullptr;
     dir_ = nullptr;
   }
+  // The base map `<name>map`, built as `hdmapctl map build` from a log with poses.
+  static void BuildBaseMap(const std::string& name, const std::vector<const RealScan*>& scans,
+                           const std::vector<std::vector<Vec3>>& points, double voxel_m) {
+    const std::string log = dir_->path() + "/" + name + ".hdlog";
+    WriteLog(log, "kitti-" + name, scans, points, false);
+    tools::MapBuildConfig mb;
+    mb.map_id = "kitti";
+    mb.pose_source = tools::PoseSource::kLog;
+    mb.projector = Karlsruhe();
+    mb.min_range_m = 2.0;
+    mb.voxel_m = voxel_m;
+    auto built = tools::BuildMapFromLog(log, dir_->path() + "/" + name + "map", mb);
+    ASSERT_TRUE(built.ok()) << built.status().ToString();
+  }
   static testing::TempDir* dir_;
   static std::vector<RealScan>* scans_;
 };
@@ -274,16 +288,7 @@ TEST_F(RealDriveTest, InjectedChangesAreFoundInFullRateAndKeyframeDrivesAndNothi
   const auto map_points = inject(map_scans, false);
   const auto drive_points = inject(drive_scans, true);
 
-  // The base map, built as `hdmapctl map build` from a log with poses.
-  const std::string base_log = dir_->path() + "/base.hdlog";
-  WriteLog(base_log, "kitti-base", map_scans, map_points, false);
-  tools::MapBuildConfig mb;
-  mb.map_id = "kitti";
-  mb.pose_source = tools::PoseSource::kLog;
-  mb.projector = Karlsruhe();
-  mb.min_range_m = 2.0;
-  mb.voxel_m = 0.1;
-  ASSERT_TRUE(tools::BuildMapFromLog(base_log, dir_->path() + "/basemap", mb).ok());
+  BuildBaseMap("base", map_scans, map_points, 0.1);
   const core::MapProjector projector = core::MapProjector::Create(Karlsruhe()).value();
 
   // The drive whole, and as keyframes: a frame each time the vehicle moved `every_m`.
@@ -416,15 +421,7 @@ TEST_F(RealDriveTest, ALogWithPosesButNoAnchorFailsAndCommitsNothing) {
     (i % 2 ? drive_scans : map_scans).push_back(&(*scans_)[i]);
     (i % 2 ? drive_points : map_points).push_back((*scans_)[i].world);
   }
-  const std::string base_log = dir_->path() + "/small-base.hdlog";
-  WriteLog(base_log, "kitti-small-base", map_scans, map_points, false);
-  tools::MapBuildConfig mb;
-  mb.map_id = "kitti";
-  mb.pose_source = tools::PoseSource::kLog;
-  mb.projector = Karlsruhe();
-  mb.min_range_m = 2.0;
-  mb.voxel_m = 0.2;
-  ASSERT_TRUE(tools::BuildMapFromLog(base_log, dir_->path() + "/small-basemap", mb).ok());
+  BuildBaseMap("small-base", map_scans, map_points, 0.2);
   storage::EmbeddedStoreConfig sc;
   sc.root = dir_->path() + "/store-unanchored";
   sc.fsync = false;
