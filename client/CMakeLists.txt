@@ -16,6 +16,6 @@ hdmap_add_executable(hdmapctl
     hdmapctl/import_cmd.cpp hdmapctl/map_cmd.cpp hdmapctl/map_push_cmd.cpp
     hdmapctl/service_common.cpp hdmapctl/upload_cmd.cpp hdmapctl/jobs_cmd.cpp hdmapctl/tiles_cmd.cpp
     hdmapctl/tile_file_cmd.cpp
-    hdmapctl/changes_cmd.cpp hdmapctl/changes_score_cmd.cpp hdmapctl/health_cmd.cpp
-  DEPS hdmap::client hdmap::cloud_io hdmap::core hdmap::sim hdmap::import hdmap::mapmeta CLI11::CLI11 nlohmann_json::nlohmann_json
+    hdmapctl/changes_cmd.cpp hdmapctl/changes_score_cmd.cpp hdmapctl/health_cmd.cpp hdmapctl/pipeline_cmd.cpp
+  DEPS hdmap::workers hdmap::client hdmap::cloud_io hdmap::core hdmap::sim hdmap::import hdmap::mapmeta CLI11::CLI11 nlohmann_json::nlohmann_json
     hdmap::codec hdmap::geo yaml-cpp PkgConfig::CAIRO hdmap::pcl)

@@ -54,5 +54,6 @@ void AddJobsCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
 void AddTilesCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
 void AddChangesCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
 void AddHealthCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
+void AddPipelineCommands(CLI::App& app, GlobalOptions& g, int* exit_code);
 
 }  // namespace hdmap::cli

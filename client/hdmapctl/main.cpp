@@ -62,6 +62,7 @@ int main(int argc, char** argv) {
   AddTilesCommands(app, g, &exit_code);
   AddChangesCommands(app, g, &exit_code);
   AddHealthCommands(app, g, &exit_code);
+  AddPipelineCommands(app, g, &exit_code);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

@@ -9,3 +9,9 @@ hdmap_add_test(hdmapctl_tiles_file_test
   DEPS hdmap::codec hdmap::core hdmap::pcl nlohmann_json::nlohmann_json
   LABELS integration)
 add_dependencies(hdmapctl_tiles_file_test hdmapctl)
+
+hdmap_add_test(hdmapctl_pipeline_test
+  SOURCES hdmapctl_pipeline_test.cpp
+  DEPS hdmap::core nlohmann_json::nlohmann_json
+  LABELS integration)
+add_dependencies(hdmapctl_pipeline_test hdmapctl)

@@ -24,7 +24,9 @@ ChangeCell Cell(int x, int y, int z, ChangeType type, uint32_t support = 24) {
   c.key = VoxelKey(x, y, z);
   c.type = type;
   c.hit_frames = c.observed_frames = 6;
+  c.observed_looks = 6;  // every frame one look
   c.support = support;
+  c.support_looks = support;
   c.confidence = 0.8;
   c.first_support_ns = 100 + x;
   c.last_support_ns = 200 + x;

@@ -371,8 +371,11 @@ TEST_F(PipelineTest, ABadGnssStartIsFoundByTheBootstrapGridNotChainedFromAWrongM
   old.registration.bootstrap_steps = 0;
   old.registration.reset_after_rejections = 1000;
   old.registration.max_bootstrap_correction_m = old.registration.max_correction_m;
-  in.job_id = "job-boot-old";
-  auto out_old = RunPipeline(in, old);
+  // On a store of its own: the first job's commit changed the map this one would register against.
+  storage::Stores s_old = OpenStoreWithBaseMap("store-boot-old", 1);
+  Upload(s_old, *dir_ + "/boot.hdlog", log_id);
+  PipelineInput in_old{s_old, s_old.tiles->GetMap("sim").value(), Projector(), "job-boot-old", log_id};
+  auto out_old = RunPipeline(in_old, old);
   ASSERT_TRUE(out_old.ok()) << out_old.status().ToString();
   size_t accepted_old = 0;
   const double e_old = worst(*out_old, &accepted_old);

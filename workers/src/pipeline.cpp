@@ -49,6 +49,7 @@ Result<PipelineOutput> RunPipeline(const PipelineInput& in, const PipelineConfig
   const auto t_publish = std::chrono::steady_clock::now();
   auto summary = [&](const stages::Publication& p) {
     st.points_merged = p.points_merged, st.points_held = p.points_held, st.tiles_updated = p.tiles_updated;
+    st.points_withheld = p.points_withheld, st.cells_withheld = p.cells_withheld;
     st.regions_created = p.regions_created, st.regions_updated = p.regions_updated;
     st.regions_confirmed = p.regions_confirmed, st.regions_applied = p.regions_applied;
     st.tile_cache_loads = cache.loads(), st.tile_cache_evictions = cache.evictions();
@@ -87,6 +88,7 @@ std::string PipelineStats::ToJson() const {
     << ",\"frames_rejected\":" << frames_rejected << ",\"bootstrap_frames\":" << bootstrap_frames
     << ",\"points_read\":" << points_read << ",\"points_dynamic\":" << points_dynamic
     << ",\"points_merged\":" << points_merged << ",\"points_held\":" << points_held
+    << ",\"points_withheld\":" << points_withheld << ",\"cells_withheld\":" << cells_withheld
     << ",\"tiles_updated\":" << tiles_updated << ",\"regions_created\":" << regions_created
     << ",\"regions_updated\":" << regions_updated << ",\"regions_confirmed\":" << regions_confirmed
     << ",\"regions_applied\":" << regions_applied << ",\"tile_cache_loads\":" << tile_cache_loads

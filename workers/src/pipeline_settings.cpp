@@ -191,6 +191,8 @@ std::vector<PipelineSetting> PipelineSettings(PipelineConfig* c) {
   t.Add("change.changed_normal_angle_deg", &g.changed_normal_angle_deg, 0.1, 90,
         "a surface turned more is changed (deg)");
   t.Add("change.changed_min_points", &g.changed_min_points, 0, kBig, "log points a voxel needs for the normal test");
+  t.Add("change.disagree_min_ratio", &g.disagree_min_ratio, 0, 1,
+        "cells unexplained in this share of their looks are withheld from the merge (0: off)");
 
   auto& k = c->cluster;
   t.Add("cluster.connectivity", &k.connectivity, 6, 26, "cell neighbourhood: 6, 18 or 26");

@@ -115,7 +115,7 @@ Status ChangeConfig::Validate() const {
         "change: look_spacing_m must be > 0 and 0 <= min_looks_per_frame <= max_looks_per_frame");
   }
   if (!InRange01(added_min_ratio) || !InRange01(removed_min_ratio) || !InRange01(removed_max_prior_miss_ratio) ||
-      !InRange01(mixed_max_map_miss_ratio) || !InRange01(grow_ratio_factor)) {
+      !InRange01(mixed_max_map_miss_ratio) || !InRange01(grow_ratio_factor) || !InRange01(disagree_min_ratio)) {
     return Status::InvalidArgument("change: ratios must be in [0, 1]");
   }
   if (!(changed_normal_angle_deg > 0.0 && changed_normal_angle_deg <= 90.0)) {
@@ -841,6 +841,15 @@ ChangeMask ChangeAccumulator::Finish() const {
       cc.support = cc.unexplained_frames;
       cc.support_looks = cc.unexplained_looks;
       cc.confidence = confidence(cc.support_looks / cc.observed_looks, cc.support_looks);
+    }
+  }
+  // Weak disagreement: surface the map does not explain, below every change threshold.
+  if (cfg.disagree_min_ratio > 0.0) {
+    for (size_t o = 0; o < out.size(); ++o) {
+      ChangeCell& cc = out[o];
+      cc.disagrees = cc.type == ChangeType::kNone && cc.unexplained_frames > 0 &&
+                     cc.unexplained_looks >= cfg.disagree_min_ratio * cc.observed_looks &&
+                     m.cells[cell_of[o]].disoccluded_looks < cc.unexplained_looks;
     }
   }
   std::sort(out.begin(), out.end(),

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <deque>
 #include <map>
 #include <unordered_map>
@@ -46,6 +47,74 @@ bool Contains(const std::vector<std::string>& v, const std::string& s) {
 }
 
 }  // namespace
+
+Result<std::vector<UnreportedCluster>> ExplainUnreported(const ChangeMask& mask, const ChangeConfig& change,
+                                                         const ClusterConfig& cluster) {
+  HDMAP_ASSIGN_OR_RETURN(std::vector<ChangeRegion> reported, ClusterChanges(mask, cluster));
+  std::set<VoxelKey, bool (*)(const VoxelKey&, const VoxelKey&)> in_reported(&VoxelKeyLess);
+  for (const auto& r : reported) in_reported.insert(r.cells.begin(), r.cells.end());
+  // Disagreeing cells take part as "added" so that they cluster with the changed ones.
+  std::vector<ChangeCell> cells = mask.cells();
+  for (ChangeCell& c : cells) {
+    if (c.disagrees && c.type == ChangeType::kNone) c.type = ChangeType::kAdded;
+  }
+  const ChangeMask all(mask.resolution(), mask.tile_size(), cells, mask.stats());
+  ClusterConfig keep_all = cluster;
+  keep_all.min_cells = 1;
+  keep_all.min_support_looks = 0.0;
+  HDMAP_ASSIGN_OR_RETURN(std::vector<ChangeRegion> clusters, ClusterChanges(all, keep_all));
+  auto num = [](double v) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%.3g", v);
+    return std::string(b);
+  };
+  std::vector<UnreportedCluster> out;
+  for (ChangeRegion& r : clusters) {
+    bool reported_cell = false, changed = false;
+    double best_ratio = 0.0, best_looks = 0.0;
+    bool removed_side = false;
+    for (const VoxelKey& k : r.cells) {
+      reported_cell = reported_cell || in_reported.count(k) > 0;
+      const ChangeCell* c = mask.Find(k);
+      if (!c || c->observed_looks <= 0) continue;
+      changed = changed || c->type != ChangeType::kNone;
+      const double looks = c->type == ChangeType::kRemoved ? c->crossed_looks : c->unexplained_looks;
+      if (looks / c->observed_looks > best_ratio) {
+        best_ratio = looks / c->observed_looks;
+        best_looks = looks;
+        removed_side = c->type == ChangeType::kRemoved;
+      }
+    }
+    if (reported_cell) continue;
+    UnreportedCluster u;
+    u.best_ratio = best_ratio;
+    if (changed) {
+      if (r.num_cells() < cluster.min_cells) {
+        u.reasons.push_back("cluster.min_cells: " + std::to_string(r.num_cells()) + " < " +
+                            std::to_string(cluster.min_cells));
+      }
+      if (r.support_looks < cluster.min_support_looks) {
+        u.reasons.push_back("cluster.min_support_looks: " + num(r.support_looks) + " < " +
+                            num(cluster.min_support_looks));
+      }
+      if (u.reasons.empty()) u.reasons.push_back("dropped with the components it touched (cluster.min_cells)");
+    } else {
+      r.type = ChangeType::kNone;
+      const double need = removed_side ? change.removed_min_ratio : change.added_min_ratio;
+      if (best_ratio < need) {
+        u.reasons.push_back(std::string(removed_side ? "change.removed_min_ratio: " : "change.added_min_ratio: ") +
+                            num(best_ratio) + " < " + num(need));
+      }
+      if (best_looks < change.min_support_looks) {
+        u.reasons.push_back("change.min_support_looks: " + num(best_looks) + " < " + num(change.min_support_looks));
+      }
+      if (u.reasons.empty()) u.reasons.push_back("change.min_support_frames or new visibility");
+    }
+    u.cluster = std::move(r);
+    out.push_back(std::move(u));
+  }
+  return out;
+}
 
 double BoxIoU(const Vec3& a_min, const Vec3& a_max, const Vec3& b_min, const Vec3& b_max) {
   const Vec3 lo = a_min.cwiseMax(b_min), hi = a_max.cwiseMin(b_max);

@@ -21,6 +21,21 @@ storage::ChangeType ToStoreType(core::ChangeType t) {
   }
 }
 
+// The cells where this log disagrees with the map but that are in none of its detections: cells
+// of a change type whose cluster did not qualify (too small, too little support) and cells
+// below every change threshold that the map does not explain (ChangeCell::disagrees). Sorted.
+std::vector<core::VoxelKey> DisagreeingCells(const core::ChangeMask& mask,
+                                             const std::vector<core::ChangeRegion>& detections) {
+  core::VoxelKeySet reported = core::MakeVoxelKeySet();
+  for (const auto& d : detections) reported.insert(d.cells.begin(), d.cells.end());
+  std::vector<core::VoxelKey> out;
+  for (const auto& c : mask.cells()) {
+    const bool disagrees = c.disagrees || c.type == core::ChangeType::kAdded || c.type == core::ChangeType::kChanged;
+    if (disagrees && !reported.count(c.key)) out.push_back(c.key);
+  }
+  return out;
+}
+
 // What the regions a log touched do to the commit.
 struct RegionEffects {
   std::map<core::TileKey, core::Tile> applied_add;  // held evidence being applied
@@ -30,31 +45,61 @@ struct RegionEffects {
   core::VoxelKeySet held_cells = core::MakeVoxelKeySet();
 };
 
-// Per region the log touched: its static points move from the log's delta into the region's
-// held evidence until the region is applied, which happens once it is confirmed, at once under
-// auto-merge or when an engineer accepted it before.
-Result<RegionEffects> HoldOrApply(const JobContext& ctx, const std::set<uint64_t>& touched, ChangeEvidence& ev,
-                                  TrackedRegions& tracked, Publication* pub) {
+// Moves the delta's NDT voxels holding `cells` into `*taken_tiles` (or drops them when null);
+// returns the points moved.
+Result<uint64_t> TakeFromDelta(const core::TileConfig& tc, const std::vector<core::VoxelKey>& cells, ChangeEvidence& ev,
+                               std::map<core::TileKey, core::Tile>* taken_tiles) {
+  uint64_t points = 0;
+  if (cells.empty()) return points;
+  const auto keys = core::NdtKeysOfCells(cells, tc.evidence_resolution, tc.ndt_resolutions);
+  for (auto& [k, dt] : ev.delta) {
+    std::optional<core::Tile> taken;
+    HDMAP_ASSIGN_OR_RETURN(bool moved, core::TakeCells(&dt, keys, &taken));
+    if (!moved) continue;
+    for (const auto& c : taken->SortedCells(0)) points += c.stats.count;
+    if (taken_tiles) HDMAP_RETURN_IF_ERROR(core::MergeTileInto(k, std::move(*taken), taken_tiles));
+  }
+  return points;
+}
+
+// Per region the log touched: its static points, and those of the disagreeing cells beside it
+// (within cluster.merge_gap_m of its box: the weakly seen parts of the same object), move from
+// the log's delta into the region's held evidence until the region is applied, which happens
+// once it is confirmed, at once under auto-merge or when an engineer accepted it before. The
+// disagreeing cells near no such region are withheld: their points are not merged (nothing that
+// disagrees with the map reaches it unreviewed), nor are their evidence counts.
+Result<RegionEffects> HoldOrApply(const JobContext& ctx, const std::set<uint64_t>& touched,
+                                  std::vector<core::VoxelKey> disagreeing, ChangeEvidence& ev, TrackedRegions& tracked,
+                                  Publication* pub) {
   const core::TileConfig& tc = ctx.in.map.tile_config;
   const double eres = tc.evidence_resolution;
   const bool auto_merge = ctx.in.map.review_policy == storage::ReviewPolicy::kAutoMerge;
+  const double near = ctx.cfg.cluster.merge_gap_m;
   RegionEffects fx;
+  // Takes the disagreeing cells within `near` of r's box out of `disagreeing`.
+  auto beside = [&](const core::TrackedRegion& r) {
+    std::vector<core::VoxelKey> out, rest;
+    for (const auto& k : disagreeing) {
+      const core::Vec3 c = core::VoxelCentre(k, eres);
+      const bool in = (c.array() >= r.bbox_min.array() - near).all() && (c.array() <= r.bbox_max.array() + near).all();
+      (in ? out : rest).push_back(k);
+    }
+    disagreeing = std::move(rest);
+    return out;
+  };
   for (uint64_t id : touched) {
     const core::TrackedRegion* r = tracked.ledger->Find(id);
     if (!r || r->status == core::RegionStatus::kDismissed) continue;
     RegionPayload& pl = tracked.payloads[id];
     const bool was_applied = pl.applied;
     pl.region = *r;
+    const std::vector<core::VoxelKey> weak = beside(*r);
     if (was_applied) continue;  // the map already shows the change: this log's points merge normally
-    const auto keys = core::NdtKeysOfCells(CellKeys(*r), eres, tc.ndt_resolutions);
+    std::vector<core::VoxelKey> cells = CellKeys(*r);
+    cells.insert(cells.end(), weak.begin(), weak.end());
     HDMAP_ASSIGN_OR_RETURN(auto held, DecodeHeld(pl));
-    for (auto& [k, dt] : ev.delta) {
-      std::optional<core::Tile> taken;
-      HDMAP_ASSIGN_OR_RETURN(bool moved, core::TakeCells(&dt, keys, &taken));
-      if (!moved) continue;
-      for (const auto& c : taken->SortedCells(0)) pub->points_held += c.stats.count;
-      HDMAP_RETURN_IF_ERROR(core::MergeTileInto(k, std::move(*taken), &held));
-    }
+    HDMAP_ASSIGN_OR_RETURN(const uint64_t taken, TakeFromDelta(tc, cells, ev, &held));
+    pub->points_held += taken;
     auto sit = tracked.stored.find(id);
     const bool accepted = sit != tracked.stored.end() && sit->second.review == storage::ReviewState::kAccepted;
     if (r->status == core::RegionStatus::kConfirmed && (auto_merge || accepted)) {
@@ -64,7 +109,7 @@ Result<RegionEffects> HoldOrApply(const JobContext& ctx, const std::set<uint64_t
       ++pub->regions_applied;
     }
     if (!pl.applied) {
-      for (const auto& c : r->cells) fx.held_cells.insert(c.key);
+      for (const auto& c : cells) fx.held_cells.insert(c);
     }
     pl.held_tiles.clear();
     for (const auto& [k, t] : held) {
@@ -74,6 +119,9 @@ Result<RegionEffects> HoldOrApply(const JobContext& ctx, const std::set<uint64_t
       HDMAP_ASSIGN_OR_RETURN(pl.held_tiles[k], codec::EncodeTile(t, eo));
     }
   }
+  HDMAP_ASSIGN_OR_RETURN(pub->points_withheld, TakeFromDelta(tc, disagreeing, ev, nullptr));
+  pub->cells_withheld = disagreeing.size();
+  fx.held_cells.insert(disagreeing.begin(), disagreeing.end());
   return fx;
 }
 
@@ -169,7 +217,8 @@ Result<Publication> Publish(const JobContext& ctx, ChangeEvidence& ev, TrackedRe
   touched.insert(upd.updated.begin(), upd.updated.end());
   touched.insert(upd.confirmed.begin(), upd.confirmed.end());
   touched.insert(upd.contradicted.begin(), upd.contradicted.end());
-  HDMAP_ASSIGN_OR_RETURN(RegionEffects fx, HoldOrApply(ctx, touched, ev, tracked, &pub));
+  HDMAP_ASSIGN_OR_RETURN(RegionEffects fx,
+                         HoldOrApply(ctx, touched, DisagreeingCells(ev.mask, detections), ev, tracked, &pub));
 
   // New tile versions: map tile − removed surface + the log's static delta + applied held
   // evidence + the log's evidence counts outside held cells.

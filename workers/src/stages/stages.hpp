@@ -103,6 +103,7 @@ struct Publication {
   uint64_t map_version = 0;
   std::string report_id;
   uint64_t points_merged = 0, points_held = 0, tiles_updated = 0;
+  uint64_t points_withheld = 0, cells_withheld = 0;  ///< disagreeing with the map, near no region: not merged
   uint64_t regions_created = 0, regions_updated = 0, regions_confirmed = 0, regions_applied = 0;
   std::vector<storage::ChangeRegion> regions;
   std::vector<core::VoxelKey> changed_cells;

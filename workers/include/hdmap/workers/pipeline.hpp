@@ -111,6 +111,8 @@ struct PipelineStats {
   uint64_t frames_total = 0, frames_accepted = 0, frames_rejected = 0;
   uint64_t bootstrap_frames = 0;  ///< frames aligned from a grid of starts (RegistrationConfig::bootstrap_*)
   uint64_t points_read = 0, points_dynamic = 0, points_merged = 0, points_held = 0;
+  /// Points (and evidence cells) that disagree with the map near no region: neither merged nor held.
+  uint64_t points_withheld = 0, cells_withheld = 0;
   uint64_t tiles_updated = 0;
   uint64_t regions_created = 0, regions_updated = 0, regions_confirmed = 0, regions_applied = 0;
   uint64_t tile_cache_loads = 0, tile_cache_evictions = 0, tile_cache_peak_bytes = 0;

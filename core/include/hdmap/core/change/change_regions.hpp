@@ -79,6 +79,23 @@ struct ChangeRegion {
 /// Clusters the changed cells of `mask`. Errors: INVALID_ARGUMENT for a bad config.
 Result<std::vector<ChangeRegion>> ClusterChanges(const ChangeMask& mask, const ClusterConfig& config = {});
 
+/// A cluster of a mask's disagreeing cells that ClusterChanges did not report, and why.
+struct UnreportedCluster {
+  ChangeRegion cluster;  ///< its geometry; type kNone when it holds only disagreeing cells
+  /// The thresholds it failed, each as "name: value < threshold" (e.g. "cluster.min_support_looks:
+  /// 12.0 < 20"); for a cluster of disagreeing cells only, the change thresholds its best cell
+  /// failed.
+  std::vector<std::string> reasons;
+  double best_ratio = 0.0;  ///< the best cell's unexplained (or crossed) looks / observed looks
+};
+
+/// Why the cells that disagree with the map (changed cells and ChangeCell::disagrees) were not
+/// reported: they are clustered with `cluster` but keeping every size and support, and each
+/// cluster that shares no cell with ClusterChanges(mask, cluster) is returned with the thresholds
+/// it missed. For `hdmapctl pipeline run --diagnostics`. Errors: ClusterChanges's.
+Result<std::vector<UnreportedCluster>> ExplainUnreported(const ChangeMask& mask, const ChangeConfig& change,
+                                                         const ClusterConfig& cluster);
+
 /// 3D IoU of two axis-aligned boxes (0 when either is empty).
 double BoxIoU(const Vec3& a_min, const Vec3& a_max, const Vec3& b_min, const Vec3& b_max);
 
