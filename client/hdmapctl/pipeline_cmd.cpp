@@ -39,39 +39,11 @@ const char* TypeName(storage::ChangeType t) {
   }
 }
 
-// `key=value` overrides through the pipeline's settings table (the keys of docs/workers.md).
-Status ApplySets(const std::vector<std::string>& sets, workers::PipelineConfig* cfg) {
-  auto table = workers::PipelineSettings(cfg);
-  for (const std::string& kv : sets) {
-    const size_t eq = kv.find('=');
-    if (eq == std::string::npos) return Status::InvalidArgument("--set takes key=value, got '" + kv + "'");
-    const std::string key = kv.substr(0, eq), text = kv.substr(eq + 1);
-    const workers::PipelineSetting* s = nullptr;
-    for (const auto& row : table)
-      if (row.key == key) s = &row;
-    if (!s)
-      return Status::InvalidArgument("--set: unknown setting '" + key + "' (hdmapd --describe-pipeline lists them)");
-    double v = 0;
-    if (text == "true" || text == "false") {
-      v = text == "true";
-    } else {
-      try {
-        size_t used = 0;
-        v = std::stod(text, &used);
-        if (used != text.size()) throw std::invalid_argument(text);
-      } catch (const std::exception&) {
-        return Status::InvalidArgument("--set " + key + ": not a number: '" + text + "'");
-      }
-    }
-    if (Status st = s->Set(v); !st.ok()) return st.WithContext("--set " + key);
-  }
-  return cfg->Validate();
-}
-
 Status Run(const PipelineOptions& o, const GlobalOptions& g) {
   workers::PipelineConfig cfg;
   cfg.num_threads = o.threads;
-  HDMAP_RETURN_IF_ERROR(ApplySets(o.sets, &cfg));
+  for (const std::string& kv : o.sets)
+    HDMAP_RETURN_IF_ERROR(workers::SetPipelineSetting(kv, &cfg).WithContext("--set"));
   if (!fs::is_regular_file(o.log)) return Status::NotFound("--log: no such file: " + o.log);
   if (!fs::is_directory(o.map_dir)) return Status::NotFound("--map: no such directory: " + o.map_dir);
   // A throwaway store in the system temp dir, removed on every path out.

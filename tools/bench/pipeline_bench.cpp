@@ -37,6 +37,7 @@
 #include "hdmap/tools/sim/output.hpp"
 #include "hdmap/tools/sim/simulator.hpp"
 #include "hdmap/workers/pipeline.hpp"
+#include "hdmap/workers/pipeline_settings.hpp"
 #include "hdmap/workers/truth_scorer.hpp"
 
 namespace hdmap::bench {
@@ -59,6 +60,7 @@ struct PipelineOptions {
   int mixed_min_map_hits = -1;           ///< >= 0: override ChangeConfig::mixed_min_map_hits
   double mixed_max_map_miss_ratio = -1;  ///< >= 0: override ChangeConfig::mixed_max_map_miss_ratio
   double grow_ratio_factor = -1;         ///< >= 0: override ChangeConfig::grow_ratio_factor
+  std::vector<std::string> sets;         ///< key=value pipeline settings (workers::SetPipelineSetting)
   tools::sim::KeyframeConfig keyframes;  ///< the changed drive as a keyframe log
 };
 
@@ -176,6 +178,7 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
   if (o.mixed_min_map_hits >= 0) cfg.change.mixed_min_map_hits = static_cast<uint32_t>(o.mixed_min_map_hits);
   if (o.mixed_max_map_miss_ratio >= 0) cfg.change.mixed_max_map_miss_ratio = o.mixed_max_map_miss_ratio;
   if (o.grow_ratio_factor >= 0) cfg.change.grow_ratio_factor = o.grow_ratio_factor;
+  for (const auto& kv : o.sets) HDMAP_RETURN_IF_ERROR(workers::SetPipelineSetting(kv, &cfg).WithContext("--set"));
   const auto t0 = std::chrono::steady_clock::now();
   const std::clock_t c0 = std::clock();  // process CPU time: nothing else runs during the pipeline
   HDMAP_ASSIGN_OR_RETURN(workers::PipelineOutput out, workers::RunPipeline(in, cfg));
@@ -538,6 +541,7 @@ void AddPipelineOptions(CLI::App* cmd) {
                   "override ChangeConfig::mixed_max_map_miss_ratio (default: ChangeConfig's)");
   cmd->add_option("--grow-ratio-factor", o->grow_ratio_factor,
                   "override ChangeConfig::grow_ratio_factor (0 = no hysteresis; default: ChangeConfig's)");
+  cmd->add_option("--set", o->sets, "KEY=VALUE: any pipeline setting (hdmapd --describe-pipeline), repeatable");
   cmd->add_flag("--json", o->json, "print one JSON object");
   cmd->callback([o] { g_exit_code = RunPipelineBench(*o); });
 }

@@ -1,6 +1,8 @@
 #include "hdmap/workers/pipeline_settings.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <sstream>
 
 namespace hdmap::workers {
@@ -210,6 +212,29 @@ std::vector<PipelineSetting> PipelineSettings(PipelineConfig* c) {
   t.Add("ledger.dismiss_after_contradictions", &l.dismiss_after_contradictions, 0, kBig,
         "contradicting logs that dismiss a region (0: never)");
   return out;
+}
+
+Status SetPipelineSetting(const std::string& kv, PipelineConfig* cfg) {
+  const size_t eq = kv.find('=');
+  if (eq == std::string::npos) return Status::InvalidArgument("a setting is key=value, got '" + kv + "'");
+  const std::string key = kv.substr(0, eq), text = kv.substr(eq + 1);
+  const auto table = PipelineSettings(cfg);
+  auto it = std::find_if(table.begin(), table.end(), [&](const PipelineSetting& s) { return s.key == key; });
+  if (it == table.end()) {
+    return Status::InvalidArgument("unknown setting '" + key + "' (hdmapd --describe-pipeline lists them)");
+  }
+  double v = 0;
+  if (text == "true" || text == "false") {
+    v = text == "true" ? 1 : 0;
+  } else {
+    char* end = nullptr;
+    v = std::strtod(text.c_str(), &end);
+    if (text.empty() || end != text.c_str() + text.size()) {
+      return Status::InvalidArgument(key + ": not a number: '" + text + "'");
+    }
+  }
+  HDMAP_RETURN_IF_ERROR(it->Set(v).WithContext(key));
+  return cfg->Validate();
 }
 
 std::string DescribePipelineSettings() {

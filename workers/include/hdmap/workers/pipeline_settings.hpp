@@ -34,6 +34,11 @@ struct PipelineSetting {
 /// and the resolutions the map's tile layout fixes (dynamic/change resolution, change ndt_layer).
 std::vector<PipelineSetting> PipelineSettings(PipelineConfig* config);
 
+/// Sets one setting from "key=value" text (a number, or true/false), as `hdmapctl pipeline run
+/// --set` and `hdmap-bench pipeline --set` take it, then validates the config. Errors:
+/// INVALID_ARGUMENT naming the key (unknown, not a number, out of range, invalid config).
+Status SetPipelineSetting(const std::string& key_eq_value, PipelineConfig* config);
+
 /// "key | default | range | meaning" rows, one per setting, for docs and --describe-pipeline.
 std::string DescribePipelineSettings();
 
