@@ -38,8 +38,8 @@ std::optional<Pose> FrameRegistrar::Predict(const FrameToRegister& f, bool* boot
   *bootstrap = !(has_last_ && dt > 0);
   if (*bootstrap) return f.prior;
   VehicleMotion m;
-  if (f.local_pose && last_local_) {
-    m.delta = last_local_->inverse() * *f.local_pose;
+  if (f.local_pose && has_last_local_) {
+    m.delta = last_local_.inverse() * *f.local_pose;
     m.dt = dt;
     m.valid = true;
   } else if (f.odometry) {
@@ -102,7 +102,8 @@ Result<FrameRegistration> FrameRegistrar::Register(const FrameToRegister& f, con
   has_before_last_ = has_last_;
   before_last_t_ = last_t_;
   last_pose_ = a.transform;
-  last_local_ = f.local_pose;
+  has_last_local_ = f.local_pose.has_value();
+  if (has_last_local_) last_local_ = *f.local_pose;
   has_last_ = true;
   last_t_ = f.stamp_ns;
   return out;

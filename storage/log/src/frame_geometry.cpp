@@ -45,6 +45,7 @@ SensorRig SensorRig::FromHeader(const hdmap::v1::DriveLogHeader& header) {
   }
   if (header.has_t_map_local() && header.t_map_local().m_size() == 16) {
     rig.T_map_local = PoseFromTransform(header.t_map_local());
+    rig.has_T_map_local = true;
   }
   return rig;
 }

@@ -115,7 +115,7 @@ Result<RegisteredLog> Register(const JobContext& ctx, MapSnapshot& cache) {
     if (f.has_t_local_vehicle()) {
       r.local_pose = storage::PoseFromTransform(f.t_local_vehicle());
       // No fix: the log's own pose, anchored in the map by its header.
-      if (!r.prior && rig.T_map_local) r.prior = *rig.T_map_local * *r.local_pose;
+      if (!r.prior && rig.has_T_map_local) r.prior = rig.T_map_local * *r.local_pose;
     }
     HDMAP_ASSIGN_OR_RETURN(r.pts, WorkPoints(ctx.cfg, f, rig));
     r.source = core::VoxelDownsample(r.pts, rc.source_voxel_m);

@@ -99,7 +99,8 @@ class FrameRegistrar {
   RegistrationConfig cfg_;
   // The motion chain: the last two accepted poses (has_*: whether they are set).
   Pose last_pose_ = Pose::Identity(), before_last_pose_ = Pose::Identity();
-  std::optional<Pose> last_local_;  // the last accepted frame's local pose
+  Pose last_local_ = Pose::Identity();  // the last accepted frame's local pose ...
+  bool has_last_local_ = false;         // ... when it had one
   bool has_last_ = false, has_before_last_ = false;
   int64_t last_t_ = 0, before_last_t_ = 0;
   int rejected_in_row_ = 0;

@@ -44,7 +44,8 @@ bool HasGnssFix(const hdmap::v1::DriveLogFrame& f);
 struct SensorRig {
   std::map<std::string, core::Pose, std::less<>> T_vehicle_sensor;
   core::Pose T_vehicle_gnss = core::Pose::Identity();
-  std::optional<core::Pose> T_map_local;  ///< the header's anchor of its local frame, when set
+  core::Pose T_map_local = core::Pose::Identity();  ///< the header's anchor of its local frame ...
+  bool has_T_map_local = false;                     ///< ... when it sets one
   static SensorRig FromHeader(const hdmap::v1::DriveLogHeader& header);
 };
 
