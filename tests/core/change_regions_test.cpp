@@ -93,6 +93,44 @@ TEST(ClusterChanges, MixedRegionsAreChanged) {
   EXPECT_EQ((*r)[0].type, ChangeType::kAdded);
 }
 
+TEST(ExplainUnreported, NamesTheThresholdEachUnreportedClusterMissed) {
+  std::vector<ChangeCell> cells;
+  for (int z = 0; z < 3; ++z) cells.push_back(Cell(0, 0, z, ChangeType::kRemoved));    // reported
+  cells.push_back(Cell(20, 0, 0, ChangeType::kAdded));                                 // one cell
+  for (int z = 0; z < 3; ++z) cells.push_back(Cell(40, 0, z, ChangeType::kAdded, 6));  // 6 looks
+  // Two touching cells of no change type that disagree: unexplained in 2 of their 6 looks.
+  for (int x = 60; x <= 61; ++x) {
+    ChangeCell c = Cell(x, 0, 0, ChangeType::kNone, 0);
+    c.confidence = 0;
+    c.disagrees = true;
+    c.unexplained_frames = 2;
+    c.unexplained_looks = 2;
+    cells.push_back(c);
+  }
+  const ChangeMask mask = MaskOf(cells);
+  ChangeConfig change;
+  ClusterConfig cluster;
+  auto u = ExplainUnreported(mask, change, cluster);
+  ASSERT_TRUE(u.ok());
+  ASSERT_EQ(u->size(), 3u);  // the reported column is not listed
+  const auto& single = (*u)[0];
+  EXPECT_EQ(single.cluster.num_cells(), 1u);
+  ASSERT_EQ(single.reasons.size(), 1u);
+  EXPECT_EQ(single.reasons[0], "cluster.min_cells: 1 < 3");
+  const auto& weak = (*u)[1];
+  ASSERT_EQ(weak.reasons.size(), 1u);
+  EXPECT_EQ(weak.reasons[0], "cluster.min_support_looks: 6 < 20");
+  const auto& disagreeing = (*u)[2];
+  EXPECT_EQ(disagreeing.cluster.type, ChangeType::kNone);
+  EXPECT_EQ(disagreeing.cluster.num_cells(), 2u);
+  EXPECT_NEAR(disagreeing.best_ratio, 2.0 / 6.0, 1e-12);
+  ASSERT_EQ(disagreeing.reasons.size(), 2u);
+  EXPECT_EQ(disagreeing.reasons[0], "change.added_min_ratio: 0.333 < 0.6");
+  EXPECT_EQ(disagreeing.reasons[1], "change.min_support_looks: 2 < 3");
+  cluster.connectivity = 5;
+  EXPECT_FALSE(ExplainUnreported(mask, change, cluster).ok());
+}
+
 TEST(ClusterChanges, NearbyRegionsMergeAndWeaklySupportedOnesAreDropped) {
   // Two removed columns of 3 cells with 3 empty cells (1.5 m) between them (a sign's post and
   // plate), a third column 5 empty cells (2.5 m) further, an added patch seen in 6 frames only.
