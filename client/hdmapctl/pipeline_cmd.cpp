@@ -62,8 +62,7 @@ Status Run(const PipelineOptions& o, const GlobalOptions& g) {
   HDMAP_ASSIGN_OR_RETURN(storage::Stores stores, storage::OpenEmbeddedStore(sc));
   tools::StoreImportOptions io;
   io.review_policy = o.review ? storage::ReviewPolicy::kReview : storage::ReviewPolicy::kAutoMerge;
-  HDMAP_ASSIGN_OR_RETURN(const uint64_t base_version, tools::ImportMapDirIntoStore(o.map_dir, stores, io));
-  (void)base_version;
+  HDMAP_RETURN_IF_ERROR(tools::ImportMapDirIntoStore(o.map_dir, stores, io).status());
   HDMAP_ASSIGN_OR_RETURN(std::vector<storage::MapInfo> maps, stores.tiles->ListMaps());
   if (maps.size() != 1)
     return Status::Internal("the map directory imported as " + std::to_string(maps.size()) + " maps");

@@ -243,6 +243,21 @@ class RealDriveTest : public ::testing::Test {
     auto built = tools::BuildMapFromLog(log, dir_->path() + "/" + name + "map", mb);
     ASSERT_TRUE(built.ok()) << built.status().ToString();
   }
+  // A fresh store `name` holding the map directory `map_dir` as map "kitti" (K = 1).
+  static storage::Stores OpenStoreWithMap(const std::string& name, const std::string& map_dir,
+                                          storage::ReviewPolicy policy) {
+    storage::EmbeddedStoreConfig sc;
+    sc.root = dir_->path() + "/" + name;
+    sc.fsync = false;
+    auto stores = storage::OpenEmbeddedStore(sc);
+    EXPECT_TRUE(stores.ok()) << stores.status().ToString();
+    tools::StoreImportOptions io;
+    io.map_id = "kitti";
+    io.review_policy = policy;
+    auto imported = tools::ImportMapDirIntoStore(dir_->path() + "/" + map_dir, *stores, io);
+    EXPECT_TRUE(imported.ok()) << imported.status().ToString();
+    return *stores;
+  }
   static testing::TempDir* dir_;
   static std::vector<RealScan>* scans_;
 };
@@ -318,16 +333,7 @@ TEST_F(RealDriveTest, InjectedChangesAreFoundInFullRateAndKeyframeDrivesAndNothi
     const std::string log = dir_->path() + "/" + tag + ".hdlog";
     WriteLog(log, "kitti-" + tag, kept_scans, kept_points, true);
 
-    storage::EmbeddedStoreConfig sc;
-    sc.root = dir_->path() + "/store-" + tag;
-    sc.fsync = false;
-    auto stores = storage::OpenEmbeddedStore(sc);
-    ASSERT_TRUE(stores.ok());
-    storage::Stores& s = *stores;
-    tools::StoreImportOptions io;
-    io.map_id = "kitti";
-    io.review_policy = storage::ReviewPolicy::kReview;
-    ASSERT_TRUE(tools::ImportMapDirIntoStore(dir_->path() + "/basemap", s, io).ok());
+    storage::Stores s = OpenStoreWithMap("store-" + tag, "basemap", storage::ReviewPolicy::kReview);
     std::vector<uint64_t> before;
     for (const Truth& t : truth) before.push_back(MapPointsIn(s, t.box));
     ASSERT_TRUE(tools::PutLogIntoStore(s, log, "kitti-" + tag, "kitti", "kitti").ok());
@@ -430,15 +436,7 @@ TEST_F(RealDriveTest, ALogWithPosesButNoAnchorFailsAndCommitsNothing) {
     (i % 2 ? drive_points : map_points).push_back((*scans_)[i].world);
   }
   BuildBaseMap("small-base", map_scans, map_points, 0.2);
-  storage::EmbeddedStoreConfig sc;
-  sc.root = dir_->path() + "/store-unanchored";
-  sc.fsync = false;
-  auto stores = storage::OpenEmbeddedStore(sc);
-  ASSERT_TRUE(stores.ok());
-  storage::Stores& s = *stores;
-  tools::StoreImportOptions io;
-  io.map_id = "kitti";
-  ASSERT_TRUE(tools::ImportMapDirIntoStore(dir_->path() + "/small-basemap", s, io).ok());
+  storage::Stores s = OpenStoreWithMap("store-unanchored", "small-basemap", storage::ReviewPolicy::kAutoMerge);
   const uint64_t version = s.tiles->GetMap("kitti").value().map_version;
   const std::string log = dir_->path() + "/unanchored.hdlog";
   WriteLog(log, "kitti-unanchored", drive_scans, drive_points, false);

@@ -843,14 +843,14 @@ ChangeMask ChangeAccumulator::Finish() const {
       cc.confidence = confidence(cc.support_looks / cc.observed_looks, cc.support_looks);
     }
   }
-  // Weak disagreement: surface the map does not explain, below every change threshold.
-  if (cfg.disagree_min_ratio > 0.0) {
-    for (size_t o = 0; o < out.size(); ++o) {
-      ChangeCell& cc = out[o];
-      cc.disagrees = cc.type == ChangeType::kNone && cc.unexplained_frames > 0 &&
-                     cc.unexplained_looks >= cfg.disagree_min_ratio * cc.observed_looks &&
-                     m.cells[cell_of[o]].disoccluded_looks < cc.unexplained_looks;
-    }
+  // Surface the map does not explain: added and changed cells, and cells below every change
+  // threshold with weaker evidence of it.
+  for (size_t o = 0; o < out.size(); ++o) {
+    ChangeCell& cc = out[o];
+    const bool weak = cfg.disagree_min_ratio > 0.0 && cc.type == ChangeType::kNone && cc.unexplained_frames > 0 &&
+                      cc.unexplained_looks >= cfg.disagree_min_ratio * cc.observed_looks &&
+                      m.cells[cell_of[o]].disoccluded_looks < cc.unexplained_looks;
+    cc.disagrees = cc.type == ChangeType::kAdded || cc.type == ChangeType::kChanged || weak;
   }
   std::sort(out.begin(), out.end(),
             [](const ChangeCell& a, const ChangeCell& b) { return VoxelKeyLess(a.key, b.key); });

@@ -21,17 +21,16 @@ storage::ChangeType ToStoreType(core::ChangeType t) {
   }
 }
 
-// The cells where this log disagrees with the map but that are in none of its detections: cells
-// of a change type whose cluster did not qualify (too small, too little support) and cells
-// below every change threshold that the map does not explain (ChangeCell::disagrees). Sorted.
+// The cells where this log disagrees with the map (ChangeCell::disagrees: added and changed
+// cells whose cluster did not qualify, weaker evidence below every change threshold) that are
+// in none of its detections. Sorted.
 std::vector<core::VoxelKey> DisagreeingCells(const core::ChangeMask& mask,
                                              const std::vector<core::ChangeRegion>& detections) {
   core::VoxelKeySet reported = core::MakeVoxelKeySet();
   for (const auto& d : detections) reported.insert(d.cells.begin(), d.cells.end());
   std::vector<core::VoxelKey> out;
   for (const auto& c : mask.cells()) {
-    const bool disagrees = c.disagrees || c.type == core::ChangeType::kAdded || c.type == core::ChangeType::kChanged;
-    if (disagrees && !reported.count(c.key)) out.push_back(c.key);
+    if (c.disagrees && !reported.count(c.key)) out.push_back(c.key);
   }
   return out;
 }

@@ -199,8 +199,9 @@ struct ChangeConfig {
   double changed_normal_angle_deg = 25.0;
   uint32_t changed_min_points = 20;  ///< log points an NDT voxel needs for the normal test
   /// A cell of no change type whose points the map does not explain in at least this share of
-  /// its looks (not new visibility) *disagrees* with the map (ChangeCell::disagrees): too weak
-  /// for a change, too strong to merge unreviewed (the worker withholds its points). 0 disables.
+  /// its looks (not new visibility) *disagrees* with the map (ChangeCell::disagrees), as added
+  /// and changed cells do: too weak for a change, too strong to merge unreviewed (the worker
+  /// holds or withholds its points). 0: only added and changed cells disagree.
   double disagree_min_ratio = 0.2;
 
   int num_threads = 1;  ///< TBB threads (0 = all cores); results do not depend on it
@@ -234,8 +235,9 @@ struct ChangeCell {
   double unexplained_looks = 0.0, crossed_looks = 0.0;
   double observed_looks = 0.0;  ///< the looks of the observed frames (see the file comment)
   double support_looks = 0.0;   ///< looks supporting `type`
-  bool disagrees = false;       ///< no change, but unexplained in ≥ disagree_min_ratio of its looks
-  double confidence = 0.0;      ///< [0, 1]; 0 for kNone
+  /// Added or changed, or no change but unexplained in ≥ disagree_min_ratio of its looks.
+  bool disagrees = false;
+  double confidence = 0.0;  ///< [0, 1]; 0 for kNone
   int64_t first_support_ns = 0, last_support_ns = 0, last_observed_ns = 0;
 };
 

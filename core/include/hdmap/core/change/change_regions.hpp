@@ -89,7 +89,7 @@ struct UnreportedCluster {
   double best_ratio = 0.0;  ///< the best cell's unexplained (or crossed) looks / observed looks
 };
 
-/// Why the cells that disagree with the map (changed cells and ChangeCell::disagrees) were not
+/// Why the cells that disagree with the map (removed cells and ChangeCell::disagrees) were not
 /// reported: they are clustered with `cluster` but keeping every size and support, and each
 /// cluster that shares no cell with ClusterChanges(mask, cluster) is returned with the thresholds
 /// it missed. For `hdmapctl pipeline run --diagnostics`. Errors: ClusterChanges's.
