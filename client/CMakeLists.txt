@@ -1,8 +1,9 @@
-# hdmap_client: the C++ client library (proto + codec only; never storage, workers or server).
+# hdmap_client: the C++ client library (proto, codec and the drive-log framing only; never storage,
+# workers or server).
 hdmap_add_library(hdmap_client
   SOURCES src/map_client.cpp src/local_tile_cache.cpp
   PUBLIC_DEPS hdmap::core hdmap::proto
-  PRIVATE_DEPS hdmap::proto_grpc hdmap::codec hdmap::digest nlohmann_json::nlohmann_json ZLIB::ZLIB)
+  PRIVATE_DEPS hdmap::proto_grpc hdmap::codec hdmap::logformat hdmap::digest nlohmann_json::nlohmann_json)
 
 # libcairo2-dev (pkg-config cairo): `hdmapctl changes render` draws its PNG with it.
 pkg_check_modules(CAIRO QUIET IMPORTED_TARGET cairo)

@@ -1,11 +1,12 @@
 # storage/: codecs and stores, one folder per target (docs/architecture.md):
 #   codec/  hdmap_codec   tile <-> bytes; linked by the client, so no SQLite here
+#   logformat/ hdmap_logformat  drive-log byte framing: headers, CRCs, chunk scanning (storage, client)
 #   log/    hdmap_logio   drive-log reader/writer (protobuf messages as the on-disk format)
 #   projector/ hdmap_projector_yaml  map_projector_info.yaml text <-> ProjectorInfo (server and tools)
 #   digest/ hdmap_digest  SHA-256 hex (storage, server, client)
 #   (this folder) hdmap_storage: the SQLite/file stores (the server issue)
 # gRPC and PCL are never linked here.
-foreach(sub codec log projector digest)
+foreach(sub codec logformat log projector digest)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${sub}/CMakeLists.txt)
     add_subdirectory(${sub})
   endif()

@@ -1,7 +1,6 @@
 #include "hdmap/client/map_client.hpp"
 
 #include <grpcpp/grpcpp.h>
-#include <zlib.h>
 #include "hdmap/digest/sha256.hpp"
 
 #include <atomic>
@@ -14,6 +13,7 @@
 
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "hdmap/codec/tile_codec.hpp"
+#include "hdmap/logformat/log_format.hpp"
 #include "hdmap/v1/drive_log.pb.h"
 #include "hdmap/v1/map_service.grpc.pb.h"
 
@@ -31,12 +31,6 @@ Status FromGrpc(const grpc::Status& s) {
   return Status(static_cast<StatusCode>(static_cast<int>(s.error_code())), s.error_message());
 }
 
-uint32_t GetLe32(const unsigned char* p) {
-  return uint32_t(p[0]) | (uint32_t(p[1]) << 8) | (uint32_t(p[2]) << 16) | (uint32_t(p[3]) << 24);
-}
-
-uint32_t Crc(const unsigned char* p, size_t n) { return static_cast<uint32_t>(crc32(0, p, static_cast<uInt>(n))); }
-
 // An upload attempt failed with a code worth reconnecting for.
 bool Retryable(StatusCode c) {
   return c == StatusCode::kUnavailable || c == StatusCode::kCancelled || c == StatusCode::kAborted;
@@ -50,25 +44,37 @@ Result<LogFileInfo> InspectLogFile(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) return Status::NotFound(path + ": cannot open");
   LogFileInfo info;
-  // File header (16 bytes) and the header chunk (16-byte chunk header + DriveLogHeader), as laid
-  // out in docs/formats.md "Drive logs".
-  unsigned char fh[16], ch[16];
-  if (!in.read(reinterpret_cast<char*>(fh), 16) || std::string(reinterpret_cast<char*>(fh), 8) != "HDMAPLOG") {
-    return Status::InvalidArgument(path + ": not a drive log (no HDMAPLOG magic)");
-  }
-  if (Crc(fh, 12) != GetLe32(fh + 12)) return Status::DataLoss(path + ": file header crc mismatch");
-  if (!in.read(reinterpret_cast<char*>(ch), 16)) return Status::DataLoss(path + ": truncated before the header chunk");
-  if (Crc(ch, 12) != GetLe32(ch + 12)) return Status::DataLoss(path + ": header chunk crc mismatch");
-  const uint32_t len = GetLe32(ch), type = GetLe32(ch + 4);
-  if (type != 1) return Status::DataLoss(path + ": the first chunk is not a header");
-  if (len > (16u << 20)) return Status::DataLoss(path + ": header chunk of " + std::to_string(len) + " bytes");
-  std::string payload(len, '\0');
-  if (!in.read(payload.data(), len)) return Status::DataLoss(path + ": truncated header chunk");
-  if (Crc(reinterpret_cast<const unsigned char*>(payload.data()), len) != GetLe32(ch + 8)) {
-    return Status::DataLoss(path + ": header chunk payload crc mismatch");
+  // The file header and the header chunk (docs/formats.md "Drive logs"), checked by storage/log's
+  // framing: read the two fixed-size headers, then the header chunk's payload.
+  constexpr uint64_t kMaxHeaderChunkBytes = 16u << 20;
+  std::string head(storage::kFileHeaderBytes + storage::kChunkHeaderBytes, '\0');
+  in.read(head.data(), static_cast<std::streamsize>(head.size()));
+  head.resize(static_cast<size_t>(in.gcount()));
+  if (head.size() >= storage::kFileHeaderBytes + storage::kChunkHeaderBytes) {
+    auto ch =
+        storage::DecodeChunkHeader(reinterpret_cast<const unsigned char*>(head.data()) + storage::kFileHeaderBytes);
+    if (ch.ok() && ch->payload_bytes <= kMaxHeaderChunkBytes) {
+      std::string payload(ch->payload_bytes, '\0');
+      in.read(payload.data(), static_cast<std::streamsize>(payload.size()));
+      head.append(payload.data(), static_cast<size_t>(in.gcount()));
+    }
   }
   DriveLogHeader h;
-  if (!h.ParseFromString(payload)) return Status::DataLoss(path + ": unparsable DriveLogHeader");
+  bool have_header = false;
+  uint64_t offset = 0;
+  auto scanned = storage::ScanChunks(head, &offset, kMaxHeaderChunkBytes, [&](const storage::ChunkView& c) {
+    if (have_header) return Status::Ok();
+    if (c.type != static_cast<uint32_t>(storage::ChunkType::kHeader)) {
+      return Status::DataLoss("the first chunk is not a header (type " + std::to_string(c.type) + ")");
+    }
+    if (!h.ParseFromArray(c.payload.data(), static_cast<int>(c.payload.size()))) {
+      return Status::DataLoss("unparsable DriveLogHeader");
+    }
+    have_header = true;
+    return Status::Ok();
+  });
+  if (!scanned.ok()) return scanned.status().WithContext(path);
+  if (!have_header) return Status::DataLoss(path + ": truncated before the end of its header chunk");
   info.log_id = h.log_id();
   info.vehicle_id = h.vehicle_id();
   info.map_id = h.map_id();
@@ -250,6 +256,141 @@ struct AttemptResult {
   uint64_t sent = 0;
 };
 
+using UploadStream = grpc::ClientReaderWriter<UploadDriveLogRequest, UploadDriveLogResponse>;
+
+// Sends the file's bytes from `progress.resumed_from` on, with at most window_bytes not yet
+// acknowledged (acks are read on a second thread so chunks stay in flight), then commits.
+void SendChunksAndCommit(UploadStream& stream, grpc::ClientContext& ctx, const LogFileInfo& file,
+                         const std::string& path, std::ifstream& in, const UploadOptions& options,
+                         UploadProgress progress, AttemptResult* a) {
+  const uint64_t start = progress.resumed_from;
+  std::mutex mu;
+  std::condition_variable cv;
+  uint64_t acked = start;  // Guarded by mu
+  bool reader_done = false, committed = false;
+  std::string job_id;
+  std::thread reader([&] {
+    UploadDriveLogResponse r;
+    while (stream.Read(&r)) {
+      std::lock_guard<std::mutex> lock(mu);
+      acked = std::max<uint64_t>(acked, r.durable_offset());
+      if (r.state() == UPLOAD_COMMITTED) {
+        committed = true;
+        job_id = r.job_id();
+      }
+      cv.notify_all();
+    }
+    std::lock_guard<std::mutex> lock(mu);
+    reader_done = true;
+    cv.notify_all();
+  });
+  const auto t0 = Clock::now();
+  auto report = [&](uint64_t acked_now) {
+    if (!options.on_progress) return;
+    progress.acked_bytes = acked_now;
+    const double s = std::chrono::duration<double>(Clock::now() - t0).count();
+    progress.mb_per_s = s > 0 ? (acked_now - start) / 1e6 / s : 0.0;
+    progress.eta_s = progress.mb_per_s > 0 ? (file.size_bytes - acked_now) / 1e6 / progress.mb_per_s : 0.0;
+    options.on_progress(progress);
+  };
+  UploadDriveLogRequest req;
+  uint64_t off = start;
+  std::string buf;
+  bool write_ok = true;
+  Status local;
+  while (write_ok && off < file.size_bytes) {
+    uint64_t acked_now;
+    {
+      std::unique_lock<std::mutex> lock(mu);
+      cv.wait(lock, [&] { return reader_done || off - acked < options.window_bytes; });
+      if (reader_done) break;
+      acked_now = acked;
+    }
+    report(acked_now);
+    const uint64_t n = std::min<uint64_t>(options.chunk_bytes, file.size_bytes - off);
+    buf.resize(n);
+    in.clear();
+    in.seekg(static_cast<std::streamoff>(off));
+    if (!in.read(buf.data(), static_cast<std::streamsize>(n))) {
+      local = Status::DataLoss(path + ": read failed at offset " + std::to_string(off) + " (file changed?)");
+      break;
+    }
+    req.Clear();
+    req.mutable_chunk()->set_offset(off);
+    req.mutable_chunk()->set_data(buf);
+    write_ok = stream.Write(req);
+    if (write_ok) {
+      off += n;
+      a->sent += n;
+    }
+  }
+  if (local.ok() && write_ok && off == file.size_bytes) {
+    {
+      std::unique_lock<std::mutex> lock(mu);
+      cv.wait(lock, [&] { return reader_done || acked >= file.size_bytes; });
+    }
+    report(std::min<uint64_t>(acked, file.size_bytes));
+    req.Clear();
+    req.mutable_commit();
+    if (stream.Write(req)) stream.WritesDone();
+  } else if (!local.ok()) {
+    ctx.TryCancel();
+  } else {
+    stream.WritesDone();
+  }
+  reader.join();
+  a->status = FromGrpc(stream.Finish());
+  if (!local.ok()) a->status = local;
+  a->acked = acked;
+  a->committed = committed;
+  a->job_id = job_id;
+  a->upload_id = progress.upload_id;
+  if (a->status.ok() && !committed) a->status = Status::Unavailable("the upload stream ended before the commit");
+}
+
+// One connection's worth of an upload: begin (a new upload, or resuming `*upload_id`), then the
+// bytes the server does not hold yet and the commit. Sets `*upload_id` once the server named it.
+AttemptResult UploadAttempt(MapService::Stub& stub, grpc::ClientContext& ctx, const LogFileInfo& file,
+                            const std::string& path, std::ifstream& in, const UploadOptions& options, int reconnects,
+                            std::string* upload_id) {
+  AttemptResult a;
+  auto stream = stub.UploadDriveLog(&ctx);
+  UploadDriveLogRequest req;
+  auto* b = req.mutable_begin();
+  if (!upload_id->empty()) {
+    b->set_upload_id(*upload_id);
+  } else {
+    b->set_log_id(file.log_id);
+    b->set_vehicle_id(file.vehicle_id);
+    b->set_map_id(file.map_id);
+    b->set_size_bytes(file.size_bytes);
+    b->set_sha256_hex(file.sha256_hex);
+  }
+  UploadDriveLogResponse resp;
+  if (!stream->Write(req) || !stream->Read(&resp)) {
+    a.status = FromGrpc(stream->Finish());
+    if (a.status.ok()) a.status = Status::Unavailable("the upload stream closed during begin");
+    return a;
+  }
+  if (resp.duplicate() || resp.state() == UPLOAD_COMMITTED) {
+    stream->WritesDone();
+    a.status = FromGrpc(stream->Finish());
+    a.committed = true;
+    a.duplicate = resp.duplicate();
+    a.upload_id = resp.upload_id();
+    a.job_id = resp.job_id();
+    return a;
+  }
+  *upload_id = resp.upload_id();
+  UploadProgress p;
+  p.upload_id = *upload_id;
+  p.total_bytes = file.size_bytes;
+  p.resumed_from = resp.durable_offset();
+  p.reconnects = reconnects;
+  SendChunksAndCommit(*stream, ctx, file, path, in, options, p, &a);
+  return a;
+}
+
 }  // namespace
 
 Result<UploadResult> MapClient::UploadLog(const std::string& path, const UploadOptions& options) {
@@ -272,125 +413,9 @@ Result<UploadResult> MapClient::UploadLog(const std::string& path, const UploadO
       backoff_ms = std::min(backoff_ms * 2, 5000);
       ++result.reconnects;
     }
-    AttemptResult a;
-    {
-      grpc::ClientContext ctx;
-      state_->Prepare(ctx, /*stream=*/true);
-      auto stream = state_->stub->UploadDriveLog(&ctx);
-      UploadDriveLogRequest req;
-      auto* b = req.mutable_begin();
-      if (!upload_id.empty()) {
-        b->set_upload_id(upload_id);
-      } else {
-        b->set_log_id(file.log_id);
-        b->set_vehicle_id(file.vehicle_id);
-        b->set_map_id(file.map_id);
-        b->set_size_bytes(file.size_bytes);
-        b->set_sha256_hex(file.sha256_hex);
-      }
-      UploadDriveLogResponse resp;
-      if (!stream->Write(req) || !stream->Read(&resp)) {
-        a.status = FromGrpc(stream->Finish());
-        if (a.status.ok()) a.status = Status::Unavailable("the upload stream closed during begin");
-      } else if (resp.duplicate() || resp.state() == UPLOAD_COMMITTED) {
-        stream->WritesDone();
-        a.status = FromGrpc(stream->Finish());
-        a.committed = true;
-        a.duplicate = resp.duplicate();
-        a.upload_id = resp.upload_id();
-        a.job_id = resp.job_id();
-      } else {
-        upload_id = resp.upload_id();
-        const uint64_t start = resp.durable_offset();
-        // Acks are read on a second thread so chunks stay in flight (window_bytes).
-        std::mutex mu;
-        std::condition_variable cv;
-        uint64_t acked = start;  // Guarded by mu
-        bool reader_done = false, committed = false;
-        std::string job_id;
-        std::thread reader([&] {
-          UploadDriveLogResponse r;
-          while (stream->Read(&r)) {
-            std::lock_guard<std::mutex> lock(mu);
-            acked = std::max<uint64_t>(acked, r.durable_offset());
-            if (r.state() == UPLOAD_COMMITTED) {
-              committed = true;
-              job_id = r.job_id();
-            }
-            cv.notify_all();
-          }
-          std::lock_guard<std::mutex> lock(mu);
-          reader_done = true;
-          cv.notify_all();
-        });
-        const auto t0 = Clock::now();
-        uint64_t off = start;
-        std::string buf;
-        bool write_ok = true;
-        Status local;
-        UploadProgress p;
-        p.upload_id = upload_id;
-        p.total_bytes = file.size_bytes;
-        p.resumed_from = start;
-        p.reconnects = result.reconnects;
-        auto report = [&](uint64_t acked_now) {
-          if (!options.on_progress) return;
-          p.acked_bytes = acked_now;
-          const double s = std::chrono::duration<double>(Clock::now() - t0).count();
-          p.mb_per_s = s > 0 ? (acked_now - start) / 1e6 / s : 0.0;
-          p.eta_s = p.mb_per_s > 0 ? (file.size_bytes - acked_now) / 1e6 / p.mb_per_s : 0.0;
-          options.on_progress(p);
-        };
-        while (write_ok && off < file.size_bytes) {
-          uint64_t acked_now;
-          {
-            std::unique_lock<std::mutex> lock(mu);
-            cv.wait(lock, [&] { return reader_done || off - acked < options.window_bytes; });
-            if (reader_done) break;
-            acked_now = acked;
-          }
-          report(acked_now);
-          const uint64_t n = std::min<uint64_t>(options.chunk_bytes, file.size_bytes - off);
-          buf.resize(n);
-          in.clear();
-          in.seekg(static_cast<std::streamoff>(off));
-          if (!in.read(buf.data(), static_cast<std::streamsize>(n))) {
-            local = Status::DataLoss(path + ": read failed at offset " + std::to_string(off) + " (file changed?)");
-            break;
-          }
-          req.Clear();
-          req.mutable_chunk()->set_offset(off);
-          req.mutable_chunk()->set_data(buf);
-          write_ok = stream->Write(req);
-          if (write_ok) {
-            off += n;
-            a.sent += n;
-          }
-        }
-        if (local.ok() && write_ok && off == file.size_bytes) {
-          {
-            std::unique_lock<std::mutex> lock(mu);
-            cv.wait(lock, [&] { return reader_done || acked >= file.size_bytes; });
-          }
-          report(std::min<uint64_t>(acked, file.size_bytes));
-          req.Clear();
-          req.mutable_commit();
-          if (stream->Write(req)) stream->WritesDone();
-        } else if (!local.ok()) {
-          ctx.TryCancel();
-        } else {
-          stream->WritesDone();
-        }
-        reader.join();
-        a.status = FromGrpc(stream->Finish());
-        if (!local.ok()) a.status = local;
-        a.acked = acked;
-        a.committed = committed;
-        a.job_id = job_id;
-        a.upload_id = upload_id;
-        if (a.status.ok() && !committed) a.status = Status::Unavailable("the upload stream ended before the commit");
-      }
-    }
+    grpc::ClientContext ctx;
+    state_->Prepare(ctx, /*stream=*/true);
+    const AttemptResult a = UploadAttempt(*state_->stub, ctx, file, path, in, options, result.reconnects, &upload_id);
     result.bytes_sent += a.sent;
     if (a.committed && a.status.ok()) {
       result.upload_id = a.upload_id.empty() ? upload_id : a.upload_id;

@@ -1,8 +1,10 @@
-// LogStreamValidator: checks the bytes of a drive-log upload as they arrive, chunk by chunk
-// (storage/log's layout and ValidateHeader / ValidateFrame), before they are stored, so nothing
-// invalid is ever acknowledged: a bad chunk, a NaN fix, an absurd timestamp, an oversized frame, a
-// header naming another vehicle. Bytes arrive in arbitrary pieces; a chunk split across pieces is
-// held (at most limits.max_frame_bytes) until complete.
+// LogStreamValidator: checks the bytes of a drive-log upload as they arrive, chunk by chunk, before
+// they are stored, so nothing invalid is ever acknowledged: a bad chunk, a NaN fix, an absurd
+// timestamp, an oversized frame, a header naming another vehicle. It adds only the upload's own
+// rules (the header names the announced log, vehicle and map; nothing beyond the announced size)
+// to storage/log's framing (ScanChunks) and message rules (DriveLogValidator). Bytes arrive in
+// arbitrary pieces; a chunk split across pieces is held (at most limits.max_frame_bytes) until
+// complete.
 //
 // Two-phase: Feed() checks a piece against a tentative state and leaves the validator unchanged
 // on error; Commit() adopts it once the bytes are durable, Rollback() drops it otherwise.
@@ -12,12 +14,11 @@
 #pragma once
 
 #include <cstdint>
-#include <map>
-#include <set>
 #include <string>
 #include <string_view>
 
 #include "hdmap/core/status.hpp"
+#include "hdmap/logformat/log_format.hpp"
 #include "hdmap/storage/log/log_validation.hpp"
 
 namespace hdmap::server {
@@ -38,8 +39,8 @@ class LogStreamValidator {
   /// End of the last complete chunk (checkpoints are taken here).
   uint64_t boundary() const { return state_.boundary; }
   /// The whole log was seen: file header, header chunk, frames, end chunk, and nothing pending.
-  bool complete() const { return state_.end_seen && pending_.empty(); }
-  uint64_t frames() const { return state_.frames; }
+  bool complete() const { return state_.rules.end_seen() && pending_.empty(); }
+  uint64_t frames() const { return state_.rules.frames_checked(); }
 
   /// Checks `data` = bytes [offset(), offset() + size). Errors: INVALID_ARGUMENT naming the
   /// field or chunk, PERMISSION_DENIED (another vehicle's log), DATA_LOSS (a CRC mismatch).
@@ -48,23 +49,19 @@ class LogStreamValidator {
   void Commit();
   void Rollback();
 
-  /// The state at boundary() as bytes (JSON), and its inverse. Restore errors: DATA_LOSS.
+  /// The state at boundary() as bytes (JSON), and its inverse. Restore errors: DATA_LOSS (the
+  /// validator unchanged).
   std::string Checkpoint() const;
   Status Restore(std::string_view checkpoint);
 
  private:
   struct State {
-    uint64_t boundary = 0;
-    bool file_header_seen = false;
-    bool header_seen = false;
-    bool end_seen = false;
-    uint64_t frames = 0;
-    std::set<std::string> sensors;
-    std::map<std::string, int64_t> last_timestamp_ns;
+    uint64_t boundary = 0;  // the file header and every chunk before this offset were checked
+    storage::DriveLogValidator rules;
   };
-  // Parses complete chunks from the start of pending_ into `s`; `consumed` = bytes used.
+  // Checks the complete chunks at the start of pending_ against `s`; `consumed` = bytes used.
   Status Parse(State* s, size_t* consumed) const;
-  Status CheckChunk(State* s, uint32_t type, std::string_view payload, uint64_t chunk_offset) const;
+  Status CheckChunk(State* s, const storage::ChunkView& chunk) const;
 
   storage::FrameLimits limits_;
   uint64_t max_chunk_bytes_;

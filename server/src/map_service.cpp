@@ -704,12 +704,6 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
   ctx.frame_limits.max_points = config.limits.max_points_per_frame;
   ctx.frame_limits.min_timestamp_ns = config.limits.min_timestamp_ns;
   ctx.frame_limits.max_timestamp_ns = config.limits.max_timestamp_ns;
-  if (!config.storage.root.empty()) {
-    ctx.checkpoint_dir = (std::filesystem::path(config.storage.root) / "server-checkpoints").string();
-    std::error_code ec;
-    std::filesystem::create_directories(ctx.checkpoint_dir, ec);
-    if (ec) return Status::Unavailable("cannot create '" + ctx.checkpoint_dir + "': " + ec.message());
-  }
   ctx.executor = std::make_unique<Executor>(config.worker_threads);
   if (config.tile_cache_bytes > 0) ctx.blobs = std::make_unique<BlobCache>(config.tile_cache_bytes);
 

@@ -77,7 +77,6 @@ struct ServiceContext {
   std::atomic<bool> stopping{false};
   int64_t start_ns = 0;
   storage::FrameLimits frame_limits;
-  std::string checkpoint_dir;  ///< <storage.root>/server-checkpoints
 
   std::mutex streams_mu;
   std::set<StoppableStream*> streams;  // Guarded by streams_mu
@@ -115,8 +114,6 @@ struct ServiceContext {
   // --- uploads (upload_reactor.cpp) ---
   std::shared_ptr<UploadSlot> Slot(const std::string& upload_id);
   void DropSlot(const std::string& upload_id);
-  std::string CheckpointPath(const std::string& upload_id) const;
-  Status PersistCheckpoint(const std::string& upload_id, const std::string& checkpoint) const;
   /// A committed upload's job: enqueues it if the commit happened but the job was not recorded
   /// yet (a crash in between). Returns the job id.
   Result<std::string> EnsureJob(const std::string& upload_id);

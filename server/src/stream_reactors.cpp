@@ -8,71 +8,13 @@
 #include "hdmap/codec/tile_codec.hpp"
 #include "hdmap/storage/tile_write.hpp"
 #include "service.hpp"
+#include "stream_reactor.hpp"
 
 namespace hdmap::server {
 
 using namespace hdmap::v1;
 
 namespace {
-
-// Common plumbing: access log, one Finish, cancellation and shutdown flags.
-template <typename Base>
-class StreamReactor : public Base {
- public:
-  StreamReactor(ServiceContext* c, grpc::CallbackServerContext* ctx, const char* rpc) : c_(c) {
-    call_ = c_->StartCall(ctx, rpc);
-  }
-  void OnCancel() override { cancelled_.store(true); }
-
- protected:
-  // Authenticates and checks the store; on error finishes the call and returns false.
-  bool Admit(grpc::CallbackServerContext* ctx, Rpc rpc) {
-    auto p = c_->Authenticate(ctx, rpc);
-    Status s = p.ok() ? c_->RequireStore() : p.status();
-    if (!s.ok()) {
-      FinishOnce(s);
-      return false;
-    }
-    principal_ = *p;
-    call_.principal = principal_.name;
-    return true;
-  }
-  void FinishOnce(const Status& s) {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      if (finished_) return;
-      finished_ = true;
-    }
-    this->Finish(c_->LogFinish(call_, s));
-  }
-  // Finishes when the client cancelled or the server stops; returns true then.
-  bool Interrupted() {
-    if (cancelled_.load()) {
-      FinishOnce(Status::Cancelled("cancelled by the client"));
-      return true;
-    }
-    if (c_->stopping.load()) {
-      FinishOnce(Status::Unavailable("server shutting down"));
-      return true;
-    }
-    return false;
-  }
-  void Post(std::function<void()> f) {
-    if (!c_->executor->Post(std::move(f))) FinishOnce(Status::Unavailable("server shutting down"));
-  }
-  void PostAfterPoll(std::function<void()> f) {
-    if (!c_->executor->PostAfter(std::chrono::milliseconds(c_->config.watch.poll_interval_ms), std::move(f))) {
-      FinishOnce(Status::Unavailable("server shutting down"));
-    }
-  }
-
-  ServiceContext* c_;
-  CallLog call_;
-  Principal principal_;
-  std::atomic<bool> cancelled_{false};
-  std::mutex mu_;
-  bool finished_ = false;  // Guarded by mu_
-};
 
 // ------------------------------------------------------------------------- ImportBaseMap
 
@@ -81,25 +23,12 @@ class ImportReactor final : public StreamReactor<grpc::ServerReadReactor<ImportB
  public:
   ImportReactor(ServiceContext* c, grpc::CallbackServerContext* ctx, ImportBaseMapResponse* resp)
       : StreamReactor(c, ctx, "ImportBaseMap"), ctx_(ctx), resp_(resp) {
-    if (!Admit(ctx, Rpc::kImportBaseMap)) return;
-    c_->RegisterStream(this);
-    registered_ = true;
-    if (c_->stopping.load()) {
-      FinishOnce(Status::Unavailable("server shutting down"));
-      return;
-    }
-    std::lock_guard<std::mutex> lock(mu_);
-    if (finished_) return;
-    reading_ = true;
-    StartRead(&req_);
+    if (!Admit(ctx, Rpc::kImportBaseMap) || !RegisterForShutdown(this)) return;
+    ReadNext(&req_);
   }
 
   void OnReadDone(bool ok) override {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      if (finished_) return;
-      reading_ = false;
-    }
+    if (!ReadDone()) return;
     if (ok) {
       Post([this] { Process(); });
     } else {
@@ -108,16 +37,11 @@ class ImportReactor final : public StreamReactor<grpc::ServerReadReactor<ImportB
   }
 
   void StopNow() override {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      if (finished_ || !reading_) return;
-      finished_ = true;
-    }
-    Finish(c_->LogFinish(call_, Status::Unavailable("server shutting down; nothing of this import was applied")));
+    StopIfReading([] { return Status::Unavailable("server shutting down; nothing of this import was applied"); });
   }
 
   void OnDone() override {
-    if (registered_) c_->UnregisterStream(this);
+    UnregisterForShutdown(this);
     delete this;
   }
 
@@ -129,10 +53,7 @@ class ImportReactor final : public StreamReactor<grpc::ServerReadReactor<ImportB
       return;
     }
     if (Interrupted()) return;
-    std::lock_guard<std::mutex> lock(mu_);
-    if (finished_) return;
-    reading_ = true;
-    StartRead(&req_);
+    ReadNext(&req_);
   }
 
   Status Handle() {
@@ -245,8 +166,6 @@ class ImportReactor final : public StreamReactor<grpc::ServerReadReactor<ImportB
 
   grpc::CallbackServerContext* ctx_;
   ImportBaseMapResponse* resp_;
-  bool registered_ = false;
-  bool reading_ = false;  // Guarded by mu_
   ImportBaseMapRequest req_;
   bool begun_ = false, replace_ = false;
   std::string map_id_, job_id_;

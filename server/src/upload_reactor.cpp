@@ -6,19 +6,11 @@
 // directory fsync'd) and the bytes passed LogStreamValidator. Bytes before the acknowledged offset
 // are retries: LogStore checks they equal what is stored. A dropped connection loses nothing
 // acknowledged; the client resumes with begin{upload_id} and continues from the answered offset.
-#include <fcntl.h>
-#include <unistd.h>
-
-#include <cstdio>
-#include <filesystem>
-#include <fstream>
-#include <sstream>
-
 #include "convert.hpp"
 #include "hdmap/digest/sha256.hpp"
-#include "hdmap/storage/file_system.hpp"
 #include "log_stream_validator.hpp"
 #include "service.hpp"
+#include "stream_reactor.hpp"
 
 namespace hdmap::server {
 
@@ -34,23 +26,8 @@ std::shared_ptr<UploadSlot> ServiceContext::Slot(const std::string& upload_id) {
 }
 
 void ServiceContext::DropSlot(const std::string& upload_id) {
-  {
-    std::lock_guard<std::mutex> lock(uploads_mu);
-    upload_slots.erase(upload_id);
-  }
-  const std::string path = CheckpointPath(upload_id);
-  if (!path.empty()) std::remove(path.c_str());
-}
-
-std::string ServiceContext::CheckpointPath(const std::string& upload_id) const {
-  if (checkpoint_dir.empty()) return {};
-  return checkpoint_dir + "/" + upload_id + ".ckpt";
-}
-
-Status ServiceContext::PersistCheckpoint(const std::string& upload_id, const std::string& checkpoint) const {
-  const std::string path = CheckpointPath(upload_id);
-  if (path.empty()) return Status::Ok();
-  return storage::WriteFileAtomically(*storage::PosixFileSystem(), path, checkpoint).WithContext("upload checkpoint");
+  std::lock_guard<std::mutex> lock(uploads_mu);
+  upload_slots.erase(upload_id);
 }
 
 std::string ServiceContext::FindJobOfLog(const storage::UploadRequest& r) const {
@@ -97,15 +74,6 @@ void ServiceContext::SweepUploads() {
     std::lock_guard<std::mutex> lock(uploads_mu);
     for (const auto& [id, slot] : upload_slots) ids.push_back(id);
   }
-  if (!checkpoint_dir.empty()) {
-    std::error_code ec;
-    for (const auto& e : std::filesystem::directory_iterator(checkpoint_dir, ec)) {
-      const std::string name = e.path().filename().string();
-      if (name.size() > 5 && name[0] != '.' && name.compare(name.size() - 5, 5, ".ckpt") == 0) {
-        ids.push_back(name.substr(0, name.size() - 5));
-      }
-    }
-  }
   size_t dropped = 0;
   for (const auto& id : ids) {
     auto u = stores->logs->GetUpload(id);
@@ -122,78 +90,44 @@ void ServiceContext::SweepUploads() {
 
 namespace {
 
-class UploadReactor final : public grpc::ServerBidiReactor<UploadDriveLogRequest, UploadDriveLogResponse>,
-                            public StoppableStream {
+class UploadReactor final
+    : public StreamReactor<grpc::ServerBidiReactor<UploadDriveLogRequest, UploadDriveLogResponse>>,
+      public StoppableStream {
  public:
-  UploadReactor(ServiceContext* c, grpc::CallbackServerContext* ctx) : c_(c), ctx_(ctx) {
-    call_ = c_->StartCall(ctx, "UploadDriveLog");
-    auto p = c_->Authenticate(ctx, Rpc::kUploadDriveLog);
-    Status s = p.ok() ? c_->RequireStore() : p.status();
-    if (!s.ok()) {
-      FinishOnce(s);
-      return;
-    }
-    principal_ = *p;
-    call_.principal = principal_.name;
-    c_->RegisterStream(this);
-    registered_ = true;
-    if (c_->stopping.load()) {
-      FinishOnce(Status::Unavailable("server shutting down"));
-      return;
-    }
-    std::lock_guard<std::mutex> lock(mu_);
-    if (finished_) return;  // stopped during registration
-    state_ = kReading;
-    StartRead(&req_);
+  UploadReactor(ServiceContext* c, grpc::CallbackServerContext* ctx) : StreamReactor(c, ctx, "UploadDriveLog") {
+    if (!Admit(ctx, Rpc::kUploadDriveLog) || !RegisterForShutdown(this)) return;
+    ReadNext(&req_);
   }
 
   void OnReadDone(bool ok) override {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      if (finished_) return;
-      state_ = kProcessing;
-    }
+    if (!ReadDone()) return;
     if (!ok) {
       // The client closed its side (or went away): the upload stays open and resumable.
-      FinishOnce(Status::Ok());
+      End(Status::Ok());
       return;
     }
-    if (!c_->executor->Post([this] { Process(); })) FinishOnce(Status::Unavailable("server shutting down"));
+    Post([this] { Process(); });
   }
 
   void OnWriteDone(bool ok) override {
     if (!ok) {
-      FinishOnce(Status::Cancelled("the client went away"));
-      return;
+      End(Status::Cancelled("the client went away"));
+    } else if (done_) {
+      End(Status::Ok());
+    } else if (c_->stopping.load()) {
+      End(ShuttingDown());
+    } else {
+      ReadNext(&req_);
     }
-    if (done_) {
-      FinishOnce(Status::Ok());
-      return;
-    }
-    if (c_->stopping.load()) {
-      FinishOnce(Status::Unavailable("server shutting down; resume the upload from offset " +
-                                     std::to_string(v_ ? v_->offset() : 0)));
-      return;
-    }
-    std::lock_guard<std::mutex> lock(mu_);
-    if (finished_) return;
-    state_ = kReading;
-    StartRead(&req_);
   }
 
   void StopNow() override {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      if (finished_ || state_ != kReading) return;  // a message in flight: OnWriteDone stops it
-      finished_ = true;
-    }
-    Finish(c_->LogFinish(call_, Status::Unavailable("server shutting down; resume the upload from offset " +
-                                                    std::to_string(v_ ? v_->offset() : 0))));
+    StopIfReading([this] { return ShuttingDown(); });
   }
 
   void OnDone() override {
-    if (registered_) c_->UnregisterStream(this);
-    // Persisting the checkpoint fsyncs: do it on the pool, not on a gRPC thread.
+    UnregisterForShutdown(this);
+    // Saving the checkpoint writes to the store: do it on the pool, not on a gRPC thread.
     if (!c_->executor->Post([this] {
           Detach();
           delete this;
@@ -204,29 +138,25 @@ class UploadReactor final : public grpc::ServerBidiReactor<UploadDriveLogRequest
   }
 
  private:
-  enum State { kIdle, kReading, kProcessing, kWriting };
+  Status ShuttingDown() const {
+    return Status::Unavailable("server shutting down; resume the upload from offset " +
+                               std::to_string(v_ ? v_->offset() : 0));
+  }
 
-  void FinishOnce(const Status& s) {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      if (finished_) return;
-      finished_ = true;
-    }
+  // FinishOnce with the upload's place in the access log.
+  void End(const Status& s) {
     if (v_) call_.detail = "upload_id=" + info_.upload_id + " offset=" + std::to_string(v_->offset());
-    Finish(c_->LogFinish(call_, s));
+    FinishOnce(s);
   }
 
   void Process() {
     resp_.Clear();
     Status s = Handle();
     if (!s.ok()) {
-      FinishOnce(s);
+      End(s);
       return;
     }
-    std::lock_guard<std::mutex> lock(mu_);
-    if (finished_) return;
-    state_ = kWriting;
-    StartWrite(&resp_);
+    WriteNext(&resp_);
   }
 
   Status Handle() {
@@ -339,13 +269,13 @@ class UploadReactor final : public grpc::ServerBidiReactor<UploadDriveLogRequest
     if (principal_.role == Role::kVehicle) e.caller_vehicle_id = principal_.vehicle_id;
     v_ = std::make_unique<LogStreamValidator>(c_->frame_limits, c_->config.limits.max_frame_bytes, e);
     std::string ckpt = slot_->checkpoint;
-    if (ckpt.empty()) {
-      const std::string path = c_->CheckpointPath(info_.upload_id);
-      std::ifstream in(path, std::ios::binary);
-      if (in) {
-        std::ostringstream ss;
-        ss << in.rdbuf();
-        ckpt = ss.str();
+    if (ckpt.empty()) {  // a restarted server: the last checkpoint the store holds
+      auto saved = c_->stores->logs->LoadUploadCheckpoint(info_.upload_id);
+      if (saved.ok()) {
+        ckpt = std::move(saved->state);
+      } else {
+        c_->log->warn("event=upload_checkpoint_unreadable upload_id={} error=\"{}\"", info_.upload_id,
+                      saved.status().message());
       }
     }
     if (!ckpt.empty()) {
@@ -418,7 +348,7 @@ class UploadReactor final : public grpc::ServerBidiReactor<UploadDriveLogRequest
         slot_->checkpoint = v_->Checkpoint();
         slot_->checkpoint_boundary = v_->boundary();
         if (slot_->checkpoint_boundary - slot_->persisted_boundary >= c_->config.uploads.checkpoint_interval_bytes) {
-          Status ps = c_->PersistCheckpoint(info_.upload_id, slot_->checkpoint);
+          Status ps = SaveCheckpoint();
           if (ps.ok()) {
             slot_->persisted_boundary = slot_->checkpoint_boundary;
           } else {
@@ -466,22 +396,20 @@ class UploadReactor final : public grpc::ServerBidiReactor<UploadDriveLogRequest
     if (!slot_ || committed_) return;
     std::lock_guard<std::mutex> lock(slot_->mu);
     if (slot_->gen != gen_ || slot_->checkpoint_boundary <= slot_->persisted_boundary) return;
-    if (c_->PersistCheckpoint(info_.upload_id, slot_->checkpoint).ok()) {
+    if (SaveCheckpoint().ok()) {
       slot_->persisted_boundary = slot_->checkpoint_boundary;
     }
   }
 
+  // Saves the slot's checkpoint in the store (caller holds slot_->mu).
+  Status SaveCheckpoint() {
+    storage::UploadCheckpoint ckpt;
+    ckpt.offset = slot_->checkpoint_boundary;
+    ckpt.state = slot_->checkpoint;
+    return c_->stores->logs->SaveUploadCheckpoint(info_.upload_id, ckpt).WithContext("upload checkpoint");
+  }
+
   static constexpr uint64_t storage_min_payload_ = 8;  // the end chunk's frame count
-
-  ServiceContext* c_;
-  grpc::CallbackServerContext* ctx_;
-  CallLog call_;
-  Principal principal_;
-  bool registered_ = false;
-
-  std::mutex mu_;
-  State state_ = kIdle;    // Guarded by mu_
-  bool finished_ = false;  // Guarded by mu_
 
   // Touched by one thread at a time (one operation in flight).
   UploadDriveLogRequest req_;

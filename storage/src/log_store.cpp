@@ -227,7 +227,8 @@ class SqliteLogStore final : public LogStore {
       // Reset (metadata first, then the file: the part file never holds fewer bytes than
       // durable_offset) so the client can send the log again from offset 0.
       HDMAP_RETURN_IF_ERROR(e_->db().Write([&](sql::Connection& c) -> Status {
-        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("UPDATE uploads SET durable_offset = 0, updated_ns = ?2 "
+        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("UPDATE uploads SET durable_offset = 0, checkpoint = x'', "
+                                                      "checkpoint_offset = 0, updated_ns = ?2 "
                                                       "WHERE upload_id = ?1 AND state = 0"));
         return s.Bind(1, upload_id).Bind(2, now).Run();
       }));
@@ -264,7 +265,8 @@ class SqliteLogStore final : public LogStore {
                                   .Run());
       }
       HDMAP_ASSIGN_OR_RETURN(sql::Stmt s,
-                             c.Prepare("UPDATE uploads SET state = 1, updated_ns = ?2 WHERE upload_id = ?1"));
+                             c.Prepare("UPDATE uploads SET state = 1, checkpoint = x'', checkpoint_offset = 0, "
+                                       "updated_ns = ?2 WHERE upload_id = ?1"));
       HDMAP_RETURN_IF_ERROR(s.Bind(1, upload_id).Bind(2, now).Run());
       HDMAP_ASSIGN_OR_RETURN(info, LoadUpload(c, upload_id));
       return Status::Ok();
@@ -308,6 +310,45 @@ class SqliteLogStore final : public LogStore {
     return e_->LogFilePath(log_id);
   }
 
+  Status SaveUploadCheckpoint(const std::string& upload_id, const UploadCheckpoint& checkpoint) override {
+    HDMAP_RETURN_IF_ERROR(ValidateId("upload_id", upload_id));
+    if (checkpoint.state.size() > kMaxUploadCheckpointBytes) {
+      return Status::InvalidArgument("upload checkpoint of " + std::to_string(checkpoint.state.size()) +
+                                     " bytes (at most " + std::to_string(kMaxUploadCheckpointBytes) + ")");
+    }
+    // Not under the upload lock, and not touching updated_ns: a checkpoint is bookkeeping of the
+    // validator, not upload activity. The WHERE clause keeps it within what is durable.
+    return e_->db().Write([&](sql::Connection& c) -> Status {
+      HDMAP_ASSIGN_OR_RETURN(UploadInfo info, LoadUpload(c, upload_id));
+      if (info.state != UploadState::kOpen) {
+        return Status::FailedPrecondition("upload " + upload_id + " is " + UploadStateName(info.state) + ", not open");
+      }
+      if (checkpoint.offset > info.durable_offset) {
+        return Status::FailedPrecondition("upload " + upload_id + ": checkpoint at offset " +
+                                          std::to_string(checkpoint.offset) + " is beyond the durable offset " +
+                                          std::to_string(info.durable_offset));
+      }
+      HDMAP_ASSIGN_OR_RETURN(sql::Stmt st, c.Prepare("UPDATE uploads SET checkpoint = ?2, checkpoint_offset = ?3 "
+                                                     "WHERE upload_id = ?1 AND state = 0"));
+      return st.Bind(1, upload_id).BindBlob(2, checkpoint.state).Bind(3, checkpoint.offset).Run();
+    });
+  }
+
+  Result<UploadCheckpoint> LoadUploadCheckpoint(const std::string& upload_id) override {
+    HDMAP_RETURN_IF_ERROR(ValidateId("upload_id", upload_id));
+    UploadCheckpoint out;
+    HDMAP_RETURN_IF_ERROR(e_->db().Read([&](sql::Connection& c) -> Status {
+      HDMAP_ASSIGN_OR_RETURN(sql::Stmt s,
+                             c.Prepare("SELECT checkpoint_offset, checkpoint FROM uploads WHERE upload_id = ?1"));
+      HDMAP_ASSIGN_OR_RETURN(bool row, s.Bind(1, upload_id).Step());
+      if (!row) return Status::NotFound("upload '" + upload_id + "' not found");
+      out.offset = s.UInt(0);
+      out.state = s.Blob(1);
+      return Status::Ok();
+    }));
+    return out;
+  }
+
   Result<size_t> ExpireUploads(int64_t older_than_ns) override {
     std::vector<std::string> candidates;
     HDMAP_RETURN_IF_ERROR(e_->db().Read([&](sql::Connection& c) -> Status {
@@ -329,8 +370,10 @@ class SqliteLogStore final : public LogStore {
       std::lock_guard<std::mutex> guard(*lock);
       bool changed = false;
       HDMAP_RETURN_IF_ERROR(e_->db().Write([&](sql::Connection& c) -> Status {
-        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("UPDATE uploads SET state = 2, updated_ns = ?3 WHERE "
-                                                      "upload_id = ?1 AND state = 0 AND updated_ns < ?2"));
+        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s,
+                               c.Prepare("UPDATE uploads SET state = 2, checkpoint = x'', checkpoint_offset = 0, "
+                                         "updated_ns = ?3 WHERE upload_id = ?1 AND state = 0 AND "
+                                         "updated_ns < ?2"));
         HDMAP_RETURN_IF_ERROR(s.Bind(1, id).Bind(2, older_than_ns).Bind(3, now).Run());
         changed = c.Changes() == 1;
         return Status::Ok();

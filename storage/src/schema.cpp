@@ -3,6 +3,8 @@
 //   v2  change reports (reports, regions, report_regions) and job progress columns
 //   v3  typed job kinds: jobs.kind and jobs.target_id (review-apply and revert jobs were
 //       "review:<region>" / "revert:<job>" log ids with vehicle "review" / "revert")
+//   v4  upload checkpoints: uploads.checkpoint and uploads.checkpoint_offset (they were files in
+//       the server's <storage.root>/server-checkpoints folder)
 #include "schema.hpp"
 
 #include <string>
@@ -175,12 +177,17 @@ constexpr const char* kV3 =
     "  WHERE substr(log_id, 1, 7) = 'revert:' AND vehicle_id = 'revert';\n"
     "CREATE UNIQUE INDEX jobs_by_map_kind_log ON jobs(map_id, kind, log_id, target_id);\n";
 
+constexpr const char* kV4 =
+    "ALTER TABLE uploads ADD COLUMN checkpoint BLOB NOT NULL DEFAULT x'';\n"
+    "ALTER TABLE uploads ADD COLUMN checkpoint_offset INTEGER NOT NULL DEFAULT 0\n"
+    "  CHECK(checkpoint_offset >= 0 AND checkpoint_offset <= durable_offset);\n";
+
 struct Migration {
   int version;
   const char* sql;
 };
 
-constexpr Migration kMigrations[] = {{1, kV1}, {2, kV2}, {3, kV3}};
+constexpr Migration kMigrations[] = {{1, kV1}, {2, kV2}, {3, kV3}, {4, kV4}};
 static_assert(sizeof(kMigrations) / sizeof(kMigrations[0]) == kEmbeddedSchemaVersion,
               "one migration per schema version");
 

@@ -15,3 +15,7 @@ hdmap_add_test(hdmapctl_pipeline_test
   DEPS hdmap::core nlohmann_json::nlohmann_json
   LABELS integration)
 add_dependencies(hdmapctl_pipeline_test hdmapctl)
+
+hdmap_add_test(client_log_file_test
+  SOURCES log_file_test.cpp
+  DEPS hdmap::client hdmap::logio hdmap::digest)

@@ -1,7 +1,7 @@
 // The map service end to end: a real server on 127.0.0.1:0 over the real embedded store in a temp
-// dir, the real client library, real codec tiles and real drive logs. Covers the vertical slice
-// (create map -> import base map -> upload with a dropped connection and resume -> job enqueued ->
-// tiles list/fetch with a cache -> change review on a report committed through the store), plus
+// dir, the real client library, real codec tiles and real drive logs. The vertical slice, one test
+// per step (create a map, import a base map, upload with a dropped connection and resume, watch
+// the job, sync tiles with a cache, review a report committed through the store), plus
 // validation, graceful shutdown with a checkpointed upload, and upload expiry.
 #include <gtest/gtest.h>
 
@@ -65,6 +65,78 @@ class ServiceTest : public ::testing::Test {
 
   std::string LogPath(const std::string& name) { return dir_.path() + "/" + name + ".hdlog"; }
 
+  // "city" with four base tiles imported (import id base-1); returns them.
+  std::map<hdmap::core::TileKey, hdmap::core::Tile> CreateCityWithBase() {
+    std::map<hdmap::core::TileKey, hdmap::core::Tile> base;
+    EXPECT_TRUE(admin_->CreateMap(t::MapRequest("city")).ok());
+    std::vector<std::string> blobs;
+    for (auto k : {hdmap::core::TileKey{0, 0}, {1, 0}, {0, 1}, {1, 1}}) {
+      base.emplace(k, t::MakeTile(k, 100 + k.ix * 2 + k.iy));
+      blobs.push_back(t::ExactBlob(base.at(k), "built-offline"));
+    }
+    auto imp = admin_->ImportBaseMap("city", "base-1", false, blobs);
+    EXPECT_TRUE(imp.ok()) << imp.status().ToString();
+    return base;
+  }
+
+  // A drive log of veh-7 for "city", uploaded; returns its job id.
+  std::string UploadedJob(const std::string& log_id = "drive-1") {
+    const std::string log = LogPath(log_id);
+    t::WriteDriveLog(log, t::LogHeader(log_id, "veh-7", "city"), 5, 200);
+    auto up = vehicle_->UploadLog(log);
+    EXPECT_TRUE(up.ok()) << up.status().ToString();
+    return up.ok() ? up->job_id : std::string();
+  }
+
+  // What a worker publishes for job `job_id`, through the store: tile (1, 0) changed, (1, 1)
+  // deleted, and a change report with a confirmed added and a candidate removed region, in one
+  // commit. Returns the new map version.
+  uint64_t CommitJobWithTwoRegions(const std::string& job_id,
+                                   const std::map<hdmap::core::TileKey, hdmap::core::Tile>& base) {
+    hdmap::storage::JobCommit commit;
+    commit.map_id = "city";
+    commit.job_id = job_id;
+    hdmap::core::Tile changed = base.at({1, 0});
+    EXPECT_TRUE(changed.Merge(t::MakeTile({1, 0}, 999, 2000, job_id)).ok());
+    commit.tiles.push_back(t::TileWriteOf(changed, "city"));
+    hdmap::storage::TileWrite del;
+    del.key = {1, 1};
+    del.deleted = true;
+    commit.tiles.push_back(del);
+    hdmap::storage::ChangeReport report;
+    report.map_id = "city";
+    report.job_id = job_id;
+    report.summary_json = R"({"regions": 2})";
+    hdmap::storage::ChangeRegion added;
+    added.region_id = "r-added";
+    added.map_id = "city";
+    added.type = hdmap::storage::ChangeType::kAdded;
+    added.bbox_min = {40, 2, 0};
+    added.bbox_max = {44, 6, 3};
+    added.volume_m3 = 48;
+    added.confidence = 0.9;
+    added.centroid_lat_deg = 35.68122;
+    added.centroid_lon_deg = 139.76756;
+    added.tiles = {{1, 0}};
+    added.supporting_frames = 12;
+    added.supporting_logs = 1;
+    added.state = hdmap::storage::RegionState::kConfirmed;
+    added.job_ids = {job_id};
+    added.first_seen_ns = added.last_seen_ns = t::kT0;
+    hdmap::storage::ChangeRegion removed = added;
+    removed.region_id = "r-removed";
+    removed.type = hdmap::storage::ChangeType::kRemoved;
+    removed.bbox_min = {5, 40, 0};
+    removed.bbox_max = {7, 42, 2};
+    removed.confidence = 0.5;
+    removed.state = hdmap::storage::RegionState::kCandidate;
+    report.regions = {added, removed};
+    commit.report = report;
+    auto mv = stores_.tiles->CommitJob(commit);
+    EXPECT_TRUE(mv.ok()) << mv.status().ToString();
+    return mv.ok() ? *mv : 0;
+  }
+
   t::TempDir dir_;
   hdmap::server::ServerConfig config_;
   std::function<int64_t()> clock_;
@@ -73,8 +145,7 @@ class ServiceTest : public ::testing::Test {
   std::unique_ptr<MapClient> admin_, engineer_, reader_, vehicle_;
 };
 
-TEST_F(ServiceTest, VerticalSlice) {
-  // --- maps
+TEST_F(ServiceTest, MapsAreCreatedReadAndTheirSettingsUpdated) {
   auto created = admin_->CreateMap(t::MapRequest("city"));
   ASSERT_TRUE(created.ok()) << created.status().ToString();
   EXPECT_EQ(created->map_version(), 0u);
@@ -91,8 +162,11 @@ TEST_F(ServiceTest, VerticalSlice) {
   ASSERT_TRUE(updated.ok()) << updated.status().ToString();
   EXPECT_EQ(updated->settings().confirmations_k(), 2u);
   EXPECT_EQ(updated->settings().review_policy(), v1::REVIEW_POLICY_REVIEW) << "unspecified fields keep their value";
+}
 
-  // --- base map import: real codec tiles (built under another map name: re-encoded)
+TEST_F(ServiceTest, ABaseMapImportIsAppliedOnceAndItsTilesServedByBoxAndLatLon) {
+  ASSERT_TRUE(admin_->CreateMap(t::MapRequest("city")).ok());
+  // Real codec tiles, built under another map name: re-encoded.
   std::map<hdmap::core::TileKey, hdmap::core::Tile> base;
   std::vector<std::string> blobs;
   for (auto k : {hdmap::core::TileKey{0, 0}, {1, 0}, {0, 1}, {1, 1}}) {
@@ -108,7 +182,7 @@ TEST_F(ServiceTest, VerticalSlice) {
   ASSERT_TRUE(again.ok()) << again.status().ToString();
   EXPECT_TRUE(again->already_applied()) << "the same import id is applied once";
 
-  // --- tiles: list by map box and by lat/lon, get compact (default) with its hash
+  // Tiles listed by map box and by lat/lon; the compact profile (default) with its hash.
   v1::ListTilesRequest lt;
   lt.set_map_id("city");
   auto all = reader_->ListTiles(lt);
@@ -155,8 +229,11 @@ TEST_F(ServiceTest, VerticalSlice) {
   auto exact_tile = hdmap::codec::DecodeTile(exact->blob());
   ASSERT_TRUE(exact_tile.ok());
   EXPECT_TRUE(exact_tile->tile.Equals(base.at({1, 0}))) << "the exact profile round-trips bit for bit";
+}
 
-  // --- upload through a proxy that drops the connection mid-upload; the client resumes
+TEST_F(ServiceTest, AnUploadCutMidwayResumesIsStoredByteForByteAndQueuedOnce) {
+  CreateCityWithBase();
+  // Through a proxy that drops the connection mid-upload: the client resumes.
   const std::string log = LogPath("drive-1");
   const uint64_t size = t::WriteDriveLog(log, t::LogHeader("drive-1", "veh-7", "city"), 40, 2000);
   ASSERT_GT(size, 1000000u);
@@ -196,7 +273,7 @@ TEST_F(ServiceTest, VerticalSlice) {
   ASSERT_TRUE(committed_path.ok()) << committed_path.status().ToString();
   EXPECT_EQ(t::ReadFileBytes(*committed_path), t::ReadFileBytes(log)) << "the stored log is byte-identical";
 
-  // --- the job waits in the queue; a vehicle sees only its own
+  // The job waits in the queue; a vehicle sees only its own.
   auto job = vehicle_->GetJob(up->job_id);
   ASSERT_TRUE(job.ok()) << job.status().ToString();
   EXPECT_EQ(job->state(), v1::JOB_QUEUED);
@@ -219,13 +296,18 @@ TEST_F(ServiceTest, VerticalSlice) {
   v1::ListJobsRequest by_map;
   by_map.set_map_id("city");
   EXPECT_EQ(engineer_->ListJobs(by_map)->size(), 1u);
+}
 
-  // --- WatchJob while a worker (driven here through the JobQueue) runs the job
+TEST_F(ServiceTest, WatchJobFollowsTheJobAWorkerRuns) {
+  CreateCityWithBase();
+  const std::string job_id = UploadedJob();
+  ASSERT_FALSE(job_id.empty());
+  // A worker, driven here through the JobQueue, runs the job while the engineer watches it.
   std::vector<v1::Job> events;
   hdmap::Status watch_status;
   std::atomic<bool> first_event{false};
   std::thread watcher([&] {
-    watch_status = engineer_->WatchJob(up->job_id, [&](const v1::Job& j) {
+    watch_status = engineer_->WatchJob(job_id, [&](const v1::Job& j) {
       events.push_back(j);
       first_event.store(true);
       return true;
@@ -234,19 +316,19 @@ TEST_F(ServiceTest, VerticalSlice) {
   while (!first_event.load()) std::this_thread::sleep_for(std::chrono::milliseconds(5));
   auto leased = stores_.jobs->Lease("worker-1", 60000);
   ASSERT_TRUE(leased.ok() && leased->has_value()) << leased.status().ToString();
-  ASSERT_EQ((*leased)->job_id, up->job_id);
-  hdmap::storage::JobProgress prog{"register", 10, 40, 3.0};
-  ASSERT_TRUE(stores_.jobs->Heartbeat(up->job_id, "worker-1", 60000, prog).ok());
+  ASSERT_EQ((*leased)->job_id, job_id);
+  hdmap::storage::JobProgress prog{"register", 2, 5, 3.0};
+  ASSERT_TRUE(stores_.jobs->Heartbeat(job_id, "worker-1", 60000, prog).ok());
   v1::JobResult result;
-  result.set_frames_total(40);
-  result.set_frames_accepted(39);
+  result.set_frames_total(5);
+  result.set_frames_accepted(4);
   result.set_frames_rejected(1);
   auto* fq = result.add_frames();
   fq->set_index(7);
   fq->set_accepted(false);
   fq->set_reject_reason("nvtl 1.1 below 2.3");
   ASSERT_TRUE(
-      stores_.jobs->Finish(up->job_id, "worker-1", hdmap::storage::JobState::kSucceeded, result.SerializeAsString(), "")
+      stores_.jobs->Finish(job_id, "worker-1", hdmap::storage::JobState::kSucceeded, result.SerializeAsString(), "")
           .ok());
   watcher.join();
   ASSERT_TRUE(watch_status.ok()) << watch_status.ToString();
@@ -254,11 +336,16 @@ TEST_F(ServiceTest, VerticalSlice) {
   EXPECT_EQ(events.front().state(), v1::JOB_QUEUED);
   EXPECT_EQ(events.back().state(), v1::JOB_SUCCEEDED);
   EXPECT_EQ(events.back().result().frames_rejected(), 1u);
-  auto done = vehicle_->GetJob(up->job_id);
+  auto done = vehicle_->GetJob(job_id);
   ASSERT_TRUE(done.ok());
   EXPECT_EQ(done->result().frames(0).reject_reason(), "nvtl 1.1 below 2.3");
+}
 
-  // --- tile cache: first sync fetches all, the second nothing
+TEST_F(ServiceTest, TileSyncFetchesOnlyTheTilesAJobChanged) {
+  const auto base = CreateCityWithBase();
+  const std::string job_id = UploadedJob();
+  ASSERT_FALSE(job_id.empty());
+  // First sync fetches all, the second nothing.
   const std::string cache_dir = dir_.path() + "/cache";
   auto cache = hdmap::client::LocalTileCache::Open(cache_dir, "city");
   ASSERT_TRUE(cache.ok()) << cache.status().ToString();
@@ -271,59 +358,17 @@ TEST_F(ServiceTest, VerticalSlice) {
   EXPECT_EQ(s2->fetched, 0u);
   EXPECT_EQ(s2->bytes, 0u);
 
-  // The job publishes through the store: one tile changes, one is deleted, and a change report
-  // with two regions commits atomically with them.
-  hdmap::storage::JobCommit commit;
-  commit.map_id = "city";
-  commit.job_id = up->job_id;
-  hdmap::core::Tile changed = base.at({1, 0});
-  ASSERT_TRUE(changed.Merge(t::MakeTile({1, 0}, 999, 2000, up->job_id)).ok());
-  commit.tiles.push_back(t::TileWriteOf(changed, "city"));
-  hdmap::storage::TileWrite del;
-  del.key = {1, 1};
-  del.deleted = true;
-  commit.tiles.push_back(del);
-  hdmap::storage::ChangeReport report;
-  report.map_id = "city";
-  report.job_id = up->job_id;
-  report.summary_json = R"({"regions": 2})";
-  hdmap::storage::ChangeRegion added;
-  added.region_id = "r-added";
-  added.map_id = "city";
-  added.type = hdmap::storage::ChangeType::kAdded;
-  added.bbox_min = {40, 2, 0};
-  added.bbox_max = {44, 6, 3};
-  added.volume_m3 = 48;
-  added.confidence = 0.9;
-  added.centroid_lat_deg = 35.68122;
-  added.centroid_lon_deg = 139.76756;
-  added.tiles = {{1, 0}};
-  added.supporting_frames = 12;
-  added.supporting_logs = 1;
-  added.state = hdmap::storage::RegionState::kConfirmed;
-  added.job_ids = {up->job_id};
-  added.first_seen_ns = added.last_seen_ns = t::kT0;
-  hdmap::storage::ChangeRegion removed = added;
-  removed.region_id = "r-removed";
-  removed.type = hdmap::storage::ChangeType::kRemoved;
-  removed.bbox_min = {5, 40, 0};
-  removed.bbox_max = {7, 42, 2};
-  removed.confidence = 0.5;
-  removed.state = hdmap::storage::RegionState::kCandidate;
-  report.regions = {added, removed};
-  commit.report = report;
-  auto mv = stores_.tiles->CommitJob(commit);
-  ASSERT_TRUE(mv.ok()) << mv.status().ToString();
-
+  const uint64_t mv = CommitJobWithTwoRegions(job_id, base);
+  ASSERT_GT(mv, 1u);
   auto s3 = hdmap::client::SyncTiles(*reader_, *cache);
   ASSERT_TRUE(s3.ok()) << s3.status().ToString();
   EXPECT_EQ(s3->fetched, 1u) << "only the newer tile";
   EXPECT_EQ(s3->deleted, 1u);
   EXPECT_EQ(s3->cached, 3u);
-  EXPECT_EQ(s3->map_version, *mv);
+  EXPECT_EQ(s3->map_version, mv);
   auto reopened = hdmap::client::LocalTileCache::Open(cache_dir, "city");
   ASSERT_TRUE(reopened.ok());
-  EXPECT_EQ(reopened->map_version(), *mv);
+  EXPECT_EQ(reopened->map_version(), mv);
   EXPECT_EQ(reopened->tiles().at({1, 0}).version, 2u);
   EXPECT_EQ(reopened->tiles().count({1, 1}), 0u);
   auto cached_blob = reopened->ReadBlob({1, 0});
@@ -339,11 +384,16 @@ TEST_F(ServiceTest, VerticalSlice) {
     return hdmap::Status::Ok();
   });
   ASSERT_TRUE(wm.ok()) << wm.status().ToString();
-  EXPECT_EQ(*wm, *mv);
+  EXPECT_EQ(*wm, mv);
   EXPECT_EQ(updates, 1);
   EXPECT_EQ(deletions, 1);
+}
 
-  // --- change reports: filters, show, review
+TEST_F(ServiceTest, ChangeReportsAreFilteredShownAndReviewed) {
+  const auto base = CreateCityWithBase();
+  const std::string job_id = UploadedJob();
+  ASSERT_FALSE(job_id.empty());
+  ASSERT_GT(CommitJobWithTwoRegions(job_id, base), 1u);
   v1::ListChangeReportsRequest lc;
   lc.set_map_id("city");
   auto regions = engineer_->ListChangeReports(lc);
@@ -385,7 +435,7 @@ TEST_F(ServiceTest, VerticalSlice) {
   auto whole = engineer_->GetChangeReport(grr);
   ASSERT_TRUE(whole.ok()) << whole.status().ToString();
   EXPECT_EQ(whole->report().regions_size(), 2);
-  EXPECT_EQ(whole->report().job_id(), up->job_id);
+  EXPECT_EQ(whole->report().job_id(), job_id);
 
   v1::ReviewChangeRequest rv;
   rv.set_map_id("city");
@@ -763,7 +813,13 @@ TEST_F(ServiceTest, GracefulShutdownCheckpointsAnUploadThatResumesAfterRestart) 
     EXPECT_EQ(end.error_code(), grpc::StatusCode::UNAVAILABLE) << end.error_message();
   }
   ASSERT_GT(acked, 0u);
-  EXPECT_TRUE(std::filesystem::exists(config_.storage.root + "/server-checkpoints/" + upload_id + ".ckpt"));
+  {  // the checkpoint lives in the store, at a chunk boundary within what was acknowledged
+    auto ckpt = stores_.logs->LoadUploadCheckpoint(upload_id);
+    ASSERT_TRUE(ckpt.ok()) << ckpt.status().ToString();
+    EXPECT_GT(ckpt->offset, 0u);
+    EXPECT_LE(ckpt->offset, acked);
+    EXPECT_FALSE(ckpt->state.empty());
+  }
   server_.reset();
   stores_ = {};
   Start();

@@ -7,7 +7,7 @@
 #include <filesystem>
 #include <fstream>
 
-#include "hdmap/storage/log/log_format.hpp"
+#include "hdmap/logformat/log_format.hpp"
 #include "hdmap/storage/log/log_reader.hpp"
 #include "hdmap/storage/log/log_writer.hpp"
 #include "log_test_util.hpp"

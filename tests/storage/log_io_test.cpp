@@ -15,7 +15,7 @@
 
 #include <google/protobuf/util/message_differencer.h>
 
-#include "hdmap/storage/log/log_format.hpp"
+#include "hdmap/logformat/log_format.hpp"
 #include "hdmap/storage/log/log_reader.hpp"
 #include "hdmap/storage/log/log_writer.hpp"
 #include "storage/log_test_util.hpp"
@@ -161,6 +161,59 @@ TEST(LogIo, FileLayoutMatchesTheDocumentedFormat) {
   EXPECT_EQ(std::string(fh.begin(), fh.end()), FileHeaderBytes());
   const std::string end_chunk = EndChunkBytes(5);
   EXPECT_EQ(log.bytes.substr(end.offset), end_chunk);
+}
+
+TEST(LogIo, ScanChunksFindsTheSameChunksInAnyPiecesAndNamesDamage) {
+  TempDir tmp;
+  const SmallLog log = MakeSmallLog(tmp.path());
+  for (size_t piece : {1u, 7u, 16u, 33u, 1000u, 1u << 20}) {
+    std::string pending;
+    uint64_t offset = 0;
+    std::vector<std::pair<uint64_t, uint32_t>> seen;  // offset, type
+    for (size_t at = 0; at < log.bytes.size(); at += piece) {
+      pending += log.bytes.substr(at, piece);
+      auto n = ScanChunks(pending, &offset, 1u << 20, [&](const ChunkView& c) {
+        seen.emplace_back(c.offset, c.type);
+        EXPECT_EQ(std::string(c.payload), log.bytes.substr(c.offset + 16, c.payload.size()));
+        return Status::Ok();
+      });
+      ASSERT_TRUE(n.ok()) << n.status().ToString();
+      pending.erase(0, *n);
+      EXPECT_EQ(offset + pending.size(), std::min(log.bytes.size(), at + piece));
+    }
+    EXPECT_TRUE(pending.empty());
+    ASSERT_EQ(seen.size(), log.chunks.size()) << piece;
+    for (size_t k = 0; k < seen.size(); ++k) {
+      EXPECT_EQ(seen[k].first, log.chunks[k].offset);
+      EXPECT_EQ(seen[k].second, log.chunks[k].type);
+    }
+  }
+  const auto scan = [](const std::string& bytes, uint64_t max = 1u << 20) {
+    uint64_t offset = 0;
+    return ScanChunks(bytes, &offset, max, [](const ChunkView&) { return Status::Ok(); }).status();
+  };
+  EXPECT_EQ(scan("NOTALOG!NOTALOG!").code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(scan(FileHeaderBytes(2)).code(), StatusCode::kUnimplemented);
+  std::string flipped = log.bytes;
+  flipped[log.chunks[2].offset + 20] ^= 0x10;  // a payload byte of frame 1
+  Status s = scan(flipped);
+  EXPECT_EQ(s.code(), StatusCode::kDataLoss);
+  EXPECT_NE(s.message().find("chunk at offset " + std::to_string(log.chunks[2].offset) + ": crc mismatch (payload)"),
+            std::string::npos)
+      << s.message();
+  flipped = log.bytes;
+  flipped[log.chunks[3].offset + 2] ^= 0x10;  // its length
+  EXPECT_NE(scan(flipped).message().find("crc mismatch (chunk header)"), std::string::npos);
+  s = scan(log.bytes, 4);
+  EXPECT_EQ(s.code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(s.message().find("oversized"), std::string::npos) << s.message();
+  // What the callback says comes back with the chunk's place.
+  uint64_t offset = 0;
+  auto n = ScanChunks(log.bytes, &offset, 1u << 20, [](const ChunkView& c) {
+    return c.type == 2 ? Status::InvalidArgument("no frames here") : Status::Ok();
+  });
+  EXPECT_EQ(n.status().message(), "chunk at offset " + std::to_string(log.chunks[1].offset) + ": no frames here");
+  EXPECT_EQ(offset, log.chunks[1].offset);
 }
 
 TEST(LogIo, RoundTripIsBitIdenticalOverFileStreamAndBytes) {

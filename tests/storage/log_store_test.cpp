@@ -216,6 +216,52 @@ TEST_F(LogStoreTest, AbandonedUploadsExpire) {
   ASSERT_TRUE(stores_.logs->CommitUpload(again->upload_id).ok());
 }
 
+TEST_F(LogStoreTest, CheckpointsStayWithinTheDurableBytesAndEndWithTheUpload) {
+  const std::string content = LogBytes(30'000, 11);
+  auto up = stores_.logs->BeginUpload(Request("log-c", content));
+  ASSERT_TRUE(up.ok());
+  const std::string id = up->upload_id;
+  auto none = stores_.logs->LoadUploadCheckpoint(id);
+  ASSERT_TRUE(none.ok()) << none.status().ToString();
+  EXPECT_EQ(none->offset, 0u);
+  EXPECT_TRUE(none->state.empty());
+  HDMAP_EXPECT_CODE(stores_.logs->LoadUploadCheckpoint("up-none").status(), kNotFound);
+
+  SendFrom(id, content.substr(0, 10'000), 0, 5'000);
+  HDMAP_EXPECT_CODE(stores_.logs->SaveUploadCheckpoint(id, {10'001, "beyond"}), kFailedPrecondition);
+  HDMAP_EXPECT_CODE(stores_.logs->SaveUploadCheckpoint(id, {100, std::string(kMaxUploadCheckpointBytes + 1, 'x')}),
+                    kInvalidArgument);
+  const std::string state("state\0with bytes", 16);
+  HDMAP_ASSERT_OK(stores_.logs->SaveUploadCheckpoint(id, {9'000, state}));
+  HDMAP_ASSERT_OK(stores_.logs->SaveUploadCheckpoint(id, {10'000, state + "2"}));  // replaces
+  auto got = stores_.logs->LoadUploadCheckpoint(id);
+  ASSERT_TRUE(got.ok());
+  EXPECT_EQ(got->offset, 10'000u);
+  EXPECT_EQ(got->state, state + "2");
+
+  // A store reopened (a restarted server) still has it.
+  stores_ = {};
+  auto reopened = OpenEmbeddedStore(testing::ConfigFor(dir_.path(), nullptr, clock_.Fn()));
+  ASSERT_TRUE(reopened.ok()) << reopened.status().ToString();
+  stores_ = *reopened;
+  EXPECT_EQ(stores_.logs->LoadUploadCheckpoint(id)->offset, 10'000u);
+
+  // Damaged bytes reset the upload, and its checkpoint with it.
+  std::string corrupted = content;
+  corrupted[20'000] ^= 0x01;
+  SendFrom(id, corrupted, 10'000, 5'000);
+  HDMAP_EXPECT_CODE(stores_.logs->CommitUpload(id).status(), kDataLoss);
+  EXPECT_EQ(stores_.logs->LoadUploadCheckpoint(id)->offset, 0u);
+  EXPECT_TRUE(stores_.logs->LoadUploadCheckpoint(id)->state.empty());
+
+  // Committed: the checkpoint is gone and no other can be saved.
+  SendFrom(id, content, 0, 10'000);
+  HDMAP_ASSERT_OK(stores_.logs->SaveUploadCheckpoint(id, {30'000, state}));
+  ASSERT_TRUE(stores_.logs->CommitUpload(id).ok());
+  EXPECT_TRUE(stores_.logs->LoadUploadCheckpoint(id)->state.empty());
+  HDMAP_EXPECT_CODE(stores_.logs->SaveUploadCheckpoint(id, {30'000, state}), kFailedPrecondition);
+}
+
 TEST_F(LogStoreTest, RequestsAreValidated) {
   const std::string content = LogBytes(100, 10);
   UploadRequest r = Request("log-1", content);

@@ -176,7 +176,8 @@ TEST(LogValidation, HeaderDefectsAreNamed) {
 
 TEST(LogValidation, SequenceChecksIndexSensorsAndTime) {
   DriveLogValidator v;
-  EXPECT_EQ(v.CheckFrame(MakeFrame(0, 10)).code(), StatusCode::kFailedPrecondition);
+  EXPECT_EQ(v.CheckFrame(MakeFrame(0, 10)).code(), StatusCode::kInvalidArgument);  // before the header
+  EXPECT_EQ(v.CheckEnd(0).code(), StatusCode::kInvalidArgument);
   ASSERT_TRUE(v.CheckHeader(MakeHeader()).ok());
   for (uint64_t i = 0; i < 6; ++i) {
     const Status s = v.CheckFrame(MakeFrame(i, 10));  // two sensors, interleaved
@@ -204,7 +205,54 @@ TEST(LogValidation, SequenceChecksIndexSensorsAndTime) {
   EXPECT_NE(s.message().find("frame 6: DriveLogFrame.gnss.latitude_deg is nan"), std::string::npos) << s.message();
 
   EXPECT_TRUE(v.CheckFrame(MakeFrame(6, 10)).ok());
-  EXPECT_EQ(v.CheckHeader(MakeHeader()).code(), StatusCode::kFailedPrecondition);
+  s = v.CheckHeader(MakeHeader());
+  EXPECT_EQ(s.code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(s.message().find("a second header"), std::string::npos) << s.message();
+
+  s = v.CheckEnd(6);
+  EXPECT_NE(s.message().find("counts 6 frames, the log has 7"), std::string::npos) << s.message();
+  EXPECT_FALSE(v.end_seen());
+  ASSERT_TRUE(v.CheckEnd(7).ok());
+  EXPECT_TRUE(v.end_seen());
+  s = v.CheckFrame(MakeFrame(7, 10));
+  EXPECT_NE(s.message().find("after the end of the log"), std::string::npos) << s.message();
+  EXPECT_EQ(v.CheckEnd(7).code(), StatusCode::kInvalidArgument);
+}
+
+TEST(LogValidation, TheSavedStateResumesTheSequenceRules) {
+  DriveLogValidator v;
+  ASSERT_TRUE(v.CheckHeader(MakeHeader()).ok());
+  for (uint64_t i = 0; i < 5; ++i) ASSERT_TRUE(v.CheckFrame(MakeFrame(i, 10)).ok());
+  const std::string saved = v.SaveState();
+
+  DriveLogValidator r;
+  ASSERT_TRUE(r.RestoreState(saved).ok());
+  EXPECT_TRUE(r.header_seen());
+  EXPECT_EQ(r.frames_checked(), 5u);
+  // The rules go on where they stopped: the next index, the sensors declared, their last times.
+  EXPECT_NE(r.CheckFrame(MakeFrame(6, 10)).message().find("index is 6 (expected 5)"), std::string::npos);
+  DriveLogFrame back = MakeFrame(5, 10);  // before the last frame of its sensor
+  uint64_t last_of_sensor = 4;
+  while (MakeFrame(last_of_sensor, 10).sensor_id() != back.sensor_id()) --last_of_sensor;
+  back.set_timestamp_ns(MakeFrame(last_of_sensor, 10).timestamp_ns() - 1);
+  EXPECT_NE(r.CheckFrame(back).message().find("is before the previous frame"), std::string::npos);
+  DriveLogFrame unknown = MakeFrame(5, 10);
+  unknown.set_sensor_id("camera");
+  EXPECT_NE(r.CheckFrame(unknown).message().find("not declared"), std::string::npos);
+  ASSERT_TRUE(r.CheckFrame(MakeFrame(5, 10)).ok());
+  EXPECT_EQ(r.CheckHeader(MakeHeader()).code(), StatusCode::kInvalidArgument);
+  ASSERT_TRUE(r.CheckEnd(6).ok());
+
+  // Bytes that are not a saved state leave the validator as it was.
+  for (const std::string bad :
+       {"", "{not json", "[]", R"({"format":"other"})", R"({"format":"hdmap-log-validator-1","header_seen":true})",
+        R"({"format":"hdmap-log-validator-1","header_seen":false,"end_seen":true,)"
+        R"("frames":0,"last_timestamp_ns":{}})"}) {
+    DriveLogValidator w;
+    ASSERT_TRUE(w.RestoreState(saved).ok());
+    EXPECT_EQ(w.RestoreState(bad).code(), StatusCode::kDataLoss) << bad;
+    EXPECT_EQ(w.frames_checked(), 5u) << bad;
+  }
 }
 
 }  // namespace

@@ -1,6 +1,8 @@
 // Semantic checks of drive-log messages (log_validation.hpp).
 #include "hdmap/storage/log/log_validation.hpp"
 
+#include <nlohmann/json.hpp>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -215,7 +217,8 @@ Status ValidateFrame(const DriveLogFrame& f, const FrameLimits& l) {
 }
 
 Status DriveLogValidator::CheckHeader(const DriveLogHeader& header) {
-  if (have_header_) return Status::FailedPrecondition("DriveLogValidator: header already checked");
+  if (end_seen_) return Status::InvalidArgument("a header after the end of the log");
+  if (have_header_) return Status::InvalidArgument("a second header");
   HDMAP_RETURN_IF_ERROR(ValidateHeader(header, limits_));
   for (const auto& s : header.sensors()) last_timestamp_ns_.emplace(s.id(), INT64_MIN);
   have_header_ = true;
@@ -223,8 +226,9 @@ Status DriveLogValidator::CheckHeader(const DriveLogHeader& header) {
 }
 
 Status DriveLogValidator::CheckFrame(const DriveLogFrame& frame) {
-  if (!have_header_) return Status::FailedPrecondition("DriveLogValidator: CheckHeader must succeed first");
   const std::string where = "frame " + std::to_string(next_index_) + ": ";
+  if (!have_header_) return Status::InvalidArgument(where + "a frame before the header");
+  if (end_seen_) return Status::InvalidArgument(where + "a frame after the end of the log");
   Status s = ValidateFrame(frame, limits_);
   if (!s.ok()) return s.WithContext(where.substr(0, where.size() - 2));
   if (frame.index() != next_index_) {
@@ -243,6 +247,52 @@ Status DriveLogValidator::CheckFrame(const DriveLogFrame& frame) {
   }
   it->second = frame.timestamp_ns();
   ++next_index_;
+  return Status::Ok();
+}
+
+Status DriveLogValidator::CheckEnd(uint64_t frame_count) {
+  if (!have_header_) return Status::InvalidArgument("the end of the log before its header");
+  if (end_seen_) return Status::InvalidArgument("a second end of the log");
+  if (frame_count != next_index_) {
+    return Status::InvalidArgument("the end of the log counts " + std::to_string(frame_count) +
+                                   " frames, the log has " + std::to_string(next_index_));
+  }
+  end_seen_ = true;
+  return Status::Ok();
+}
+
+namespace {
+constexpr const char* kValidatorStateFormat = "hdmap-log-validator-1";
+}  // namespace
+
+std::string DriveLogValidator::SaveState() const {
+  nlohmann::json j;
+  j["format"] = kValidatorStateFormat;
+  j["header_seen"] = have_header_;
+  j["end_seen"] = end_seen_;
+  j["frames"] = next_index_;
+  nlohmann::json sensors = nlohmann::json::object();
+  for (const auto& [id, t] : last_timestamp_ns_) sensors[id] = t;
+  j["last_timestamp_ns"] = std::move(sensors);
+  return j.dump();
+}
+
+Status DriveLogValidator::RestoreState(std::string_view saved) {
+  DriveLogValidator v(limits_);
+  try {
+    const auto j = nlohmann::json::parse(saved);
+    if (!j.is_object() || j.at("format").get<std::string>() != kValidatorStateFormat) {
+      return Status::DataLoss("log validator state: unknown format");
+    }
+    v.have_header_ = j.at("header_seen").get<bool>();
+    v.end_seen_ = j.at("end_seen").get<bool>();
+    v.next_index_ = j.at("frames").get<uint64_t>();
+    for (const auto& [id, t] : j.at("last_timestamp_ns").items()) v.last_timestamp_ns_[id] = t.get<int64_t>();
+  } catch (const nlohmann::json::exception& e) {
+    return Status::DataLoss(std::string("log validator state: ") + e.what());
+  }
+  if (v.end_seen_ && !v.have_header_) return Status::DataLoss("log validator state: an end without a header");
+  *this = std::move(v);
   return Status::Ok();
 }
 

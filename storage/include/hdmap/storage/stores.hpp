@@ -196,6 +196,13 @@ struct UploadInfo {
   int64_t created_ns = 0, updated_ns = 0;
 };
 
+/// The validation state of an open upload at a chunk boundary (LogStore::SaveUploadCheckpoint).
+struct UploadCheckpoint {
+  uint64_t offset = 0;  ///< the chunk boundary it describes; at most the durable offset
+  std::string state;    ///< opaque to the store (the upload validator's serialized state)
+};
+inline constexpr size_t kMaxUploadCheckpointBytes = 1u << 20;
+
 class LogStore {
  public:
   virtual ~LogStore() = default;
@@ -220,6 +227,13 @@ class LogStore {
   virtual Status SetUploadJob(const std::string& upload_id, const std::string& job_id) = 0;
   /// Path of a committed log file (read with storage/log's LogReader; streamed, never loaded).
   virtual Result<std::string> LogPath(const std::string& log_id) = 0;
+  /// Saves the validation state of an open upload at chunk boundary `checkpoint.offset`, replacing
+  /// the one before, so that a server that restarts resumes checking there instead of at byte 0.
+  /// Cleared when the upload commits, expires or is reset. Errors: NOT_FOUND, FAILED_PRECONDITION
+  /// (not open; offset beyond the durable offset), INVALID_ARGUMENT (over kMaxUploadCheckpointBytes).
+  virtual Status SaveUploadCheckpoint(const std::string& upload_id, const UploadCheckpoint& checkpoint) = 0;
+  /// The last checkpoint saved (offset 0 and an empty state when none). Errors: NOT_FOUND.
+  virtual Result<UploadCheckpoint> LoadUploadCheckpoint(const std::string& upload_id) = 0;
   /// Expires open uploads not touched since `older_than_ns` (their bytes are deleted), and
   /// removes stray .part files older than that. Returns the number of uploads expired.
   virtual Result<size_t> ExpireUploads(int64_t older_than_ns) = 0;
@@ -351,7 +365,7 @@ class ReportStore {
 // ------------------------------------------------------------------------------ embedded store
 
 /// Version of the SQLite schema this binary writes (docs/storage.md lists the history).
-inline constexpr int kEmbeddedSchemaVersion = 3;
+inline constexpr int kEmbeddedSchemaVersion = 4;
 
 struct EmbeddedStoreConfig {
   std::string root;                ///< directory: hdmap.db (SQLite, WAL) + blobs/ + logs/ + uploads/

@@ -37,7 +37,7 @@
 #include <string_view>
 
 #include "hdmap/core/status.hpp"
-#include "hdmap/storage/log/log_format.hpp"
+#include "hdmap/logformat/log_format.hpp"
 #include "hdmap/v1/drive_log.pb.h"
 
 namespace hdmap::storage {

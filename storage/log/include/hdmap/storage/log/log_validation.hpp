@@ -68,20 +68,36 @@ Status ValidateHeader(const hdmap::v1::DriveLogHeader& header, const FrameLimits
 /// offsets in [0, max_time_offset_s].
 Status ValidateFrame(const hdmap::v1::DriveLogFrame& frame, const FrameLimits& limits);
 
-/// Checks a whole log in order: the header, then each frame on its own plus against the log —
-/// its sensor_id is declared in the header, index is 0, 1, 2, ..., and timestamps never go back
-/// in time for a sensor. Not thread-safe.
+/// Checks a whole log in order, the one home of the rules between messages: one header first;
+/// then frames, each valid on its own (ValidateFrame), its sensor_id declared in the header, index
+/// 0, 1, 2, ..., timestamps never going back in time for a sensor; then the end of the log, whose
+/// frame count must equal the frames seen; nothing after it. Every failure is INVALID_ARGUMENT
+/// ("frame N: ..." for a frame). A failed check leaves the validator unchanged.
+///
+/// Its state serializes (SaveState / RestoreState) so that a check interrupted mid-log, an upload
+/// whose server restarted, resumes where it stopped. Not thread-safe; copyable.
 class DriveLogValidator {
  public:
   explicit DriveLogValidator(FrameLimits limits = {}) : limits_(limits) {}
   Status CheckHeader(const hdmap::v1::DriveLogHeader& header);
-  /// FAILED_PRECONDITION before CheckHeader succeeded; INVALID_ARGUMENT naming the frame index.
   Status CheckFrame(const hdmap::v1::DriveLogFrame& frame);
+  /// The end-of-log chunk, counting `frame_count` frames.
+  Status CheckEnd(uint64_t frame_count);
+
+  bool header_seen() const { return have_header_; }
+  bool end_seen() const { return end_seen_; }
   uint64_t frames_checked() const { return next_index_; }
+
+  /// The state as bytes (JSON, format "hdmap-log-validator-1"); limits are not part of it.
+  std::string SaveState() const;
+  /// Replaces the state by a saved one. DATA_LOSS (the validator unchanged) for bytes that are
+  /// not a saved state.
+  Status RestoreState(std::string_view saved);
 
  private:
   FrameLimits limits_;
   bool have_header_ = false;
+  bool end_seen_ = false;
   uint64_t next_index_ = 0;
   std::map<std::string, int64_t, std::less<>> last_timestamp_ns_;  // per declared sensor id
 };

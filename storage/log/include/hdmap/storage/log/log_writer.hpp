@@ -26,7 +26,7 @@
 #include <string>
 
 #include "hdmap/core/status.hpp"
-#include "hdmap/storage/log/log_format.hpp"
+#include "hdmap/logformat/log_format.hpp"
 #include "hdmap/v1/drive_log.pb.h"
 
 namespace hdmap::storage {

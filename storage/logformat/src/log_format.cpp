@@ -1,5 +1,5 @@
 // Drive-log framing: little-endian fields and zlib crc32 (docs/formats.md, "Drive logs").
-#include "hdmap/storage/log/log_format.hpp"
+#include "hdmap/logformat/log_format.hpp"
 
 #include <zlib.h>
 
@@ -73,6 +73,42 @@ Result<ChunkHeader> DecodeChunkHeader(const unsigned char* bytes) {
   h.type = GetU32(bytes + 4);
   h.payload_crc = GetU32(bytes + 8);
   return h;
+}
+
+Result<size_t> ScanChunks(std::string_view bytes, uint64_t* offset, uint64_t max_chunk_bytes,
+                          const std::function<Status(const ChunkView&)>& on_chunk, std::string_view limit_name) {
+  const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());
+  const size_t n = bytes.size();
+  size_t pos = 0;
+  if (*offset == 0) {
+    if (n < kFileHeaderBytes) return size_t{0};
+    const Status s = DecodeFileHeader(p);
+    if (!s.ok()) return Status(s.code(), "file header: " + s.message());
+    pos = kFileHeaderBytes;
+    *offset = kFileHeaderBytes;
+  }
+  while (n - pos >= kChunkHeaderBytes) {
+    const std::string where = "chunk at offset " + std::to_string(*offset) + ": ";
+    auto h = DecodeChunkHeader(p + pos);
+    if (!h.ok()) return Status(h.status().code(), where + h.status().message());
+    if (h->payload_bytes > max_chunk_bytes) {
+      return Status::InvalidArgument(where + "oversized (payload length " + std::to_string(h->payload_bytes) +
+                                     " above " + std::string(limit_name) + " " + std::to_string(max_chunk_bytes) + ")");
+    }
+    const size_t total = kChunkHeaderBytes + h->payload_bytes;
+    if (n - pos < total) break;
+    const unsigned char* payload = p + pos + kChunkHeaderBytes;
+    if (Crc32(payload, h->payload_bytes) != h->payload_crc) return Status::DataLoss(where + "crc mismatch (payload)");
+    ChunkView chunk;
+    chunk.offset = *offset;
+    chunk.type = h->type;
+    chunk.payload = std::string_view(reinterpret_cast<const char*>(payload), h->payload_bytes);
+    const Status s = on_chunk(chunk);
+    if (!s.ok()) return Status(s.code(), where + s.message());
+    pos += total;
+    *offset += total;
+  }
+  return pos;
 }
 
 }  // namespace hdmap::storage

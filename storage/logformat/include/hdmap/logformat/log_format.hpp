@@ -18,6 +18,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <string_view>
 
 #include "hdmap/core/status.hpp"
@@ -76,5 +77,26 @@ std::array<unsigned char, kChunkHeaderBytes> EncodeChunkHeader(uint32_t payload_
 
 /// Decodes a chunk header; DATA_LOSS "crc mismatch (chunk header)" if its CRC does not match.
 Result<ChunkHeader> DecodeChunkHeader(const unsigned char* bytes);
+
+/// A complete chunk whose header and payload CRCs matched.
+struct ChunkView {
+  uint64_t offset = 0;  ///< byte offset of its 16-byte header from the start of the log
+  uint32_t type = 0;
+  std::string_view payload;  ///< points into the bytes given to ScanChunks
+};
+
+/// The framing of log bytes held in memory, for readers that receive a log in pieces (an upload
+/// handler, a client reading a file's first chunk). `bytes` are the log from byte `*offset` on;
+/// offset 0 means they start with the file header, which is checked first. Calls `on_chunk` for
+/// each complete chunk in order and advances `*offset` past it; stops at a chunk not yet complete
+/// (the caller keeps those bytes and calls again with more). Returns the bytes consumed.
+/// Errors, with "chunk at offset X: " or "file header: " before the message: DecodeFileHeader's,
+/// DATA_LOSS "crc mismatch (chunk header|payload)", INVALID_ARGUMENT "oversized" (a length above
+/// `max_chunk_bytes`, named `limit_name` in the message), and whatever `on_chunk` returns (given the same prefix). On
+/// error `*offset` is the offset of the failing chunk. Chunk order and contents are not checked here
+/// (DriveLogValidator, LogReader do that).
+Result<size_t> ScanChunks(std::string_view bytes, uint64_t* offset, uint64_t max_chunk_bytes,
+                          const std::function<Status(const ChunkView&)>& on_chunk,
+                          std::string_view limit_name = "max_chunk_bytes");
 
 }  // namespace hdmap::storage
