@@ -7,6 +7,7 @@ hdmap_add_library(hdmap_core
     src/motion.cpp
     src/registration/frame_registrar.cpp
     src/tile/tile_cells.cpp
+    src/tile/frame_evidence.cpp
     src/ndt/ndt_map.cpp
     src/ndt/ndt_matcher.cpp
     src/tile/tile.cpp

@@ -5,12 +5,12 @@
 #include <memory>
 
 #include "cli_common.hpp"
-#include "map_push_cmd.hpp"
 #include "hdmap/core/geo/projector_info.hpp"
 #include "hdmap/tools/import/autoware.hpp"
 #include "hdmap/tools/import/map_builder.hpp"
 #include "hdmap/tools/import/map_dir.hpp"
 #include "hdmap/tools/map_projector_yaml.hpp"
+#include "map_push_cmd.hpp"
 
 namespace hdmap::cli {
 namespace {
@@ -140,13 +140,13 @@ int RunExport(ExportFlags& f, const GlobalOptions& g) {
     PrintJson({{"pcd_dir", s.pcd_dir},
                {"metadata", s.metadata_path},
                {"map_projector_info", s.projector_path},
-               {"resolution", s.resolution},
+               {"resolution", s.resolution_m},
                {"files", s.files},
                {"cells", s.cells},
                {"points", s.points},
                {"cells_skipped", s.cells_skipped}});
   } else {
-    std::cout << "exported " << s.cells << " cells of the " << s.resolution << " m layer as " << s.points
+    std::cout << "exported " << s.cells << " cells of the " << s.resolution_m << " m layer as " << s.points
               << " points in " << s.files << " PCD files: " << s.pcd_dir << ", " << s.metadata_path << ", "
               << s.projector_path << "\n";
     if (s.cells_skipped) std::cout << s.cells_skipped << " cells below the minimum count were left out\n";

@@ -19,9 +19,7 @@ struct RegisterOptions {
   int neighbors = 7, threads = 1;
 };
 
-double Ms(std::chrono::steady_clock::duration d) {
-  return std::chrono::duration<double, std::milli>(d).count();
-}
+double Ms(std::chrono::steady_clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); }
 
 Result<core::Pose> ParseInit(const std::string& s) {
   std::istringstream in(s);
@@ -53,9 +51,12 @@ nlohmann::json MatrixJson(const Eigen::MatrixXd& m) {
 
 int Run(const RegisterOptions& o, const GlobalOptions& g) {
   tools::CloudReadOptions ro;
-  if (o.bin_fields == "xyz") ro.bin_fields = tools::BinFields::kXyz;
-  else if (o.bin_fields == "xyzi") ro.bin_fields = tools::BinFields::kXyzi;
-  else if (o.bin_fields != "auto") return UsageError("--bin-fields must be auto, xyz or xyzi");
+  if (o.bin_fields == "xyz")
+    ro.bin_fields = tools::BinFields::kXyz;
+  else if (o.bin_fields == "xyzi")
+    ro.bin_fields = tools::BinFields::kXyzi;
+  else if (o.bin_fields != "auto")
+    return UsageError("--bin-fields must be auto, xyz or xyzi");
   if (o.method != "ndt" && o.method != "d2d") return UsageError("--method must be ndt or d2d");
   if (o.neighbors != 1 && o.neighbors != 7 && o.neighbors != 27) return UsageError("--neighbors must be 1, 7 or 27");
   if (!(o.source_voxel >= 0) || !(o.target_voxel >= 0)) return UsageError("voxel sizes must be >= 0");
@@ -99,7 +100,7 @@ int Run(const RegisterOptions& o, const GlobalOptions& g) {
     align_ms = Ms(std::chrono::steady_clock::now() - a0);
   } else {
     core::NdtMapConfig mc;
-    mc.resolution = pyramid->finest().resolution();
+    mc.resolution_m = pyramid->finest().resolution();
     auto smap = core::NdtMap::Build(source, mc);
     if (!smap.ok()) return Fail(smap.status().WithContext("source model"));
     const auto a0 = std::chrono::steady_clock::now();
@@ -128,8 +129,8 @@ int Run(const RegisterOptions& o, const GlobalOptions& g) {
     std::cout << "score " << a.score << "  transform probability " << a.transform_probability << "  NVTL " << a.nvtl
               << "\n";
     const Eigen::VectorXd sd = a.covariance.diagonal().cwiseSqrt();
-    std::cout << "std dev: t (m) " << sd.head<3>().transpose() << "  r (deg) " << (sd.tail<3>() * 180.0 / M_PI).transpose()
-              << (a.degenerate ? "  DEGENERATE" : "") << "\n";
+    std::cout << "std dev: t (m) " << sd.head<3>().transpose() << "  r (deg) "
+              << (sd.tail<3>() * 180.0 / M_PI).transpose() << (a.degenerate ? "  DEGENERATE" : "") << "\n";
     std::cout << "points used " << a.points_used << ", dropped " << a.points_dropped << "\n";
   }
   return a.converged ? kExitOk : kExitNegative;
@@ -146,7 +147,8 @@ void AddRegisterCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
   cmd->add_option("--init-file", o->init_file, "initial guess as a 4x4 row-major matrix file");
   cmd->add_option("--source-voxel", o->source_voxel, "source downsampling leaf (m, 0 = none)")->capture_default_str();
   cmd->add_option("--target-voxel", o->target_voxel, "target downsampling leaf (m, 0 = none)")->capture_default_str();
-  cmd->add_option("--resolution", o->resolutions, "NDT resolution(s) (m); several = coarse to fine")->capture_default_str();
+  cmd->add_option("--resolution", o->resolutions, "NDT resolution(s) (m); several = coarse to fine")
+      ->capture_default_str();
   cmd->add_option("--method", o->method, "ndt (point-to-distribution) or d2d")->capture_default_str();
   cmd->add_option("--neighbors", o->neighbors, "cells scored per point: 1, 7 or 27")->capture_default_str();
   cmd->add_option("--threads", o->threads, "threads (0 = all cores)")->capture_default_str();

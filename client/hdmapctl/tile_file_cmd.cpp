@@ -50,7 +50,8 @@ Result<std::string> ReadBlob(const std::string& path, uint64_t max_bytes) {
   std::ifstream in(path, std::ios::binary);
   if (!in) return Status::NotFound("cannot open the file");
   std::string bytes(static_cast<size_t>(size), '\0');
-  if (!in.read(bytes.data(), static_cast<std::streamsize>(bytes.size()))) return Status::DataLoss("cannot read the file");
+  if (!in.read(bytes.data(), static_cast<std::streamsize>(bytes.size())))
+    return Status::DataLoss("cannot read the file");
   return bytes;
 }
 
@@ -82,7 +83,7 @@ std::string Hex64(uint64_t v) {
 }
 
 struct LayerSummary {
-  double resolution = 0;
+  double resolution_m = 0;
   uint32_t cells = 0, bytes = 0;
   uint64_t points = 0;  // Σ count (compact: counts are rounded to quarter-octaves)
   uint64_t min_count = 0, max_count = 0;
@@ -91,7 +92,7 @@ struct LayerSummary {
 
 LayerSummary Summarize(const codec::DecodedTile& d, size_t li) {
   LayerSummary s;
-  s.resolution = d.header.layers[li].resolution;
+  s.resolution_m = d.header.layers[li].resolution_m;
   s.cells = d.header.layers[li].cells;
   s.bytes = d.header.layers[li].bytes;
   const auto cells = d.tile.SortedCells(li);
@@ -105,8 +106,8 @@ LayerSummary Summarize(const codec::DecodedTile& d, size_t li) {
     s.min_count = std::min(s.min_count, c.stats.count);
     s.max_count = std::max(s.max_count, c.stats.count);
   }
-  s.lo = kmin.cast<double>() * s.resolution;
-  s.hi = (kmax.cast<double>() + core::Vec3::Ones()) * s.resolution;
+  s.lo = kmin.cast<double>() * s.resolution_m;
+  s.hi = (kmax.cast<double>() + core::Vec3::Ones()) * s.resolution_m;
   return s;
 }
 
@@ -122,8 +123,8 @@ int RunInspect(const TileFileFlags& f, const GlobalOptions& g) {
   if (g.json) {
     nlohmann::json jl = nlohmann::json::array();
     for (const auto& l : layers) {
-      nlohmann::json o = {{"resolution", l.resolution}, {"cells", l.cells},         {"bytes", l.bytes},
-                          {"points", l.points},         {"min_count", l.min_count}, {"max_count", l.max_count}};
+      nlohmann::json o = {{"resolution", l.resolution_m}, {"cells", l.cells},         {"bytes", l.bytes},
+                          {"points", l.points},           {"min_count", l.min_count}, {"max_count", l.max_count}};
       o["bbox"] = l.cells ? nlohmann::json{l.lo.x(), l.lo.y(), l.lo.z(), l.hi.x(), l.hi.y(), l.hi.z()}
                           : nlohmann::json(nullptr);
       jl.push_back(o);
@@ -144,7 +145,8 @@ int RunInspect(const TileFileFlags& f, const GlobalOptions& g) {
                {"payload_bytes", h.payload_size},
                {"payload_hash", Hex64(h.payload_hash)},
                {"layers", jl},
-               {"evidence", {{"resolution", h.evidence.resolution}, {"cells", h.evidence.cells}, {"bytes", h.evidence.bytes}}},
+               {"evidence",
+                {{"resolution", h.evidence.resolution_m}, {"cells", h.evidence.cells}, {"bytes", h.evidence.bytes}}},
                {"provenance", prov}});
     return kExitOk;
   }
@@ -157,7 +159,7 @@ int RunInspect(const TileFileFlags& f, const GlobalOptions& g) {
             << " (verified)\n";
   for (size_t li = 0; li < layers.size(); ++li) {
     const auto& l = layers[li];
-    std::cout << "  layer " << li << ": " << l.resolution << " m, " << l.cells << " cells, " << l.bytes << " B, "
+    std::cout << "  layer " << li << ": " << l.resolution_m << " m, " << l.cells << " cells, " << l.bytes << " B, "
               << l.points << " points";
     if (l.cells) {
       std::cout << " (count " << l.min_count << " .. " << l.max_count << "), bbox [" << l.lo.x() << ", " << l.lo.y()
@@ -165,10 +167,11 @@ int RunInspect(const TileFileFlags& f, const GlobalOptions& g) {
     }
     std::cout << "\n";
   }
-  std::cout << "  evidence: " << h.evidence.resolution << " m, " << h.evidence.cells << " cells, " << h.evidence.bytes
+  std::cout << "  evidence: " << h.evidence.resolution_m << " m, " << h.evidence.cells << " cells, " << h.evidence.bytes
             << " B\n";
   std::cout << "  provenance: " << t->decoded.tile.provenance().size() << " jobs\n";
-  for (const auto& [job, n] : t->decoded.tile.provenance()) std::cout << "    " << job << ": " << n << " observations\n";
+  for (const auto& [job, n] : t->decoded.tile.provenance())
+    std::cout << "    " << job << ": " << n << " observations\n";
   return kExitOk;
 }
 
@@ -192,14 +195,14 @@ int RunExport(const TileFileFlags& f, const GlobalOptions& g) {
   size_t li = 0;
   if (f.layer < 0) {
     for (size_t i = 1; i < n_layers; ++i)
-      if (d.header.layers[i].resolution < d.header.layers[li].resolution) li = i;
+      if (d.header.layers[i].resolution_m < d.header.layers[li].resolution_m) li = i;
   } else if (static_cast<size_t>(f.layer) >= n_layers) {
     return UsageError("tiles export: --layer " + std::to_string(f.layer) + ": the tile has " +
                       std::to_string(n_layers) + " NDT layers (0 .. " + std::to_string(n_layers - 1) + ")");
   } else {
     li = static_cast<size_t>(f.layer);
   }
-  const double res = d.header.layers[li].resolution;
+  const double res = d.header.layers[li].resolution_m;
   const auto cells = d.tile.SortedCells(li);
   pcl::PCLPointCloud2 cloud;
   for (size_t i = 0; i <= kNumFloatFields; ++i) {
@@ -224,11 +227,10 @@ int RunExport(const TileFileFlags& f, const GlobalOptions& g) {
     const core::Vec3 centre = (c.key.cast<double>() + core::Vec3::Constant(0.5)) * res;
     const core::Vec3 m = centre + c.stats.Mean();
     const core::Mat3 cov = c.stats.Covariance();
-    const float v[kNumFloatFields] = {static_cast<float>(m.x()),     static_cast<float>(m.y()),
-                                      static_cast<float>(m.z()),     static_cast<float>(cov(0, 0)),
-                                      static_cast<float>(cov(0, 1)), static_cast<float>(cov(0, 2)),
-                                      static_cast<float>(cov(1, 1)), static_cast<float>(cov(1, 2)),
-                                      static_cast<float>(cov(2, 2))};
+    const float v[kNumFloatFields] = {
+        static_cast<float>(m.x()),     static_cast<float>(m.y()),     static_cast<float>(m.z()),
+        static_cast<float>(cov(0, 0)), static_cast<float>(cov(0, 1)), static_cast<float>(cov(0, 2)),
+        static_cast<float>(cov(1, 1)), static_cast<float>(cov(1, 2)), static_cast<float>(cov(2, 2))};
     const uint32_t n = static_cast<uint32_t>(std::min<uint64_t>(c.stats.count, std::numeric_limits<uint32_t>::max()));
     const size_t at = cloud.data.size();
     cloud.data.resize(at + kPointStep);

@@ -173,14 +173,14 @@ Status CheckBlob(const std::string& blob, codec::Profile profile, const core::Ti
                                    std::to_string(tc.ndt_resolutions.size()));
   }
   for (size_t i = 0; i < h.layers.size(); ++i) {
-    if (h.layers[i].resolution != tc.ndt_resolutions[i]) {
+    if (h.layers[i].resolution_m != tc.ndt_resolutions[i]) {
       return Status::InvalidArgument(field + ": layer " + std::to_string(i) + " resolution " +
-                                     std::to_string(h.layers[i].resolution) + " m, the map's is " +
+                                     std::to_string(h.layers[i].resolution_m) + " m, the map's is " +
                                      std::to_string(tc.ndt_resolutions[i]) + " m");
     }
   }
-  if (profile == codec::Profile::kExact && h.evidence.resolution != tc.evidence_resolution) {
-    return Status::InvalidArgument(field + ": evidence resolution " + std::to_string(h.evidence.resolution) +
+  if (profile == codec::Profile::kExact && h.evidence.resolution_m != tc.evidence_resolution) {
+    return Status::InvalidArgument(field + ": evidence resolution " + std::to_string(h.evidence.resolution_m) +
                                    " m, the map's is " + std::to_string(tc.evidence_resolution) + " m");
   }
   return Status::Ok();
@@ -352,11 +352,12 @@ class SqliteTileStore final : public TileStore {
           }
         }
         if (w.base_version && *w.base_version != (prev_deleted ? 0 : prev)) {
-          return Status(StatusCode::kAborted,
-                        "tiles[" + std::to_string(i) + "]: tile " + KeyName(w.key) + " of map '" + commit.map_id +
-                            "' was computed from version " + std::to_string(*w.base_version) +
-                            " but another job committed it since (latest " + (prev_deleted ? "0" : std::to_string(prev)) +
-                            "): recompute from a fresh snapshot and retry");
+          return Status(StatusCode::kAborted, "tiles[" + std::to_string(i) + "]: tile " + KeyName(w.key) + " of map '" +
+                                                  commit.map_id + "' was computed from version " +
+                                                  std::to_string(*w.base_version) +
+                                                  " but another job committed it since (latest " +
+                                                  (prev_deleted ? "0" : std::to_string(prev)) +
+                                                  "): recompute from a fresh snapshot and retry");
         }
         if (w.deleted && prev_deleted) {
           return Status::FailedPrecondition("tiles[" + std::to_string(i) + "]: tile " + KeyName(w.key) +

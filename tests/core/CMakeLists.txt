@@ -10,8 +10,9 @@ hdmap_add_test(change_test
   DEPS hdmap::core
   LABELS unit)
 
-# Frame registration (core/registration) and the tile cell algebra (core/tile/tile_cells.hpp).
+# Frame registration (core/registration), the tile cell algebra (core/tile/tile_cells.hpp) and the
+# map builder's evidence rule (core/tile/frame_evidence.hpp).
 hdmap_add_test(registration_test
-  SOURCES frame_registrar_test.cpp tile_cells_test.cpp
+  SOURCES frame_registrar_test.cpp tile_cells_test.cpp frame_evidence_test.cpp
   DEPS hdmap::core
   LABELS unit)

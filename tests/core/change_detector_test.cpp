@@ -408,7 +408,7 @@ TEST(ChangeDetector, MixedCellsTheMapSawAsSolidAreCrossedThroughItsEvidence) {
   // Only ray segments that start within mixed_max_range of the sensor cross mixed cells (the
   // parcel is 5–15 m from the sensor).
   ChangeConfig near_only = cfg;
-  near_only.mixed_max_range = 2.0;
+  near_only.mixed_max_range_m = 2.0;
   EXPECT_EQ(removed_in(RunChange(map, ChangedDrive(), near_only)), removed_in(without));
   // An unchanged drive against the evidence map: still no regions.
   EXPECT_TRUE(Regions(RunChange(map, DriveOf(BaseWorld(), 3), cfg)).empty());
@@ -694,7 +694,7 @@ TEST(ChangeDetector, KeyframesFindTheChangesOfTheDenseLogWhenWeighedInLooks) {
 
 TEST(ChangeDetector, RejectsBadInput) {
   ChangeConfig bad;
-  bad.resolution = 0;
+  bad.resolution_m = 0;
   EXPECT_EQ(ChangeAccumulator::Create(bad).status().code(), StatusCode::kInvalidArgument);
   bad = {};
   bad.removed_min_ratio = 2;

@@ -132,10 +132,10 @@ void ExpectRaysMatchGrouping(const Points& pts, const Vec3& origin, const RaySam
   std::map<std::tuple<int, int, int, bool>, std::vector<size_t>> groups;
   for (size_t i = 0; i < pts.size(); ++i) {
     const double r = (pts[i] - origin).norm();
-    if (!std::isfinite(r) || r < rc.min_range || r == 0.0) continue;
-    const bool truncated = r > rc.max_range;
-    const Vec3 e = truncated ? Vec3(origin + (pts[i] - origin) * (rc.max_range / r)) : pts[i];
-    const VoxelKey k = KeyOfPoint(e, rc.resolution);
+    if (!std::isfinite(r) || r < rc.min_range_m || r == 0.0) continue;
+    const bool truncated = r > rc.max_range_m;
+    const Vec3 e = truncated ? Vec3(origin + (pts[i] - origin) * (rc.max_range_m / r)) : pts[i];
+    const VoxelKey k = KeyOfPoint(e, rc.resolution_m);
     groups[{k.x(), k.y(), k.z(), truncated}].push_back(i);
   }
   const auto rays = DownsampleRays(pts, origin, rc);
@@ -164,19 +164,19 @@ TEST(DownsampleRays, GroupsLikeAPlainSortForNarrowAndWideScans) {
 
 TEST(DynamicConfig, ValidatesAndPhasesAreEnforced) {
   DynamicConfig bad;
-  bad.resolution = -1;
+  bad.resolution_m = -1;
   EXPECT_EQ(DynamicAccumulator::Create(bad).status().code(), StatusCode::kInvalidArgument);
   bad = {};
   bad.min_miss_ratio = 1.5;
   EXPECT_EQ(DynamicAccumulator::Create(bad).status().code(), StatusCode::kInvalidArgument);
   bad = {};
-  bad.max_range = 0.5;
+  bad.max_range_m = 0.5;
   EXPECT_EQ(DynamicAccumulator::Create(bad).status().code(), StatusCode::kInvalidArgument);
   bad = {};
   bad.min_mixed_share = -0.1;
   EXPECT_EQ(DynamicAccumulator::Create(bad).status().code(), StatusCode::kInvalidArgument);
   bad = {};
-  bad.part_max_sigma = 0.0;
+  bad.part_max_sigma_m = 0.0;
   EXPECT_EQ(DynamicAccumulator::Create(bad).status().code(), StatusCode::kInvalidArgument);
   bad = {};
   bad.co_miss_crossing_sigma = bad.crossing_sigma - 0.5;  // must not be stricter than a miss
@@ -421,7 +421,7 @@ TEST(DynamicFilter, FeetOnTheRoadAreRemovedWithoutEatingTheRoad) {
   };
   DynamicConfig off;
   off.co_miss_crossing_sigma = off.crossing_sigma;
-  off.part_max_sigma = 1.0;
+  off.part_max_sigma_m = 1.0;
   const DynamicRun old_run = RunDynamic(scans, off);
   double ground_loss_on = 0, ground_loss_off = 0;
   const double on = low_da(*TrafficRun().map, &ground_loss_on);

@@ -4,8 +4,8 @@
 
 #include <cmath>
 #include <fstream>
-#include <random>
 #include <iostream>
+#include <random>
 
 #include "hdmap/core/geometry/voxel_filter.hpp"
 #include "hdmap/core/ndt/ndt_matcher.hpp"
@@ -31,7 +31,7 @@ Scene MakeStreet(const Pose& T_true, const Vec3& offset = Vec3::Zero(), double r
   Points world = testing::StreetScene(1);
   for (auto& p : world) p += offset;
   NdtMapConfig mc;
-  mc.resolution = res;
+  mc.resolution_m = res;
   auto map = NdtMap::Build(VoxelDownsample(world, 0.1, offset), mc);
   EXPECT_TRUE(map.ok());
   Points src_world = testing::StreetScene(2);
@@ -227,7 +227,7 @@ TEST(NdtAlign, BadInputIsAnErrorOrANonConvergedResult) {
   // Empty map: cannot be built.
   EXPECT_EQ(NdtMap::Build({}, {}).status().code(), StatusCode::kInvalidArgument);
   NdtMapConfig bad_res;
-  bad_res.resolution = 0;
+  bad_res.resolution_m = 0;
   EXPECT_EQ(NdtMap::Build(s.source, bad_res).status().code(), StatusCode::kInvalidArgument);
   // No overlap: not converged, never a silent identity.
   auto far = Align(s.map, s.source, PoseFromXyzRpy(500, 500, 0, 0, 0, 0));

@@ -53,8 +53,8 @@ struct LidarModel {
   double min_elevation_deg = -24.0;
   double max_elevation_deg = 12.0;
   double azimuth_step_deg = 0.4;
-  double max_range = 60.0;
-  double range_noise = 0.02;  ///< σ (m)
+  double max_range_m = 60.0;
+  double range_noise_m = 0.02;  ///< σ (m)
 };
 
 /// One labelled scan (map frame).
@@ -114,10 +114,10 @@ inline bool RayPanel(const Vec3& o, const Vec3& d, const Panel& p, double* t_hit
 inline Scan CastScan(const Scene& scene, const LidarModel& lidar, const Vec3& origin, double t, std::mt19937& rng) {
   Scan scan;
   scan.origin = origin;
-  std::normal_distribution<double> noise(0.0, lidar.range_noise);
+  std::normal_distribution<double> noise(0.0, lidar.range_noise_m);
   // Only primitives within range can be hit.
   auto near = [&](const Vec3& lo, const Vec3& hi) {
-    return (origin.cwiseMax(lo).cwiseMin(hi) - origin).norm() <= lidar.max_range;
+    return (origin.cwiseMax(lo).cwiseMin(hi) - origin).norm() <= lidar.max_range_m;
   };
   std::vector<std::pair<Vec3, Vec3>> boxes;
   std::vector<size_t> box_index;
@@ -143,7 +143,7 @@ inline Scan CastScan(const Scene& scene, const LidarModel& lidar, const Vec3& or
     for (int ai = 0; ai < n_az; ++ai) {
       const double az = ai * lidar.azimuth_step_deg * M_PI / 180.0;
       const Vec3 d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
-      double best = lidar.max_range;
+      double best = lidar.max_range_m;
       int label = -2;
       bool dyn = false;
       if (scene.has_ground && d.z() < -1e-9) {

@@ -238,7 +238,7 @@ TEST(AutowareExport, SigmaPointsRoundTripTheCells) {
   eo.sync = false;
   auto e = ExportAutowareMap(tmp.path() + "/map", tmp.path() + "/aw", eo);
   ASSERT_TRUE(e.ok()) << e.status().ToString();
-  EXPECT_EQ(e->resolution, 1.0);
+  EXPECT_EQ(e->resolution_m, 1.0);
   EXPECT_EQ(e->points, 8 * e->cells);
   EXPECT_EQ(e->files, tiles.size());
   size_t cells6 = 0;

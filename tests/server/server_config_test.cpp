@@ -190,7 +190,7 @@ TEST(ServerConfig, EveryPipelineSettingIsReachableFromYaml) {
       "    cluster:\n      min_support_looks: 5\n");
   ASSERT_TRUE(two.ok()) << two.status().ToString();
   EXPECT_EQ(two->workers.pipeline.work_voxel_m, 0.2);
-  EXPECT_EQ(two->workers.pipeline.change.max_range, 60.0);
+  EXPECT_EQ(two->workers.pipeline.change.max_range_m, 60.0);
   EXPECT_EQ(two->workers.pipeline.cluster.min_support_looks, 5.0);
 
   std::ifstream in(std::string(HDMAP_SOURCE_DIR) + "/docs/workers.md");

@@ -48,7 +48,7 @@ TEST(DecidableMask, DifferentMasksAreAnError) {
   b.voxels[2].ix = 9;
   EXPECT_EQ(DecidableMask(a, b).status().code(), StatusCode::kInvalidArgument);
   b = a;
-  b.resolution = 0.25;
+  b.resolution_m = 0.25;
   EXPECT_EQ(DecidableMask(a, b).status().code(), StatusCode::kInvalidArgument);
 }
 

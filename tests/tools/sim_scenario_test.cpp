@@ -410,15 +410,15 @@ TEST_F(ChangedWorldTest, MaskVoxelsAreOccupiedInOneWorldAndFreeInTheOther) {
       EXPECT_GT(r.added_voxels, 0u);
     }
     for (const Aabb& box : r.boxes) {
-      const auto occ_b = OccupiedVoxels(s.base_world(), box, mask.resolution);
-      const auto occ_c = OccupiedVoxels(s.world(), box, mask.resolution);
+      const auto occ_b = OccupiedVoxels(s.base_world(), box, mask.resolution_m);
+      const auto occ_c = OccupiedVoxels(s.world(), box, mask.resolution_m);
       std::set<VoxelKey> b, c;
       for (const auto& k : occ_b) b.insert({k.x(), k.y(), k.z()});
       for (const auto& k : occ_c) c.insert({k.x(), k.y(), k.z()});
       for (const auto& v : mask.voxels) {
         if (v.change_id != r.change_id) continue;
         const VoxelKey k{v.ix, v.iy, v.iz};
-        if (!box.Contains((Vec3(v.ix, v.iy, v.iz) + Vec3::Constant(0.5)) * mask.resolution)) continue;
+        if (!box.Contains((Vec3(v.ix, v.iy, v.iz) + Vec3::Constant(0.5)) * mask.resolution_m)) continue;
         if (v.change == VoxelChange::kRemoved) {
           EXPECT_TRUE(b.count(k) && !c.count(k));
         } else {
@@ -440,7 +440,7 @@ TEST_F(ChangedWorldTest, MaskVoxelsAreOccupiedInOneWorldAndFreeInTheOther) {
       for (const auto& x : pts) {
         if (x.z() < s.ground().Height(x.x(), x.y()) || s.base_world().InsideAny(x, nullptr, 1e-6)) continue;
         ++total;
-        in_mask += removed.count(Voxel(x, mask.resolution));
+        in_mask += removed.count(Voxel(x, mask.resolution_m));
       }
     }
     ASSERT_GT(total, 0u);
@@ -452,7 +452,7 @@ TEST_F(ChangedWorldTest, MaskVoxelsAreOccupiedInOneWorldAndFreeInTheOther) {
 
 TEST_F(ChangedWorldTest, DrivesSeeTheChangesWhereTheMaskSaysAndObservationsCountThem) {
   const ChangeMask& mask = changed_->change_mask();
-  const double res = mask.resolution;
+  const double res = mask.resolution_m;
   std::set<VoxelKey> added, removed;
   for (const auto& v : mask.voxels) (v.change == VoxelChange::kAdded ? added : removed).insert({v.ix, v.iy, v.iz});
   std::set<uint32_t> removed_ids, new_ids;
@@ -524,7 +524,7 @@ TEST_F(ChangedWorldTest, TheBaseDriveCountsWhatTheMapWillKnowOfEachMaskVoxel) {
     ASSERT_TRUE(a.ix == b.ix && a.iy == b.iy && a.iz == b.iz && a.change == b.change && a.change_id == b.change_id);
   }
   EXPECT_EQ(s.world().objects().size(), base_->world().objects().size());
-  const double res = want.resolution;
+  const double res = want.resolution_m;
   std::map<VoxelKey, uint32_t> hits;  // base-drive static returns per voxel
   std::string bytes_with, bytes_without;
   auto r = s.Run(Ignore, [&](const v1::DriveLogFrame& f, const FrameTruth& t) {

@@ -212,7 +212,7 @@ nlohmann::json Measure(const BenchMap& m, const CodecOptions& o) {
     if (layer_cells.empty()) {
       layer_cells.assign(h->layers.size(), 0);
       layer_bytes.assign(h->layers.size(), 0);
-      for (const auto& l : h->layers) layer_res.push_back(l.resolution);
+      for (const auto& l : h->layers) layer_res.push_back(l.resolution_m);
     }
     for (size_t li = 0; li < h->layers.size() && li < layer_cells.size(); ++li) {
       layer_cells[li] += h->layers[li].cells;

@@ -30,7 +30,7 @@ constexpr double kDeg = M_PI / 180.0;
 struct PairSpec {
   std::string name, source, target, reference;
   bool xyz_bin = false;
-  double source_leaf = 0.5, target_leaf = 0.2, resolution = 1.0;
+  double source_leaf = 0.5, target_leaf = 0.2, resolution_m = 1.0;
   bool outdoor = true;
   Pose init = Pose::Identity();  // absolute initial guess; if offset_init, init = ref * offset
   bool offset_init = false;
@@ -64,7 +64,7 @@ Result<core::NdtPyramid> BuildTarget(const core::Points& target, std::vector<dou
   std::vector<core::NdtMap> levels;
   for (double r : res) {
     core::NdtMapConfig c = o.map;
-    c.resolution = r;
+    c.resolution_m = r;
     auto stats = core::NdtMap::Accumulate(target, r);  // what NdtMap::Build accumulates
     for (auto& ks : stats) {
       for (int d : {0, 3, 5}) ks.stats.sum_sq[d] += o.identity_prior;  // the diagonal xx, yy, zz
@@ -252,7 +252,7 @@ int RunKeyframes(const Options& o) {
   for (int i = 0; i < 5; ++i) {
     const core::Points& target = targets[i];
     std::vector<double> res;
-    for (double f : o.resolutions_factor) res.push_back(f * spec.resolution);
+    for (double f : o.resolutions_factor) res.push_back(f * spec.resolution_m);
     auto pyr = BuildTarget(target, res, o);
     if (!pyr.ok()) return 3;
     for (int j = i + 1; j < 5; ++j) {
@@ -265,7 +265,7 @@ int RunKeyframes(const Options& o) {
           auto a = core::Align(*pyr, source, init, cfg);
           if (a.ok()) T = a->transform;
         } else if (m == "pcl_ndt") {
-          PclNdt pcl(ToPcl(target), ToPcl(source), spec.resolution);
+          PclNdt pcl(ToPcl(target), ToPcl(source), spec.resolution_m);
           T = pcl.Align(init, nullptr);
         } else {
           T = PclGicp(target, source).Align(init);
@@ -352,7 +352,7 @@ int Run(const Options& o) {
     const core::Points target = core::VoxelDownsample(tgt->points, spec.target_leaf);
 
     std::vector<double> res;
-    for (double f : o.resolutions_factor) res.push_back(f * spec.resolution);
+    for (double f : o.resolutions_factor) res.push_back(f * spec.resolution_m);
     auto pyr = BuildTarget(target, res, o);
     if (!pyr.ok()) {
       std::fprintf(stderr, "%s: %s\n", spec.name.c_str(), pyr.status().ToString().c_str());
@@ -381,7 +381,7 @@ int Run(const Options& o) {
     double pcl_ms = 0, pcl_rot = 0, pcl_tr = 0, pcl_success = 0;
     int pcl_iters = 0;
     if (!o.skip_pcl) {
-      PclNdt pcl(ToPcl(target), ToPcl(source), spec.resolution);
+      PclNdt pcl(ToPcl(target), ToPcl(source), spec.resolution_m);
       std::vector<double> tp;
       Pose Tp;
       for (int r = 0; r < o.runs; ++r) tp.push_back(TimeMs([&] { Tp = pcl.Align(init, &pcl_iters); }));

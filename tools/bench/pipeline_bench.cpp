@@ -174,7 +174,7 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
   in.observer = &scorer;
   workers::PipelineConfig cfg;
   cfg.num_threads = o.threads;
-  if (o.change_max_range > 0) cfg.change.max_range = o.change_max_range;
+  if (o.change_max_range > 0) cfg.change.max_range_m = o.change_max_range;
   if (o.mixed_min_map_hits >= 0) cfg.change.mixed_min_map_hits = static_cast<uint32_t>(o.mixed_min_map_hits);
   if (o.mixed_max_map_miss_ratio >= 0) cfg.change.mixed_max_map_miss_ratio = o.mixed_max_map_miss_ratio;
   if (o.grow_ratio_factor >= 0) cfg.change.grow_ratio_factor = o.grow_ratio_factor;

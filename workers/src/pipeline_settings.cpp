@@ -116,23 +116,23 @@ std::vector<PipelineSetting> PipelineSettings(PipelineConfig* c) {
         "coarser levels downsample the scan at level resolution × this (0: off)");
 
   auto& d = c->dynamic;
-  t.Add("dynamic.min_range_m", &d.min_range, 0, 100, "points closer to the sensor are ignored (m)");
-  t.Add("dynamic.max_range_m", &d.max_range, 1, 1000, "no surface or hit beyond; rays truncated here (m)");
+  t.Add("dynamic.min_range_m", &d.min_range_m, 0, 100, "points closer to the sensor are ignored (m)");
+  t.Add("dynamic.max_range_m", &d.max_range_m, 1, 1000, "no surface or hit beyond; rays truncated here (m)");
   t.Add("dynamic.eigenvalue_floor_ratio", &d.eigenvalue_floor_ratio, 1e-6, 1,
         "surface covariance eigenvalue floor × largest");
-  t.Add("dynamic.sigma_floor_m", &d.sigma_floor, 1e-6, 10, "isotropic σ added to every surface (m)");
+  t.Add("dynamic.sigma_floor_m", &d.sigma_floor_m, 1e-6, 10, "isotropic σ added to every surface (m)");
   t.Add("dynamic.min_gaussian_points", &d.min_gaussian_points, 1, kBig, "fewer points: an isotropic blob");
-  t.Add("dynamic.sparse_sigma_m", &d.sparse_sigma, 1e-6, 10, "σ of a sparse voxel's blob (m)");
+  t.Add("dynamic.sparse_sigma_m", &d.sparse_sigma_m, 1e-6, 10, "σ of a sparse voxel's blob (m)");
   t.Add("dynamic.planar_ratio", &d.planar_ratio, 0, 1, "eigenvalue ratio under which a surface is planar");
   t.Add("dynamic.crossing_sigma", &d.crossing_sigma, 1e-3, 100,
         "a ray crosses a surface within this Mahalanobis distance");
   t.Add("dynamic.co_miss_crossing_sigma", &d.co_miss_crossing_sigma, 1e-3, 100,
         "the same for co-misses (≥ crossing_sigma)");
   t.Add("dynamic.skip_voxels_before_hit", &d.skip_voxels_before_hit, 0, 16, "voxels before the end voxel never missed");
-  t.Add("dynamic.surface_margin_m", &d.surface_margin, 0, 10, "grazing tolerance before a ray's end (m)");
-  t.Add("dynamic.max_grazing_skip_m", &d.max_grazing_skip, 0, 1000, "cap of the grazing skip (m)");
+  t.Add("dynamic.surface_margin_m", &d.surface_margin_m, 0, 10, "grazing tolerance before a ray's end (m)");
+  t.Add("dynamic.max_grazing_skip_m", &d.max_grazing_skip_m, 0, 1000, "cap of the grazing skip (m)");
   t.Add("dynamic.min_incidence_deg", &d.min_incidence_deg, 0, 89.9, "shallower crossings are grazing (deg)");
-  t.Add("dynamic.hit_clearance_m", &d.hit_clearance, 0, 10, "no miss this close to a hit (m)");
+  t.Add("dynamic.hit_clearance_m", &d.hit_clearance_m, 0, 10, "no miss this close to a hit (m)");
   t.Add("dynamic.min_misses", &d.min_misses, 1, kBig, "a dynamic voxel was seen through in at least this many scans");
   t.Add("dynamic.min_miss_ratio", &d.min_miss_ratio, 0, 1, "... and in at least this share of its scans");
   t.Add("dynamic.grow_min_misses", &d.grow_min_misses, 1, kBig, "hysteresis: a neighbour joins with this many misses");
@@ -144,37 +144,38 @@ std::vector<PipelineSetting> PipelineSettings(PipelineConfig* c) {
   t.Add("dynamic.min_mixed_share", &d.min_mixed_share, 0, 1, "share of its scans a mixed voxel's static part needs");
   t.Add("dynamic.static_part_sigma", &d.static_part_sigma, 1e-3, 100,
         "in a mixed voxel, points this close to the static part stay");
-  t.Add("dynamic.part_max_sigma_m", &d.part_max_sigma, 1e-6, 10, "σ cap of a mixed voxel's parts (m)");
+  t.Add("dynamic.part_max_sigma_m", &d.part_max_sigma_m, 1e-6, 10, "σ cap of a mixed voxel's parts (m)");
 
   auto& g = c->change;
-  t.Add("change.min_range_m", &g.min_range, 0, 100, "points closer to the sensor are ignored (m)");
-  t.Add("change.max_range_m", &g.max_range, 1, 1000, "points and rays beyond are ignored (m)");
+  t.Add("change.min_range_m", &g.min_range_m, 0, 100, "points closer to the sensor are ignored (m)");
+  t.Add("change.max_range_m", &g.max_range_m, 1, 1000, "points and rays beyond are ignored (m)");
   t.Add("change.map_min_points", &g.map_min_points, 3, kBig, "map NDT voxels with fewer points are unknown");
   t.Add("change.eigenvalue_floor_ratio", &g.eigenvalue_floor_ratio, 1e-6, 1,
         "map covariance eigenvalue floor × largest");
-  t.Add("change.sigma_floor_m", &g.sigma_floor, 1e-6, 10, "isotropic σ added to map Gaussians (m)");
+  t.Add("change.sigma_floor_m", &g.sigma_floor_m, 1e-6, 10, "isotropic σ added to map Gaussians (m)");
   t.Add("change.occupancy_sigma", &g.occupancy_sigma, 1e-3, 100, "a Gaussian holds surface within this radius (σ)");
   t.Add("change.plane_thin_ratio", &g.plane_thin_ratio, 0, 1, "planes: λmin ≤ this × λmid");
   t.Add("change.pole_thin_ratio", &g.pole_thin_ratio, 0, 1, "poles: λmid ≤ this × λmax");
   t.Add("change.pole_max_tilt_deg", &g.pole_max_tilt_deg, 0, 90, "poles within this angle of vertical (deg)");
-  t.Add("change.coverage_radius_m", &g.coverage_radius, 0, 100, "the map covers places with a Gaussian this close (m)");
+  t.Add("change.coverage_radius_m", &g.coverage_radius_m, 0, 100,
+        "the map covers places with a Gaussian this close (m)");
   t.Add("change.explain_sigma", &g.explain_sigma, 1e-3, 100,
         "a point this close (Mahalanobis) to a map Gaussian is explained");
   t.Add("change.crossing_sigma", &g.crossing_sigma, 1e-3, 100, "a ray crosses a map Gaussian within this distance (σ)");
   t.Add("change.min_incidence_deg", &g.min_incidence_deg, 0, 89.9, "shallower crossings are ignored (deg)");
-  t.Add("change.surface_margin_m", &g.surface_margin, 0, 10, "grazing zone before a ray's end (m)");
-  t.Add("change.max_grazing_skip_m", &g.max_grazing_skip, 0, 1000, "cap of that zone (m)");
+  t.Add("change.surface_margin_m", &g.surface_margin_m, 0, 10, "grazing zone before a ray's end (m)");
+  t.Add("change.max_grazing_skip_m", &g.max_grazing_skip_m, 0, 1000, "cap of that zone (m)");
   t.Flag("change.ignore_disoccluded", &g.ignore_disoccluded, "newly visible surface is not an addition");
-  t.Add("change.hit_clearance_m", &g.hit_clearance, 0, 10, "no crossing this close to a hit (m)");
+  t.Add("change.hit_clearance_m", &g.hit_clearance_m, 0, 10, "no crossing this close to a hit (m)");
   t.Add("change.mixed_min_map_hits", &g.mixed_min_map_hits, 0, kBig,
         "mixed cells are crossed only with this many map hits");
   t.Add("change.mixed_max_map_miss_ratio", &g.mixed_max_map_miss_ratio, 0, 1, "... and at most this map miss share");
-  t.Add("change.mixed_max_range_m", &g.mixed_max_range, 0, 1000, "... by rays from within this range (m)");
+  t.Add("change.mixed_max_range_m", &g.mixed_max_range_m, 0, 1000, "... by rays from within this range (m)");
   t.Flag("change.require_converged", &g.require_converged, "frames whose registration did not converge are skipped");
   t.Flag("change.reject_degenerate", &g.reject_degenerate, "frames with degenerate registration are skipped");
-  t.Add("change.max_position_sigma_m", &g.max_position_sigma, 1e-6, 100,
+  t.Add("change.max_position_sigma_m", &g.max_position_sigma_m, 1e-6, 100,
         "frames less certain than this are skipped (m)");
-  t.Add("change.max_rotation_sigma_rad", &g.max_rotation_sigma, 1e-6, 3.2, "... or than this (rad)");
+  t.Add("change.max_rotation_sigma_rad", &g.max_rotation_sigma_rad, 1e-6, 3.2, "... or than this (rad)");
   t.Add("change.min_nvtl", &g.min_nvtl, 0, kBig, "frames below this NVTL are skipped (0: off)");
   t.Add("change.min_explained_ratio", &g.min_explained_ratio, 0, 1, "frames with fewer explained points are skipped");
   t.Add("change.min_tested_points", &g.min_tested_points, 0, kBig, "the explained-ratio gate needs this many points");

@@ -77,31 +77,31 @@ FrameQuality FrameQualityFromAlignment(const Alignment& a) {
 }
 
 Status ChangeConfig::Validate() const {
-  if (!Positive(resolution)) return Status::InvalidArgument("change: resolution must be > 0");
-  if (!(min_range >= 0.0) || !Positive(max_range) || !(min_range < max_range)) {
-    return Status::InvalidArgument("change: need 0 <= min_range < max_range");
+  if (!Positive(resolution_m)) return Status::InvalidArgument("change: resolution_m must be > 0");
+  if (!(min_range_m >= 0.0) || !Positive(max_range_m) || !(min_range_m < max_range_m)) {
+    return Status::InvalidArgument("change: need 0 <= min_range_m < max_range_m");
   }
   if (map_min_points < 3) return Status::InvalidArgument("change: map_min_points must be >= 3");
   if (!(eigenvalue_floor_ratio > 0.0 && eigenvalue_floor_ratio <= 1.0)) {
     return Status::InvalidArgument("change: eigenvalue_floor_ratio must be in (0, 1]");
   }
-  for (double v : {sigma_floor, occupancy_sigma, explain_sigma, crossing_sigma}) {
+  for (double v : {sigma_floor_m, occupancy_sigma, explain_sigma, crossing_sigma}) {
     if (!Positive(v)) return Status::InvalidArgument("change: sigmas must be > 0");
   }
-  if (!(coverage_radius >= 0.0) || !std::isfinite(coverage_radius)) {
-    return Status::InvalidArgument("change: coverage_radius must be >= 0");
+  if (!(coverage_radius_m >= 0.0) || !std::isfinite(coverage_radius_m)) {
+    return Status::InvalidArgument("change: coverage_radius_m must be >= 0");
   }
   if (!(min_incidence_deg >= 0.0 && min_incidence_deg < 90.0)) {
     return Status::InvalidArgument("change: min_incidence_deg must be in [0, 90)");
   }
-  if (!(surface_margin >= 0.0) || !(max_grazing_skip >= 0.0) || !std::isfinite(max_grazing_skip)) {
-    return Status::InvalidArgument("change: surface_margin and max_grazing_skip must be >= 0");
+  if (!(surface_margin_m >= 0.0) || !(max_grazing_skip_m >= 0.0) || !std::isfinite(max_grazing_skip_m)) {
+    return Status::InvalidArgument("change: surface_margin_m and max_grazing_skip_m must be >= 0");
   }
-  if (!(hit_clearance >= 0.0 && hit_clearance <= 10.0)) {
-    return Status::InvalidArgument("change: hit_clearance must be in [0, 10]");
+  if (!(hit_clearance_m >= 0.0 && hit_clearance_m <= 10.0)) {
+    return Status::InvalidArgument("change: hit_clearance_m must be in [0, 10]");
   }
-  if (!Positive(max_position_sigma) || !Positive(max_rotation_sigma)) {
-    return Status::InvalidArgument("change: max_position_sigma and max_rotation_sigma must be > 0");
+  if (!Positive(max_position_sigma_m) || !Positive(max_rotation_sigma_rad)) {
+    return Status::InvalidArgument("change: max_position_sigma_m and max_rotation_sigma_rad must be > 0");
   }
   if (!(min_nvtl >= 0.0) || !InRange01(min_explained_ratio)) {
     return Status::InvalidArgument("change: min_nvtl must be >= 0 and min_explained_ratio in [0, 1]");
@@ -128,7 +128,7 @@ Status ChangeConfig::Validate() const {
     return Status::InvalidArgument("change: plane_thin_ratio and pole_thin_ratio must be in [0, 1]");
   }
   if (changed_min_points < 3) return Status::InvalidArgument("change: changed_min_points must be >= 3");
-  if (!(mixed_max_range > 0.0)) return Status::InvalidArgument("change: mixed_max_range must be > 0");
+  if (!(mixed_max_range_m > 0.0)) return Status::InvalidArgument("change: mixed_max_range_m must be > 0");
   if (num_threads < 0) return Status::InvalidArgument("change: num_threads must be >= 0");
   return Status::Ok();
 }
@@ -266,6 +266,29 @@ struct ChangeAccumulator::Impl {
     }
     return *cache_loaded;
   }
+
+  // --- the parts of AddFrame, in order ---
+  // The registration gate the frame fails, or kUsed.
+  FrameGate RegistrationGate(const FrameQuality& q) const;
+  // A point within range, inside a loaded tile; `ck` its evidence cell.
+  bool Usable(const Vec3& p, const Vec3& origin, VoxelKey* ck, TileKey* tk, bool* loaded) const;
+  // 1. Point tests (parallel, read-only): explained by the map, unexplained, or unknown (`outcome`,
+  //    `explainer`).
+  void TestPoints(const Points& pts, const Vec3& origin);
+  // 2. Hits (sequential, point order): per cell this frame's points and unexplained points; the
+  //    log's statistics per map Gaussian; the Gaussians this frame confirmed. Returns the cells hit.
+  std::vector<int32_t> CountHits(const Points& pts, double looks, int64_t stamp_ns);
+  // 2b. Dynamic-labelled points: their cells were occupied in this frame, and the map surfaces
+  //     they lie on were seen.
+  void MarkDynamic(const Points& dynamic_points, const Vec3& origin, FrameChangeStats* st);
+  // 3. Rays (parallel, read-only): per chunk of rays, the cells whose map surface this frame saw
+  //    through (`crossed`) and the end cells of rays that crossed map surface (`disoccluded`).
+  void TraceRays(const Points& pts, const Vec3& origin, FrameChangeStats* st,
+                 std::vector<std::vector<int32_t>>* crossed, std::vector<std::vector<int32_t>>* disoccluded);
+  // 4. The frame's verdict per cell: unexplained hits (unless new visibility) and crossings.
+  void Tally(const std::vector<int32_t>& touched, const std::vector<std::vector<int32_t>>& crossed,
+             const std::vector<std::vector<int32_t>>& disoccluded, double looks, int64_t stamp_ns,
+             FrameChangeStats* st);
 };
 
 ChangeAccumulator::ChangeAccumulator(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -279,7 +302,7 @@ Result<ChangeAccumulator> ChangeAccumulator::Create(const ChangeConfig& config) 
   auto impl = std::make_unique<Impl>();
   impl->config = config;
   impl->surface_params.eigenvalue_floor_ratio = config.eigenvalue_floor_ratio;
-  impl->surface_params.sigma_floor = config.sigma_floor;
+  impl->surface_params.sigma_floor_m = config.sigma_floor_m;
   impl->surface_params.min_gaussian_points = config.map_min_points;
   impl->surface_params.planar_ratio = 0.1;
   return ChangeAccumulator(std::move(impl));
@@ -298,16 +321,16 @@ Status ChangeAccumulator::AddMapTile(const Tile& tile) {
   Impl& m = *impl_;
   const ChangeConfig& cfg = m.config;
   const TileConfig& tc = tile.config();
-  if (std::abs(tc.evidence_resolution - cfg.resolution) > 1e-9) {
+  if (std::abs(tc.evidence_resolution - cfg.resolution_m) > 1e-9) {
     return Status::InvalidArgument("change: tile evidence resolution " + std::to_string(tc.evidence_resolution) +
-                                   " differs from the change resolution " + std::to_string(cfg.resolution));
+                                   " differs from the change resolution " + std::to_string(cfg.resolution_m));
   }
   if (tc.ndt_resolutions.empty()) return Status::InvalidArgument("change: tile has no NDT layer");
   const size_t layer = cfg.ndt_layer < 0 ? tc.ndt_resolutions.size() - 1 : static_cast<size_t>(cfg.ndt_layer);
   if (layer >= tc.ndt_resolutions.size())
     return Status::InvalidArgument("change: tile has no NDT layer " + std::to_string(layer));
   if (!m.have_layout) {
-    const double ratio = tc.ndt_resolutions[layer] / cfg.resolution;
+    const double ratio = tc.ndt_resolutions[layer] / cfg.resolution_m;
     if (std::abs(ratio - std::round(ratio)) > 1e-9 || std::round(ratio) < 1) {
       return Status::InvalidArgument("change: the NDT resolution must be a multiple of the evidence resolution");
     }
@@ -323,15 +346,15 @@ Status ChangeAccumulator::AddMapTile(const Tile& tile) {
   if (m.tiles.count(tile.key())) return Status::AlreadyExists("change: tile added twice");
   m.tiles.insert(tile.key());
 
-  const double res = cfg.resolution;
+  const double res = cfg.resolution_m;
   auto gacc = m.gauss_index->getAccessor();
   auto cacc = m.cell_index->getAccessor();
   auto cov_acc = m.coverage->getAccessor();
-  const int reach = static_cast<int>(std::ceil(cfg.coverage_radius / m.ndt_res));
+  const int reach = static_cast<int>(std::ceil(cfg.coverage_radius_m / m.ndt_res));
   auto cover = [&](const VoxelKey& nk) {
     for (int dx = -reach; dx <= reach; ++dx)
       for (int dy = -reach; dy <= reach; ++dy) {
-        if (std::hypot(dx, dy) * m.ndt_res > cfg.coverage_radius + 1e-9) continue;
+        if (std::hypot(dx, dy) * m.ndt_res > cfg.coverage_radius_m + 1e-9) continue;
         cov_acc.setValue(openvdb::Coord(nk.x() + dx, nk.y() + dy, 0), 1);
       }
   };
@@ -384,7 +407,7 @@ Status ChangeAccumulator::AddMapTile(const Tile& tile) {
 Status ChangeAccumulator::SeedCells(const Points& centres) {
   Impl& m = *impl_;
   if (!m.have_layout) return Status::FailedPrecondition("change: SeedCells before any map tile was added");
-  const double res = m.config.resolution;
+  const double res = m.config.resolution_m;
   auto cacc = m.cell_index->getAccessor();
   TileKey tk{INT32_MIN, INT32_MIN};
   bool loaded = false;
@@ -411,49 +434,77 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
     return st;
   };
   // Registration gates first: a frame that is hard to localize says nothing about the map.
-  if (cfg.require_converged && !q.converged) return gated(FrameGate::kNotConverged);
-  if (cfg.reject_degenerate && q.degenerate) return gated(FrameGate::kDegenerate);
-  if (!q.covariance.allFinite() || MaxSigma(q.covariance.topLeftCorner<3, 3>()) > cfg.max_position_sigma) {
-    return gated(FrameGate::kPositionUncertain);
-  }
-  if (MaxSigma(q.covariance.bottomRightCorner<3, 3>()) > cfg.max_rotation_sigma) {
-    return gated(FrameGate::kRotationUncertain);
-  }
-  if (cfg.min_nvtl > 0.0 && !(q.nvtl >= cfg.min_nvtl)) return gated(FrameGate::kLowNvtl);
+  if (const FrameGate g = m.RegistrationGate(q); g != FrameGate::kUsed) return gated(g);
 
-  const double res = cfg.resolution;
-  const double min_sq = cfg.min_range * cfg.min_range, max_sq = cfg.max_range * cfg.max_range;
-  const double explain_sq = cfg.explain_sigma * cfg.explain_sigma;
+  m.TestPoints(pts, origin);
+  for (size_t i = 0; i < pts.size(); ++i) {
+    if (m.outcome[i] == Impl::kSkip) continue;
+    ++st.points;
+    st.explained += m.outcome[i] == Impl::kExplained;
+    st.unexplained += m.outcome[i] == Impl::kUnexplained;
+  }
+  const size_t tested = st.explained + st.unexplained;
+  st.explained_ratio = tested ? static_cast<double>(st.explained) / static_cast<double>(tested) : 1.0;
+  if (tested >= cfg.min_tested_points && st.explained_ratio < cfg.min_explained_ratio) {
+    return gated(FrameGate::kInconsistent);
+  }
+  ++m.frame_id;
+  ++m.stats.frames_by_gate[static_cast<int>(FrameGate::kUsed)];
 
-  // 1. Point tests (parallel, read-only): explained by the map, unexplained, or unknown.
-  std::vector<uint8_t>& outcome = m.outcome;
-  std::vector<int32_t>& explainer = m.explainer;
-  outcome.assign(pts.size(), Impl::kSkip);
+  const std::vector<int32_t> touched = m.CountHits(pts, looks, stamp_ns);
+  if (dynamic_points != nullptr) m.MarkDynamic(*dynamic_points, origin, &st);
+  std::vector<std::vector<int32_t>> crossed, disoccluded;
+  m.TraceRays(pts, origin, &st, &crossed, &disoccluded);
+  m.Tally(touched, crossed, disoccluded, looks, stamp_ns, &st);
+  return st;
+}
+
+FrameGate ChangeAccumulator::Impl::RegistrationGate(const FrameQuality& q) const {
+  const ChangeConfig& cfg = config;
+  if (cfg.require_converged && !q.converged) return FrameGate::kNotConverged;
+  if (cfg.reject_degenerate && q.degenerate) return FrameGate::kDegenerate;
+  if (!q.covariance.allFinite() || MaxSigma(q.covariance.topLeftCorner<3, 3>()) > cfg.max_position_sigma_m) {
+    return FrameGate::kPositionUncertain;
+  }
+  if (MaxSigma(q.covariance.bottomRightCorner<3, 3>()) > cfg.max_rotation_sigma_rad)
+    return FrameGate::kRotationUncertain;
+  if (cfg.min_nvtl > 0.0 && !(q.nvtl >= cfg.min_nvtl)) return FrameGate::kLowNvtl;
+  return FrameGate::kUsed;
+}
+
+bool ChangeAccumulator::Impl::Usable(const Vec3& p, const Vec3& origin, VoxelKey* ck, TileKey* tk, bool* loaded) const {
+  if (!p.allFinite()) return false;
+  const double min_sq = config.min_range_m * config.min_range_m, max_sq = config.max_range_m * config.max_range_m;
+  const double r2 = (p - origin).squaredNorm();
+  if (r2 < min_sq || r2 > max_sq || !CheckedKeyOfPoint(p, config.resolution_m, ck)) return false;
+  return Loaded(p, tk, loaded);
+}
+
+void ChangeAccumulator::Impl::TestPoints(const Points& pts, const Vec3& origin) {
+  const double explain_sq = config.explain_sigma * config.explain_sigma;
+  outcome.assign(pts.size(), kSkip);
   explainer.assign(pts.size(), -1);
   const size_t n_pchunks = internal::NumChunks(pts.size(), kPointChunk);
-  internal::ForEachChunk(n_pchunks, cfg.num_threads, [&](size_t ci) {
-    auto gacc = m.gauss_index->getConstAccessor();
-    auto cacc = m.cell_index->getConstAccessor();
-    auto cov_acc = m.coverage->getConstAccessor();
+  internal::ForEachChunk(n_pchunks, config.num_threads, [&](size_t ci) {
+    auto gacc = gauss_index->getConstAccessor();
+    auto cacc = cell_index->getConstAccessor();
+    auto cov_acc = coverage->getConstAccessor();
     TileKey tk{INT32_MIN, INT32_MIN};
     bool loaded = false;
     const size_t end = std::min(pts.size(), (ci + 1) * kPointChunk);
     for (size_t i = ci * kPointChunk; i < end; ++i) {
       const Vec3& p = pts[i];
-      if (!p.allFinite()) continue;
-      const double r2 = (p - origin).squaredNorm();
       VoxelKey ck;
-      if (r2 < min_sq || r2 > max_sq || !CheckedKeyOfPoint(p, res, &ck)) continue;
-      if (!m.Loaded(p, &tk, &loaded)) continue;
-      const VoxelKey nk = m.NdtKey(p);
+      if (!Usable(p, origin, &ck, &tk, &loaded)) continue;
+      const VoxelKey nk = NdtKey(p);
       const int32_t own = gacc.getValue(ToCoord(nk));
       double best = explain_sq;
       int32_t best_g = -1;
       auto test = [&](const VoxelKey& k, int32_t gi) {
         if (gi < 0) return;
-        const internal::PackedSurface& sf = m.gauss[static_cast<size_t>(gi)].surf;
+        const internal::PackedSurface& sf = gauss[static_cast<size_t>(gi)].surf;
         if (!sf.valid) return;
-        const double d2 = internal::MahalanobisSq(p - m.NdtCentre(k) - sf.Mean(), sf.A());
+        const double d2 = internal::MahalanobisSq(p - NdtCentre(k) - sf.Mean(), sf.A());
         if (d2 <= best) best = d2, best_g = gi;
       };
       test(nk, own);
@@ -468,147 +519,140 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
       }
       explainer[i] = best_g;
       if (best_g >= 0) {
-        outcome[i] = Impl::kExplained;
+        outcome[i] = kExplained;
         continue;
       }
       const int32_t cell = cacc.getValue(ToCoord(ck));
       if (cell >= 0 &&
-          EvidenceSurface(m.cells[static_cast<size_t>(cell)].map_hits, m.cells[static_cast<size_t>(cell)].map_misses)) {
+          EvidenceSurface(cells[static_cast<size_t>(cell)].map_hits, cells[static_cast<size_t>(cell)].map_misses)) {
         // The map's evidence layer saw a surface in this very cell: its 1 m Gaussian (if any) may
         // model the voxel's mixture of surfaces too coarsely to reach these points, but they are
         // no new surface.
-        outcome[i] = Impl::kExplained;
-      } else if (own >= 0 && !m.gauss[static_cast<size_t>(own)].surf.valid) {
-        outcome[i] = Impl::kUnknown;  // the map has a few points here: too little to judge
+        outcome[i] = kExplained;
+      } else if (own >= 0 && !gauss[static_cast<size_t>(own)].surf.valid) {
+        outcome[i] = kUnknown;  // the map has a few points here: too little to judge
       } else if (cov_acc.getValue(openvdb::Coord(nk.x(), nk.y(), 0)) == 0) {
-        outcome[i] = Impl::kUnknown;  // the map never covered this place: new coverage, not a change
+        outcome[i] = kUnknown;  // the map never covered this place: new coverage, not a change
       } else {
-        outcome[i] = Impl::kUnexplained;
+        outcome[i] = kUnexplained;
       }
     }
   });
-  for (size_t i = 0; i < pts.size(); ++i) {
-    if (outcome[i] == Impl::kSkip) continue;
-    ++st.points;
-    st.explained += outcome[i] == Impl::kExplained;
-    st.unexplained += outcome[i] == Impl::kUnexplained;
-  }
-  const size_t tested = st.explained + st.unexplained;
-  st.explained_ratio = tested ? static_cast<double>(st.explained) / static_cast<double>(tested) : 1.0;
-  if (tested >= cfg.min_tested_points && st.explained_ratio < cfg.min_explained_ratio) {
-    return gated(FrameGate::kInconsistent);
-  }
-  const uint32_t f = ++m.frame_id;
-  ++m.stats.frames_by_gate[static_cast<int>(FrameGate::kUsed)];
+}
 
-  // 2. Hits (sequential, point order): per cell this frame's points and unexplained points; the
-  // log's statistics per map Gaussian; the Gaussians this frame confirmed.
+std::vector<int32_t> ChangeAccumulator::Impl::CountHits(const Points& pts, double looks, int64_t stamp_ns) {
+  const uint32_t f = frame_id;
+  const double res = config.resolution_m;
   std::vector<int32_t> touched;
-  {
-    auto cacc = m.cell_index->getAccessor();
-    auto gacc = m.gauss_index->getConstAccessor();
-    // Work points come voxel-sorted: runs of points share a cell and an NDT voxel.
-    VoxelKey last_cell(INT32_MIN, INT32_MIN, INT32_MIN), last_nk = last_cell;
-    int32_t ci = -1, gi = -1;
-    for (size_t i = 0; i < pts.size(); ++i) {
-      if (outcome[i] == Impl::kSkip) continue;
-      const Vec3& p = pts[i];
-      const VoxelKey ck = KeyOfPoint(p, res);
-      if (ck != last_cell) ci = m.CellAt(cacc, ck), last_cell = ck;
-      Impl::Cell& c = m.cells[static_cast<size_t>(ci)];
-      if (c.last_hit_frame != f) {
-        c.last_hit_frame = f;
-        c.frame_points = c.frame_unexplained = 0;
-        c.frame_sum.setZero();
-        touched.push_back(ci);
-      }
-      ++c.frame_points;
-      c.frame_sum += p;
-      c.frame_unexplained += outcome[i] == Impl::kUnexplained;
-      if (explainer[i] >= 0) m.gauss[static_cast<size_t>(explainer[i])].last_explained_frame = f;
-      const VoxelKey nk = m.NdtKey(p);
-      if (nk != last_nk) gi = gacc.getValue(ToCoord(nk)), last_nk = nk;
-      if (gi >= 0 && m.gauss[static_cast<size_t>(gi)].surf.valid) {
-        Impl::MapGauss& g = m.gauss[static_cast<size_t>(gi)];
-        g.log_stats.Add(p - m.NdtCentre(nk));
-        if (g.last_log_frame != f) {
-          g.last_log_frame = f;
-          ++g.log_frames;
-          g.log_looks += looks;
-        }
+  auto cacc = cell_index->getAccessor();
+  auto gacc = gauss_index->getConstAccessor();
+  // Work points come voxel-sorted: runs of points share a cell and an NDT voxel.
+  VoxelKey last_cell(INT32_MIN, INT32_MIN, INT32_MIN), last_nk = last_cell;
+  int32_t ci = -1, gi = -1;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    if (outcome[i] == kSkip) continue;
+    const Vec3& p = pts[i];
+    const VoxelKey ck = KeyOfPoint(p, res);
+    if (ck != last_cell) ci = CellAt(cacc, ck), last_cell = ck;
+    Cell& c = cells[static_cast<size_t>(ci)];
+    if (c.last_hit_frame != f) {
+      c.last_hit_frame = f;
+      c.frame_points = c.frame_unexplained = 0;
+      c.frame_sum.setZero();
+      touched.push_back(ci);
+    }
+    ++c.frame_points;
+    c.frame_sum += p;
+    c.frame_unexplained += outcome[i] == kUnexplained;
+    if (explainer[i] >= 0) gauss[static_cast<size_t>(explainer[i])].last_explained_frame = f;
+    const VoxelKey nk = NdtKey(p);
+    if (nk != last_nk) gi = gacc.getValue(ToCoord(nk)), last_nk = nk;
+    if (gi >= 0 && gauss[static_cast<size_t>(gi)].surf.valid) {
+      MapGauss& g = gauss[static_cast<size_t>(gi)];
+      g.log_stats.Add(p - NdtCentre(nk));
+      if (g.last_log_frame != f) {
+        g.last_log_frame = f;
+        ++g.log_frames;
+        g.log_looks += looks;
       }
     }
   }
-  for (int32_t ci : touched) {
-    Impl::Cell& c = m.cells[static_cast<size_t>(ci)];
+  for (int32_t t : touched) {
+    Cell& c = cells[static_cast<size_t>(t)];
     ++c.hit_frames;
     c.hit_looks += looks;
     c.last_observed_ns = std::max(c.last_observed_ns, stamp_ns);
   }
+  return touched;
+}
 
-  // 2b. Dynamic-labelled points are no evidence, but they show that their cells were occupied in
+void ChangeAccumulator::Impl::MarkDynamic(const Points& dynamic_points, const Vec3& origin, FrameChangeStats* st) {
+  // Dynamic-labelled points are no evidence, but they show that their cells were occupied in
   // this frame and which map surfaces it saw: rays through them cross nothing.
-  if (dynamic_points != nullptr) {
-    auto cacc = m.cell_index->getConstAccessor();
-    auto gacc = m.gauss_index->getConstAccessor();
-    TileKey tk{INT32_MIN, INT32_MIN};
-    bool loaded = false;
-    for (const Vec3& p : *dynamic_points) {
-      if (!p.allFinite()) continue;
-      const double r2 = (p - origin).squaredNorm();
-      VoxelKey ck;
-      if (r2 < min_sq || r2 > max_sq || !CheckedKeyOfPoint(p, res, &ck)) continue;
-      if (!m.Loaded(p, &tk, &loaded)) continue;
-      ++st.dynamic_points;
-      const int32_t ci = cacc.getValue(ToCoord(ck));
-      if (ci >= 0) m.cells[static_cast<size_t>(ci)].last_occupied_frame = f;
-      const VoxelKey nk = m.NdtKey(p);
-      for (int dx = -1; dx <= 1; ++dx)
-        for (int dy = -1; dy <= 1; ++dy)
-          for (int dz = -1; dz <= 1; ++dz) {
-            const VoxelKey k = nk + VoxelKey(dx, dy, dz);
-            const int32_t gi = gacc.getValue(ToCoord(k));
-            if (gi < 0) continue;
-            Impl::MapGauss& g = m.gauss[static_cast<size_t>(gi)];
-            if (!g.surf.valid) continue;
-            if (internal::MahalanobisSq(p - m.NdtCentre(k) - g.surf.Mean(), g.surf.A()) <= explain_sq) {
-              g.last_explained_frame = f;
-            }
+  const uint32_t f = frame_id;
+  const double explain_sq = config.explain_sigma * config.explain_sigma;
+  auto cacc = cell_index->getConstAccessor();
+  auto gacc = gauss_index->getConstAccessor();
+  TileKey tk{INT32_MIN, INT32_MIN};
+  bool loaded = false;
+  for (const Vec3& p : dynamic_points) {
+    VoxelKey ck;
+    if (!Usable(p, origin, &ck, &tk, &loaded)) continue;
+    ++st->dynamic_points;
+    const int32_t ci = cacc.getValue(ToCoord(ck));
+    if (ci >= 0) cells[static_cast<size_t>(ci)].last_occupied_frame = f;
+    const VoxelKey nk = NdtKey(p);
+    for (int dx = -1; dx <= 1; ++dx)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dz = -1; dz <= 1; ++dz) {
+          const VoxelKey k = nk + VoxelKey(dx, dy, dz);
+          const int32_t gi = gacc.getValue(ToCoord(k));
+          if (gi < 0) continue;
+          MapGauss& g = gauss[static_cast<size_t>(gi)];
+          if (!g.surf.valid) continue;
+          if (internal::MahalanobisSq(p - NdtCentre(k) - g.surf.Mean(), g.surf.A()) <= explain_sq) {
+            g.last_explained_frame = f;
           }
-    }
+        }
   }
+}
 
-  // 3. Rays (parallel, read-only): the cells whose map surface this frame saw through.
-  Points& ray_points = m.ray_points;
+void ChangeAccumulator::Impl::TraceRays(const Points& pts, const Vec3& origin, FrameChangeStats* st,
+                                        std::vector<std::vector<int32_t>>* crossed,
+                                        std::vector<std::vector<int32_t>>* disoccluded) {
+  const ChangeConfig& cfg = config;
+  const uint32_t f = frame_id;
+  const double res = cfg.resolution_m;
   ray_points.clear();
   for (size_t i = 0; i < pts.size(); ++i)
-    if (outcome[i] != Impl::kSkip) ray_points.push_back(pts[i]);
-  DownsampleRays(ray_points, origin, {res, cfg.min_range, cfg.max_range}, &m.rays, &m.ray_scratch);
-  const std::vector<ScanRay>& rays = m.rays;
-  st.rays = rays.size();
+    if (outcome[i] != kSkip) ray_points.push_back(pts[i]);
+  DownsampleRays(ray_points, origin, {res, cfg.min_range_m, cfg.max_range_m}, &rays, &ray_scratch);
+  st->rays = rays.size();
   const size_t n_rchunks = internal::NumChunks(rays.size(), kRayChunk);
-  std::vector<std::vector<int32_t>> chunk_cells(n_rchunks);
-  std::vector<std::vector<int32_t>> chunk_disoccluded(n_rchunks);  // end cells of rays that crossed map surface
+  std::vector<std::vector<int32_t>>& chunk_cells = *crossed;
+  std::vector<std::vector<int32_t>>& chunk_disoccluded = *disoccluded;  // end cells of rays that crossed map surface
+  chunk_cells.assign(n_rchunks, {});
+  chunk_disoccluded.assign(n_rchunks, {});
   const double crossing_sq = cfg.crossing_sigma * cfg.crossing_sigma;
   const double sin_min = std::sin(cfg.min_incidence_deg * M_PI / 180.0);
   internal::ForEachChunk(n_rchunks, cfg.num_threads, [&](size_t ci) {
-    auto gacc = m.gauss_index->getConstAccessor();
-    auto cacc = m.cell_index->getConstAccessor();
+    auto gacc = gauss_index->getConstAccessor();
+    auto cacc = cell_index->getConstAccessor();
     std::vector<OccupiedStep> steps;
     std::vector<int32_t>& out = chunk_cells[ci];
     // Occupied neighbours win (as in dynamic removal): a ray passing within hit_clearance of the
     // centroid of this frame's points in a neighbouring cell skims the edge of a surface that is
     // still there (a pole or a pillar whose map Gaussian reaches into the next cell).
-    const double clear_sq = cfg.hit_clearance * cfg.hit_clearance;
+    const double clear_sq = cfg.hit_clearance_m * cfg.hit_clearance_m;
     auto near_own_hit = [&](const VoxelKey& key, const Vec3& u) {
-      if (!(cfg.hit_clearance > 0.0)) return false;
+      if (!(cfg.hit_clearance_m > 0.0)) return false;
       for (int dx = -1; dx <= 1; ++dx)
         for (int dy = -1; dy <= 1; ++dy)
           for (int dz = -1; dz <= 1; ++dz) {
             if (dx == 0 && dy == 0 && dz == 0) continue;
             const int32_t ni = cacc.getValue(ToCoord(key + VoxelKey(dx, dy, dz)));
             if (ni < 0) continue;
-            const Impl::Cell& nc = m.cells[static_cast<size_t>(ni)];
+            const Cell& nc = cells[static_cast<size_t>(ni)];
             if (nc.last_hit_frame != f || nc.frame_points == 0) continue;
             const Vec3 q = nc.frame_sum / static_cast<double>(nc.frame_points) - origin;
             if ((q - u * q.dot(u)).squaredNorm() <= clear_sq) return true;
@@ -622,11 +666,11 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
       const Vec3 u = (ray.target - origin) / ray.length;
       double usable = ray.length;
       if (!ray.truncated) {
-        double skip = cfg.surface_margin;
-        const int32_t eg = gacc.getValue(ToCoord(m.NdtKey(ray.target)));
-        if (eg >= 0 && m.gauss[static_cast<size_t>(eg)].surf.valid && m.gauss[static_cast<size_t>(eg)].surf.planar) {
-          const double sin_a = std::abs(u.dot(m.gauss[static_cast<size_t>(eg)].surf.Normal()));
-          skip = std::min(cfg.max_grazing_skip, cfg.surface_margin / std::max(sin_a, 1e-6));
+        double skip = cfg.surface_margin_m;
+        const int32_t eg = gacc.getValue(ToCoord(NdtKey(ray.target)));
+        if (eg >= 0 && gauss[static_cast<size_t>(eg)].surf.valid && gauss[static_cast<size_t>(eg)].surf.planar) {
+          const double sin_a = std::abs(u.dot(gauss[static_cast<size_t>(eg)].surf.Normal()));
+          skip = std::min(cfg.max_grazing_skip_m, cfg.surface_margin_m / std::max(sin_a, 1e-6));
         }
         usable -= skip;
       }
@@ -638,7 +682,7 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
       for (const OccupiedStep& step : steps) {
         if (step.step >= n || step.t_in >= usable) break;
         const int32_t cell_i = step.value;
-        const Impl::Cell& c = m.cells[static_cast<size_t>(cell_i)];
+        const Cell& c = cells[static_cast<size_t>(cell_i)];
         if (c.last_hit_frame == f || c.last_occupied_frame == f) continue;  // hit by this frame: occupied wins
         const double len = std::min(step.t_out, usable) - step.t_in;
         if (!c.map_surface) {
@@ -649,8 +693,8 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
           if (len >= res / 2) out.push_back(cell_i);
           continue;
         }
-        const Impl::MapGauss& g = m.gauss[static_cast<size_t>(c.gauss)];
-        const Vec3 start = (origin - m.NdtCentre(g.key)) + u * step.t_in - g.surf.Mean();
+        const MapGauss& g = gauss[static_cast<size_t>(c.gauss)];
+        const Vec3 start = (origin - NdtCentre(g.key)) + u * step.t_in - g.surf.Mean();
         // Occlusion (any shape): the ray went through the core of map surface, in a cell this
         // frame did not hit: in the map, what lies beyond was hidden from here.
         if (!occluded && internal::MinMahalanobisSq(start, u, g.surf.A(), len) <= crossing_sq) occluded = true;
@@ -660,7 +704,7 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
           // layer may know this cell as solid surface (mixed_min_map_hits).
           if (cfg.mixed_min_map_hits > 0 && c.map_hits >= cfg.mixed_min_map_hits &&
               c.map_misses <= cfg.mixed_max_map_miss_ratio * static_cast<double>(c.map_hits + c.map_misses) &&
-              step.t_in < cfg.mixed_max_range && len >= res / 2 && !near_own_hit(step.key, u)) {
+              step.t_in < cfg.mixed_max_range_m && len >= res / 2 && !near_own_hit(step.key, u)) {
             out.push_back(cell_i);
             crossed_surface = true;
           }
@@ -696,15 +740,24 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
       }
     }
   });
+}
+
+void ChangeAccumulator::Impl::Tally(const std::vector<int32_t>& touched,
+                                    const std::vector<std::vector<int32_t>>& crossed,
+                                    const std::vector<std::vector<int32_t>>& disoccluded, double looks,
+                                    int64_t stamp_ns, FrameChangeStats* st) {
+  const uint32_t f = frame_id;
+  const std::vector<std::vector<int32_t>>& chunk_cells = crossed;
+  const std::vector<std::vector<int32_t>>& chunk_disoccluded = disoccluded;
   for (const auto& chunk : chunk_disoccluded)
-    for (int32_t ci : chunk) m.cells[static_cast<size_t>(ci)].last_disoccluded_frame = f;
+    for (int32_t ci : chunk) cells[static_cast<size_t>(ci)].last_disoccluded_frame = f;
   // Unexplained hits, now that the rays tell which ones the frame sees only through map surface
   // (new visibility behind a removed object, not new surface).
   for (int32_t ci : touched) {
-    Impl::Cell& c = m.cells[static_cast<size_t>(ci)];
+    Cell& c = cells[static_cast<size_t>(ci)];
     if (2 * c.frame_unexplained <= c.frame_points) continue;
     if (c.last_disoccluded_frame == f) {
-      ++st.disoccluded_cells;
+      ++st->disoccluded_cells;
       ++c.disoccluded_frames;
       c.disoccluded_looks += looks;
       continue;
@@ -716,20 +769,19 @@ Result<FrameChangeStats> ChangeAccumulator::AddFrame(const Points& pts, const Ve
   }
   for (const auto& chunk : chunk_cells) {
     for (int32_t ci : chunk) {
-      Impl::Cell& c = m.cells[static_cast<size_t>(ci)];
+      Cell& c = cells[static_cast<size_t>(ci)];
       if (c.last_ray_frame == f) continue;
       c.last_ray_frame = f;
       ++c.crossed_frames;
       c.crossed_looks += looks;
       c.last_observed_ns = std::max(c.last_observed_ns, stamp_ns);
       if (c.map_surface) {
-        ++st.crossed_cells;
+        ++st->crossed_cells;
         if (c.first_support_ns == 0 || stamp_ns < c.first_support_ns) c.first_support_ns = stamp_ns;
         c.last_support_ns = std::max(c.last_support_ns, stamp_ns);
       }
     }
   }
-  return st;
 }
 
 ChangeMask ChangeAccumulator::Finish() const {
@@ -860,7 +912,7 @@ ChangeMask ChangeAccumulator::Finish() const {
     stats.removed += c.type == ChangeType::kRemoved;
     stats.changed += c.type == ChangeType::kChanged;
   }
-  return ChangeMask(cfg.resolution, m.tile_size, std::move(out), stats);
+  return ChangeMask(cfg.resolution_m, m.tile_size, std::move(out), stats);
 }
 
 }  // namespace hdmap::core

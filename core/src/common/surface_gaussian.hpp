@@ -22,7 +22,7 @@ inline Eigen::SelfAdjointEigenSolver<Mat3> Eigen3(const Mat3& m) {
 
 struct SurfaceParams {
   double eigenvalue_floor_ratio = 0.01;  // as NDT
-  double sigma_floor = 0.03;             // isotropic σ added (m)
+  double sigma_floor_m = 0.03;           // isotropic σ added (m)
   uint32_t min_gaussian_points = 3;      // fewer: isotropic blob of blob_sigma
   double blob_sigma = 0.125;             // σ of that blob (m)
   double planar_ratio = 0.1;             // λmin ≤ r·λmid and λmid ≥ r·λmax
@@ -79,7 +79,7 @@ inline PackedSurface MakeSurface(const VoxelStats& s, const SurfaceParams& p) {
       cov = es.eigenvectors() * ev.asDiagonal() * es.eigenvectors().transpose();
     }
   }
-  cov += Mat3::Identity() * (p.sigma_floor * p.sigma_floor);
+  cov += Mat3::Identity() * (p.sigma_floor_m * p.sigma_floor_m);
   const Mat3 a = cov.inverse();
   if (!a.allFinite() || !mean.allFinite()) return out;
   for (int i = 0; i < 3; ++i) out.mean[i] = static_cast<float>(mean[i]);
@@ -103,7 +103,7 @@ inline PackedSurface MakeSurface(const VoxelStats& s, const SurfaceParams& p) {
 /// direction would be arbitrary).
 /// `across_var`, when given, receives the smallest eigenvalue of the covariance (the surface's
 /// own thickness², before any floor).
-inline bool AcrossSurfaceInverse(const VoxelStats& s, double in_plane_sigma, double sigma_floor, Vec3* mean, Mat3* a,
+inline bool AcrossSurfaceInverse(const VoxelStats& s, double in_plane_sigma, double sigma_floor_m, Vec3* mean, Mat3* a,
                                  double min_extent = 0.0, double* across_var = nullptr) {
   if (s.count < 3) return false;
   const Eigen::SelfAdjointEigenSolver<Mat3> es = Eigen3(s.Covariance());
@@ -113,7 +113,7 @@ inline bool AcrossSurfaceInverse(const VoxelStats& s, double in_plane_sigma, dou
   if (min_extent > 0.0 && ev[1] < min_extent * min_extent) return false;
   ev[0] = std::max(ev[0], 0.0);
   for (int i = 1; i < 3; ++i) ev[i] = std::max(ev[i], in_plane_sigma * in_plane_sigma);
-  ev += Vec3::Constant(sigma_floor * sigma_floor);
+  ev += Vec3::Constant(sigma_floor_m * sigma_floor_m);
   *a = es.eigenvectors() * ev.cwiseInverse().asDiagonal() * es.eigenvectors().transpose();
   *mean = s.Mean();
   return a->allFinite() && mean->allFinite();

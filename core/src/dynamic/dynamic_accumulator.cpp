@@ -22,18 +22,18 @@ bool InRange01(double v) { return v >= 0.0 && v <= 1.0; }
 
 Status DynamicConfig::Validate() const {
   auto positive = [](double v) { return v > 0.0 && std::isfinite(v); };
-  if (!positive(resolution)) return Status::InvalidArgument("dynamic: resolution must be > 0");
-  if (!(min_range >= 0.0) || !positive(max_range) || !(min_range < max_range)) {
-    return Status::InvalidArgument("dynamic: need 0 <= min_range < max_range");
+  if (!positive(resolution_m)) return Status::InvalidArgument("dynamic: resolution_m must be > 0");
+  if (!(min_range_m >= 0.0) || !positive(max_range_m) || !(min_range_m < max_range_m)) {
+    return Status::InvalidArgument("dynamic: need 0 <= min_range_m < max_range_m");
   }
   if (!(eigenvalue_floor_ratio > 0.0 && eigenvalue_floor_ratio <= 1.0)) {
     return Status::InvalidArgument("dynamic: eigenvalue_floor_ratio must be in (0, 1]");
   }
-  if (!positive(sigma_floor)) return Status::InvalidArgument("dynamic: sigma_floor must be > 0");
+  if (!positive(sigma_floor_m)) return Status::InvalidArgument("dynamic: sigma_floor_m must be > 0");
   if (!InRange01(planar_ratio)) return Status::InvalidArgument("dynamic: planar_ratio must be in [0, 1]");
-  if (!positive(sparse_sigma)) return Status::InvalidArgument("dynamic: sparse_sigma must be > 0");
-  if (!(hit_clearance >= 0.0) || !std::isfinite(hit_clearance)) {
-    return Status::InvalidArgument("dynamic: hit_clearance must be >= 0");
+  if (!positive(sparse_sigma_m)) return Status::InvalidArgument("dynamic: sparse_sigma_m must be > 0");
+  if (!(hit_clearance_m >= 0.0) || !std::isfinite(hit_clearance_m)) {
+    return Status::InvalidArgument("dynamic: hit_clearance_m must be >= 0");
   }
   if (!(min_incidence_deg >= 0.0 && min_incidence_deg < 90.0)) {
     return Status::InvalidArgument("dynamic: min_incidence_deg must be in [0, 90)");
@@ -42,8 +42,8 @@ Status DynamicConfig::Validate() const {
   if (skip_voxels_before_hit < 0 || skip_voxels_before_hit > 16) {
     return Status::InvalidArgument("dynamic: skip_voxels_before_hit must be in [0, 16]");
   }
-  if (!(surface_margin >= 0.0) || !(max_grazing_skip >= 0.0) || !std::isfinite(max_grazing_skip)) {
-    return Status::InvalidArgument("dynamic: surface_margin and max_grazing_skip must be >= 0");
+  if (!(surface_margin_m >= 0.0) || !(max_grazing_skip_m >= 0.0) || !std::isfinite(max_grazing_skip_m)) {
+    return Status::InvalidArgument("dynamic: surface_margin_m and max_grazing_skip_m must be >= 0");
   }
   if (min_misses < 1) return Status::InvalidArgument("dynamic: min_misses must be >= 1");
   if (!InRange01(min_miss_ratio) || !InRange01(grow_min_miss_ratio)) {
@@ -58,7 +58,7 @@ Status DynamicConfig::Validate() const {
   if (min_mixed_scans < 1) return Status::InvalidArgument("dynamic: min_mixed_scans must be >= 1");
   if (!InRange01(min_mixed_share)) return Status::InvalidArgument("dynamic: min_mixed_share must be in [0, 1]");
   if (!positive(static_part_sigma)) return Status::InvalidArgument("dynamic: static_part_sigma must be > 0");
-  if (!positive(part_max_sigma)) return Status::InvalidArgument("dynamic: part_max_sigma must be > 0");
+  if (!positive(part_max_sigma_m)) return Status::InvalidArgument("dynamic: part_max_sigma_m must be > 0");
   if (!(co_miss_crossing_sigma >= crossing_sigma) || !std::isfinite(co_miss_crossing_sigma))
     return Status::InvalidArgument("dynamic: co_miss_crossing_sigma must be finite and >= crossing_sigma");
   if (num_threads < 0) return Status::InvalidArgument("dynamic: num_threads must be >= 0");
@@ -187,7 +187,7 @@ struct DynamicAccumulator::Impl {
 
   void Freeze() {
     if (frozen) return;
-    const double res = config.resolution;
+    const double res = config.resolution_m;
     surfaces.resize(stats.size());
     auto acc = index->getConstAccessor();
     for (size_t i = 0; i < stats.size(); ++i) {
@@ -221,6 +221,19 @@ struct DynamicAccumulator::Impl {
     stats.shrink_to_fit();
     frozen = true;
   }
+
+  // --- the parts of AddRayScan, in order (scan_id is the scan's) ---
+  // Hits (sequential): the voxels this scan must not see through, with this scan's ray target
+  // and own surface per voxel for the clearance tests. Returns each ray's end voxel (or -1).
+  std::vector<int32_t> MarkHits(int64_t stamp_ns, DynamicScanStats* st);
+  // Misses (parallel, read-only on the grid, the surfaces and this scan's hits): per chunk of
+  // rays the voxels whose surface one of its rays crossed (chunk_misses). Returns the voxels
+  // traversed per chunk.
+  std::vector<size_t> CollectMisses(const Vec3& origin, const std::vector<int32_t>& end_index);
+  // At most one miss per voxel and scan, applied in fixed sweeps; returns the thin co-missed voxels.
+  std::vector<int32_t> ApplyMisses(size_t n_chunks, int64_t stamp_ns, DynamicScanStats* st);
+  // The persistent part of the co-missed voxels: this scan's points in them.
+  void AddPersistentParts(const Points& pts, const Vec3& origin, std::vector<int32_t> co_missed);
 };
 
 DynamicAccumulator::DynamicAccumulator(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -234,9 +247,9 @@ Result<DynamicAccumulator> DynamicAccumulator::Create(const DynamicConfig& confi
   auto impl = std::make_unique<Impl>();
   impl->config = config;
   impl->surface_params.eigenvalue_floor_ratio = config.eigenvalue_floor_ratio;
-  impl->surface_params.sigma_floor = config.sigma_floor;
+  impl->surface_params.sigma_floor_m = config.sigma_floor_m;
   impl->surface_params.min_gaussian_points = config.min_gaussian_points;
-  impl->surface_params.blob_sigma = config.sparse_sigma;
+  impl->surface_params.blob_sigma = config.sparse_sigma_m;
   impl->surface_params.planar_ratio = config.planar_ratio;
   return DynamicAccumulator(std::move(impl));
 }
@@ -261,9 +274,9 @@ Status DynamicAccumulator::AddSurfaceScan(const Points& pts, const Vec3& origin)
   Impl& m = *impl_;
   if (m.frozen) return Status::FailedPrecondition("dynamic: AddSurfaceScan after ray casting began");
   if (!origin.allFinite()) return Status::InvalidArgument("dynamic: non-finite sensor origin");
-  const double res = m.config.resolution;
-  const double min_sq = m.config.min_range * m.config.min_range;
-  const double max_sq = m.config.max_range * m.config.max_range;
+  const double res = m.config.resolution_m;
+  const double min_sq = m.config.min_range_m * m.config.min_range_m;
+  const double max_sq = m.config.max_range_m * m.config.max_range_m;
   auto acc = m.index->getAccessor();
   for (const Vec3& p : pts) {
     if (!p.allFinite()) continue;
@@ -289,71 +302,88 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
   if (!origin.allFinite()) return Status::InvalidArgument("dynamic: non-finite sensor origin");
   m.Freeze();
   const DynamicConfig& cfg = m.config;
-  const double res = cfg.resolution;
-  const uint32_t scan = ++m.scan_id;
+  ++m.scan_id;
   ++m.ray_scans;
 
   DynamicScanStats st;
   for (const Vec3& p : pts) st.points += p.allFinite() ? 1 : 0;
-  DownsampleRays(pts, origin, {res, cfg.min_range, cfg.max_range}, &m.rays, &m.ray_scratch);
-  const std::vector<ScanRay>& rays = m.rays;
-  st.rays = rays.size();
+  DownsampleRays(pts, origin, {cfg.resolution_m, cfg.min_range_m, cfg.max_range_m}, &m.rays, &m.ray_scratch);
+  st.rays = m.rays.size();
 
+  const std::vector<int32_t> end_index = m.MarkHits(stamp_ns, &st);
+  const std::vector<size_t> chunk_steps = m.CollectMisses(origin, end_index);
+  for (size_t steps : chunk_steps) st.voxels_traversed += steps;
+  const std::vector<int32_t> co_missed = m.ApplyMisses(chunk_steps.size(), stamp_ns, &st);
+  m.AddPersistentParts(pts, origin, co_missed);
+  return st;
+}
+
+std::vector<int32_t> DynamicAccumulator::Impl::MarkHits(int64_t stamp_ns, DynamicScanStats* st) {
+  const DynamicConfig& cfg = config;
+  const double res = cfg.resolution_m;
+  const uint32_t scan = scan_id;
   // Hits first (sequential): they mark the voxels this scan must not see through and keep this
   // scan's ray target per voxel for the clearance tests.
   std::vector<int32_t> end_index(rays.size(), -1);
-  const double part_max_var = cfg.part_max_sigma * cfg.part_max_sigma;
+  const double part_max_var = cfg.part_max_sigma_m * cfg.part_max_sigma_m;
   {
-    auto acc = m.index->getConstAccessor();
+    auto acc = index->getConstAccessor();
     for (size_t r = 0; r < rays.size(); ++r) {
       if (rays[r].truncated) {
-        ++st.truncated_rays;
+        ++st->truncated_rays;
         continue;
       }
       const int32_t i = acc.getValue(ToCoord(rays[r].end_key));
       end_index[r] = i;
       if (i < 0) {
-        ++st.unknown_end_voxels;
+        ++st->unknown_end_voxels;
         continue;
       }
-      Impl::Counts& c = m.counts[static_cast<size_t>(i)];
+      Counts& c = counts[static_cast<size_t>(i)];
       if (c.last_hit_scan != scan) {
         c.last_hit_scan = scan;
         ++c.hits;
-        ++st.hit_voxels;
+        ++st->hit_voxels;
       }
       c.last_ns = std::max(c.last_ns, stamp_ns);
-      m.scan_hit[static_cast<size_t>(i)] = (rays[r].target - VoxelCentre(rays[r].end_key, res)).cast<float>();
+      scan_hit[static_cast<size_t>(i)] = (rays[r].target - VoxelCentre(rays[r].end_key, res)).cast<float>();
       // This scan's own surface in the voxel, for the co-miss test (across-surface distance).
-      internal::PackedSurface& own = m.scan_surface[static_cast<size_t>(i)];
+      internal::PackedSurface& own = scan_surface[static_cast<size_t>(i)];
       own = internal::PackedSurface{};
-      m.scan_thin[static_cast<size_t>(i)] = 0;
+      scan_thin[static_cast<size_t>(i)] = 0;
       Vec3 mean;
       Mat3 a;
       double across_var = 0.0;
-      if (internal::AcrossSurfaceInverse(rays[r].stats, res / 2, cfg.sigma_floor, &mean, &a, 0.0, &across_var)) {
+      if (internal::AcrossSurfaceInverse(rays[r].stats, res / 2, cfg.sigma_floor_m, &mean, &a, 0.0, &across_var)) {
         own = internal::Pack(mean, a);
         // Only a thin surface may become (part of) the voxel's persistent part.
-        m.scan_thin[static_cast<size_t>(i)] = across_var <= part_max_var ? 1 : 0;
+        scan_thin[static_cast<size_t>(i)] = across_var <= part_max_var ? 1 : 0;
       }
     }
   }
 
+  return end_index;
+}
+
+std::vector<size_t> DynamicAccumulator::Impl::CollectMisses(const Vec3& origin, const std::vector<int32_t>& end_index) {
+  const DynamicConfig& cfg = config;
+  const double res = cfg.resolution_m;
+  const uint32_t scan = scan_id;
   // Misses (parallel, read-only on the grid, the surfaces and this scan's hits): each chunk lists
   // the voxels whose surface one of its rays crossed.
   const size_t n_chunks = internal::NumChunks(rays.size(), kRayChunk);
-  m.chunk_misses.resize(std::max(m.chunk_misses.size(), n_chunks));
+  chunk_misses.resize(std::max(chunk_misses.size(), n_chunks));
   std::vector<size_t> chunk_steps(n_chunks, 0);
   const size_t skip_last = static_cast<size_t>(cfg.skip_voxels_before_hit) + 1;  // + the end voxel
   const double crossing_sq = cfg.crossing_sigma * cfg.crossing_sigma;
   const double co_crossing_sq = cfg.co_miss_crossing_sigma * cfg.co_miss_crossing_sigma;
-  const double clearance_sq = cfg.hit_clearance * cfg.hit_clearance;
+  const double clearance_sq = cfg.hit_clearance_m * cfg.hit_clearance_m;
   const double static_part_sq = cfg.static_part_sigma * cfg.static_part_sigma;
   const double sin_min_incidence = std::sin(cfg.min_incidence_deg * M_PI / 180.0);
   internal::ForEachChunk(n_chunks, cfg.num_threads, [&](size_t ci) {
-    std::vector<Impl::MissEntry>& out = m.chunk_misses[ci];
+    std::vector<MissEntry>& out = chunk_misses[ci];
     out.clear();
-    auto acc = m.index->getConstAccessor();
+    auto acc = index->getConstAccessor();
     std::vector<OccupiedStep> steps;
     // Does this scan have a hit within the clearance of x (relative to the centre of `key`) in
     // `key`'s neighbourhood (with_self: `key` itself included)?
@@ -363,8 +393,8 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
           for (int dz = -1; dz <= 1; ++dz) {
             if (!with_self && dx == 0 && dy == 0 && dz == 0) continue;
             const int32_t j = acc.getValue(ToCoord(key + VoxelKey(dx, dy, dz)));
-            if (j < 0 || m.counts[static_cast<size_t>(j)].last_hit_scan != scan) continue;
-            const Vec3 h = m.scan_hit[static_cast<size_t>(j)].cast<double>() + Vec3(dx, dy, dz) * res;
+            if (j < 0 || counts[static_cast<size_t>(j)].last_hit_scan != scan) continue;
+            const Vec3 h = scan_hit[static_cast<size_t>(j)].cast<double>() + Vec3(dx, dy, dz) * res;
             if ((h - x).squaredNorm() <= clearance_sq) return true;
           }
       return false;
@@ -372,8 +402,8 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
     // Does x (relative to the centre of voxel i, hit by this scan) lie clear of this scan's own
     // surface there: further than static_part_sigma across it (1-2 points: than hit_clearance)?
     auto clear_of_scan_surface = [&](size_t i, const Vec3& x) {
-      const internal::PackedSurface& own = m.scan_surface[i];
-      if (!own.valid) return (x - m.scan_hit[i].cast<double>()).squaredNorm() > clearance_sq;
+      const internal::PackedSurface& own = scan_surface[i];
+      if (!own.valid) return (x - scan_hit[i].cast<double>()).squaredNorm() > clearance_sq;
       return internal::MahalanobisSq(x - own.Mean(), own.A()) > static_part_sq;
     };
     const size_t r_end = std::min(rays.size(), (ci + 1) * kRayChunk);
@@ -385,13 +415,13 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
       size_t drop = 0;             // voxels at the end of the walk that get no miss
       if (!ray.truncated) {
         drop = skip_last;
-        double skip = cfg.surface_margin;
+        double skip = cfg.surface_margin_m;
         const int32_t ei = end_index[r];
         if (ei >= 0) {
-          const internal::PackedSurface& es = m.surfaces[static_cast<size_t>(ei)];
+          const internal::PackedSurface& es = surfaces[static_cast<size_t>(ei)];
           if (es.planar) {
             const double sin_a = std::abs(u.dot(es.Normal()));
-            skip = std::min(cfg.max_grazing_skip, cfg.surface_margin / std::max(sin_a, 1e-6));
+            skip = std::min(cfg.max_grazing_skip_m, cfg.surface_margin_m / std::max(sin_a, 1e-6));
           }
         }
         usable -= skip;
@@ -404,13 +434,13 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
       for (const OccupiedStep& step : steps) {
         if (step.step >= n || step.t_in >= usable) break;
         const int32_t i = step.value;
-        const internal::PackedSurface& sf = m.surfaces[static_cast<size_t>(i)];
+        const internal::PackedSurface& sf = surfaces[static_cast<size_t>(i)];
         if (!sf.valid) continue;
         const double len = std::min(step.t_out, usable) - step.t_in;
         const Vec3 start = (origin - VoxelCentre(step.key, res)) + u * step.t_in - sf.Mean();
         const Mat3 a = sf.A();
         const double d2 = internal::MinMahalanobisSq(start, u, a, len);
-        const bool hit_here = m.counts[static_cast<size_t>(i)].last_hit_scan == scan;
+        const bool hit_here = counts[static_cast<size_t>(i)].last_hit_scan == scan;
         if (d2 > (hit_here ? co_crossing_sq : crossing_sq)) continue;
         // The crossing point, relative to the voxel's centre.
         const Vec3 x = start + sf.Mean() + u * internal::ClosestParam(start, u, a, len);
@@ -420,56 +450,67 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
           // Hit by this scan: occupied wins, unless the ray crossed clear of this scan's surface
           // in the voxel (and of its hits nearby).
           if (!weak && clear_of_scan_surface(static_cast<size_t>(i), x) && !near_hit(step.key, x, false)) {
-            out.push_back({i, Impl::Kind::kCoMiss});
+            out.push_back({i, Kind::kCoMiss});
           }
           continue;
         }
-        if (cfg.hit_clearance > 0.0 && near_hit(step.key, x, false)) continue;
-        out.push_back({i, weak ? Impl::Kind::kGrazing : Impl::Kind::kMiss});
+        if (cfg.hit_clearance_m > 0.0 && near_hit(step.key, x, false)) continue;
+        out.push_back({i, weak ? Kind::kGrazing : Kind::kMiss});
       }
     }
   });
 
+  return chunk_steps;
+}
+
+std::vector<int32_t> DynamicAccumulator::Impl::ApplyMisses(size_t n_chunks, int64_t stamp_ns, DynamicScanStats* st) {
+  const uint32_t scan = scan_id;
   // Per scan a voxel gets at most one miss: a real one if any ray gave one, else a grazing one
   // (hit voxels: at most one co-miss). Kinds are applied in fixed sweeps, so the outcome does not
   // depend on the chunk order.
   std::vector<int32_t> co_missed;
-  for (Impl::Kind kind : {Impl::Kind::kMiss, Impl::Kind::kGrazing, Impl::Kind::kCoMiss}) {
+  for (Kind kind : {Kind::kMiss, Kind::kGrazing, Kind::kCoMiss}) {
     for (size_t ci = 0; ci < n_chunks; ++ci) {
-      for (const Impl::MissEntry& e : m.chunk_misses[ci]) {
+      for (const MissEntry& e : chunk_misses[ci]) {
         if (e.kind != kind) continue;
-        Impl::Counts& c = m.counts[static_cast<size_t>(e.voxel)];
+        Counts& c = counts[static_cast<size_t>(e.voxel)];
         if (c.last_miss_scan == scan) continue;
         c.last_miss_scan = scan;
         c.last_ns = std::max(c.last_ns, stamp_ns);
-        if (kind == Impl::Kind::kMiss) {
+        if (kind == Kind::kMiss) {
           ++c.misses;
-          ++st.miss_voxels;
-        } else if (kind == Impl::Kind::kGrazing) {
+          ++st->miss_voxels;
+        } else if (kind == Kind::kGrazing) {
           ++c.grazing;
-          ++st.grazing_voxels;
+          ++st->grazing_voxels;
         } else {
           ++c.co_misses;
-          ++st.co_miss_voxels;
-          if (m.scan_thin[static_cast<size_t>(e.voxel)]) co_missed.push_back(e.voxel);
+          ++st->co_miss_voxels;
+          if (scan_thin[static_cast<size_t>(e.voxel)]) co_missed.push_back(e.voxel);
         }
       }
     }
   }
-  for (size_t ci = 0; ci < n_chunks; ++ci) st.voxels_traversed += chunk_steps[ci];
+  return co_missed;
+}
+
+void DynamicAccumulator::Impl::AddPersistentParts(const Points& pts, const Vec3& origin,
+                                                  std::vector<int32_t> co_missed) {
+  const DynamicConfig& cfg = config;
+  const double res = cfg.resolution_m;
   // The persistent part of a voxel: this scan's points in it when the scan also saw through it
   // and they lie on a thin surface (a scan that still held the transient object there does not).
   if (!co_missed.empty()) {
     std::sort(co_missed.begin(), co_missed.end());
     for (int32_t v : co_missed) {
-      int32_t& slot = m.part_of[static_cast<size_t>(v)];
+      int32_t& slot = part_of[static_cast<size_t>(v)];
       if (slot < 0) {
-        slot = static_cast<int32_t>(m.parts.size());
-        m.parts.emplace_back();
+        slot = static_cast<int32_t>(parts.size());
+        parts.emplace_back();
       }
     }
-    auto acc = m.index->getConstAccessor();
-    const double min_sq = cfg.min_range * cfg.min_range, max_sq = cfg.max_range * cfg.max_range;
+    auto acc = index->getConstAccessor();
+    const double min_sq = cfg.min_range_m * cfg.min_range_m, max_sq = cfg.max_range_m * cfg.max_range_m;
     for (const Vec3& p : pts) {
       if (!p.allFinite()) continue;
       const double r2 = (p - origin).squaredNorm();
@@ -477,10 +518,9 @@ Result<DynamicScanStats> DynamicAccumulator::AddRayScan(const Points& pts, const
       if (r2 < min_sq || r2 > max_sq || !CheckedKeyOfPoint(p, res, &k)) continue;
       const int32_t i = acc.getValue(ToCoord(k));
       if (i < 0 || !std::binary_search(co_missed.begin(), co_missed.end(), i)) continue;
-      m.parts[static_cast<size_t>(m.part_of[static_cast<size_t>(i)])].Add(p - VoxelCentre(k, res));
+      parts[static_cast<size_t>(part_of[static_cast<size_t>(i)])].Add(p - VoxelCentre(k, res));
     }
   }
-  return st;
 }
 
 DynamicMap DynamicAccumulator::Classify() {
@@ -488,7 +528,7 @@ DynamicMap DynamicAccumulator::Classify() {
   m.Freeze();
   const DynamicConfig& cfg = m.config;
   auto impl = std::make_shared<DynamicMap::Impl>();
-  impl->res = cfg.resolution;
+  impl->res = cfg.resolution_m;
   impl->static_part_sq = cfg.static_part_sigma * cfg.static_part_sigma;
   impl->index = m.index;  // frozen: phase 2 never changes the grid
   const size_t n = m.keys.size();
@@ -516,8 +556,8 @@ DynamicMap DynamicAccumulator::Classify() {
       // than static_part_sigma across it are dynamic.
       Vec3 mean;
       Mat3 a;
-      if (internal::AcrossSurfaceInverse(m.parts[static_cast<size_t>(m.part_of[i])], cfg.resolution / 2,
-                                         cfg.sigma_floor, &mean, &a, cfg.resolution / 10)) {
+      if (internal::AcrossSurfaceInverse(m.parts[static_cast<size_t>(m.part_of[i])], cfg.resolution_m / 2,
+                                         cfg.sigma_floor_m, &mean, &a, cfg.resolution_m / 10)) {
         part = internal::Pack(mean, a);
       }
     }

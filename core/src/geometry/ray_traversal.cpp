@@ -73,8 +73,8 @@ void DownsampleRays(const Points& map_points, const Vec3& origin, const RaySampl
                     std::vector<ScanRay>* out_rays, RayScratch* scratch) {
   std::vector<ScanRay>& out = *out_rays;
   out.clear();
-  const double res = config.resolution;
-  if (!origin.allFinite() || !(res > 0.0) || !std::isfinite(res) || !(config.max_range > 0.0)) return;
+  const double res = config.resolution_m;
+  if (!origin.allFinite() || !(res > 0.0) || !std::isfinite(res) || !(config.max_range_m > 0.0)) return;
   if ((origin / res).cwiseAbs().maxCoeff() > kMaxVoxelKeyMagnitude) return;
   if (map_points.size() >= (size_t{1} << 31)) return;  // indices are packed in 31 bits
   // Sort compact (key, point) records, then gather each key's points.
@@ -82,13 +82,13 @@ void DownsampleRays(const Points& map_points, const Vec3& origin, const RaySampl
   entries.clear();
   entries.reserve(map_points.size());
   auto it_of = [](const Entry& e) { return static_cast<uint32_t>(e[3]); };
-  const double min_sq = config.min_range * config.min_range;
-  const double max_sq = config.max_range * config.max_range;
+  const double min_sq = config.min_range_m * config.min_range_m;
+  const double max_sq = config.max_range_m * config.max_range_m;
   auto end_point = [&](uint32_t i, bool truncated) -> Vec3 {
     const Vec3& p = map_points[i];
     if (!truncated) return p;
     const Vec3 d = p - origin;
-    return origin + d * (config.max_range / d.norm());
+    return origin + d * (config.max_range_m / d.norm());
   };
   for (uint32_t i = 0; i < map_points.size(); ++i) {
     const Vec3& p = map_points[i];

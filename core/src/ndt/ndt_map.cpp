@@ -19,7 +19,7 @@ bool KeyLess(const VoxelKey& a, const VoxelKey& b) {
 }
 
 Status ValidateConfig(const NdtMapConfig& c) {
-  if (!(c.resolution > 0.0) || !std::isfinite(c.resolution)) {
+  if (!(c.resolution_m > 0.0) || !std::isfinite(c.resolution_m)) {
     return Status::InvalidArgument("ndt map: resolution must be a positive finite number");
   }
   if (c.min_points < 3) return Status::InvalidArgument("ndt map: min_points must be >= 3");
@@ -67,7 +67,7 @@ std::vector<KeyedStats> NdtMap::Accumulate(const Points& points, double resoluti
 
 Result<NdtMap> NdtMap::Build(const Points& points, const NdtMapConfig& config) {
   HDMAP_RETURN_IF_ERROR(ValidateConfig(config));
-  const auto stats = Accumulate(points, config.resolution);
+  const auto stats = Accumulate(points, config.resolution_m);
   return FromStats(stats, config);
 }
 
@@ -89,7 +89,7 @@ Result<NdtMap> NdtMap::FromStats(std::span<const KeyedStats> stats, const NdtMap
 
   auto impl = std::make_shared<Impl>();
   impl->config = config;
-  impl->inv_res = 1.0 / config.resolution;
+  impl->inv_res = 1.0 / config.resolution_m;
   impl->index = openvdb::Int32Grid::create(-1);
   auto acc = impl->index->getAccessor();
   Vec3 lo = Vec3::Constant(std::numeric_limits<double>::infinity());
@@ -100,7 +100,7 @@ Result<NdtMap> NdtMap::FromStats(std::span<const KeyedStats> stats, const NdtMap
     if (!RegularizedCovariance(ks.stats.Covariance(), config.eigenvalue_floor_ratio, &cov)) continue;
     NdtCell c;
     c.key = ks.key;
-    c.mean = (ks.key.cast<double>() + Vec3::Constant(0.5)) * config.resolution + ks.stats.Mean();
+    c.mean = (ks.key.cast<double>() + Vec3::Constant(0.5)) * config.resolution_m + ks.stats.Mean();
     c.cov = cov;
     c.inv_cov = cov.inverse();
     c.count = ks.stats.count;
@@ -117,23 +117,27 @@ Result<NdtMap> NdtMap::FromStats(std::span<const KeyedStats> stats, const NdtMap
     acc.setValue(openvdb::Coord(ks.key.x(), ks.key.y(), ks.key.z()), static_cast<int32_t>(impl->cells.size()));
     Impl::Hot h;
     for (int i = 0; i < 3; ++i) h.mean[i] = c.mean[i];
-    h.icov[0] = c.inv_cov(0, 0); h.icov[1] = c.inv_cov(0, 1); h.icov[2] = c.inv_cov(0, 2);
-    h.icov[3] = c.inv_cov(1, 1); h.icov[4] = c.inv_cov(1, 2); h.icov[5] = c.inv_cov(2, 2);
+    h.icov[0] = c.inv_cov(0, 0);
+    h.icov[1] = c.inv_cov(0, 1);
+    h.icov[2] = c.inv_cov(0, 2);
+    h.icov[3] = c.inv_cov(1, 1);
+    h.icov[4] = c.inv_cov(1, 2);
+    h.icov[5] = c.inv_cov(2, 2);
     impl->hot.push_back(h);
     lo = lo.cwiseMin(c.mean);
     hi = hi.cwiseMax(c.mean);
     impl->cells.push_back(c);
   }
   if (impl->cells.empty()) {
-    return Status::InvalidArgument("ndt map: no voxel has at least min_points (" +
-                                   std::to_string(config.min_points) + ") points");
+    return Status::InvalidArgument("ndt map: no voxel has at least min_points (" + std::to_string(config.min_points) +
+                                   ") points");
   }
   impl->lo = lo;
   impl->hi = hi;
   return NdtMap(std::move(impl));
 }
 
-double NdtMap::resolution() const { return impl_->config.resolution; }
+double NdtMap::resolution() const { return impl_->config.resolution_m; }
 const NdtMapConfig& NdtMap::config() const { return impl_->config; }
 size_t NdtMap::size() const { return impl_->cells.size(); }
 const std::vector<NdtCell>& NdtMap::cells() const { return impl_->cells; }
@@ -149,14 +153,13 @@ int NdtMap::Find(const Vec3& p) const {
   return impl_->index->tree().getValue(impl_->CoordOf(p));
 }
 
-Result<NdtPyramid> NdtPyramid::Build(const Points& points, std::vector<double> resolutions,
-                                     const NdtMapConfig& base) {
+Result<NdtPyramid> NdtPyramid::Build(const Points& points, std::vector<double> resolutions, const NdtMapConfig& base) {
   if (resolutions.empty()) return Status::InvalidArgument("ndt pyramid: no resolutions");
   std::sort(resolutions.begin(), resolutions.end(), std::greater<>());
   std::vector<NdtMap> levels;
   for (double r : resolutions) {
     NdtMapConfig c = base;
-    c.resolution = r;
+    c.resolution_m = r;
     HDMAP_ASSIGN_OR_RETURN(NdtMap m, NdtMap::Build(points, c));
     levels.push_back(std::move(m));
   }

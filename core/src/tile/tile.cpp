@@ -317,7 +317,7 @@ const EvidenceCell* Tile::FindEvidence(const VoxelKey& key) const {
 Result<NdtMap> Tile::ToNdtMap(size_t layer, const NdtMapConfig& base) const {
   if (layer >= impl_->layers.size()) return Status::InvalidArgument("no NDT layer " + std::to_string(layer));
   NdtMapConfig c = base;
-  c.resolution = impl_->layers[layer].res;
+  c.resolution_m = impl_->layers[layer].res;
   const auto cells = SortedCells(layer);
   return NdtMap::FromStats(cells, c);
 }
@@ -363,7 +363,7 @@ Result<NdtMap> NdtMapFromTiles(const std::vector<const Tile*>& tiles, size_t lay
   }
   if (all.empty()) return Status::InvalidArgument("no cells in the given tiles");
   NdtMapConfig c = base;
-  c.resolution = res;
+  c.resolution_m = res;
   return NdtMap::FromStats(all, c);
 }
 

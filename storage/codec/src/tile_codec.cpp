@@ -1172,11 +1172,11 @@ Result<std::string> EncodeTile(const core::Tile& tile, const EncodeOptions& o) {
   h.PutBytes(o.map_id);
   h.Put<uint8_t>(static_cast<uint8_t>(layers.size()));
   for (const auto& l : layers) {
-    h.Put<double>(l.resolution);
+    h.Put<double>(l.resolution_m);
     h.Put<uint32_t>(l.cells);
     h.Put<uint32_t>(l.bytes);
   }
-  h.Put<double>(ev.resolution);
+  h.Put<double>(ev.resolution_m);
   h.Put<uint32_t>(ev.cells);
   h.Put<uint32_t>(ev.bytes);
   h.Put<uint32_t>(prov_count);
@@ -1220,7 +1220,7 @@ Result<TileHeader> ReadHeader(std::string_view bytes, const DecodeOptions& o) {
   if (!r.Get(&n_layers) || n_layers == 0 || n_layers > kMaxLayers) return Corrupt("invalid layer count");
   uint64_t total = 0;
   auto read_layer = [&](LayerInfo* l) {
-    if (!r.Get(&l->resolution) || !r.Get(&l->cells) || !r.Get(&l->bytes)) return false;
+    if (!r.Get(&l->resolution_m) || !r.Get(&l->cells) || !r.Get(&l->bytes)) return false;
     total += l->bytes;
     return true;
   };
@@ -1236,7 +1236,7 @@ Result<TileHeader> ReadHeader(std::string_view bytes, const DecodeOptions& o) {
   total += h.provenance_bytes;
   if (h.header_size != r.pos()) return Corrupt("header size mismatch");
   for (const auto& l : h.layers) {
-    if (!std::isfinite(l.resolution) || !(l.resolution > 0.0) || l.resolution > h.tile_size) {
+    if (!std::isfinite(l.resolution_m) || !(l.resolution_m > 0.0) || l.resolution_m > h.tile_size) {
       return Corrupt("invalid layer resolution");
     }
     if (l.cells > o.max_cells_per_layer) return Status::InvalidArgument("tile blob: layer cell count over the limit");
@@ -1244,7 +1244,7 @@ Result<TileHeader> ReadHeader(std::string_view bytes, const DecodeOptions& o) {
       return Corrupt("exact layer size does not match its cell count");
     }
   }
-  if (!std::isfinite(h.evidence.resolution) || !(h.evidence.resolution > 0.0))
+  if (!std::isfinite(h.evidence.resolution_m) || !(h.evidence.resolution_m > 0.0))
     return Corrupt("invalid evidence resolution");
   if (h.evidence.cells > o.max_cells_per_layer)
     return Status::InvalidArgument("tile blob: evidence count over the limit");
@@ -1259,8 +1259,8 @@ Result<TileHeader> ReadHeader(std::string_view bytes, const DecodeOptions& o) {
   core::TileConfig tc;
   tc.tile_size = h.tile_size;
   tc.ndt_resolutions.clear();
-  for (const auto& l : h.layers) tc.ndt_resolutions.push_back(l.resolution);
-  tc.evidence_resolution = h.evidence.resolution;
+  for (const auto& l : h.layers) tc.ndt_resolutions.push_back(l.resolution_m);
+  tc.evidence_resolution = h.evidence.resolution_m;
   if (!tc.Validate().ok()) return Corrupt("layer resolutions do not divide the tile size");
   return h;
 }
@@ -1272,8 +1272,8 @@ Result<DecodedTile> DecodeTile(std::string_view bytes, const DecodeOptions& o) {
   core::TileConfig tc;
   tc.tile_size = h.tile_size;
   tc.ndt_resolutions.clear();
-  for (const auto& l : h.layers) tc.ndt_resolutions.push_back(l.resolution);
-  tc.evidence_resolution = h.evidence.resolution;
+  for (const auto& l : h.layers) tc.ndt_resolutions.push_back(l.resolution_m);
+  tc.evidence_resolution = h.evidence.resolution_m;
   core::Tile tile(h.key, tc);
   Reader r(payload);
   std::vector<std::string_view> layer_blocks(h.layers.size());

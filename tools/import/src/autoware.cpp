@@ -271,7 +271,7 @@ Result<AutowareExportSummary> ExportAutowareMap(const std::string& map_dir, cons
                                    " m is not a whole number: Autoware reads integer cell bounds");
   }
   AutowareExportSummary sum;
-  sum.resolution = tc.ndt_resolutions[layer];
+  sum.resolution_m = tc.ndt_resolutions[layer];
   sum.pcd_dir = JoinPath(out_dir, kAutowarePcdDirName);
   sum.metadata_path = JoinPath(out_dir, kAutowareMetadataFileName);
   sum.projector_path = JoinPath(out_dir, kProjectorInfoFileName);
@@ -289,7 +289,7 @@ Result<AutowareExportSummary> ExportAutowareMap(const std::string& map_dir, cons
 
   AutowareMetadata meta;
   meta.x_resolution = meta.y_resolution = tc.tile_size;
-  const double res = sum.resolution;
+  const double res = sum.resolution_m;
   const bool sigma = o.points == AutowareExportPoints::kSigma;
   const std::vector<PcdField> fields =
       sigma

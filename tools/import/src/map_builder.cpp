@@ -11,6 +11,7 @@
 #include "hdmap/core/geo/map_projector.hpp"
 #include "hdmap/core/geometry/ray_traversal.hpp"
 #include "hdmap/core/geometry/voxel_filter.hpp"
+#include "hdmap/core/tile/frame_evidence.hpp"
 #include "hdmap/storage/log/frame_geometry.hpp"
 #include "hdmap/storage/log/lidar_points.hpp"
 #include "hdmap/storage/log/log_reader.hpp"
@@ -59,15 +60,10 @@ class Builder {
   std::unique_ptr<TileAccumulator> acc_;
   Pose T_corr_ = Pose::Identity();  // refined · prior⁻¹ of the last accepted refinement
   storage::LidarScan scan_;
-  // Evidence pass: the poses of the build (one per used frame), ray buffers and the per-frame
-  // cell bitmaps (a cube of side 2·half + 1 cells around the sensor's cell).
+  // Evidence pass: the poses of the build (one per used frame) and the evidence rule.
   std::vector<Pose> used_poses_;
   size_t evidence_frame_ = 0;
-  std::vector<core::ScanRay> rays_;
-  core::RayScratch ray_scratch_;
-  std::vector<core::VoxelKey> ray_cells_, hit_keys_, miss_keys_;
-  std::vector<uint64_t> hit_bits_, miss_bits_;
-  int64_t bit_half_ = 0;
+  std::optional<core::FrameEvidence> evidence_;
   // Refinement state: the last used poses (GNSS prediction) and the cached NDT target.
   std::optional<Pose> last_pose_, before_last_pose_;
   static constexpr size_t kGnssOffsetWindow = 20;
@@ -152,6 +148,16 @@ Result<const core::NdtPyramid*> Builder::TargetFor(const Pose& predicted, const 
   return target_.pyramid ? &*target_.pyramid : nullptr;
 }
 
+core::FrameEvidenceConfig EvidenceConfigOf(const MapBuildConfig& c) {
+  core::FrameEvidenceConfig e;
+  e.resolution_m = c.tiles.evidence_resolution;
+  e.min_range_m = c.min_range_m;
+  e.max_range_m = c.evidence_max_range_m;
+  e.skip_cells = c.evidence_skip_cells;
+  e.hit_clearance_cells = c.evidence_hit_clearance_cells;
+  return e;
+}
+
 Status CheckConfig(const MapBuildConfig& c) {
   HDMAP_RETURN_IF_ERROR(c.tiles.Validate().WithContext("tile config"));
   auto nonneg = [](double v) { return v >= 0 && std::isfinite(v); };
@@ -162,20 +168,7 @@ Status CheckConfig(const MapBuildConfig& c) {
     return Status::InvalidArgument("max range must exceed min range");
   if (c.max_resident_tiles < 1) return Status::InvalidArgument("max resident tiles must be >= 1");
   if (c.max_frames == 0 || c.max_frames < -1) return Status::InvalidArgument("max frames must be -1 or > 0");
-  if (c.evidence) {
-    if (!(c.evidence_max_range_m > 0) || !std::isfinite(c.evidence_max_range_m)) {
-      return Status::InvalidArgument("evidence max range must be > 0");
-    }
-    if (c.evidence_max_range_m > 300.0 * c.tiles.evidence_resolution) {
-      return Status::InvalidArgument("evidence max range must be at most 300 evidence cells (150 m at 0.5 m)");
-    }
-    if (c.evidence_skip_cells < 0 || c.evidence_skip_cells > 1000) {
-      return Status::InvalidArgument("evidence skip cells must be in [0, 1000]");
-    }
-    if (c.evidence_hit_clearance_cells < 0 || c.evidence_hit_clearance_cells > 3) {
-      return Status::InvalidArgument("evidence hit clearance must be in [0, 3] cells");
-    }
-  }
+  if (c.evidence) HDMAP_RETURN_IF_ERROR(core::FrameEvidence::Create(EvidenceConfigOf(c)).status());
   const RefineConfig& r = c.refine_config;
   if (!(r.source_voxel > 0) || !std::isfinite(r.source_voxel))
     return Status::InvalidArgument("refine voxel must be > 0");
@@ -267,78 +260,12 @@ Status Builder::Evidence(const hdmap::v1::DriveLogFrame& f, const Pose& pose, co
                                    "'");
   }
   const Vec3 origin = pose * sensor->second.translation();
-  const double res = cfg_.tiles.evidence_resolution;
-  if (!origin.allFinite() || (origin / res).cwiseAbs().maxCoeff() > core::kMaxVoxelKeyMagnitude / 2) {
-    return Status::InvalidArgument("frame " + std::to_string(f.index()) + ": sensor position out of range");
-  }
-  const int64_t t_ns = f.timestamp_ns();
-  // Bit index of a cell in the cube around the sensor's cell (-1 outside).
-  const core::VoxelKey o = core::KeyOfPoint(origin, res);
-  const int64_t h = bit_half_, side = 2 * h + 1;
-  auto bit = [&](const core::VoxelKey& k) -> int64_t {
-    const int64_t dx = int64_t{k.x()} - o.x(), dy = int64_t{k.y()} - o.y(), dz = int64_t{k.z()} - o.z();
-    if (std::abs(dx) > h || std::abs(dy) > h || std::abs(dz) > h) return -1;
-    return ((dx + h) * side + (dy + h)) * side + (dz + h);
-  };
-  auto test = [](const std::vector<uint64_t>& b, int64_t i) {
-    return (b[static_cast<size_t>(i) >> 6] >> (i & 63)) & 1u;
-  };
-  auto set = [](std::vector<uint64_t>& b, int64_t i) { b[static_cast<size_t>(i) >> 6] |= uint64_t{1} << (i & 63); };
-  auto clear = [](std::vector<uint64_t>& b, int64_t i) {
-    b[static_cast<size_t>(i) >> 6] &= ~(uint64_t{1} << (i & 63));
-  };
-
-  // Hits: the cells holding the frame's inserted points (once per frame).
-  hit_keys_.clear();
-  for (const Vec3& p : map_pts) {
-    if (!p.allFinite() || (p / res).cwiseAbs().maxCoeff() > core::kMaxVoxelKeyMagnitude) continue;
-    hit_keys_.push_back(core::KeyOfPoint(p, res));
-  }
-  std::sort(hit_keys_.begin(), hit_keys_.end(), core::VoxelKeyLess);
-  hit_keys_.erase(std::unique(hit_keys_.begin(), hit_keys_.end()), hit_keys_.end());
-  // The cells within evidence_hit_clearance_cells of a hit (Chebyshev) get no miss either.
-  const int cl = cfg_.evidence_hit_clearance_cells;
-  auto for_near = [&](const core::VoxelKey& k, auto&& fn) {
-    for (int dx = -cl; dx <= cl; ++dx)
-      for (int dy = -cl; dy <= cl; ++dy)
-        for (int dz = -cl; dz <= cl; ++dz) {
-          if (const int64_t i = bit(k + core::VoxelKey(dx, dy, dz)); i >= 0) fn(i);
-        }
-  };
-  for (const auto& k : hit_keys_) for_near(k, [&](int64_t i) { set(hit_bits_, i); });
-  // Misses: cells the frame's rays passed through before their last skip + 1 cells, once per
-  // frame, not where the frame hit.
-  core::DownsampleRays(map_pts, origin, {res, cfg_.min_range_m, cfg_.evidence_max_range_m}, &rays_, &ray_scratch_);
-  sum_.evidence_rays += rays_.size();
-  miss_keys_.clear();
-  const size_t skip = static_cast<size_t>(cfg_.evidence_skip_cells) + 1;
-  for (const core::ScanRay& ray : rays_) {
-    ray_cells_.clear();
-    core::TraverseVoxels(origin, ray.target, res, [&](const core::VoxelKey& k, double, double) {
-      ray_cells_.push_back(k);
-      return true;
-    });
-    const size_t n = ray.truncated ? ray_cells_.size() : (ray_cells_.size() > skip ? ray_cells_.size() - skip : 0);
-    for (size_t c = 0; c < n; ++c) {
-      const int64_t i = bit(ray_cells_[c]);
-      if (i < 0 || test(hit_bits_, i) || test(miss_bits_, i)) continue;
-      set(miss_bits_, i);
-      miss_keys_.push_back(ray_cells_[c]);
-    }
-  }
-  std::vector<core::KeyedEvidence> cells;
-  cells.reserve(hit_keys_.size() + miss_keys_.size());
-  for (const auto& k : hit_keys_) {
-    for_near(k, [&](int64_t i) { clear(hit_bits_, i); });
-    cells.push_back({k, core::EvidenceCell{1, 0, t_ns}});
-  }
-  for (const auto& k : miss_keys_) {
-    clear(miss_bits_, bit(k));
-    cells.push_back({k, core::EvidenceCell{0, 1, t_ns}});
-  }
-  HDMAP_ASSIGN_OR_RETURN(size_t added, acc_->AddEvidence(cells, cfg_.evidence_misses_near_points));
-  sum_.evidence_hits += hit_keys_.size();
-  sum_.evidence_misses += added - hit_keys_.size();
+  auto obs = evidence_->Observe(map_pts, origin, f.timestamp_ns());
+  if (!obs.ok()) return obs.status().WithContext("frame " + std::to_string(f.index()));
+  sum_.evidence_rays += obs->rays;
+  HDMAP_ASSIGN_OR_RETURN(size_t added, acc_->AddEvidence(obs->cells, cfg_.evidence_misses_near_points));
+  sum_.evidence_hits += obs->hits;
+  sum_.evidence_misses += added - obs->hits;
   return Status::Ok();
 }
 
@@ -461,16 +388,12 @@ Result<MapBuildSummary> Builder::Run(const std::string& log_path) {
   if (sum_.frames_used == 0) return Status::InvalidArgument(log_path + ": no frame had a usable pose (no GNSS fix)");
   if (cfg_.evidence) {
     const auto te = std::chrono::steady_clock::now();
-    bit_half_ = static_cast<int64_t>(std::ceil(cfg_.evidence_max_range_m / cfg_.tiles.evidence_resolution)) + 2;
-    const int64_t side = 2 * bit_half_ + 1;
-    const size_t words = static_cast<size_t>((side * side * side + 63) / 64);
-    hit_bits_.assign(words, 0);
-    miss_bits_.assign(words, 0);
+    HDMAP_ASSIGN_OR_RETURN(core::FrameEvidence rule, core::FrameEvidence::Create(EvidenceConfigOf(cfg_)));
+    evidence_.emplace(std::move(rule));
     HDMAP_RETURN_IF_ERROR(Pass(log_path, true));
     if (evidence_frame_ != used_poses_.size()) return Status::Internal(log_path + ": the log changed during the build");
     used_poses_ = {};
-    hit_bits_ = {};
-    miss_bits_ = {};
+    evidence_.reset();
     sum_.evidence_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - te).count();
   }
   HDMAP_RETURN_IF_ERROR(acc_->Flush());

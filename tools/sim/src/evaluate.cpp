@@ -111,7 +111,7 @@ Result<std::vector<TruthChange>> ReadTruthChanges(const std::string& path) {
 
 Result<ChangeMask> DecidableMask(const ChangeMask& drive, const ChangeMask& base) {
   if (drive.voxels.size() != base.voxels.size() || drive.regions.size() != base.regions.size() ||
-      drive.resolution != base.resolution) {
+      drive.resolution_m != base.resolution_m) {
     return Status::InvalidArgument("decidable mask: the drive's and the base drive's masks differ (" +
                                    std::to_string(drive.voxels.size()) + " vs " + std::to_string(base.voxels.size()) +
                                    " voxels)");

@@ -84,7 +84,7 @@ std::vector<Eigen::Vector3i> OccupiedVoxels(const World& world, const Aabb& box,
 ChangeMask ComputeChangeMask(const World& base, const World& changed, const std::vector<ChangeRecord>& changes,
                              double res) {
   ChangeMask mask;
-  mask.resolution = res;
+  mask.resolution_m = res;
   std::set<std::tuple<int, int, int>> assigned;
   for (const auto& c : changes) {
     MaskRegion r;
@@ -123,7 +123,7 @@ ChangeMask ComputeChangeMask(const World& base, const World& changed, const std:
   return mask;
 }
 
-MaskObserver::MaskObserver(const ChangeMask& mask) : res_(mask.resolution) {
+MaskObserver::MaskObserver(const ChangeMask& mask) : res_(mask.resolution_m) {
   count_size_ = mask.voxels.size();
   counts_ = std::make_unique<std::atomic<uint32_t>[]>(std::max<size_t>(1, count_size_));
   for (size_t i = 0; i < count_size_; ++i) counts_[i].store(0, std::memory_order_relaxed);

@@ -246,7 +246,7 @@ Status TruthWriter::Finish(const SimSummary& summary, const std::string& log_pat
       j["centroid_geodetic"] = {{"latitude_deg", lat}, {"longitude_deg", lon}, {"height_m", h}};
       if (ch.id < mask.regions.size()) {
         const MaskRegion& r = mask.regions[ch.id];
-        const double vv = std::pow(mask.resolution, 3);
+        const double vv = std::pow(mask.resolution_m, 3);
         json boxes = json::array();
         for (const auto& b : r.boxes) boxes.push_back(Bounds(b));
         j["mask"] = {{"regions", boxes},
@@ -268,7 +268,7 @@ Status TruthWriter::Finish(const SimSummary& summary, const std::string& log_pat
                 {"drive_seed", sim_.drive_seed()},
                 {"mask",
                  {{"file", "change_mask.csv"},
-                  {"resolution_m", mask.resolution},
+                  {"resolution_m", mask.resolution_m},
                   {"index", "ix = floor(x / resolution_m), likewise y, z (sim_world)"},
                   {"voxels", mask.voxels.size()}}},
                 {"changes", list}};
@@ -347,13 +347,12 @@ Result<SimSummary> SimulateToLog(const SimConfig& config, const std::string& pat
                                  std::vector<ChangeRecord>* changes) {
   HDMAP_ASSIGN_OR_RETURN(auto sim, Simulator::Create(config));
   HDMAP_ASSIGN_OR_RETURN(auto writer, storage::LogWriter::Open(path));
-  HDMAP_ASSIGN_OR_RETURN(
-      SimSummary summary,
-      sim->Run([&](const hdmap::v1::DriveLogHeader& h) { return writer->WriteHeader(h); },
-               [&](const hdmap::v1::DriveLogFrame& f, const FrameTruth& t) {
-                 if (on_frame) HDMAP_RETURN_IF_ERROR(on_frame(f, t));
-                 return writer->WriteFrame(f);
-               }));
+  HDMAP_ASSIGN_OR_RETURN(SimSummary summary,
+                         sim->Run([&](const hdmap::v1::DriveLogHeader& h) { return writer->WriteHeader(h); },
+                                  [&](const hdmap::v1::DriveLogFrame& f, const FrameTruth& t) {
+                                    if (on_frame) HDMAP_RETURN_IF_ERROR(on_frame(f, t));
+                                    return writer->WriteFrame(f);
+                                  }));
   HDMAP_RETURN_IF_ERROR(writer->Close());
   if (changes) *changes = sim->changes();
   return summary;

@@ -195,7 +195,7 @@ Result<std::unique_ptr<Simulator>> Simulator::Create(const SimConfig& config) {
     sim->mask_ =
         ComputeChangeMask(*sim->base_world_, *sim->changed_world_, sim->changes_, config.evidence_resolution_m);
   } else {
-    sim->mask_.resolution = config.evidence_resolution_m;
+    sim->mask_.resolution_m = config.evidence_resolution_m;
   }
   // Observing from the base drive: the changed world was needed for the mask only.
   if (!config.scenario.changed) sim->changed_world_.reset();

@@ -16,10 +16,10 @@ Result<core::ChangeAccumulator> ChangeDetectorFor(const JobContext& ctx, const R
                                                   MapSnapshot& cache) {
   core::ChangeConfig cc = ctx.cfg.change;
   cc.num_threads = ctx.cfg.num_threads;
-  cc.resolution = ctx.in.map.tile_config.evidence_resolution;
+  cc.resolution_m = ctx.in.map.tile_config.evidence_resolution;
   HDMAP_ASSIGN_OR_RETURN(core::ChangeAccumulator acc, core::ChangeAccumulator::Create(cc));
   std::set<core::TileKey> keys;
-  const double reach = cc.max_range + ctx.in.map.tile_config.tile_size;
+  const double reach = cc.max_range_m + ctx.in.map.tile_config.tile_size;
   for (const auto& af : log.accepted) {
     const core::Vec3 c = af.pose.translation();
     for (const auto& k : ctx.grid.KeysInBox(c.x() - reach, c.y() - reach, c.x() + reach, c.y() + reach)) {

@@ -116,32 +116,32 @@ const char* FrameGateName(FrameGate g);
 inline constexpr int kNumFrameGates = 7;
 
 struct ChangeConfig {
-  double resolution = 0.5;  ///< evidence cell edge (m): must equal the tiles' evidence_resolution
-  int ndt_layer = -1;       ///< the tiles' NDT layer for the map Gaussians (-1: the finest)
-  double min_range = 1.0;   ///< points closer to the sensor are ignored (m)
+  double resolution_m = 0.5;  ///< evidence cell edge (m): must equal the tiles' evidence_resolution
+  int ndt_layer = -1;         ///< the tiles' NDT layer for the map Gaussians (-1: the finest)
+  double min_range_m = 1.0;   ///< points closer to the sensor are ignored (m)
   /// Points further away are ignored (m), and rays end there. A sensor that looks at most 2° up
   /// sees the upper floors of a facade 20 m off the road only from 60 m and more (docs/change.md,
   /// section 2). 80 m = the worker's registration range.
-  double max_range = 80.0;
+  double max_range_m = 80.0;
 
   // Map model.
   uint32_t map_min_points = 6;           ///< NDT voxels with fewer points are "unknown", not surface
   double eigenvalue_floor_ratio = 0.01;  ///< as NDT
-  double sigma_floor = 0.04;             ///< isotropic σ added to map Gaussians (m): noise + registration
+  double sigma_floor_m = 0.04;           ///< isotropic σ added to map Gaussians (m): noise + registration
   double occupancy_sigma = 1.5;          ///< a Gaussian holds surface in the cells its ellipsoid of this radius reaches
   /// Removable map surfaces: planes with λmin ≤ plane_thin_ratio·λmid (thickness σ below 22% of
   /// the in-plane σ: a mixture of two surfaces fits a thick "plane") ...
   double plane_thin_ratio = 0.05;
   double pole_thin_ratio = 0.2;     ///< ... and poles with λmid ≤ pole_thin_ratio·λmax ...
   double pole_max_tilt_deg = 20.0;  ///< ... whose axis is within this angle of vertical
-  double coverage_radius = 2.0;     ///< the map covers places with a Gaussian this close, horizontally (m)
+  double coverage_radius_m = 2.0;   ///< the map covers places with a Gaussian this close, horizontally (m)
 
   // Evidence.
-  double explain_sigma = 3.0;      ///< a point within this Mahalanobis distance of a map Gaussian is explained
-  double crossing_sigma = 1.5;     ///< a ray crosses a map Gaussian within this Mahalanobis distance
-  double min_incidence_deg = 6.0;  ///< shallower crossings are ignored (grazing)
-  double surface_margin = 0.15;    ///< grazing zone before a ray's end: margin / sin(incidence) (m)
-  double max_grazing_skip = 10.0;  ///< cap of that zone (m)
+  double explain_sigma = 3.0;        ///< a point within this Mahalanobis distance of a map Gaussian is explained
+  double crossing_sigma = 1.5;       ///< a ray crosses a map Gaussian within this Mahalanobis distance
+  double min_incidence_deg = 6.0;    ///< shallower crossings are ignored (grazing)
+  double surface_margin_m = 0.15;    ///< grazing zone before a ray's end: margin / sin(incidence) (m)
+  double max_grazing_skip_m = 10.0;  ///< cap of that zone (m)
   /// Disocclusion: an unexplained hit whose ray crossed map surface on its way (the frame sees
   /// that place only because a surface the map has in front of it is gone: the ground and the
   /// facades behind a removed building) is new visibility, not new surface. It still counts as
@@ -150,7 +150,7 @@ struct ChangeConfig {
   /// A ray passing within this distance (m) of the centroid of the frame's own points in a
   /// neighbouring cell crosses nothing there: it skims the silhouette of a surface that is still
   /// there (a pole's or pillar's Gaussian reaching into the next cell). 0 disables.
-  double hit_clearance = 0.4;
+  double hit_clearance_m = 0.4;
   /// Cells whose map Gaussian mixes surfaces (neither a thin plane nor a pole: a wall's foot,
   /// a corner, a roof edge) cannot be crossed through the Gaussian. They are crossed cell by cell
   /// instead when the map's own evidence layer saw the cell hit in at least this many mapping
@@ -164,16 +164,16 @@ struct ChangeConfig {
   /// ... by a ray segment that starts within this distance of the sensor (m). Far rays run nearly
   /// level and pass through the empty upper part of a cell whose lower part holds a car roof or
   /// a wall top.
-  double mixed_max_range = 40.0;
+  double mixed_max_range_m = 40.0;
 
   // Frame gating.
   bool require_converged = true;
   bool reject_degenerate = true;
-  double max_position_sigma = 0.10;   ///< m
-  double max_rotation_sigma = 0.005;  ///< rad (0.29°)
-  double min_nvtl = 0.0;              ///< 0 disables
-  double min_explained_ratio = 0.5;   ///< of the frame's tested points
-  uint32_t min_tested_points = 200;   ///< the ratio gate needs at least this many tested points
+  double max_position_sigma_m = 0.10;     ///< m
+  double max_rotation_sigma_rad = 0.005;  ///< rad (0.29°)
+  double min_nvtl = 0.0;                  ///< 0 disables
+  double min_explained_ratio = 0.5;       ///< of the frame's tested points
+  uint32_t min_tested_points = 200;       ///< the ratio gate needs at least this many tested points
 
   // Looks (FrameLooks): a frame weighs the sensor travel it stands for, half the way to the frame
   // before plus half the way to the one after, in looks of this many metres ...
@@ -290,7 +290,7 @@ class ChangeAccumulator {
   ChangeAccumulator& operator=(ChangeAccumulator&&) noexcept;
 
   /// Adds a map tile (its finest NDT layer and evidence layer). Errors: INVALID_ARGUMENT when the
-  /// tile's evidence resolution differs from config.resolution, the NDT layer is missing, its
+  /// tile's evidence resolution differs from config.resolution_m, the NDT layer is missing, its
   /// resolution is not a multiple of the evidence resolution, or tiles disagree on tile size or
   /// layers; ALREADY_EXISTS when the tile was added before.
   Status AddMapTile(const Tile& tile);

@@ -80,23 +80,23 @@
 namespace hdmap::core {
 
 struct DynamicConfig {
-  double resolution = 0.5;  ///< voxel edge (m); the tiles' evidence resolution
-  double min_range = 1.0;   ///< points closer to the sensor are ignored (m): the ego vehicle
-  double max_range = 80.0;  ///< beyond: no surface, no hit; the ray is truncated here (m)
+  double resolution_m = 0.5;  ///< voxel edge (m); the tiles' evidence resolution
+  double min_range_m = 1.0;   ///< points closer to the sensor are ignored (m): the ego vehicle
+  double max_range_m = 80.0;  ///< beyond: no surface, no hit; the ray is truncated here (m)
 
   // Surfaces (phase 1 → one Gaussian per voxel).
   double eigenvalue_floor_ratio = 0.01;  ///< covariance eigenvalues floored at ratio × largest (as NDT)
-  double sigma_floor = 0.03;             ///< isotropic σ added to every surface (m): range noise + registration error
+  double sigma_floor_m = 0.03;           ///< isotropic σ added to every surface (m): range noise + registration error
   uint32_t min_gaussian_points = 3;      ///< fewer points: an isotropic blob of σ = sparse_sigma at the centroid
-  double sparse_sigma = 0.05;            ///< σ of a sparse voxel's blob (m), before sigma_floor is added
+  double sparse_sigma_m = 0.05;          ///< σ of a sparse voxel's blob (m), before sigma_floor is added
   double planar_ratio = 0.1;  ///< λmin ≤ ratio·λmid and λmid ≥ ratio·λmax: planar, with normal = λmin's vector
 
   // Miss evidence (phase 2).
   double crossing_sigma = 1.5;          ///< a ray crosses a surface within this Mahalanobis distance
   double co_miss_crossing_sigma = 7.0;  ///< the same for co-misses (a voxel this scan hit), at least crossing_sigma
   int skip_voxels_before_hit = 0;       ///< voxels just before the end voxel that never get misses
-  double surface_margin = 0.15;         ///< grazing tolerance (m): see the file comment
-  double max_grazing_skip = 10.0;       ///< cap on the grazing skip length (m)
+  double surface_margin_m = 0.15;       ///< grazing tolerance (m): see the file comment
+  double max_grazing_skip_m = 10.0;     ///< cap on the grazing skip length (m)
   /// Rays crossing a planar surface (own or neighbourhood plane) at less than this angle to the
   /// plane (deg) give only a *grazing* miss: within registration tolerance of a surface seen
   /// edge-on, "crossed" and "passed just above" cannot be told apart. Grazing misses never seed
@@ -104,7 +104,7 @@ struct DynamicConfig {
   double min_incidence_deg = 6.0;
   /// A ray passing within this distance (m) of a point the same scan hit in a neighbouring voxel
   /// records no miss there (occupied wins, across voxel borders: a pole split between two voxels).
-  double hit_clearance = 0.25;
+  double hit_clearance_m = 0.25;
 
   // Classification.
   uint32_t min_misses = 2;           ///< a dynamic voxel was seen through in at least this many scans ...
@@ -128,7 +128,7 @@ struct DynamicConfig {
   /// A co-miss scan's points in a voxel join its persistent part only when they lie on a thin
   /// surface: across-surface σ at most this (m). A scan that still held the transient object in
   /// the voxel (a foot on the pavement) must not teach the voxel that the object is persistent.
-  double part_max_sigma = 0.05;
+  double part_max_sigma_m = 0.05;
 
   int num_threads = 1;  ///< TBB threads for ray casting (0 = all cores); results do not depend on it
 

@@ -130,9 +130,9 @@ struct ScanRay {
 
 /// Ray downsampling parameters.
 struct RaySamplingConfig {
-  double resolution = 0.5;  ///< end-voxel edge (m): one ray per end voxel per scan
-  double min_range = 1.0;   ///< points closer to the sensor are dropped (m): the ego vehicle
-  double max_range = 80.0;  ///< points beyond give truncated rays ending at this range (m)
+  double resolution_m = 0.5;  ///< end-voxel edge (m): one ray per end voxel per scan
+  double min_range_m = 1.0;   ///< points closer to the sensor are dropped (m): the ego vehicle
+  double max_range_m = 80.0;  ///< points beyond give truncated rays ending at this range (m)
 };
 
 /// One ray per end voxel of a scan given in the map frame, cast from `origin` (the sensor's

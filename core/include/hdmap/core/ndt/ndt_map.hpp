@@ -26,8 +26,8 @@
 namespace hdmap::core {
 
 struct NdtMapConfig {
-  double resolution = 1.0;            ///< voxel edge (m), > 0
-  uint32_t min_points = 6;            ///< fewer points than this: the voxel is not a cell (PCL: 6)
+  double resolution_m = 1.0;             ///< voxel edge (m), > 0
+  uint32_t min_points = 6;               ///< fewer points than this: the voxel is not a cell (PCL: 6)
   double eigenvalue_floor_ratio = 0.01;  ///< covariance eigenvalues floored at ratio × largest
   double thin_ratio = 0.1;  ///< eigen-directions below ratio × largest count as constrained (NdtCell::constraint)
 };
@@ -35,9 +35,9 @@ struct NdtMapConfig {
 /// One usable NDT cell (derived from VoxelStats).
 struct NdtCell {
   VoxelKey key;
-  Vec3 mean;        ///< map frame (m)
-  Mat3 cov;         ///< regularized covariance (m²)
-  Mat3 inv_cov;     ///< its inverse (1/m²)
+  Vec3 mean;     ///< map frame (m)
+  Mat3 cov;      ///< regularized covariance (m²)
+  Mat3 inv_cov;  ///< its inverse (1/m²)
   /// Σ e·eᵀ over the covariance's thin directions (eigenvalue ≤ thin_ratio × largest): a plane
   /// contributes its normal, a pole its two cross directions, a blob nothing. Used to tell which
   /// directions the geometry constrains (degeneracy), independent of the eigenvalue floor.
@@ -86,8 +86,7 @@ class NdtMap {
 class NdtPyramid {
  public:
   /// Builds one NdtMap per resolution from the same points; resolutions are sorted coarse→fine.
-  static Result<NdtPyramid> Build(const Points& points, std::vector<double> resolutions,
-                                  const NdtMapConfig& base = {});
+  static Result<NdtPyramid> Build(const Points& points, std::vector<double> resolutions, const NdtMapConfig& base = {});
   explicit NdtPyramid(std::vector<NdtMap> levels) : levels_(std::move(levels)) {}
   const std::vector<NdtMap>& levels() const { return levels_; }
   const NdtMap& finest() const { return levels_.back(); }

@@ -82,7 +82,7 @@ struct DecodeOptions {
 };
 
 struct LayerInfo {
-  double resolution = 0.0;
+  double resolution_m = 0.0;
   uint32_t cells = 0;
   uint32_t bytes = 0;
 };

@@ -104,7 +104,7 @@ struct AutowareExportOptions {
 
 struct AutowareExportSummary {
   std::string pcd_dir, metadata_path, projector_path;
-  double resolution = 0.0;  ///< of the exported layer
+  double resolution_m = 0.0;  ///< of the exported layer
   uint64_t files = 0, cells = 0, points = 0;
   uint64_t cells_skipped = 0;  ///< count below min_count
 };

@@ -28,17 +28,11 @@
 ///  4. **Insert** into the tiles (InsertIntoTiles semantics; provenance = job id, by default the
 ///     log id) through a TileAccumulator, so at most `max_resident_tiles` tiles are in memory.
 ///  5. **Evidence** (`evidence`, on by default): a second pass over the log fills each tile's
-///     evidence layer (TileConfig::evidence_resolution, 0.5 m) with the semantics of a worker's
-///     ChangeMask::EvidenceDelta: per frame and evidence cell at most one *hit* (the frame's
-///     inserted points fall in the cell) and at most one *miss* (a ray of the frame passed through
-///     the cell and the frame has no hit there); last_observed_ns = the latest such frame's time.
-///     Rays: one per end cell per frame (core::DownsampleRays, from the sensor's position at the
-///     frame pose to the centroid of the frame's points in that cell), truncated at
-///     `evidence_max_range_m` (a truncated ray gives misses up to its end and no hit); the end
-///     cell and the `evidence_skip_cells` cells before it get no miss (a ray meeting a surface at
-///     a grazing angle runs through the surface's own cells), and neither do the cells within
-///     `evidence_hit_clearance_cells` of a cell the frame hit (rays skimming the frame's own
-///     surfaces: silhouette edges, the ground ahead). With `evidence_misses_near_points`
+///     evidence layer (TileConfig::evidence_resolution, 0.5 m) by the rule of core::FrameEvidence
+///     (core/tile/frame_evidence.hpp): per frame and evidence cell at most one *hit* and at most
+///     one *miss*, with rays truncated at `evidence_max_range_m`, `evidence_skip_cells` cells
+///     before a ray's end and `evidence_hit_clearance_cells` around a hit without a miss;
+///     last_observed_ns = the latest such frame's time. With `evidence_misses_near_points`
 ///     (default) misses are recorded only in cells whose finest-layer NDT voxel holds map points:
 ///     those are the only cells where the change detector can find map surface (a Gaussian or
 ///     evidence hits), and free space would otherwise multiply the size of the layer. The second
@@ -121,11 +115,11 @@ struct MapBuildConfig {
   int evidence_hit_clearance_cells = 1;
   /// Misses only in cells whose finest NDT voxel holds map points (false: in every crossed cell).
   bool evidence_misses_near_points = true;
-  int64_t max_frames = -1;         ///< stop after this many frames (-1 = all)
-  bool overwrite = false;          ///< replace an existing map directory
-  bool sync = true;                ///< fsync the map directory's files
-  bool keep_poses = true;          ///< fill MapBuildSummary::poses
-  std::string source_text;         ///< map.yaml `source` ("" = a description of the build)
+  int64_t max_frames = -1;  ///< stop after this many frames (-1 = all)
+  bool overwrite = false;   ///< replace an existing map directory
+  bool sync = true;         ///< fsync the map directory's files
+  bool keep_poses = true;   ///< fill MapBuildSummary::poses
+  std::string source_text;  ///< map.yaml `source` ("" = a description of the build)
 };
 
 /// The pose used for one frame.

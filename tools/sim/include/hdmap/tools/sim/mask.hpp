@@ -52,7 +52,7 @@ struct MaskRegion {
 
 /// The mask of one changed world; voxels sorted by (change_id, change, ix, iy, iz).
 struct ChangeMask {
-  double resolution = 0.5;
+  double resolution_m = 0.5;
   std::vector<MaskVoxel> voxels;
   std::vector<MaskRegion> regions;  ///< one per change, in change order
 };
