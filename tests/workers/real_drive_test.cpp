@@ -384,13 +384,14 @@ TEST_F(RealDriveTest, InjectedChangesAreFoundInFullRateAndKeyframeDrivesAndNothi
       }
       // The mask's cells in the box: how many changed, and the best support (what the region
       // thresholds see).
-      size_t cells = 0, changed = 0;
+      size_t cells = 0, changed = 0, disagreeing = 0;
       double best_looks = 0, best_ratio = 0;
       for (const auto& c : out->mask.cells()) {
         const Vec3 ctr = (c.key.cast<double>() + Vec3::Constant(0.5)) * out->mask.resolution();
         if (!((ctr.array() >= t.box.lo.array()).all() && (ctr.array() <= t.box.hi.array()).all())) continue;
         ++cells;
         changed += c.type != core::ChangeType::kNone;
+        disagreeing += c.disagrees;
         const double sup = t.added ? c.unexplained_looks : c.crossed_looks;
         best_looks = std::max(best_looks, sup);
         if (c.observed_looks > 0) best_ratio = std::max(best_ratio, sup / c.observed_looks);
@@ -399,15 +400,16 @@ TEST_F(RealDriveTest, InjectedChangesAreFoundInFullRateAndKeyframeDrivesAndNothi
       // should be, until a region there is accepted).
       const uint64_t merged = MapPointsIn(s, t.box) - std::min(MapPointsIn(s, t.box), before[i]);
       std::printf(
-          "[real]   %-18s seen in %zu frames: %s (mask: %zu cells, %zu changed, best %.1f looks, ratio %.2f); "
-          "%llu new points published\n",
-          specs[i].name.c_str(), t.frames_seen, found ? "reported" : "not reported", cells, changed, best_looks,
-          best_ratio, static_cast<unsigned long long>(merged));
-      // Nothing of an added object reaches the published tiles unreviewed (review policy).
-      // Known gap: the 1.2 m³ bin's lower half lies within 3σ of the map's thick ground
-      // Gaussians there, so its points count as explained and are merged (2,689 points at full
-      // rate, 281 as 5 m keyframes; 0 as 3.5 m keyframes). The crate's never are.
-      const bool known_gap = specs[i].name == "bin (added)" && every_m != 3.5;
+          "[real]   %-18s seen in %zu frames: %s (mask: %zu cells, %zu changed, %zu disagreeing, best %.1f looks, "
+          "ratio %.2f); %llu new points published\n",
+          specs[i].name.c_str(), t.frames_seen, found ? "reported" : "not reported", cells, changed, disagreeing,
+          best_looks, best_ratio, static_cast<unsigned long long>(merged));
+      // Nothing of an added object reaches the published tiles unreviewed (review policy): the
+      // foot of an object, which the map's thick ground Gaussians explain, goes with the cells
+      // above it (change.disagree_margin_m). Known gap: at full rate no cell of the 1.2 m³ bin
+      // disagrees (the frames that see it unexplained mostly see it through map surface, which
+      // counts as new visibility), so its 2,689 points are merged.
+      const bool known_gap = specs[i].name == "bin (added)" && every_m == 0;
       if (t.added && !known_gap) {
         EXPECT_LE(merged, 5u) << tag << ": " << specs[i].name << " published unreviewed";
       }

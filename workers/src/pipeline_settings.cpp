@@ -196,6 +196,8 @@ std::vector<PipelineSetting> PipelineSettings(PipelineConfig* c) {
   t.Add("change.changed_min_points", &g.changed_min_points, 0, kBig, "log points a voxel needs for the normal test");
   t.Add("change.disagree_min_ratio", &g.disagree_min_ratio, 0, 1,
         "cells unexplained in this share of their looks are withheld from the merge (0: off)");
+  t.Add("change.disagree_margin_m", &g.disagree_margin_m, 0, 10,
+        "the log's cells up to this far below a disagreeing cell (and its 26 neighbours) go with it (m)");
 
   auto& k = c->cluster;
   t.Add("cluster.connectivity", &k.connectivity, 6, 26, "cell neighbourhood: 6, 18 or 26");

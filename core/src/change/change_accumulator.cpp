@@ -118,6 +118,10 @@ Status ChangeConfig::Validate() const {
       !InRange01(mixed_max_map_miss_ratio) || !InRange01(grow_ratio_factor) || !InRange01(disagree_min_ratio)) {
     return Status::InvalidArgument("change: ratios must be in [0, 1]");
   }
+  if (!(disagree_margin_m >= 0.0 && disagree_margin_m <= 10.0)) {
+    return Status::InvalidArgument("change: disagree_margin_m must be in [0, 10]");
+  }
+
   if (!(changed_normal_angle_deg > 0.0 && changed_normal_angle_deg <= 90.0)) {
     return Status::InvalidArgument("change: changed_normal_angle_deg must be in (0, 90]");
   }

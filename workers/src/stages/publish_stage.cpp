@@ -2,6 +2,7 @@
 // regions; evidence in regions not applied yet held aside, confirmed regions applied per the
 // review policy; the new tile versions and the report committed atomically.
 #include <algorithm>
+#include <cmath>
 
 #include "hdmap/codec/tile_codec.hpp"
 #include "hdmap/core/tile/tile_cells.hpp"
@@ -23,16 +24,26 @@ storage::ChangeType ToStoreType(core::ChangeType t) {
 
 // The cells where this log disagrees with the map (ChangeCell::disagrees: added and changed
 // cells whose cluster did not qualify, weaker evidence below every change threshold) that are
-// in none of its detections. Sorted.
+// in none of its detections, with the log's other cells around them: their 26 neighbours and the
+// cells up to change.disagree_margin_m below (the foot of an object standing on the ground, which
+// a thick ground Gaussian explains). Sorted.
 std::vector<core::VoxelKey> DisagreeingCells(const core::ChangeMask& mask,
-                                             const std::vector<core::ChangeRegion>& detections) {
+                                             const std::vector<core::ChangeRegion>& detections, double margin_m) {
   core::VoxelKeySet reported = core::MakeVoxelKeySet();
   for (const auto& d : detections) reported.insert(d.cells.begin(), d.cells.end());
-  std::vector<core::VoxelKey> out;
+  const int below = std::max(1, static_cast<int>(std::floor(margin_m / mask.resolution() + 1e-9)));
+  core::VoxelKeySet out = core::MakeVoxelKeySet();
   for (const auto& c : mask.cells()) {
-    if (c.disagrees && !reported.count(c.key)) out.push_back(c.key);
+    if (!c.disagrees || reported.count(c.key)) continue;
+    for (int dx = -1; dx <= 1; ++dx)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dz = -below; dz <= 1; ++dz) {
+          const core::VoxelKey k = c.key + core::VoxelKey(dx, dy, dz);
+          if ((dx != 0 || dy != 0 || dz != 0) && (reported.count(k) || !mask.Find(k))) continue;
+          out.insert(k);
+        }
   }
-  return out;
+  return std::vector<core::VoxelKey>(out.begin(), out.end());  // the set's order: VoxelKeyLess
 }
 
 // What the regions a log touched do to the commit.
@@ -216,8 +227,10 @@ Result<Publication> Publish(const JobContext& ctx, ChangeEvidence& ev, TrackedRe
   touched.insert(upd.updated.begin(), upd.updated.end());
   touched.insert(upd.confirmed.begin(), upd.confirmed.end());
   touched.insert(upd.contradicted.begin(), upd.contradicted.end());
-  HDMAP_ASSIGN_OR_RETURN(RegionEffects fx,
-                         HoldOrApply(ctx, touched, DisagreeingCells(ev.mask, detections), ev, tracked, &pub));
+  HDMAP_ASSIGN_OR_RETURN(
+      RegionEffects fx,
+      HoldOrApply(ctx, touched, DisagreeingCells(ev.mask, detections, ctx.cfg.change.disagree_margin_m), ev, tracked,
+                  &pub));
 
   // New tile versions: map tile − removed surface + the log's static delta + applied held
   // evidence + the log's evidence counts outside held cells.

@@ -203,6 +203,11 @@ struct ChangeConfig {
   /// and changed cells do: too weak for a change, too strong to merge unreviewed (the worker
   /// holds or withholds its points). 0: only added and changed cells disagree.
   double disagree_min_ratio = 0.2;
+  /// The log's cells next to a disagreeing cell (its 26 neighbours, and the cells up to this
+  /// distance below it, m) go with it: the worker holds or withholds them too. They are the parts
+  /// of the same object that a thick map Gaussian explains, such as the foot of an object
+  /// standing on the ground.
+  double disagree_margin_m = 1.0;
 
   int num_threads = 1;  ///< TBB threads (0 = all cores); results do not depend on it
 
