@@ -166,6 +166,9 @@ TEST(SchemaTest, AVersion1DatabaseIsMigratedWithItsData) {
         "INSERT INTO jobs(job_id, map_id, log_id, vehicle_id, state, created_ns, updated_ns) "
         "VALUES ('job-rev', 'm1', 'review:reg-7', 'review', 3, 2, 2), "
         "('job-undo', 'm1', 'revert:job-old', 'revert', 3, 3, 3)");
+    // An upload left open by a v1 server (its checkpoint then lived in a server folder).
+    db.Exec("INSERT INTO uploads VALUES ('up-old', 'log-open', 'veh-1', 'm1', 1000, '" + std::string(64, 'a') +
+            "', 0, 100, '', 1, 1)");
     // Blob files in the documented layout: blobs/<first 2 hex digits>/<remaining 62>.
     for (const std::string* b : {&w.exact_blob, &w.compact_blob}) {
       const std::string sha = Sha256Of(*b);
@@ -201,6 +204,16 @@ TEST(SchemaTest, AVersion1DatabaseIsMigratedWithItsData) {
   JobFilter reverts;
   reverts.kind = JobKind::kRevert;
   ASSERT_EQ(s->jobs->List(reverts)->size(), 1u);
+
+  // v4: upload checkpoints in the store; an open upload migrates with none, bounded by its
+  // durable offset.
+  auto ckpt = s->logs->LoadUploadCheckpoint("up-old");
+  ASSERT_TRUE(ckpt.ok()) << ckpt.status().ToString();
+  EXPECT_EQ(ckpt->offset, 0u);
+  EXPECT_TRUE(ckpt->state.empty());
+  HDMAP_EXPECT_CODE(s->logs->SaveUploadCheckpoint("up-old", {101, "state"}), kFailedPrecondition);
+  HDMAP_ASSERT_OK(s->logs->SaveUploadCheckpoint("up-old", {100, "state"}));
+  EXPECT_EQ(s->logs->LoadUploadCheckpoint("up-old")->state, "state");
 
   // The v2 additions work on the migrated data: job progress columns and change reports.
   auto job = s->jobs->Get("job-old");
