@@ -62,8 +62,8 @@ Result<LogFileInfo> InspectLogFile(const std::string& path) {
   DriveLogHeader h;
   bool have_header = false;
   uint64_t offset = 0;
+  // `head` ends with the header chunk: the callback sees at most that one chunk.
   auto scanned = storage::ScanChunks(head, &offset, kMaxHeaderChunkBytes, [&](const storage::ChunkView& c) {
-    if (have_header) return Status::Ok();
     if (c.type != static_cast<uint32_t>(storage::ChunkType::kHeader)) {
       return Status::DataLoss("the first chunk is not a header (type " + std::to_string(c.type) + ")");
     }

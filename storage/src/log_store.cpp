@@ -317,7 +317,8 @@ class SqliteLogStore final : public LogStore {
                                      " bytes (at most " + std::to_string(kMaxUploadCheckpointBytes) + ")");
     }
     // Not under the upload lock, and not touching updated_ns: a checkpoint is bookkeeping of the
-    // validator, not upload activity. The WHERE clause keeps it within what is durable.
+    // validator, not upload activity. Read and write in one transaction, so the offset is
+    // checked against the durable offset it is stored with (and the CHECK constraint holds).
     return e_->db().Write([&](sql::Connection& c) -> Status {
       HDMAP_ASSIGN_OR_RETURN(UploadInfo info, LoadUpload(c, upload_id));
       if (info.state != UploadState::kOpen) {

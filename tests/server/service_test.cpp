@@ -65,16 +65,22 @@ class ServiceTest : public ::testing::Test {
 
   std::string LogPath(const std::string& name) { return dir_.path() + "/" + name + ".hdlog"; }
 
-  // "city" with four base tiles imported (import id base-1); returns them.
+  // The four base tiles of "city" (0..1 × 0..1), and their exact blobs built under another map
+  // name (the import re-encodes them).
+  static std::vector<std::string> CityBaseBlobs(std::map<hdmap::core::TileKey, hdmap::core::Tile>* base) {
+    std::vector<std::string> blobs;
+    for (auto k : {hdmap::core::TileKey{0, 0}, {1, 0}, {0, 1}, {1, 1}}) {
+      base->emplace(k, t::MakeTile(k, 100 + k.ix * 2 + k.iy));
+      blobs.push_back(t::ExactBlob(base->at(k), "built-offline"));
+    }
+    return blobs;
+  }
+
+  // "city" with its base tiles imported (import id base-1); returns them.
   std::map<hdmap::core::TileKey, hdmap::core::Tile> CreateCityWithBase() {
     std::map<hdmap::core::TileKey, hdmap::core::Tile> base;
     EXPECT_TRUE(admin_->CreateMap(t::MapRequest("city")).ok());
-    std::vector<std::string> blobs;
-    for (auto k : {hdmap::core::TileKey{0, 0}, {1, 0}, {0, 1}, {1, 1}}) {
-      base.emplace(k, t::MakeTile(k, 100 + k.ix * 2 + k.iy));
-      blobs.push_back(t::ExactBlob(base.at(k), "built-offline"));
-    }
-    auto imp = admin_->ImportBaseMap("city", "base-1", false, blobs);
+    auto imp = admin_->ImportBaseMap("city", "base-1", false, CityBaseBlobs(&base));
     EXPECT_TRUE(imp.ok()) << imp.status().ToString();
     return base;
   }
@@ -168,11 +174,7 @@ TEST_F(ServiceTest, ABaseMapImportIsAppliedOnceAndItsTilesServedByBoxAndLatLon) 
   ASSERT_TRUE(admin_->CreateMap(t::MapRequest("city")).ok());
   // Real codec tiles, built under another map name: re-encoded.
   std::map<hdmap::core::TileKey, hdmap::core::Tile> base;
-  std::vector<std::string> blobs;
-  for (auto k : {hdmap::core::TileKey{0, 0}, {1, 0}, {0, 1}, {1, 1}}) {
-    base.emplace(k, t::MakeTile(k, 100 + k.ix * 2 + k.iy));
-    blobs.push_back(t::ExactBlob(base.at(k), "built-offline"));
-  }
+  const std::vector<std::string> blobs = CityBaseBlobs(&base);
   auto imp = admin_->ImportBaseMap("city", "base-1", false, blobs);
   ASSERT_TRUE(imp.ok()) << imp.status().ToString();
   EXPECT_EQ(imp->tiles_written(), 4u);

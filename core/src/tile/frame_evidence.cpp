@@ -6,7 +6,7 @@
 
 namespace hdmap::core {
 
-Result<FrameEvidence> FrameEvidence::Create(const FrameEvidenceConfig& c) {
+Status FrameEvidence::Validate(const FrameEvidenceConfig& c) {
   if (!(c.resolution_m > 0) || !std::isfinite(c.resolution_m)) {
     return Status::InvalidArgument("evidence resolution must be > 0");
   }
@@ -24,6 +24,11 @@ Result<FrameEvidence> FrameEvidence::Create(const FrameEvidenceConfig& c) {
   if (c.hit_clearance_cells < 0 || c.hit_clearance_cells > 3) {
     return Status::InvalidArgument("evidence hit clearance must be in [0, 3] cells");
   }
+  return Status::Ok();
+}
+
+Result<FrameEvidence> FrameEvidence::Create(const FrameEvidenceConfig& c) {
+  HDMAP_RETURN_IF_ERROR(Validate(c));
   return FrameEvidence(c);
 }
 

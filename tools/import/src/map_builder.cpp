@@ -168,7 +168,7 @@ Status CheckConfig(const MapBuildConfig& c) {
     return Status::InvalidArgument("max range must exceed min range");
   if (c.max_resident_tiles < 1) return Status::InvalidArgument("max resident tiles must be >= 1");
   if (c.max_frames == 0 || c.max_frames < -1) return Status::InvalidArgument("max frames must be -1 or > 0");
-  if (c.evidence) HDMAP_RETURN_IF_ERROR(core::FrameEvidence::Create(EvidenceConfigOf(c)).status());
+  if (c.evidence) HDMAP_RETURN_IF_ERROR(core::FrameEvidence::Validate(EvidenceConfigOf(c)));
   const RefineConfig& r = c.refine_config;
   if (!(r.source_voxel > 0) || !std::isfinite(r.source_voxel))
     return Status::InvalidArgument("refine voxel must be > 0");

@@ -39,7 +39,7 @@ std::vector<core::VoxelKey> DisagreeingCells(const core::ChangeMask& mask,
       for (int dy = -1; dy <= 1; ++dy)
         for (int dz = -below; dz <= 1; ++dz) {
           const core::VoxelKey k = c.key + core::VoxelKey(dx, dy, dz);
-          if ((dx != 0 || dy != 0 || dz != 0) && (reported.count(k) || !mask.Find(k))) continue;
+          if (reported.count(k) || !mask.Find(k)) continue;  // the seed passes both
           out.insert(k);
         }
   }

@@ -42,6 +42,8 @@ struct FrameObservations {
 class FrameEvidence {
  public:
   /// INVALID_ARGUMENT for a setting outside the ranges above.
+  static Status Validate(const FrameEvidenceConfig& config);
+  /// Validate, then the rule with its scratch (a bit cube of ±max_range_m around the sensor).
   static Result<FrameEvidence> Create(const FrameEvidenceConfig& config);
 
   /// The frame's observations; `map_points` in the map frame, `origin` the sensor's position.
