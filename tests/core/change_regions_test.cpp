@@ -172,6 +172,33 @@ TEST(ClusterChanges, NearbyRegionsMergeAndWeaklySupportedOnesAreDropped) {
   EXPECT_FALSE(ClusterChanges(mask, bad).ok());
 }
 
+TEST(ClusterChanges, MergingMeasuresTheGapBetweenCellsNotBetweenBoxes) {
+  // A removed wall running diagonally (a rotated building) whose box spans 20 x 20 cells, a removed
+  // car-sized patch inside that box but 6 empty cells (3 m) from the nearest wall cell, and a sign's
+  // plate 3 empty cells (1.5 m) from the wall's end.
+  std::vector<ChangeCell> cells;
+  for (int i = 0; i < 20; ++i)
+    for (int z = 0; z < 2; ++z) cells.push_back(Cell(i, i, z, ChangeType::kRemoved));
+  for (int x = 15; x < 17; ++x)
+    for (int y = 2; y < 4; ++y) cells.push_back(Cell(x, y, 0, ChangeType::kRemoved));
+  for (int y = 0; y < 3; ++y) cells.push_back(Cell(23, 19 + y, 1, ChangeType::kRemoved));
+  const ChangeMask mask = MaskOf(cells);
+  auto r = ClusterChanges(mask);  // merge_gap_m 2.0: 4 empty cells
+  ASSERT_TRUE(r.ok());
+  ASSERT_EQ(r->size(), 2u);
+  EXPECT_EQ((*r)[0].num_cells(), 43u);  // the wall and the plate
+  EXPECT_TRUE((*r)[0].bbox_max.isApprox(Vec3(12, 11, 1)));
+  EXPECT_EQ((*r)[1].num_cells(), 4u);  // the patch stays apart, though the wall's box holds it
+  EXPECT_TRUE((*r)[1].bbox_min.isApprox(Vec3(7.5, 1, 0)));
+  // A gap that reaches the patch from the wall's nearest cell.
+  ClusterConfig wide;
+  wide.merge_gap_m = 3.0;
+  r = ClusterChanges(mask, wide);
+  ASSERT_TRUE(r.ok());
+  ASSERT_EQ(r->size(), 1u);
+  EXPECT_EQ((*r)[0].num_cells(), 47u);
+}
+
 // --- Persistence over real drives ----------------------------------------------------------
 
 const Vec3 kStart(-18, 0, 1.8), kEnd(18, 0, 1.8);

@@ -189,31 +189,73 @@ Result<std::vector<ChangeRegion>> ClusterChanges(const ChangeMask& mask, const C
     for (size_t i : c.members) c.lo = c.lo.cwiseMin(changes[i].key), c.hi = c.hi.cwiseMax(changes[i].key);
     comps.push_back(std::move(c));
   }
-  // 2. Components whose boxes are at most merge_gap apart (on every axis) are one change event
-  // (the walls of a removed building, a sign's plate and post): merged until no two are that close.
+  // 2. Components with cells at most merge_gap apart (empty cells between them on every axis) are
+  // one change event (the walls of a removed building, a sign's plate and post). The distance is
+  // between cells, not boxes: a large object's box must not swallow a small neighbour that sits
+  // beside its corner (a rotated building's box reaches far past its walls).
   const int gap_cells = static_cast<int>(std::floor(config.merge_gap_m / res + 1e-9));
-  if (config.merge_gap_m > 0.0) {
-    auto close = [&](const Component& a, const Component& b) {
+  if (config.merge_gap_m > 0.0 && comps.size() > 1) {
+    const int reach = gap_cells + 1;  // Chebyshev distance between two cells this close
+    auto boxes_close = [&](const Component& a, const Component& b) {
       for (int ax = 0; ax < 3; ++ax) {
-        const int sep = std::max(a.lo[ax] - b.hi[ax], b.lo[ax] - a.hi[ax]) - 1;  // empty cells between
-        if (sep > gap_cells) return false;
+        if (std::max(a.lo[ax] - b.hi[ax], b.lo[ax] - a.hi[ax]) > reach) return false;
       }
       return true;
     };
-    for (bool merged = true; merged;) {
-      merged = false;
-      for (size_t a = 0; a < comps.size(); ++a) {
-        for (size_t b = a + 1; b < comps.size(); ++b) {
-          if (!close(comps[a], comps[b])) continue;
-          comps[a].members.insert(comps[a].members.end(), comps[b].members.begin(), comps[b].members.end());
-          comps[a].lo = comps[a].lo.cwiseMin(comps[b].lo);
-          comps[a].hi = comps[a].hi.cwiseMax(comps[b].hi);
-          comps.erase(comps.begin() + static_cast<std::ptrdiff_t>(b));
-          merged = true;
-          --b;
-        }
+    auto bucket_of = [&](const VoxelKey& k) {
+      return VoxelKey(static_cast<int>(std::floor(static_cast<double>(k.x()) / reach)),
+                      static_cast<int>(std::floor(static_cast<double>(k.y()) / reach)),
+                      static_cast<int>(std::floor(static_cast<double>(k.z()) / reach)));
+    };
+    // Cells of each component in buckets of `reach` cells: a cell within reach of another lies in
+    // one of the 27 buckets around it.
+    std::vector<std::unordered_map<VoxelKey, std::vector<VoxelKey>, KeyHash>> buckets(comps.size());
+    for (size_t c = 0; c < comps.size(); ++c) {
+      for (size_t i : comps[c].members) buckets[c][bucket_of(changes[i].key)].push_back(changes[i].key);
+    }
+    auto cells_close = [&](size_t a, size_t b) {
+      if (comps[a].members.size() > comps[b].members.size()) std::swap(a, b);
+      for (size_t i : comps[a].members) {
+        const VoxelKey& k = changes[i].key;
+        const VoxelKey bk = bucket_of(k);
+        for (int dx = -1; dx <= 1; ++dx)
+          for (int dy = -1; dy <= 1; ++dy)
+            for (int dz = -1; dz <= 1; ++dz) {
+              auto it = buckets[b].find(bk + VoxelKey(dx, dy, dz));
+              if (it == buckets[b].end()) continue;
+              for (const VoxelKey& o : it->second) {
+                if ((o - k).cwiseAbs().maxCoeff() <= reach) return true;
+              }
+            }
+      }
+      return false;
+    };
+    std::vector<size_t> parent(comps.size());
+    for (size_t i = 0; i < parent.size(); ++i) parent[i] = i;
+    auto root = [&](size_t i) {
+      while (parent[i] != i) i = parent[i] = parent[parent[i]];
+      return i;
+    };
+    for (size_t a = 0; a < comps.size(); ++a) {
+      for (size_t b = a + 1; b < comps.size(); ++b) {
+        if (root(a) == root(b) || !boxes_close(comps[a], comps[b]) || !cells_close(a, b)) continue;
+        parent[std::max(root(a), root(b))] = std::min(root(a), root(b));
       }
     }
+    std::vector<Component> merged;
+    std::vector<int64_t> slot(comps.size(), -1);
+    for (size_t c = 0; c < comps.size(); ++c) {
+      const size_t r = root(c);
+      if (slot[r] < 0) {
+        slot[r] = static_cast<int64_t>(merged.size());
+        merged.push_back(Component{{}, comps[c].lo, comps[c].hi});
+      }
+      Component& m = merged[static_cast<size_t>(slot[r])];
+      m.members.insert(m.members.end(), comps[c].members.begin(), comps[c].members.end());
+      m.lo = m.lo.cwiseMin(comps[c].lo);
+      m.hi = m.hi.cwiseMax(comps[c].hi);
+    }
+    comps = std::move(merged);
   }
   // Deterministic order: by smallest cell key.
   for (Component& c : comps) std::sort(c.members.begin(), c.members.end());  // key order

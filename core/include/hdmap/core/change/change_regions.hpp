@@ -8,9 +8,10 @@
 /// added ones (a new box on the road: its foot is "changed" road), *removed* symmetrically,
 /// else the type of at least `pure_type_share` of its cells, else *changed* (an object that
 /// moved a little or turned: removed, added and changed cells side by side). Regions with fewer than `min_cells`
-/// cells are dropped (isolated cells are noise more often than change). Regions whose boxes are
-/// at most `merge_gap_m` apart are then merged (one change event seen in pieces: the walls of a
-/// removed building, a sign's plate and post), and regions whose best cell has less than
+/// cells are dropped (isolated cells are noise more often than change). Regions with cells at
+/// most `merge_gap_m` apart are then merged (one change event seen in pieces: the walls of a
+/// removed building, a sign's plate and post; the gap is measured between cells, not boxes, so
+/// a car beside the corner of a large rotated building's box stays apart), and regions whose best cell has less than
 /// `min_support_looks` looks of support are dropped (glimpses). Geometry is in the map
 /// frame: the axis-aligned box of the cells, the mean of the cell centres (the worker turns it
 /// into lat/lon with the map projector), the volume of the cells (cells × resolution³: the
@@ -49,9 +50,9 @@ struct ClusterConfig {
   int connectivity = 26;         ///< 6, 18 or 26
   uint32_t min_cells = 3;        ///< smaller clusters are dropped
   double pure_type_share = 0.8;  ///< share of cells that names a region's type; else kChanged
-  /// Regions (after the min_cells drop) whose cell boxes are separated by at most this many
-  /// metres of empty cells on every axis are merged into one (repeatedly): one change event
-  /// seen as several pieces (the walls of a removed building and the ground they uncovered, a
+  /// Regions (after the min_cells drop) with a cell of one and a cell of the other separated by
+  /// at most this many metres of empty cells on every axis are merged into one (transitively):
+  /// one change event seen as several pieces (the walls of a removed building and the ground they uncovered, a
   /// sign's plate and post). 0 disables. Rounded down to whole cells.
   double merge_gap_m = 2.0;
   /// Regions whose best-supported cell has less support, in looks (ChangeConfig: 1 look = 1 m of
