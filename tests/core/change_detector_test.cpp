@@ -343,6 +343,49 @@ std::map<TileKey, Tile> WithHitEvidence(std::map<TileKey, Tile> tiles, const std
   return tiles;
 }
 
+TEST(ChangeDetector, MapSurfaceTheMappingLogsSawThroughHidesNothing) {
+  // The screen of SurfacesUncoveredByARemovedScreenAreNotAdded, but the map's evidence layer says
+  // its logs saw through the screen's cells in 9 of 10 frames (as they see through traffic merged
+  // into a map). Then the screen hid nothing from them: what the new drive sees behind it is new
+  // surface, not new visibility, and the screen's cells are never "removed".
+  Scene base = testing::StreetBlock();
+  base.boxes.push_back({Vec3(-12, 4.0, 0), Vec3(8, 4.3, 2.5), Vec3::Zero(), false, "screen"});
+  Scene changed = testing::StreetBlock();
+  changed.boxes.push_back({Vec3(-3, 5.5, 0), Vec3(1, 6.5, 1.2), Vec3::Zero(), false, "box_behind"});
+  const auto solid = BuildMap(DriveOf(base, 1));
+  auto seen_through = solid;
+  size_t marked = 0;
+  for (auto& [key, tile] : seen_through) {
+    for (int x = -26; x < 18; ++x)
+      for (int y = 7; y <= 8; ++y)
+        for (int z = 1; z < 6; ++z) {
+          const VoxelKey k(x, y, z);  // the screen's cells and those its Gaussians reach, above the road's
+          if (!tile.Owns(k, 0.5)) continue;
+          ASSERT_TRUE(tile.AddEvidence(k, EvidenceCell{1, 9, 1'000'000'000}).ok());
+          ++marked;
+        }
+  }
+  ASSERT_EQ(marked, 440u);
+  const auto drive = DriveOf(changed, 2);
+  auto count = [](const ChangeMask& mask, ChangeType type, double y_lo, double y_hi) {
+    size_t n = 0;
+    for (const ChangeCell& c : mask.Changes()) {
+      const double y = (c.key.y() + 0.5) * mask.resolution();
+      n += c.type == type && y > y_lo && y < y_hi;
+    }
+    return n;
+  };
+  const ChangeMask hidden = RunChange(solid, drive), not_hidden = RunChange(seen_through, drive);
+  const size_t behind_hidden = count(hidden, ChangeType::kAdded, 4.5, 9.0);
+  const size_t behind_seen = count(not_hidden, ChangeType::kAdded, 4.5, 9.0);
+  std::printf("[seen-through] added cells behind the screen: %zu when it hid them, %zu when the map saw through it\n",
+              behind_hidden, behind_seen);
+  EXPECT_GT(behind_seen, 4 * behind_hidden);
+  EXPECT_GT(behind_seen, 200u);
+  EXPECT_GE(count(hidden, ChangeType::kRemoved, 3.5, 4.5), 100u);    // the solid screen was removed ...
+  EXPECT_EQ(count(not_hidden, ChangeType::kRemoved, 3.5, 4.5), 0u);  // ... the seen-through one was never there
+}
+
 TEST(ChangeDetector, MixedCellsTheMapSawAsSolidAreCrossedThroughItsEvidence) {
   // The moved parcel's old place: its corners and its foot share 1 m NDT voxels with the
   // pavement or with two faces, so their Gaussians are no thin plane and cannot be crossed. With

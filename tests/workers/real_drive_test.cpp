@@ -406,24 +406,18 @@ TEST_F(RealDriveTest, InjectedChangesAreFoundInFullRateAndKeyframeDrivesAndNothi
           best_looks, best_ratio, static_cast<unsigned long long>(merged));
       // Nothing of an added object reaches the published tiles unreviewed (review policy): the
       // foot of an object, which the map's thick ground Gaussians explain, goes with the cells
-      // above it (change.disagree_margin_m). Known gap: at full rate no cell of the 1.2 m³ bin
-      // disagrees (the frames that see it unexplained mostly see it through map surface, which
-      // counts as new visibility), so its 2,689 points are merged.
-      const bool known_gap = specs[i].name == "bin (added)" && every_m == 0;
-      if (t.added && !known_gap) {
+      // above it (change.disagree_margin_m).
+      if (t.added) {
         EXPECT_LE(merged, 5u) << tag << ": " << specs[i].name << " published unreviewed";
       }
       if ((t.box.hi - t.box.lo).prod() < 1.0 || t.frames_seen < 3) continue;
       ++required;
       found_required += found;
-      // Removed objects are found in every variant.
-      if (!t.added) {
-        EXPECT_TRUE(found) << tag << ": " << specs[i].name;
-      }
+      // Every change of at least 1 m³ seen in 3 frames or more is found, in every variant (the
+      // bin at full rate since map surface the mapping drive saw through hides nothing).
+      EXPECT_TRUE(found) << tag << ": " << specs[i].name;
     }
-    // Known gap: at full rate the 1.2 m³ bin is unexplained in 0.44 of its looks (< 0.6) and
-    // not reported (its points are withheld); the keyframe runs report it.
-    EXPECT_GE(found_required + 1, required) << tag;
+    EXPECT_EQ(found_required, required) << tag;
   }
 }
 

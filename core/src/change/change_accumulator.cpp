@@ -218,6 +218,13 @@ struct ChangeAccumulator::Impl {
     int64_t first_support_ns = 0, last_support_ns = 0, last_observed_ns = 0;
   };
   enum Outcome : uint8_t { kSkip = 0, kExplained, kUnexplained, kUnknown };
+  // The logs that built the map saw through the cell in more than removed_max_prior_miss_ratio
+  // of their observations: its Gaussian is no solid surface (traffic merged into the map, a
+  // mixture that rays pass). It is never removed, and it hid nothing behind it.
+  bool SeenThroughBefore(const Cell& c) const {
+    const uint32_t prior = c.map_hits + c.map_misses;
+    return prior > 0 && c.map_misses > config.removed_max_prior_miss_ratio * prior;
+  }
 
   ChangeConfig config;
   internal::SurfaceParams surface_params;
@@ -700,8 +707,12 @@ void ChangeAccumulator::Impl::TraceRays(const Points& pts, const Vec3& origin, F
         const MapGauss& g = gauss[static_cast<size_t>(c.gauss)];
         const Vec3 start = (origin - NdtCentre(g.key)) + u * step.t_in - g.surf.Mean();
         // Occlusion (any shape): the ray went through the core of map surface, in a cell this
-        // frame did not hit: in the map, what lies beyond was hidden from here.
-        if (!occluded && internal::MinMahalanobisSq(start, u, g.surf.A(), len) <= crossing_sq) occluded = true;
+        // frame did not hit: in the map, what lies beyond was hidden from here. Unless the map's
+        // logs saw through that cell themselves: then it hid nothing from them.
+        const bool hides = !SeenThroughBefore(c);
+        if (!occluded && hides && internal::MinMahalanobisSq(start, u, g.surf.A(), len) <= crossing_sq) {
+          occluded = true;
+        }
         if (g.last_explained_frame == f) continue;  // this frame saw that surface
         if (!g.removable) {
           // A mixture of surfaces: crossing its Gaussian proves little, but the map's evidence
@@ -710,7 +721,7 @@ void ChangeAccumulator::Impl::TraceRays(const Points& pts, const Vec3& origin, F
               c.map_misses <= cfg.mixed_max_map_miss_ratio * static_cast<double>(c.map_hits + c.map_misses) &&
               step.t_in < cfg.mixed_max_range_m && len >= res / 2 && !near_own_hit(step.key, u)) {
             out.push_back(cell_i);
-            crossed_surface = true;
+            crossed_surface = crossed_surface || hides;
           }
           continue;
         }
@@ -736,7 +747,7 @@ void ChangeAccumulator::Impl::TraceRays(const Points& pts, const Vec3& origin, F
         // Last, as it takes 26 lookups: a ray slipping past the silhouette of a surface still there.
         if (near_own_hit(step.key, u)) continue;
         out.push_back(cell_i);
-        crossed_surface = true;
+        crossed_surface = crossed_surface || hides;
       }
       if ((crossed_surface || occluded) && !ray.truncated && cfg.ignore_disoccluded) {
         const int32_t end_i = cacc.getValue(ToCoord(ray.end_key));
@@ -814,6 +825,7 @@ ChangeMask ChangeAccumulator::Finish() const {
     cc.observed_frames = c.hit_frames + c.crossed_frames;
     cc.unexplained_looks = c.unexplained_looks;
     cc.crossed_looks = c.crossed_looks;
+    cc.disoccluded_looks = c.disoccluded_looks;
     cc.observed_looks = c.hit_looks + c.crossed_looks;
     cc.first_support_ns = c.first_support_ns;
     cc.last_support_ns = c.last_support_ns;
@@ -821,9 +833,7 @@ ChangeMask ChangeAccumulator::Finish() const {
     if (cc.observed_frames == 0) continue;
     const double obs = cc.observed_looks;
     // Seen through before, by the logs that built the map: crossing it again is no change.
-    const uint32_t prior = c.map_hits + c.map_misses;
-    const bool seen_through_before = prior > 0 && c.map_misses > cfg.removed_max_prior_miss_ratio * prior;
-    if (cc.map_surface && !seen_through_before && supported(c.crossed_looks, c.crossed_frames) &&
+    if (cc.map_surface && !m.SeenThroughBefore(c) && supported(c.crossed_looks, c.crossed_frames) &&
         c.crossed_looks >= cfg.removed_min_ratio * obs) {
       cc.type = ChangeType::kRemoved;
       cc.support = c.crossed_frames;

@@ -24,7 +24,9 @@
 ///    surfaces too coarsely to reach every point of them: a car's corner beside a kerb), and the ray
 ///    to the cell did not pass through map surface the frame did not see (`ignore_disoccluded`:
 ///    a place seen only because a mapped surface in front of it is gone is new visibility, not
-///    new surface: the facades and ground behind a removed building);
+///    new surface: the facades and ground behind a removed building). Map surface in a cell the
+///    map's own logs saw through (`removed_max_prior_miss_ratio`: traffic merged into the map)
+///    hides nothing: it neither disoccludes nor is removed;
 ///  - *crossed*: a ray of the frame (downsampled, one per end cell) went through the cell's map
 ///    surface, outside the grazing zone before its own end (as dynamic removal), while the frame
 ///    neither hit the cell nor had points explained by that Gaussian (then the surface is still
@@ -187,8 +189,9 @@ struct ChangeConfig {
   double added_min_ratio = 0.6;     ///< unexplained looks / observed looks
   double removed_min_ratio = 0.7;   ///< crossed looks / observed looks
   /// A cell the map's own evidence layer saw through in more than this share of its
-  /// observations (misses / (hits + misses), from the logs merged before) is never "removed":
-  /// its Gaussian mixes surfaces that rays pass anyway.
+  /// observations (misses / (hits + misses), from the logs merged before) is never "removed",
+  /// and hid nothing from them (rays through it disocclude nothing): its Gaussian mixes
+  /// surfaces that rays pass anyway, or holds traffic merged into the map.
   double removed_max_prior_miss_ratio = 0.3;
   /// Hysteresis for new surface: a cell unexplained in ≥ grow_ratio_factor × added_min_ratio of
   /// its observations, in ≥ grow_min_looks looks, that touches an added or changed cell
@@ -239,6 +242,9 @@ struct ChangeCell {
   uint32_t support = 0;          ///< frames supporting `type`
   double unexplained_looks = 0.0, crossed_looks = 0.0;
   double observed_looks = 0.0;  ///< the looks of the observed frames (see the file comment)
+  /// Looks whose unexplained hits were new visibility (seen through map surface): not counted
+  /// as unexplained.
+  double disoccluded_looks = 0.0;
   double support_looks = 0.0;   ///< looks supporting `type`
   /// Added or changed, or no change but unexplained in ≥ disagree_min_ratio of its looks.
   bool disagrees = false;
