@@ -386,6 +386,64 @@ TEST(ChangeDetector, MapSurfaceTheMappingLogsSawThroughHidesNothing) {
   EXPECT_EQ(count(not_hidden, ChangeType::kRemoved, 3.5, 4.5), 0u);  // ... the seen-through one was never there
 }
 
+TEST(ChangeDetector, SurfaceTheMappingLogsOnlyGlimpsedIsNoRemovedRegion) {
+  // The removed pole, with the map's evidence layer saying its logs hit the pole's cells in a few
+  // frames only (fewer than cluster.removed_min_map_hits: a glimpse) or in enough.
+  std::vector<Truth> truth;
+  ChangedWorld(&truth);
+  const Truth* pole = nullptr;
+  for (const Truth& t : truth) pole = t.name == "removed_pole" ? &t : pole;
+  ASSERT_NE(pole, nullptr);
+  // The cells the mapping drive's points on the pole fell in (as WithHitEvidence, with `hits`).
+  std::set<std::tuple<int, int, int>> pole_cells;
+  for (const Scan& s : DriveOf(BaseWorld(), 1))
+    for (const Vec3& p : s.points) {
+      if (!((p.array() >= pole->lo.array() - 0.05).all() && (p.array() <= pole->hi.array() + 0.05).all())) continue;
+      const VoxelKey k = KeyOfPoint(p, 0.5);
+      pole_cells.insert({k.x(), k.y(), k.z()});
+    }
+  ASSERT_GE(pole_cells.size(), 5u);
+  auto with_pole_hits = [&](uint32_t hits) {
+    auto tiles = BaseMap();
+    for (const auto& [x, y, z] : pole_cells)
+      for (auto& [key, tile] : tiles) {
+        if (tile.Owns(VoxelKey(x, y, z), 0.5)) {
+          EXPECT_TRUE(tile.AddEvidence(VoxelKey(x, y, z), {hits, 0, 1}).ok());
+        }
+      }
+    return tiles;
+  };
+  auto pole_region = [&](const ChangeMask& mask, const ClusterConfig& cluster) -> const ChangeRegion* {
+    static thread_local std::vector<ChangeRegion> regions;
+    regions = ClusterChanges(mask, cluster).value();
+    for (const ChangeRegion& r : regions) {
+      if (Matches(r, *pole) && r.type == ChangeType::kRemoved) return &r;
+    }
+    return nullptr;
+  };
+  ClusterConfig cluster = ShortDriveClusters();
+  ASSERT_EQ(cluster.removed_min_map_hits, 4u);
+  const ChangeMask no_evidence = RunChange(BaseMap(), ChangedDrive());
+  const ChangeMask glimpsed = RunChange(with_pole_hits(3), ChangedDrive());
+  const ChangeMask known = RunChange(with_pole_hits(4), ChangedDrive());
+  ASSERT_NE(pole_region(no_evidence, cluster), nullptr);  // a map without evidence is not judged
+  EXPECT_EQ(pole_region(no_evidence, cluster)->map_hits, 0u);
+  EXPECT_EQ(pole_region(glimpsed, cluster), nullptr);
+  ASSERT_NE(pole_region(known, cluster), nullptr);
+  EXPECT_EQ(pole_region(known, cluster)->map_hits, 4u);
+  EXPECT_EQ(pole_region(known, cluster)->num_cells(), pole_region(no_evidence, cluster)->num_cells());
+  // The diagnostics name the rule.
+  auto u = ExplainUnreported(glimpsed, ChangeConfig{}, cluster);
+  ASSERT_TRUE(u.ok());
+  bool named = false;
+  for (const UnreportedCluster& c : *u) {
+    for (const std::string& why : c.reasons) named = named || why == "cluster.removed_min_map_hits: 3 < 4";
+  }
+  EXPECT_TRUE(named);
+  cluster.removed_min_map_hits = 0;
+  EXPECT_NE(pole_region(glimpsed, cluster), nullptr);
+}
+
 TEST(ChangeDetector, MixedCellsTheMapSawAsSolidAreCrossedThroughItsEvidence) {
   // The moved parcel's old place: its corners and its foot share 1 m NDT voxels with the
   // pavement or with two faces, so their Gaussians are no thin plane and cannot be crossed. With

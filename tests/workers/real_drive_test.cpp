@@ -366,13 +366,9 @@ TEST_F(RealDriveTest, InjectedChangesAreFoundInFullRateAndKeyframeDrivesAndNothi
                   r.supporting_frames);
       false_regions += !any;
     }
-    // Known gap (issue 20, docs/benchmarks.md): as keyframes every 5 m, two small "removed"
-    // regions (4–5 frames) at no injected box. The full drive and 3.5 m keyframes have none.
-    if (every_m < 5.0) {
-      EXPECT_EQ(false_regions, 0u) << tag;
-    } else {
-      EXPECT_LE(false_regions, 2u) << tag;
-    }
+    // None, in every variant. (As 5 m keyframes two small "removed" regions stood where the
+    // mapping drive had hit the surface in 1–3 frames only: cluster.removed_min_map_hits.)
+    EXPECT_EQ(false_regions, 0u) << tag;
     size_t required = 0, found_required = 0;
     for (size_t i = 0; i < truth.size(); ++i) {
       const Truth& t = truth[i];

@@ -205,6 +205,8 @@ std::vector<PipelineSetting> PipelineSettings(PipelineConfig* c) {
   t.Add("cluster.pure_type_share", &k.pure_type_share, 0, 1, "share of cells that names a region's type");
   t.Add("cluster.merge_gap_m", &k.merge_gap_m, 0, 100, "regions this close are merged (m; 0: off)");
   t.Add("cluster.min_support_looks", &k.min_support_looks, 0, 1e6, "regions with less support (looks) are dropped");
+  t.Add("cluster.removed_min_map_hits", &k.removed_min_map_hits, 0, kBig,
+        "removed regions whose best cell the map hit in fewer frames are dropped (0: off)");
 
   auto& l = c->ledger;
   t.Add("ledger.match_dilation_cells", &l.match_dilation_cells, 0, 8, "tracked cells dilated this much when matching");

@@ -826,6 +826,7 @@ ChangeMask ChangeAccumulator::Finish() const {
     cc.unexplained_looks = c.unexplained_looks;
     cc.crossed_looks = c.crossed_looks;
     cc.disoccluded_looks = c.disoccluded_looks;
+    cc.map_hits = c.map_hits;
     cc.observed_looks = c.hit_looks + c.crossed_looks;
     cc.first_support_ns = c.first_support_ns;
     cc.last_support_ns = c.last_support_ns;

@@ -35,6 +35,12 @@ std::vector<VoxelKey> NeighbourOffsets(int connectivity) {
   return out;
 }
 
+// A removed region of surface the logs that built the map hit in too few frames
+// (ClusterConfig::removed_min_map_hits).
+bool MapOnlyGlimpsed(const ChangeRegion& r, const ClusterConfig& config) {
+  return r.type == ChangeType::kRemoved && r.map_hits > 0 && r.map_hits < config.removed_min_map_hits;
+}
+
 bool Compatible(ChangeType a, ChangeType b) { return a == b || a == ChangeType::kChanged || b == ChangeType::kChanged; }
 
 void InsertSorted(std::vector<std::string>* v, const std::string& s) {
@@ -62,6 +68,7 @@ Result<std::vector<UnreportedCluster>> ExplainUnreported(const ChangeMask& mask,
   ClusterConfig keep_all = cluster;
   keep_all.min_cells = 1;
   keep_all.min_support_looks = 0.0;
+  keep_all.removed_min_map_hits = 0;
   HDMAP_ASSIGN_OR_RETURN(std::vector<ChangeRegion> clusters, ClusterChanges(all, keep_all));
   auto num = [](double v) {
     char b[32];
@@ -96,6 +103,10 @@ Result<std::vector<UnreportedCluster>> ExplainUnreported(const ChangeMask& mask,
       if (r.support_looks < cluster.min_support_looks) {
         u.reasons.push_back("cluster.min_support_looks: " + num(r.support_looks) + " < " +
                             num(cluster.min_support_looks));
+      }
+      if (MapOnlyGlimpsed(r, cluster)) {
+        u.reasons.push_back("cluster.removed_min_map_hits: " + std::to_string(r.map_hits) + " < " +
+                            std::to_string(cluster.removed_min_map_hits));
       }
       if (u.reasons.empty()) u.reasons.push_back("dropped with the components it touched (cluster.min_cells)");
     } else {
@@ -283,6 +294,7 @@ Result<std::vector<ChangeRegion>> ClusterChanges(const ChangeMask& mask, const C
       weight += c.support_looks;
       r.supporting_frames = std::max(r.supporting_frames, c.support);
       r.support_looks = std::max(r.support_looks, c.support_looks);
+      r.map_hits = std::max(r.map_hits, c.map_hits);
       if (c.first_support_ns != 0 && (r.first_seen_ns == 0 || c.first_support_ns < r.first_seen_ns)) {
         r.first_seen_ns = c.first_support_ns;
       }
@@ -307,7 +319,7 @@ Result<std::vector<ChangeRegion>> ClusterChanges(const ChangeMask& mask, const C
                    ? (best == r.cells_added ? ChangeType::kAdded : ChangeType::kRemoved)
                    : ChangeType::kChanged;
     }
-    if (r.support_looks < config.min_support_looks) continue;
+    if (r.support_looks < config.min_support_looks || MapOnlyGlimpsed(r, config)) continue;
     regions.push_back(std::move(r));
   }
   return regions;

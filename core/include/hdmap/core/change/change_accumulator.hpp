@@ -245,6 +245,9 @@ struct ChangeCell {
   /// Looks whose unexplained hits were new visibility (seen through map surface): not counted
   /// as unexplained.
   double disoccluded_looks = 0.0;
+  /// Frames of the logs that built the map that hit this cell (the map's evidence layer; 0 when
+  /// it has none here).
+  uint32_t map_hits = 0;
   double support_looks = 0.0;   ///< looks supporting `type`
   /// Added or changed, or no change but unexplained in ≥ disagree_min_ratio of its looks.
   bool disagrees = false;

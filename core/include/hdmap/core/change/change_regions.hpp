@@ -12,7 +12,8 @@
 /// most `merge_gap_m` apart are then merged (one change event seen in pieces: the walls of a
 /// removed building, a sign's plate and post; the gap is measured between cells, not boxes, so
 /// a car beside the corner of a large rotated building's box stays apart), and regions whose best cell has less than
-/// `min_support_looks` looks of support are dropped (glimpses). Geometry is in the map
+/// `min_support_looks` looks of support are dropped (glimpses), as are removed regions of surface
+/// the map itself only glimpsed (`removed_min_map_hits`). Geometry is in the map
 /// frame: the axis-aligned box of the cells, the mean of the cell centres (the worker turns it
 /// into lat/lon with the map projector), the volume of the cells (cells × resolution³: the
 /// observed, surface-bearing volume, not the box's), and the map tiles the cells lie in.
@@ -59,6 +60,11 @@ struct ClusterConfig {
   /// sensor travel), are dropped (after merging): a surface glimpsed through a gap from a short
   /// stretch of road is weaker evidence than the cells' own thresholds can tell. 0 keeps all.
   double min_support_looks = 20.0;
+  /// Removed regions whose best-known cell the logs that built the map hit in fewer frames
+  /// (ChangeCell::map_hits) are dropped: the map only glimpsed that surface, so seeing through
+  /// it now is no stronger evidence. Regions without map evidence (a map built without an
+  /// evidence layer) are not judged. 0 keeps all.
+  uint32_t removed_min_map_hits = 4;
 };
 
 /// One change region of one log.
@@ -71,6 +77,7 @@ struct ChangeRegion {
   double confidence = 0.0;         ///< support-weighted mean of the cells' confidences
   uint32_t supporting_frames = 0;  ///< support of the best-supported cell (a lower bound on the frames)
   double support_looks = 0.0;      ///< support of the best-supported cell, in looks
+  uint32_t map_hits = 0;           ///< the most map evidence hits of a cell (ChangeCell::map_hits)
   int64_t first_seen_ns = 0, last_seen_ns = 0;
   std::vector<TileKey> tiles;   ///< tiles the cells lie in, sorted
   std::vector<VoxelKey> cells;  ///< sorted keys at the mask's resolution
