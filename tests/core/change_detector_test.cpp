@@ -793,6 +793,59 @@ TEST(ChangeDetector, KeyframesFindTheChangesOfTheDenseLogWhenWeighedInLooks) {
   EXPECT_EQ(found(key_in_frames), 0u);
 }
 
+TEST(ChangeDetector, KeyframeCellsSeenFromOneFrameJoinTheChangeTheyTouch) {
+  // Keyframes 6 m apart: an object's edge is seen by one keyframe, with the looks of a change
+  // (6 looks >= 3) but not from min_support_frames (2) frames. Such cells join a change of their
+  // kind that they touch, and only those.
+  const Scene world = ChangedWorld(nullptr);
+  const auto dense = testing::Drive(world, Lidar(), kStart, kEnd, 73, 10.0, 7);
+  std::vector<Scan> keyframes;
+  std::vector<Vec3> origins;
+  for (size_t i = 0; i < dense.size(); i += 12) keyframes.push_back(dense[i]), origins.push_back(dense[i].origin);
+  auto run = [&](bool join) {
+    ChangeConfig cfg;
+    cfg.few_frames_join = join;
+    const std::vector<double> looks = FrameLooks(origins, cfg);
+    ChangeAccumulator acc = NewAccumulator(BaseMap(), cfg);
+    int64_t stamp = 1'000'000'000;
+    for (size_t i = 0; i < keyframes.size(); ++i) {
+      EXPECT_TRUE(
+          acc.AddFrame(keyframes[i].points, keyframes[i].origin, stamp += 100'000'000, GoodQuality(), nullptr, looks[i])
+              .ok());
+    }
+    return acc.Finish();
+  };
+  const ChangeMask with = run(true), without = run(false);
+  size_t joined = 0;
+  for (const ChangeCell& c : with.Changes()) {
+    if (!c.joined) {
+      const ChangeCell* before = without.Find(c.key);
+      ASSERT_NE(before, nullptr);
+      EXPECT_EQ(before->type, c.type);  // the other changes are untouched
+      continue;
+    }
+    ++joined;
+    EXPECT_LT(c.support, ChangeConfig{}.min_support_frames);
+    EXPECT_GE(c.support_looks, ChangeConfig{}.min_support_looks);
+    bool touches = false;
+    for (const ChangeCell& o : with.Changes()) {
+      const bool kin = c.type == ChangeType::kRemoved ? o.type == ChangeType::kRemoved : o.type != ChangeType::kRemoved;
+      touches = touches || (!o.joined && kin && (o.key - c.key).cwiseAbs().maxCoeff() == 1);
+    }
+    EXPECT_TRUE(touches) << c.key.transpose();
+  }
+  std::printf("[joined] changed cells: %zu with few_frames_join (%zu joined), %zu without\n", with.Changes().size(),
+              joined, without.Changes().size());
+  EXPECT_GT(joined, 0u);
+  EXPECT_GT(with.Changes().size(), without.Changes().size());
+  for (const ChangeCell& c : without.Changes()) {  // every change stays one (grown cells may be joined now)
+    EXPECT_FALSE(c.joined);
+    const ChangeCell* now = with.Find(c.key);
+    ASSERT_NE(now, nullptr);
+    EXPECT_EQ(now->type, c.type);
+  }
+}
+
 TEST(ChangeDetector, RejectsBadInput) {
   ChangeConfig bad;
   bad.resolution_m = 0;

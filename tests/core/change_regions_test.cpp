@@ -199,6 +199,22 @@ TEST(ClusterChanges, MergingMeasuresTheGapBetweenCellsNotBetweenBoxes) {
   EXPECT_EQ((*r)[0].num_cells(), 47u);
 }
 
+TEST(ClusterChanges, JoinedCellsMakeNoRegionOnTheirOwn) {
+  // Two removed cells with one joined neighbour (a change only beside them: few_frames_join) stay
+  // below min_cells 3; with a third cell of their own the region holds all four.
+  std::vector<ChangeCell> cells = {Cell(0, 0, 0, ChangeType::kRemoved), Cell(0, 0, 1, ChangeType::kRemoved),
+                                   Cell(0, 0, 2, ChangeType::kRemoved, 6)};
+  cells.back().joined = true;
+  auto r = ClusterChanges(MaskOf(cells));
+  ASSERT_TRUE(r.ok());
+  EXPECT_TRUE(r->empty());
+  cells.push_back(Cell(0, 1, 0, ChangeType::kRemoved));
+  r = ClusterChanges(MaskOf(cells));
+  ASSERT_TRUE(r.ok());
+  ASSERT_EQ(r->size(), 1u);
+  EXPECT_EQ((*r)[0].num_cells(), 4u);
+}
+
 // --- Persistence over real drives ----------------------------------------------------------
 
 const Vec3 kStart(-18, 0, 1.8), kEnd(18, 0, 1.8);

@@ -185,6 +185,7 @@ std::vector<PipelineSetting> PipelineSettings(PipelineConfig* c) {
   t.Add("change.max_looks_per_frame", &g.max_looks_per_frame, 0, 1000, "... at most this (gaps)");
   t.Add("change.min_support_looks", &g.min_support_looks, 1e-3, 1e6, "looks supporting a change");
   t.Add("change.min_support_frames", &g.min_support_frames, 1, kBig, "... from at least this many frames");
+  t.Flag("change.few_frames_join", &g.few_frames_join, "cells with the looks from fewer frames join a change they touch");
   t.Add("change.added_min_ratio", &g.added_min_ratio, 0, 1, "added: unexplained looks / observed looks");
   t.Add("change.removed_min_ratio", &g.removed_min_ratio, 0, 1, "removed: crossed looks / observed looks");
   t.Add("change.removed_max_prior_miss_ratio", &g.removed_max_prior_miss_ratio, 0, 1,

@@ -811,9 +811,15 @@ ChangeMask ChangeAccumulator::Finish() const {
     return looks >= cfg.min_support_looks && frames >= cfg.min_support_frames;
   };
 
+  // ... or the looks from fewer frames, next to a change (few_frames_join).
+  auto enough_looks = [&](double looks, uint32_t frames) {
+    return cfg.few_frames_join && looks >= cfg.min_support_looks && frames > 0;
+  };
+
   std::vector<ChangeCell> out;
-  std::vector<int32_t> out_of(m.cells.size(), -1);  // cell index -> index in out
-  std::vector<size_t> cell_of;                      // index in out -> cell index
+  std::vector<int32_t> out_of(m.cells.size(), -1);        // cell index -> index in out
+  std::vector<size_t> cell_of;                            // index in out -> cell index
+  std::vector<std::pair<size_t, ChangeType>> few_frames;  // (index in out, the type it would have)
   for (size_t i = 0; i < m.cells.size(); ++i) {
     const Impl::Cell& c = m.cells[i];
     ChangeCell cc;
@@ -844,6 +850,12 @@ ChangeMask ChangeAccumulator::Finish() const {
       cc.type = cc.map_surface ? ChangeType::kChanged : ChangeType::kAdded;
       cc.support = c.unexplained_frames;
       cc.support_looks = c.unexplained_looks;
+    } else if (cc.map_surface && !m.SeenThroughBefore(c) && enough_looks(c.crossed_looks, c.crossed_frames) &&
+               c.crossed_looks >= cfg.removed_min_ratio * obs) {
+      few_frames.emplace_back(out.size(), ChangeType::kRemoved);
+    } else if (enough_looks(c.unexplained_looks, c.unexplained_frames) &&
+               c.unexplained_looks >= cfg.added_min_ratio * obs) {
+      few_frames.emplace_back(out.size(), cc.map_surface ? ChangeType::kChanged : ChangeType::kAdded);
     }
     if (cc.type != ChangeType::kNone) cc.confidence = confidence(cc.support_looks / obs, cc.support_looks);
     out_of[i] = static_cast<int32_t>(out.size());
@@ -875,8 +887,37 @@ ChangeMask ChangeAccumulator::Finish() const {
           cc.confidence = confidence(hit_looks / cc.observed_looks, cc.support_looks);
         }
   }
+  // A cell with the looks and the ratio of a change but from fewer than min_support_frames frames
+  // (a keyframe log sees an object's edge from one frame) joins a change of its kind that it
+  // touches (26-neighbourhood, one step). Alone it could be one frame's noise, so it does not
+  // count towards a region's min_cells (ChangeCell::joined).
+  {
+    std::vector<std::pair<size_t, ChangeType>> joined;
+    for (const auto& [o, type] : few_frames) {
+      bool touches = false;
+      for (int dx = -1; dx <= 1 && !touches; ++dx)
+        for (int dy = -1; dy <= 1 && !touches; ++dy)
+          for (int dz = -1; dz <= 1 && !touches; ++dz) {
+            const int32_t ci = cacc.getValue(ToCoord(out[o].key + VoxelKey(dx, dy, dz)));
+            if (ci < 0 || out_of[static_cast<size_t>(ci)] < 0) continue;
+            const ChangeType t = out[static_cast<size_t>(out_of[static_cast<size_t>(ci)])].type;
+            touches = type == ChangeType::kRemoved ? t == ChangeType::kRemoved
+                                                   : t == ChangeType::kAdded || t == ChangeType::kChanged;
+          }
+      if (touches) joined.emplace_back(o, type);
+    }
+    for (const auto& [o, type] : joined) {
+      ChangeCell& cc = out[o];
+      const Impl::Cell& c = m.cells[cell_of[o]];
+      cc.type = type;
+      cc.support = type == ChangeType::kRemoved ? c.crossed_frames : c.unexplained_frames;
+      cc.support_looks = type == ChangeType::kRemoved ? c.crossed_looks : c.unexplained_looks;
+      cc.confidence = confidence(cc.support_looks / cc.observed_looks, cc.support_looks);
+      cc.joined = true;
+    }
+  }
   // Hysteresis for new surface: a cell with weaker evidence (grow_ratio_factor × added_min_ratio,
-  // in at least grow_min_looks looks) joins an added or changed cell it touches
+  // in at least grow_min_looks looks) joins an added or changed cell (not a joined one) it touches
   // (26-neighbourhood, one step). A new object's edge and far-side cells are observed less well
   // (fewer points, more grazing passes); a weak cell alone stays no change.
   if (cfg.grow_ratio_factor > 0.0) {
@@ -897,8 +938,8 @@ ChangeMask ChangeAccumulator::Finish() const {
           for (int dz = -1; dz <= 1 && !touches; ++dz) {
             const int32_t ci = cacc.getValue(ToCoord(cc.key + VoxelKey(dx, dy, dz)));
             if (ci < 0 || out_of[static_cast<size_t>(ci)] < 0) continue;
-            const ChangeType t = out[static_cast<size_t>(out_of[static_cast<size_t>(ci)])].type;
-            touches = t == ChangeType::kAdded || t == ChangeType::kChanged;
+            const ChangeCell& n = out[static_cast<size_t>(out_of[static_cast<size_t>(ci)])];
+            touches = !n.joined && (n.type == ChangeType::kAdded || n.type == ChangeType::kChanged);
           }
       if (touches) grown.push_back(o);
     }

@@ -195,7 +195,9 @@ Result<std::vector<ChangeRegion>> ClusterChanges(const ChangeMask& mask, const C
         }
       }
     }
-    if (members.size() < config.min_cells) continue;
+    // Cells that are changes only beside others (ChangeCell::joined) make no region on their own.
+    const auto own = std::count_if(members.begin(), members.end(), [&](size_t i) { return !changes[i].joined; });
+    if (static_cast<size_t>(own) < config.min_cells) continue;
     Component c{std::move(members), changes[seed].key, changes[seed].key};
     for (size_t i : c.members) c.lo = c.lo.cwiseMin(changes[i].key), c.hi = c.hi.cwiseMax(changes[i].key);
     comps.push_back(std::move(c));

@@ -186,8 +186,12 @@ struct ChangeConfig {
   // Classification.
   double min_support_looks = 3.0;   ///< looks supporting a change (3 m of travel) ...
   uint32_t min_support_frames = 2;  ///< ... from at least this many frames
-  double added_min_ratio = 0.6;     ///< unexplained looks / observed looks
-  double removed_min_ratio = 0.7;   ///< crossed looks / observed looks
+  /// A cell with the looks and the ratio of a change from fewer frames (an object's edge seen by
+  /// one keyframe) joins a change of its kind that it touches (one step, not transitively); it
+  /// does not count towards a region's min_cells (ChangeCell::joined).
+  bool few_frames_join = true;
+  double added_min_ratio = 0.6;    ///< unexplained looks / observed looks
+  double removed_min_ratio = 0.7;  ///< crossed looks / observed looks
   /// A cell the map's own evidence layer saw through in more than this share of its
   /// observations (misses / (hits + misses), from the logs merged before) is never "removed",
   /// and hid nothing from them (rays through it disocclude nothing): its Gaussian mixes
@@ -248,7 +252,10 @@ struct ChangeCell {
   /// Frames of the logs that built the map that hit this cell (the map's evidence layer; 0 when
   /// it has none here).
   uint32_t map_hits = 0;
-  double support_looks = 0.0;   ///< looks supporting `type`
+  /// A change only because it touches one, with support from fewer than min_support_frames
+  /// frames (ChangeConfig::few_frames_join).
+  bool joined = false;
+  double support_looks = 0.0;  ///< looks supporting `type`
   /// Added or changed, or no change but unexplained in ≥ disagree_min_ratio of its looks.
   bool disagrees = false;
   double confidence = 0.0;  ///< [0, 1]; 0 for kNone
