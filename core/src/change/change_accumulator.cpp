@@ -887,6 +887,20 @@ ChangeMask ChangeAccumulator::Finish() const {
           cc.confidence = confidence(hit_looks / cc.observed_looks, cc.support_looks);
         }
   }
+  // Whether an observed cell among the 26 neighbours of `key` satisfies `pred`.
+  auto touches = [&](const VoxelKey& key, auto&& pred) {
+    for (int dx = -1; dx <= 1; ++dx)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dz = -1; dz <= 1; ++dz) {
+          const int32_t ci = cacc.getValue(ToCoord(key + VoxelKey(dx, dy, dz)));
+          if (ci >= 0 && out_of[static_cast<size_t>(ci)] >= 0 &&
+              pred(out[static_cast<size_t>(out_of[static_cast<size_t>(ci)])])) {
+            return true;
+          }
+        }
+    return false;
+  };
+  auto new_surface = [](const ChangeCell& n) { return n.type == ChangeType::kAdded || n.type == ChangeType::kChanged; };
   // A cell with the looks and the ratio of a change but from fewer than min_support_frames frames
   // (a keyframe log sees an object's edge from one frame) joins a change of its kind that it
   // touches (26-neighbourhood, one step). Alone it could be one frame's noise, so it does not
@@ -894,17 +908,11 @@ ChangeMask ChangeAccumulator::Finish() const {
   {
     std::vector<std::pair<size_t, ChangeType>> joined;
     for (const auto& [o, type] : few_frames) {
-      bool touches = false;
-      for (int dx = -1; dx <= 1 && !touches; ++dx)
-        for (int dy = -1; dy <= 1 && !touches; ++dy)
-          for (int dz = -1; dz <= 1 && !touches; ++dz) {
-            const int32_t ci = cacc.getValue(ToCoord(out[o].key + VoxelKey(dx, dy, dz)));
-            if (ci < 0 || out_of[static_cast<size_t>(ci)] < 0) continue;
-            const ChangeType t = out[static_cast<size_t>(out_of[static_cast<size_t>(ci)])].type;
-            touches = type == ChangeType::kRemoved ? t == ChangeType::kRemoved
-                                                   : t == ChangeType::kAdded || t == ChangeType::kChanged;
-          }
-      if (touches) joined.emplace_back(o, type);
+      const bool removed = type == ChangeType::kRemoved;
+      if (touches(out[o].key,
+                  [&](const ChangeCell& n) { return removed ? n.type == ChangeType::kRemoved : new_surface(n); })) {
+        joined.emplace_back(o, type);
+      }
     }
     for (const auto& [o, type] : joined) {
       ChangeCell& cc = out[o];
@@ -932,16 +940,7 @@ ChangeMask ChangeAccumulator::Finish() const {
       // behind a removed screen) has its weak evidence from the frames whose rays missed that
       // surface.
       if (m.cells[cell_of[o]].disoccluded_looks >= cc.unexplained_looks) continue;
-      bool touches = false;
-      for (int dx = -1; dx <= 1 && !touches; ++dx)
-        for (int dy = -1; dy <= 1 && !touches; ++dy)
-          for (int dz = -1; dz <= 1 && !touches; ++dz) {
-            const int32_t ci = cacc.getValue(ToCoord(cc.key + VoxelKey(dx, dy, dz)));
-            if (ci < 0 || out_of[static_cast<size_t>(ci)] < 0) continue;
-            const ChangeCell& n = out[static_cast<size_t>(out_of[static_cast<size_t>(ci)])];
-            touches = !n.joined && (n.type == ChangeType::kAdded || n.type == ChangeType::kChanged);
-          }
-      if (touches) grown.push_back(o);
+      if (touches(cc.key, [&](const ChangeCell& n) { return !n.joined && new_surface(n); })) grown.push_back(o);
     }
     for (size_t o : grown) {  // after the scan: growth is one step, not transitive
       ChangeCell& cc = out[o];
