@@ -811,11 +811,6 @@ ChangeMask ChangeAccumulator::Finish() const {
     return looks >= cfg.min_support_looks && frames >= cfg.min_support_frames;
   };
 
-  // ... or the looks from fewer frames, next to a change (few_frames_join).
-  auto enough_looks = [&](double looks, uint32_t frames) {
-    return cfg.few_frames_join && looks >= cfg.min_support_looks && frames > 0;
-  };
-
   std::vector<ChangeCell> out;
   std::vector<int32_t> out_of(m.cells.size(), -1);        // cell index -> index in out
   std::vector<size_t> cell_of;                            // index in out -> cell index
@@ -839,23 +834,25 @@ ChangeMask ChangeAccumulator::Finish() const {
     cc.last_observed_ns = c.last_observed_ns;
     if (cc.observed_frames == 0) continue;
     const double obs = cc.observed_looks;
-    // Seen through before, by the logs that built the map: crossing it again is no change.
-    if (cc.map_surface && !m.SeenThroughBefore(c) && supported(c.crossed_looks, c.crossed_frames) &&
-        c.crossed_looks >= cfg.removed_min_ratio * obs) {
+    // The evidence of a removal (seen through before, by the logs that built the map: crossing it
+    // again is no change) and of new surface, in looks; then the frames decide: enough of them
+    // make a change, fewer a candidate that joins a change it touches (few_frames_join).
+    const bool removed = cc.map_surface && !m.SeenThroughBefore(c) && c.crossed_looks >= cfg.min_support_looks &&
+                         c.crossed_looks >= cfg.removed_min_ratio * obs;
+    const bool added = c.unexplained_looks >= cfg.min_support_looks && c.unexplained_looks >= cfg.added_min_ratio * obs;
+    const ChangeType new_surface = cc.map_surface ? ChangeType::kChanged : ChangeType::kAdded;
+    if (removed && c.crossed_frames >= cfg.min_support_frames) {
       cc.type = ChangeType::kRemoved;
       cc.support = c.crossed_frames;
       cc.support_looks = c.crossed_looks;
-    } else if (supported(c.unexplained_looks, c.unexplained_frames) &&
-               c.unexplained_looks >= cfg.added_min_ratio * obs) {
-      cc.type = cc.map_surface ? ChangeType::kChanged : ChangeType::kAdded;
+    } else if (added && c.unexplained_frames >= cfg.min_support_frames) {
+      cc.type = new_surface;
       cc.support = c.unexplained_frames;
       cc.support_looks = c.unexplained_looks;
-    } else if (cc.map_surface && !m.SeenThroughBefore(c) && enough_looks(c.crossed_looks, c.crossed_frames) &&
-               c.crossed_looks >= cfg.removed_min_ratio * obs) {
+    } else if (cfg.few_frames_join && removed && c.crossed_frames > 0) {
       few_frames.emplace_back(out.size(), ChangeType::kRemoved);
-    } else if (enough_looks(c.unexplained_looks, c.unexplained_frames) &&
-               c.unexplained_looks >= cfg.added_min_ratio * obs) {
-      few_frames.emplace_back(out.size(), cc.map_surface ? ChangeType::kChanged : ChangeType::kAdded);
+    } else if (cfg.few_frames_join && added && c.unexplained_frames > 0) {
+      few_frames.emplace_back(out.size(), new_surface);
     }
     if (cc.type != ChangeType::kNone) cc.confidence = confidence(cc.support_looks / obs, cc.support_looks);
     out_of[i] = static_cast<int32_t>(out.size());
