@@ -16,9 +16,11 @@
 #include <ctime>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <map>
 #include <memory>
+#include <mutex>
 #include <set>
 #include <sstream>
 #include <string>
@@ -123,6 +125,68 @@ void PoseError(const Pose& truth, const Pose& est, std::vector<double>* m, std::
   deg->push_back(Eigen::AngleAxisd(e.linear()).angle() * 180.0 / M_PI);
 }
 
+// --diagnostics: where the dynamic filter errs, by the voxel record of each scored point (the
+// wrongly removed static points by how their voxel became dynamic, the kept dynamic points by
+// what their voxel recorded) and by height above the vehicle's ground plane. Wraps the scorer.
+class DynamicErrorBreakdown : public workers::FrameObserver {
+ public:
+  using WhatIsThere = std::function<std::string(const Vec3&)>;  // the world object at a point
+  DynamicErrorBreakdown(workers::FrameObserver* inner, WhatIsThere what) : inner_(inner), what_(std::move(what)) {}
+  Status OnFrame(const workers::ObservedFrame& f) override {
+    HDMAP_RETURN_IF_ERROR(inner_->OnFrame(f));
+    if (f.labels.empty()) return Status::Ok();
+    std::map<std::string, uint64_t> local;
+    for (size_t i = 0; i < f.labels.size() && i < f.points.size(); ++i) {
+      if (f.labels[i] != 1 && f.labels[i] != 2) continue;
+      const Vec3 p = f.pose * f.points[i];
+      const bool dyn = f.dynamic.IsDynamic(p);
+      const bool is_static = f.labels[i] == 1;
+      if (is_static != dyn) continue;  // scored right
+      const core::DynamicVoxel* v = f.dynamic.Find(p);
+      const double z = f.points[i].z();
+      const char* h = z < 0.25 ? "z<0.25" : z < 1.0 ? "z<1" : z < 2.5 ? "z<2.5" : "z>=2.5";
+      const double r = f.points[i].norm();
+      const char* rr = r < 10 ? "r<10" : r < 20 ? "r<20" : r < 40 ? "r<40" : "r>=40";
+      std::string k;
+      if (!v) {
+        k = "no voxel";
+      } else {
+        const uint32_t seen = v->hits + v->misses;
+        const double share = seen ? double(v->misses) / seen : 0.0;
+        const char* ms = share < 0.5 ? "miss<0.5" : share < 0.7 ? "miss<0.7" : share < 0.9 ? "miss<0.9" : "miss>=0.9";
+        const std::string cat = v->point_level ? "mixed" : v->grown ? "grown" : v->dynamic ? "seed" : "static";
+        k = cat + " " +
+            (v->point_level ? std::string("co ") + std::to_string(std::min<uint32_t>(v->co_misses, 9))
+                            : std::string(ms) + " hits " + std::to_string(std::min<uint32_t>(v->hits, 9)) +
+                                  (v->dynamic ? "" : " co " + std::to_string(std::min<uint32_t>(v->co_misses, 9))));
+      }
+      ++local[std::string(is_static ? "static removed: " : "dynamic kept:   ") + k];
+      ++local[std::string(is_static ? "static removed: " : "dynamic kept:   ") + "by height " + h];
+      ++local[std::string(is_static ? "static removed: " : "dynamic kept:   ") + "by range " + rr];
+      if (is_static && v && what_) {
+        const std::string cat = v->point_level ? "mixed" : v->grown ? "grown" : "seed";
+        ++local["static removed: in " + what_(p) + " " + cat];
+      }
+    }
+    std::lock_guard<std::mutex> lock(mu_);
+    for (const auto& [k, n] : local) counts_[k] += n;
+    return Status::Ok();
+  }
+  std::string SummaryJson() const override { return inner_->SummaryJson(); }
+  void Print(uint64_t seed) const {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (const auto& [k, n] : counts_)
+      std::fprintf(stderr, "seed %llu: %s: %llu\n", static_cast<unsigned long long>(seed), k.c_str(),
+                   static_cast<unsigned long long>(n));
+  }
+
+ private:
+  workers::FrameObserver* inner_;
+  WhatIsThere what_;
+  mutable std::mutex mu_;
+  std::map<std::string, uint64_t> counts_;
+};
+
 Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::string& dir) {
   SeedResult r;
   r.seed = seed;
@@ -171,7 +235,22 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
   HDMAP_ASSIGN_OR_RETURN(storage::MapInfo map, stores.tiles->GetMap("bench"));
   workers::TruthLabelScorer scorer;
   workers::PipelineInput in{stores, map, projector, "bench-job", "drive"};
-  in.observer = &scorer;
+  std::unique_ptr<tools::sim::Simulator> world_for_diagnostics;
+  DynamicErrorBreakdown::WhatIsThere what;
+  if (o.diagnostics) {
+    HDMAP_ASSIGN_OR_RETURN(world_for_diagnostics, tools::sim::Simulator::Create(drive));
+    what = [w = world_for_diagnostics.get()](const Vec3& p) -> std::string {
+      for (const auto& obj : w->world().objects())
+        for (const auto& prim : obj.primitives) {
+          const tools::sim::Aabb b = tools::sim::Bounds(prim);
+          if (((b.min.array() - 0.1) <= p.array()).all() && (p.array() <= (b.max.array() + 0.1)).all())
+            return std::string(tools::sim::ObjectKindName(obj.kind));
+        }
+      return "terrain";
+    };
+  }
+  DynamicErrorBreakdown breakdown(&scorer, what);
+  in.observer = o.diagnostics ? static_cast<workers::FrameObserver*>(&breakdown) : &scorer;
   workers::PipelineConfig cfg;
   cfg.num_threads = o.threads;
   if (o.change_max_range > 0) cfg.change.max_range_m = o.change_max_range;
@@ -189,6 +268,7 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
   r.labelled_static = scorer.labelled_static(), r.static_kept = scorer.static_kept();
   r.labelled_dynamic = scorer.labelled_dynamic(), r.dynamic_removed = scorer.dynamic_removed();
   r.dynamic_sa = scorer.sa(), r.dynamic_da = scorer.da();
+  if (o.diagnostics) breakdown.Print(seed);
 
   // Registration vs truth, and the GNSS/INS prior (the baseline) vs truth.
   for (const auto& q : out.result.frames) {
