@@ -147,26 +147,26 @@ class DynamicErrorBreakdown : public workers::FrameObserver {
       const char* h = z < 0.25 ? "z<0.25" : z < 1.0 ? "z<1" : z < 2.5 ? "z<2.5" : "z>=2.5";
       const double r = f.points[i].norm();
       const char* rr = r < 10 ? "r<10" : r < 20 ? "r<20" : r < 40 ? "r<40" : "r>=40";
-      std::string k;
-      if (!v) {
-        k = "no voxel";
-      } else {
+      const std::string prefix = is_static ? "static removed: " : "dynamic kept:   ";
+      const std::string cat = !v               ? "no voxel"
+                              : v->point_level ? "mixed"
+                              : v->grown       ? "grown"
+                              : v->dynamic     ? "seed"
+                                               : "static";
+      std::string k = cat;
+      if (v) {
         const uint32_t seen = v->hits + v->misses;
         const double share = seen ? double(v->misses) / seen : 0.0;
         const char* ms = share < 0.5 ? "miss<0.5" : share < 0.7 ? "miss<0.7" : share < 0.9 ? "miss<0.9" : "miss>=0.9";
-        const std::string cat = v->point_level ? "mixed" : v->grown ? "grown" : v->dynamic ? "seed" : "static";
-        k = cat + " " +
-            (v->point_level ? std::string("co ") + std::to_string(std::min<uint32_t>(v->co_misses, 9))
-                            : std::string(ms) + " hits " + std::to_string(std::min<uint32_t>(v->hits, 9)) +
-                                  (v->dynamic ? "" : " co " + std::to_string(std::min<uint32_t>(v->co_misses, 9))));
+        k += " " + (v->point_level
+                        ? std::string("co ") + std::to_string(std::min<uint32_t>(v->co_misses, 9))
+                        : std::string(ms) + " hits " + std::to_string(std::min<uint32_t>(v->hits, 9)) +
+                              (v->dynamic ? "" : " co " + std::to_string(std::min<uint32_t>(v->co_misses, 9))));
       }
-      ++local[std::string(is_static ? "static removed: " : "dynamic kept:   ") + k];
-      ++local[std::string(is_static ? "static removed: " : "dynamic kept:   ") + "by height " + h];
-      ++local[std::string(is_static ? "static removed: " : "dynamic kept:   ") + "by range " + rr];
-      if (is_static && v && what_) {
-        const std::string cat = v->point_level ? "mixed" : v->grown ? "grown" : "seed";
-        ++local["static removed: in " + what_(p) + " " + cat];
-      }
+      ++local[prefix + k];
+      ++local[prefix + "by height " + h];
+      ++local[prefix + "by range " + rr];
+      if (is_static && v && what_) ++local[prefix + "in " + what_(p) + " " + cat];
     }
     std::lock_guard<std::mutex> lock(mu_);
     for (const auto& [k, n] : local) counts_[k] += n;
@@ -346,7 +346,7 @@ Result<SeedResult> RunSeed(const PipelineOptions& o, uint64_t seed, const std::s
       ++why[key];
     }
     // Regions at no true change, with the nearest truth box.
-    HDMAP_ASSIGN_OR_RETURN(const std::unique_ptr<tools::sim::Simulator> world, tools::sim::Simulator::Create(drive));
+    const tools::sim::Simulator* world = world_for_diagnostics.get();  // made before the pipeline ran
     const auto truths = tools::sim::TruthFromRecords(truth.changes, decidable);
     for (size_t i = 0; i < out.regions.size(); ++i) {
       const storage::ChangeRegion& g = out.regions[i];
