@@ -28,6 +28,21 @@ struct LogFlags {
     cmd->add_option("--frames", log.max_frames, "import at most N scans (-1 = all)")->capture_default_str();
     cmd->add_flag("--overwrite", log.overwrite, "replace an existing log file");
     cmd->add_flag("--no-sync", no_sync, "do not fsync the log (throwaway logs)");
+    cmd->add_option("--point-times", point_times,
+                    "per-point times for deskewing: auto (KITTI raw: azimuth; sequences: the clouds' time field), "
+                    "azimuth (a spinning LiDAR's sweep over 1/rate-hz) or none")
+        ->check(CLI::IsMember({"auto", "azimuth", "none"}))
+        ->capture_default_str();
+  }
+  std::string point_times = "auto";
+  // The options as the importers take them.
+  tools::ImportLogOptions Options() const {
+    tools::ImportLogOptions o = log;
+    o.sync = !no_sync;
+    o.point_times = point_times == "azimuth" ? tools::PointTimes::kAzimuth
+                    : point_times == "none"  ? tools::PointTimes::kNone
+                                             : tools::PointTimes::kAuto;
+    return o;
   }
 };
 
@@ -66,6 +81,9 @@ int Report(const Result<tools::ImportSummary>& r, const GlobalOptions& g) {
                {"first_timestamp_ns", s.first_timestamp_ns},
                {"last_timestamp_ns", s.last_timestamp_ns},
                {"local_frame", s.local_frame},
+               {"point_times", s.point_times},
+               {"intensity", s.intensity},
+               {"rings", s.rings},
                {"notes", s.notes}});
   } else {
     std::cout << "wrote " << s.log_path << " (" << s.layout << "): " << s.frames << " frames, " << s.points
@@ -73,6 +91,8 @@ int Report(const Result<tools::ImportSummary>& r, const GlobalOptions& g) {
     if (s.dropped_points) std::cout << " (" << s.dropped_points << " non-finite dropped)";
     std::cout << "\n";
     if (!s.local_frame.empty()) std::cout << "poses in local frame " << s.local_frame << "\n";
+    std::cout << "per-point times: " << s.point_times << (s.intensity ? "; intensity" : "")
+              << (s.rings ? "; rings" : "") << "\n";
     for (const auto& n : s.notes) std::cout << "note: " << n << "\n";
   }
   return kExitOk;
@@ -116,8 +136,7 @@ int RunSequence(SequenceFlags& f, const GlobalOptions& g) {
     if (!T.ok()) return UsageError(T.status().message());
     f.o.T_vehicle_sensor = *T;
   }
-  f.o.log = f.log.log;
-  f.o.log.sync = !f.log.no_sync;
+  f.o.log = f.log.Options();
   return Report(tools::ImportSequence(f.o, f.out), g);
 }
 
@@ -184,8 +203,7 @@ void AddImportCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
       *exit_code = UsageError("import kitti needs --oxts DIR (raw layout) or --poses FILE (odometry layout)");
       return;
     }
-    k->o.log = k->log.log;
-    k->o.log.sync = !k->log.no_sync;
+    k->o.log = k->log.Options();
     *exit_code = Report(tools::ImportKitti(k->o, k->out), g);
   });
 

@@ -9,6 +9,7 @@ hdmap_add_test(import_test
     map_build_test.cpp
     autoware_test.cpp
     kitti07_real_test.cpp
+    deskew_real_test.cpp
   DEPS hdmap::import hdmap::mapdir hdmap::mapmeta hdmap::codec hdmap::logio hdmap::cloud_io hdmap::geo hdmap::core
   LABELS unit)
 

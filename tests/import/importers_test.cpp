@@ -4,6 +4,7 @@
 
 #include <filesystem>
 
+#include "hdmap/storage/log/frame_geometry.hpp"
 #include "hdmap/storage/log/lidar_points.hpp"
 #include "hdmap/tools/cloud_io.hpp"
 #include "hdmap/tools/import/importers.hpp"
@@ -40,6 +41,7 @@ TEST(KittiRawImport, GnssInsAndExtrinsicsComeThrough) {
   o.velodyne_dir = k.velodyne_dir;
   o.oxts_dir = k.oxts_dir;
   o.log = Fast();
+  o.log.point_times = PointTimes::kNone;  // these fixture scans are snapshots
   const std::string out = tmp.path() + "/raw.hdlog";
   auto r = ImportKitti(o, out);
   ASSERT_TRUE(r.ok()) << r.status().ToString();
@@ -87,7 +89,68 @@ TEST(KittiRawImport, WithoutTimestampsFramesAreTenHertzApart) {
   auto r = ImportKitti(o, tmp.path() + "/raw.hdlog");
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   const LogContents log = ReadLog(tmp.path() + "/raw.hdlog");
-  for (size_t i = 0; i < 3; ++i) EXPECT_EQ(log.frames[i].timestamp_ns(), testing::kFixtureT0 + int64_t(i) * 100000000);
+  // By default the frames carry per-point times: each starts half a sweep before its (mid-sweep)
+  // KITTI time, and the header says the OXTS records are that much later.
+  EXPECT_EQ(r->point_times, "azimuth");
+  EXPECT_EQ(log.header.lidar_gnss_time_offset_ns(), 50000000);
+  for (size_t i = 0; i < 3; ++i) {
+    EXPECT_EQ(log.frames[i].timestamp_ns(), testing::kFixtureT0 + int64_t(i) * 100000000 - 50000000);
+    EXPECT_FALSE(log.frames[i].points().time_offsets().empty());
+  }
+}
+
+TEST(KittiRawImport, SweepsAreDeskewedAndTheFixIsMovedToTheSweepStart) {
+  // A drive at 10 m/s recorded as the scanner turns: without deskewing, points are up to ~1 m off;
+  // the importer's per-point times (azimuth over timestamps_start..end) and the reader's motion
+  // (FrameMotion: the OXTS speed and yaw rate) put them back, and the mid-sweep OXTS fix is moved
+  // to the sweep start the frame timestamp now is.
+  testing::TempDir tmp;
+  const auto sk = testing::MakeSkewedKittiRaw(tmp.path(), 4);
+  KittiImportOptions o;
+  o.velodyne_dir = sk.k.velodyne_dir;
+  o.oxts_dir = sk.k.oxts_dir;
+  o.log = Fast();
+  auto r = ImportKitti(o, tmp.path() + "/raw.hdlog");
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(r->point_times, "azimuth");
+  const LogContents log = ReadLog(tmp.path() + "/raw.hdlog");
+  ASSERT_EQ(log.frames.size(), 4u);
+  // The sweeps last 99.5-100.5 ms: the median of mid-sweep − start is 50 ms (to the ns rounding).
+  EXPECT_NEAR(static_cast<double>(log.header.lidar_gnss_time_offset_ns()), 50e6, 0.3e6);
+  const storage::SensorRig rig = storage::SensorRig::FromHeader(log.header);
+  auto proj = core::MapProjector::Create(testing::FixtureWorld());
+  ASSERT_TRUE(proj.ok());
+  core::VehicleMotion motion;
+  storage::LidarScan scratch;
+  for (size_t i = 0; i < 4; ++i) {
+    const auto& f = log.frames[i];
+    EXPECT_EQ(f.timestamp_ns(), sk.start_ns[i]);
+    motion = storage::FrameMotion(f, i + 1 < 4 ? &log.frames[i + 1] : nullptr, motion);
+    ASSERT_TRUE(motion.valid);
+    auto fixed = storage::GnssInsPose(f, *proj, rig, motion);
+    auto as_is = storage::GnssInsPose(f, *proj, rig);
+    ASSERT_TRUE(fixed.ok() && as_is.ok());
+    const core::Pose& truth = sk.T_world_vehicle_at_start[i];
+    EXPECT_LT(testing::TransErr(*fixed, truth), 0.01) << i;
+    EXPECT_GT(testing::TransErr(*as_is, truth), 0.4) << i;  // half a sweep at 10 m/s
+    double max_err[2] = {0, 0};
+    for (const bool deskew : {true, false}) {
+      storage::FramePointOptions po;
+      po.deskew = deskew;
+      core::Points pts;
+      auto st = storage::FramePoints(f, rig, po, motion, &pts, &scratch);
+      ASSERT_TRUE(st.ok()) << st.status().ToString();
+      ASSERT_EQ(pts.size(), sk.world[i].size());
+      EXPECT_EQ(st->deskewed, deskew);
+      for (size_t j = 0; j < pts.size(); ++j) {
+        max_err[deskew ? 0 : 1] = std::max(max_err[deskew ? 0 : 1], (truth * pts[j] - sk.world[i][j]).norm());
+      }
+    }
+    EXPECT_LT(max_err[0], 0.02) << i;
+    EXPECT_GT(max_err[1], 0.8) << i;
+    if (i == 0)
+      std::printf("[deskew] frame 0: max point error %.4f m deskewed, %.3f m as recorded\n", max_err[0], max_err[1]);
+  }
 }
 
 TEST(KittiOdometryImport, PosesComeOutInTheFirstVelodyneFrame) {
@@ -262,6 +325,130 @@ TEST(SequenceImport, PcdWithCsvPoses) {
   }
 }
 
+// A pose with a timestamp, as a TUM file holds it.
+StampedPose Stamped(int64_t t_ns, const core::Pose& T) {
+  StampedPose p;
+  p.has_time = true;
+  p.t_ns = t_ns;
+  p.T = T;
+  return p;
+}
+
+// Writes `poses` to root/poses.tum; the options to import the clouds of `clouds` with them.
+SequenceImportOptions TumSequence(const std::string& root, const std::string& clouds,
+                                  const std::vector<StampedPose>& poses) {
+  EXPECT_TRUE(WriteTumPoses(root + "/poses.tum", poses).ok());
+  SequenceImportOptions o;
+  o.clouds_dir = clouds;
+  o.poses_file = root + "/poses.tum";
+  o.log = Fast();
+  return o;
+}
+
+// An ASCII PCD with x y z intensity, a time field and a ring field.
+void WriteTimedPcd(const std::string& path, const core::Points& pts, const std::string& time_name,
+                   const std::string& time_type, const std::vector<double>& times, const std::vector<int>& rings,
+                   bool float_ring = false) {
+  std::string text = "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z intensity " + time_name + " ring\nSIZE 4 4 4 4 " +
+                     (time_type == "F8" ? "8" : "4") + (float_ring ? " 4" : " 2") + "\nTYPE F F F F " +
+                     time_type.substr(0, 1) + (float_ring ? " F" : " U") + "\nCOUNT 1 1 1 1 1 1\nWIDTH " +
+                     std::to_string(pts.size()) + "\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS " +
+                     std::to_string(pts.size()) + "\nDATA ascii\n";
+  for (size_t i = 0; i < pts.size(); ++i) {
+    char line[256];
+    std::snprintf(line, sizeof(line), "%.6f %.6f %.6f %.2f %.17g %d\n", pts[i].x(), pts[i].y(), pts[i].z(),
+                  static_cast<double>(i % 100) / 100.0, times[i], rings[i]);
+    text += line;
+  }
+  testing::WriteText(path, text);
+}
+
+TEST(SequenceImport, PcdTimeIntensityAndRingFieldsAreKept) {
+  // A Velodyne-driver cloud (float `time` in s, relative to its stamp, negative first) and an
+  // Ouster-driver one (uint32 `t` in ns): offsets from the earliest point, in seconds; intensity
+  // and ring carried through.
+  for (const bool ouster : {false, true}) {
+    testing::TempDir tmp;
+    const std::string clouds = tmp.path() + "/clouds";
+    testing::Mkdir(clouds);
+    const auto poses = testing::DrivePoses(2);
+    std::vector<StampedPose> tum;
+    std::vector<core::Points> scans;
+    std::vector<std::vector<double>> offsets;
+    std::vector<std::vector<int>> rings;
+    for (int i = 0; i < 2; ++i) {
+      scans.push_back(testing::ScanFrom(poses[i], 500 + i));
+      const size_t n = scans.back().size();
+      std::vector<double> t(n), off(n);
+      std::vector<int> ring(n);
+      for (size_t j = 0; j < n; ++j) {
+        off[j] = 0.1 * static_cast<double>(j) / static_cast<double>(n);
+        t[j] = ouster ? std::round(off[j] * 1e9) + 1000 : off[j] - 0.05;
+        ring[j] = static_cast<int>(j % 64);
+      }
+      WriteTimedPcd(clouds + "/" + std::to_string(i) + ".pcd", scans.back(), ouster ? "t" : "time",
+                    ouster ? "U4" : "F4", t, ring);
+      offsets.push_back(off);
+      rings.push_back(ring);
+      tum.push_back(Stamped(100000000LL * i, poses[i]));
+    }
+    SequenceImportOptions o = TumSequence(tmp.path(), clouds, tum);
+    auto r = ImportSequence(o, tmp.path() + "/seq.hdlog");
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    EXPECT_EQ(r->point_times, "field");
+    EXPECT_TRUE(r->intensity);
+    EXPECT_TRUE(r->rings);
+    const LogContents log = ReadLog(tmp.path() + "/seq.hdlog");
+    ASSERT_EQ(log.frames.size(), 2u);
+    for (size_t i = 0; i < 2; ++i) {
+      auto scan = storage::UnpackLidarScan(log.frames[i].points());
+      ASSERT_TRUE(scan.ok());
+      ASSERT_EQ(scan->size(), scans[i].size());
+      ASSERT_EQ(scan->time_offset.size(), scans[i].size());
+      ASSERT_EQ(scan->ring.size(), scans[i].size());
+      for (size_t j = 0; j < scan->size(); j += 37) {
+        EXPECT_NEAR(scan->time_offset[j], offsets[i][j], 2e-6) << ouster << " " << j;  // float32 `time`
+        EXPECT_EQ(scan->ring[j], rings[i][j]);
+        EXPECT_FLOAT_EQ(scan->intensity[j], static_cast<float>(j % 100) / 100.0f);
+      }
+    }
+    // Told there are no per-point times, it writes none.
+    o.log.point_times = PointTimes::kNone;
+    o.log.overwrite = true;
+    r = ImportSequence(o, tmp.path() + "/seq.hdlog");
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    EXPECT_EQ(r->point_times, "none");
+    EXPECT_TRUE(ReadLog(tmp.path() + "/seq.hdlog").frames[0].points().time_offsets().empty());
+  }
+}
+
+TEST(SequenceImport, ARingOutOfRangeIsDataLossAndLeavesNoLog) {
+  testing::TempDir tmp;
+  const std::string clouds = tmp.path() + "/clouds";
+  testing::Mkdir(clouds);
+  const core::Points pts = {{1, 2, 3}, {4, 5, 6}};
+  WriteTimedPcd(clouds + "/0.pcd", pts, "time", "F4", {0.0, 0.01}, {3, 70000}, /*float_ring=*/true);
+  const SequenceImportOptions o = TumSequence(tmp.path(), clouds, {Stamped(0, core::Pose::Identity())});
+  auto r = ImportSequence(o, tmp.path() + "/seq.hdlog");
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kDataLoss);
+  EXPECT_NE(r.status().message().find("ring 70000"), std::string::npos) << r.status().message();
+  EXPECT_FALSE(fs::exists(tmp.path() + "/seq.hdlog"));
+}
+
+TEST(AzimuthTimeOffsets, AClockwiseSweepFromBehind) {
+  // Facing backward at the start, left at a quarter, forward at half, right at three quarters.
+  const std::vector<Eigen::Vector3f> xyz = {{-5, 1e-6f, 0}, {0, 5, 1}, {5, 0, -1}, {0, -5, 0}, {-5, -1e-4f, 0}};
+  const auto t = AzimuthTimeOffsets(xyz, 0.1);
+  ASSERT_EQ(t.size(), 5u);
+  EXPECT_NEAR(t[0], 0.0, 1e-6);
+  EXPECT_NEAR(t[1], 0.025, 1e-6);
+  EXPECT_NEAR(t[2], 0.05, 1e-6);
+  EXPECT_NEAR(t[3], 0.075, 1e-6);
+  EXPECT_NEAR(t[4], 0.1, 1e-4);
+  EXPECT_LT(t[4], 0.1f);
+}
+
 TEST(SequenceImport, BinWithTumPosesAndRelativeTimes) {
   testing::TempDir tmp;
   const std::string clouds = tmp.path() + "/clouds";
@@ -272,20 +459,12 @@ TEST(SequenceImport, BinWithTumPosesAndRelativeTimes) {
   for (int i = 0; i < 3; ++i) {
     scans.push_back(testing::ScanFrom(poses[i], 400 + i));
     testing::WriteBin(clouds + "/" + std::to_string(i) + ".bin", scans.back(), /*with_intensity=*/false);
-    StampedPose p;
-    p.has_time = true;
-    p.t_ns = 250000000LL * i;
-    p.T = poses[i];
-    tum.push_back(p);
+    tum.push_back(Stamped(250000000LL * i, poses[i]));
   }
-  ASSERT_TRUE(WriteTumPoses(tmp.path() + "/poses.tum", tum).ok());
-  SequenceImportOptions o;
-  o.clouds_dir = clouds;
-  o.poses_file = tmp.path() + "/poses.tum";
+  SequenceImportOptions o = TumSequence(tmp.path(), clouds, tum);
   o.bin_fields = BinFields::kXyz;
   o.poses_are_sensor = false;
   o.local_frame = "slam_map";
-  o.log = Fast();
   o.log.start_time_ns = testing::kFixtureT0;
   auto r = ImportSequence(o, tmp.path() + "/seq.hdlog");
   ASSERT_TRUE(r.ok()) << r.status().ToString();

@@ -16,8 +16,10 @@ TEST(LidarPoints, LayoutIsFloat32LittleEndianXyzi) {
   scan.intensity = {255.0f};
   scan.time_offset = {0.25f};
   scan.label = {2};
+  scan.ring = {0x0102};
   hdmap::v1::LidarPoints p;
   ASSERT_TRUE(PackLidarScan(scan, &p).ok());
+  EXPECT_EQ(p.rings(), std::string("\x02\x01", 2));  // uint16 little-endian
   // IEEE-754 binary32, little-endian: 1.0 = 3f800000, -2.0 = c0000000, 0.5 = 3f000000,
   // 255.0 = 437f0000, 0.25 = 3e800000.
   const std::string xyzi("\x00\x00\x80\x3f\x00\x00\x00\xc0\x00\x00\x00\x3f\x00\x00\x7f\x43", 16);
@@ -35,6 +37,7 @@ TEST(LidarPoints, RoundTripIsExact) {
     scan.intensity.push_back(static_cast<float>(i % 97));
     scan.time_offset.push_back(static_cast<float>(i) * 1e-4f);
     scan.label.push_back(static_cast<uint8_t>(i % 256));
+    scan.ring.push_back(static_cast<uint16_t>(i * 67));
   }
   hdmap::v1::LidarPoints p;
   ASSERT_TRUE(PackLidarScan(scan, &p).ok());
@@ -51,6 +54,7 @@ TEST(LidarPoints, RoundTripIsExact) {
   EXPECT_EQ(back->intensity, scan.intensity);
   EXPECT_EQ(back->time_offset, scan.time_offset);
   EXPECT_EQ(back->label, scan.label);
+  EXPECT_EQ(back->ring, scan.ring);
 }
 
 TEST(LidarPoints, OptionalFieldsMayBeEmpty) {
@@ -66,7 +70,9 @@ TEST(LidarPoints, OptionalFieldsMayBeEmpty) {
   out.xyz.resize(10);
   out.time_offset.resize(10, 1.0f);
   out.label.resize(10, 9);
+  out.ring.resize(10, 7);
   ASSERT_TRUE(UnpackLidarScan(p, &out).ok());
+  EXPECT_TRUE(out.ring.empty());
   ASSERT_EQ(out.xyz.size(), 2u);
   EXPECT_EQ(out.xyz[1], Eigen::Vector3f(4, 5, 6));
   EXPECT_EQ(out.intensity, (std::vector<float>{0.0f, 0.0f}));  // no intensity packs as 0
@@ -96,6 +102,11 @@ TEST(LidarPoints, PackRejectsMismatchedSizes) {
   s = PackLidarScan(scan, &p);
   EXPECT_EQ(s.code(), StatusCode::kInvalidArgument);
   EXPECT_NE(s.message().find("LidarScan.label"), std::string::npos);
+  scan.label.clear();
+  scan.ring = {1, 2, 3};
+  s = PackLidarScan(scan, &p);
+  EXPECT_EQ(s.code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(s.message().find("LidarScan.ring has 3 entries"), std::string::npos) << s.message();
 }
 
 TEST(LidarPoints, UnpackRejectsInconsistentPayloads) {
@@ -115,6 +126,11 @@ TEST(LidarPoints, UnpackRejectsInconsistentPayloads) {
   EXPECT_EQ(r.status().code(), StatusCode::kDataLoss);
   EXPECT_NE(r.status().message().find("labels has 3 bytes for 2 points"), std::string::npos);
   p.set_labels(std::string(2, '\1'));
+  p.set_rings(std::string(3, '\0'));
+  r = UnpackLidarScan(p);
+  EXPECT_EQ(r.status().code(), StatusCode::kDataLoss);
+  EXPECT_NE(r.status().message().find("rings has 3 bytes for 2 points"), std::string::npos);
+  p.clear_rings();
   ASSERT_TRUE(UnpackLidarScan(p).ok());
   EXPECT_EQ(UnpackLidarScan(p)->label, (std::vector<uint8_t>{1, 1}));
 }

@@ -33,6 +33,21 @@ core::VehicleMotion MotionFromOdometry(const hdmap::v1::DriveLogFrame& f, double
   return core::MotionFromWheelOdometry(f.odometry().speed_mps(), f.odometry().yaw_rate_rps(), dt);
 }
 
+core::VehicleMotion FrameMotion(const hdmap::v1::DriveLogFrame& f, const hdmap::v1::DriveLogFrame* next,
+                                const core::VehicleMotion& previous) {
+  if (f.has_t_local_vehicle() && next && next->has_t_local_vehicle()) {
+    const double dt = static_cast<double>(next->timestamp_ns() - f.timestamp_ns()) * 1e-9;
+    if (dt >= kMinPoseMotionDt && dt <= kMaxPoseMotionDt) {
+      return core::MotionBetween(PoseFromTransform(f.t_local_vehicle()), PoseFromTransform(next->t_local_vehicle()),
+                                 dt);
+    }
+  }
+  // A trajectory's last frame (or one too close to the next) moves as the frame before it did.
+  if (f.has_t_local_vehicle() && previous.valid) return previous;
+  // A spinning LiDAR's frame is one revolution; the arc's length in time only scales it.
+  return f.has_odometry() ? MotionFromOdometry(f, 0.1) : core::VehicleMotion{};
+}
+
 bool HasGnssFix(const hdmap::v1::DriveLogFrame& f) {
   return f.has_gnss() && f.gnss().fix_type() != hdmap::v1::GNSS_FIX_NONE && f.has_ins();
 }
@@ -47,10 +62,12 @@ SensorRig SensorRig::FromHeader(const hdmap::v1::DriveLogHeader& header) {
     rig.T_map_local = PoseFromTransform(header.t_map_local());
     rig.has_T_map_local = true;
   }
+  rig.gnss_time_offset_s = static_cast<double>(header.lidar_gnss_time_offset_ns()) * 1e-9;
   return rig;
 }
 
-Result<Pose> GnssInsPose(const hdmap::v1::DriveLogFrame& f, const core::MapProjector& projector, const SensorRig& rig) {
+Result<Pose> GnssInsPose(const hdmap::v1::DriveLogFrame& f, const core::MapProjector& projector, const SensorRig& rig,
+                         const core::VehicleMotion& motion) {
   if (!HasGnssFix(f)) {
     return Status::FailedPrecondition("frame " + std::to_string(f.index()) + " has no GNSS fix and INS attitude");
   }
@@ -64,6 +81,10 @@ Result<Pose> GnssInsPose(const hdmap::v1::DriveLogFrame& f, const core::MapProje
   Pose T = Pose::Identity();
   T.linear() = R_map_enu * q.normalized().toRotationMatrix();
   T.translation() = p_antenna - T.linear() * rig.T_vehicle_gnss.translation();
+  // The fix is T_map_vehicle(t + offset); T_vehicle(t + offset)_vehicle(t) takes it back.
+  if (rig.gnss_time_offset_s != 0.0 && motion.valid && motion.dt > 0) {
+    T = T * core::InterpolateMotion(motion, -rig.gnss_time_offset_s / motion.dt);
+  }
   return T;
 }
 

@@ -24,6 +24,7 @@ Status PackLidarScan(const LidarScan& scan, hdmap::v1::LidarPoints* out) {
   HDMAP_RETURN_IF_ERROR(check(scan.intensity.size(), "intensity"));
   HDMAP_RETURN_IF_ERROR(check(scan.time_offset.size(), "time_offset"));
   HDMAP_RETURN_IF_ERROR(check(scan.label.size(), "label"));
+  HDMAP_RETURN_IF_ERROR(check(scan.ring.size(), "ring"));
   std::string* xyzi = out->mutable_xyzi();
   xyzi->resize(n * kBytesPerPoint);
   char* p = xyzi->data();
@@ -43,6 +44,11 @@ Status PackLidarScan(const LidarScan& scan, hdmap::v1::LidarPoints* out) {
   } else {
     out->mutable_labels()->assign(reinterpret_cast<const char*>(scan.label.data()), n);
   }
+  if (scan.ring.empty()) {
+    out->clear_rings();
+  } else {
+    out->mutable_rings()->assign(reinterpret_cast<const char*>(scan.ring.data()), n * kBytesPerRing);
+  }
   return Status::Ok();
 }
 
@@ -61,6 +67,10 @@ Result<size_t> LidarPointCount(const hdmap::v1::LidarPoints& points) {
     return Status::DataLoss("LidarPoints.labels has " + std::to_string(points.labels().size()) + " bytes for " +
                             std::to_string(n) + " points (must be empty or 1 per point)");
   }
+  if (!points.rings().empty() && points.rings().size() != n * kBytesPerRing) {
+    return Status::DataLoss("LidarPoints.rings has " + std::to_string(points.rings().size()) + " bytes for " +
+                            std::to_string(n) + " points (must be empty or 2 per point)");
+  }
   return n;
 }
 
@@ -78,6 +88,8 @@ Status UnpackLidarScan(const hdmap::v1::LidarPoints& points, LidarScan* scan) {
   scan->time_offset.resize(points.time_offsets().empty() ? 0 : n);
   if (!scan->time_offset.empty()) std::memcpy(scan->time_offset.data(), points.time_offsets().data(), n * 4);
   scan->label.assign(points.labels().begin(), points.labels().end());
+  scan->ring.resize(points.rings().empty() ? 0 : n);
+  if (!scan->ring.empty()) std::memcpy(scan->ring.data(), points.rings().data(), n * kBytesPerRing);
   return Status::Ok();
 }
 

@@ -4,8 +4,11 @@
 #include <pcl/io/ply_io.h>
 #include <pcl/point_types.h>
 
+#include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <limits>
+#include <optional>
 #include <sstream>
 
 namespace hdmap::tools {
@@ -45,7 +48,11 @@ Result<Cloud> ReadBin(const std::string& path, BinFields fields) {
   if (!in) return Status::DataLoss("short read from " + path);
   const size_t nf = stride / sizeof(float);
   out.points.reserve(buf.size() / nf);
-  for (size_t i = 0; i + nf <= buf.size(); i += nf) out.points.emplace_back(buf[i], buf[i + 1], buf[i + 2]);
+  if (nf == 4) out.intensity.reserve(buf.size() / nf);
+  for (size_t i = 0; i + nf <= buf.size(); i += nf) {
+    out.points.emplace_back(buf[i], buf[i + 1], buf[i + 2]);
+    if (nf == 4) out.intensity.push_back(buf[i + 3]);
+  }
   return out;
 }
 
@@ -83,20 +90,142 @@ Status CheckPcdHeader(const std::string& path) {
   return Status::Ok();
 }
 
+// One scalar field of a PCLPointCloud2 record.
+struct Field {
+  size_t offset = 0;
+  uint8_t datatype = 0;
+  std::string name;
+};
+
+size_t FieldBytes(uint8_t datatype) {
+  switch (datatype) {
+    case pcl::PCLPointField::INT8:
+    case pcl::PCLPointField::UINT8:
+      return 1;
+    case pcl::PCLPointField::INT16:
+    case pcl::PCLPointField::UINT16:
+      return 2;
+    case pcl::PCLPointField::INT32:
+    case pcl::PCLPointField::UINT32:
+    case pcl::PCLPointField::FLOAT32:
+      return 4;
+    case pcl::PCLPointField::FLOAT64:
+      return 8;
+    default:
+      return 0;
+  }
+}
+
+bool IsFloat(uint8_t datatype) {
+  return datatype == pcl::PCLPointField::FLOAT32 || datatype == pcl::PCLPointField::FLOAT64;
+}
+
+double ReadValue(const uint8_t* p, uint8_t datatype) {
+  auto get = [p](auto v) {
+    std::memcpy(&v, p, sizeof(v));
+    return static_cast<double>(v);
+  };
+  switch (datatype) {
+    case pcl::PCLPointField::INT8:
+      return get(int8_t{});
+    case pcl::PCLPointField::UINT8:
+      return get(uint8_t{});
+    case pcl::PCLPointField::INT16:
+      return get(int16_t{});
+    case pcl::PCLPointField::UINT16:
+      return get(uint16_t{});
+    case pcl::PCLPointField::INT32:
+      return get(int32_t{});
+    case pcl::PCLPointField::UINT32:
+      return get(uint32_t{});
+    case pcl::PCLPointField::FLOAT32:
+      return get(float{});
+    default:
+      return get(double{});
+  }
+}
+
+// The first of `names` the cloud has, checked to fit its record. nullopt when none is there.
+Result<std::optional<Field>> FindField(const pcl::PCLPointCloud2& blob, std::initializer_list<const char*> names,
+                                       const std::string& path) {
+  for (const char* name : names) {
+    for (const auto& f : blob.fields) {
+      if (f.name != name) continue;
+      const size_t bytes = FieldBytes(f.datatype);
+      if (bytes == 0 || static_cast<size_t>(f.offset) + bytes > blob.point_step) {
+        return Status::DataLoss(path + ": field '" + f.name + "' does not fit the " + std::to_string(blob.point_step) +
+                                "-byte point record");
+      }
+      return std::optional<Field>(Field{f.offset, f.datatype, f.name});
+    }
+  }
+  return std::optional<Field>();
+}
+
+// x y z and the optional fields of a cloud PCL has parsed into a blob.
+Result<Cloud> FromBlob(const pcl::PCLPointCloud2& blob, const std::string& path) {
+  const size_t n = static_cast<size_t>(blob.width) * blob.height;
+  if (blob.point_step == 0 || blob.data.size() < n * blob.point_step) {
+    return Status::DataLoss(path + ": " + std::to_string(n) + " points do not fit the " +
+                            std::to_string(blob.data.size()) + " data bytes");
+  }
+  HDMAP_ASSIGN_OR_RETURN(auto fx, FindField(blob, {"x"}, path));
+  HDMAP_ASSIGN_OR_RETURN(auto fy, FindField(blob, {"y"}, path));
+  HDMAP_ASSIGN_OR_RETURN(auto fz, FindField(blob, {"z"}, path));
+  if (!fx || !fy || !fz) return Status::DataLoss(path + ": the cloud has no x y z fields");
+  HDMAP_ASSIGN_OR_RETURN(auto fi, FindField(blob, {"intensity", "i"}, path));
+  HDMAP_ASSIGN_OR_RETURN(auto ft, FindField(blob, {"time", "t", "timestamp"}, path));
+  HDMAP_ASSIGN_OR_RETURN(auto fr, FindField(blob, {"ring", "laser_id"}, path));
+  Cloud out;
+  out.points.resize(n);
+  if (fi) out.intensity.resize(n);
+  if (ft) out.time_s.resize(n);
+  if (fr) out.ring.resize(n);
+  double tmin = std::numeric_limits<double>::infinity(), tmax = -tmin;
+  for (size_t i = 0; i < n; ++i) {
+    const uint8_t* rec = blob.data.data() + i * blob.point_step;
+    out.points[i] = core::Vec3(ReadValue(rec + fx->offset, fx->datatype), ReadValue(rec + fy->offset, fy->datatype),
+                               ReadValue(rec + fz->offset, fz->datatype));
+    if (fi) out.intensity[i] = static_cast<float>(ReadValue(rec + fi->offset, fi->datatype));
+    if (ft) {
+      const double t = ReadValue(rec + ft->offset, ft->datatype);
+      out.time_s[i] = t;
+      if (std::isfinite(t)) tmin = std::min(tmin, t), tmax = std::max(tmax, t);
+    }
+    if (fr) {
+      const double r = ReadValue(rec + fr->offset, fr->datatype);
+      if (!(r >= 0 && r <= 65535)) {
+        return Status::DataLoss(path + ": point " + std::to_string(i) + " has ring " + std::to_string(r) +
+                                " (must be 0..65535)");
+      }
+      out.ring[i] = static_cast<uint16_t>(r);
+    }
+  }
+  if (ft) {
+    // Seconds for floating-point fields unless they span more than a sweep could; integers are ns.
+    const bool ns = !IsFloat(ft->datatype) || (tmax - tmin > 10.0);
+    if (ns) {
+      for (double& t : out.time_s) t *= 1e-9;
+    }
+    out.note = path + ": per-point time from field '" + ft->name + "' read as " + (ns ? "nanoseconds" : "seconds");
+  }
+  return out;
+}
+
 }  // namespace
 
 Result<Cloud> ReadCloud(const std::string& path, const CloudReadOptions& options) {
   if (!std::filesystem::exists(path)) return Status::NotFound("no such file: " + path);
   const std::string ext = Lower(std::filesystem::path(path).extension().string());
   if (ext == ".bin") return ReadBin(path, options.bin_fields);
-  pcl::PointCloud<pcl::PointXYZ> cloud;
+  pcl::PCLPointCloud2 blob;
   int rc = -1;
   try {
     if (ext == ".pcd") {
       HDMAP_RETURN_IF_ERROR(CheckPcdHeader(path));
-      rc = pcl::io::loadPCDFile(path, cloud);
+      rc = pcl::io::loadPCDFile(path, blob);
     } else if (ext == ".ply") {
-      rc = pcl::io::loadPLYFile(path, cloud);
+      rc = pcl::io::loadPLYFile(path, blob);
     } else {
       return Status::InvalidArgument(path + ": unknown point cloud extension (use .pcd, .ply or .bin)");
     }
@@ -104,10 +233,7 @@ Result<Cloud> ReadCloud(const std::string& path, const CloudReadOptions& options
     return Status::DataLoss(path + ": " + e.what());
   }
   if (rc < 0) return Status::DataLoss("cannot parse " + path);
-  Cloud out;
-  out.points.reserve(cloud.size());
-  for (const auto& p : cloud.points) out.points.emplace_back(p.x, p.y, p.z);
-  return out;
+  return FromBlob(blob, path);
 }
 
 Status WritePcd(const std::string& path, const core::Points& points) {

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <ctime>
 #include <filesystem>
+#include <limits>
 #include <optional>
 
 #include "file_util.hpp"
@@ -178,6 +179,19 @@ void FillOxts(const std::vector<double>& v, hdmap::v1::DriveLogFrame* f) {
 
 }  // namespace
 
+std::vector<float> AzimuthTimeOffsets(const std::vector<Eigen::Vector3f>& xyz, double sweep_s) {
+  std::vector<float> out(xyz.size(), 0.0f);
+  for (size_t i = 0; i < xyz.size(); ++i) {
+    const auto& p = xyz[i];
+    if (!p.allFinite()) continue;
+    // atan2 ∈ (−π, π]: the sweep starts at +π (facing backward) and turns towards −π.
+    double frac = (M_PI - std::atan2(static_cast<double>(p.y()), static_cast<double>(p.x()))) / (2.0 * M_PI);
+    if (frac >= 1.0) frac = 0.0;
+    out[i] = static_cast<float>(frac * sweep_s);
+  }
+  return out;
+}
+
 Result<int64_t> ParseKittiTimestamp(const std::string& text, bool* absolute) {
   int Y, M, D, h, m;
   char sep1, sep2, sp, c1, c2;
@@ -326,9 +340,54 @@ Result<ImportSummary> ImportKitti(const KittiImportOptions& o, const std::string
     sum.notes.push_back("no timestamps file: frames 1/" + internal::FormatDouble(o.log.rate_hz) + " s apart");
   }
 
+  // Per-point times: the frame timestamp becomes the sweep start and each point's offset its place
+  // in the sweep. KITTI's timestamps.txt (and so the OXTS record) is for mid-sweep on raw scans.
+  const bool azimuth = o.log.point_times == PointTimes::kAzimuth || (raw && o.log.point_times == PointTimes::kAuto);
+  std::vector<int64_t> frame_times = times;
+  std::vector<double> sweep_s(scans.size(), 1.0 / o.log.rate_hz);
+  int64_t gnss_offset_ns = 0;
+  if (azimuth) {
+    const std::string start_file = JoinPath(velo_root, "timestamps_start.txt");
+    const std::string end_file = JoinPath(velo_root, "timestamps_end.txt");
+    if (raw && internal::IsRegularFile(start_file) && internal::IsRegularFile(end_file)) {
+      HDMAP_ASSIGN_OR_RETURN(std::vector<int64_t> starts, ReadTimestamps(start_file, o.log.start_time_ns));
+      HDMAP_ASSIGN_OR_RETURN(std::vector<int64_t> ends, ReadTimestamps(end_file, o.log.start_time_ns));
+      if (starts.size() != scans.size() || ends.size() != scans.size()) {
+        return Status::InvalidArgument(std::to_string(scans.size()) + " scans but " + std::to_string(starts.size()) +
+                                       " sweep starts in " + start_file + " and " + std::to_string(ends.size()) +
+                                       " sweep ends in " + end_file);
+      }
+      for (size_t i = 0; i < scans.size(); ++i) {
+        const double d = static_cast<double>(ends[i] - starts[i]) * 1e-9;
+        if (!(d > 0 && d <= 1.0)) {
+          return Status::InvalidArgument(end_file + ":" + std::to_string(i + 1) + ": sweep " + std::to_string(i) +
+                                         " lasts " + internal::FormatDouble(d) + " s (must be in (0, 1])");
+        }
+        sweep_s[i] = d;
+      }
+      frame_times = std::move(starts);
+      sum.notes.push_back("sweeps: " + start_file + " to timestamps_end.txt");
+    } else {
+      const int64_t half = raw ? static_cast<int64_t>(std::llround(0.5e9 / o.log.rate_hz)) : 0;
+      for (auto& t : frame_times) t -= half;
+      sum.notes.push_back("sweeps: 1/" + internal::FormatDouble(o.log.rate_hz) + " s" +
+                          (raw ? ", centred on the timestamps" : " from the timestamps"));
+    }
+    if (raw) {
+      std::vector<int64_t> d(times.size());
+      for (size_t i = 0; i < times.size(); ++i) d[i] = times[i] - frame_times[i];
+      std::nth_element(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(d.size() / 2), d.end());
+      gnss_offset_ns = d[d.size() / 2];
+    }
+    sum.point_times = "azimuth";
+  } else {
+    sum.point_times = "none";
+  }
+
   hdmap::v1::DriveLogHeader header =
       internal::MakeImportHeader(o.log, out_log, "Velodyne HDL-64E", 64, T_vehicle_sensor);
-  header.set_start_time_ns(times.front());
+  header.set_start_time_ns(frame_times.front());
+  header.set_lidar_gnss_time_offset_ns(gnss_offset_ns);
   if (raw) {
     internal::SetTransform(core::Pose::Identity(), header.mutable_t_vehicle_gnss());
     header.set_source("kitti raw " + BaseName(Parent(velo_root)));
@@ -342,15 +401,24 @@ Result<ImportSummary> ImportKitti(const KittiImportOptions& o, const std::string
   const core::Pose Tr_inv = Tr.inverse();
   const size_t n = Limit(scans.size(), o.log.max_frames);
   std::vector<float> values;
+  storage::LidarScan scan;
   for (size_t i = 0; i < n; ++i) {
     const std::string scan_path = JoinPath(scan_dir, scans[i]);
     size_t stride = 4;
     bool ambiguous = false;
     HDMAP_RETURN_IF_ERROR(internal::ReadBinScan(scan_path, BinFields::kXyzi, &values, &stride, &ambiguous));
+    const size_t count = values.size() / 4;
+    scan.xyz.resize(count);
+    scan.intensity.resize(count);
+    for (size_t k = 0; k < count; ++k) {
+      scan.xyz[k] = Eigen::Vector3f(values[4 * k], values[4 * k + 1], values[4 * k + 2]);
+      scan.intensity[k] = values[4 * k + 3];
+    }
+    scan.time_offset = azimuth ? AzimuthTimeOffsets(scan.xyz, sweep_s[i]) : std::vector<float>();
     hdmap::v1::DriveLogFrame f;
     f.set_sensor_id(o.log.sensor_id);
-    f.set_timestamp_ns(times[i]);
-    const size_t kept = internal::PackPoints(values, stride, &f, &sum.dropped_points);
+    f.set_timestamp_ns(frame_times[i]);
+    HDMAP_ASSIGN_OR_RETURN(const size_t kept, internal::PackScan(&scan, &f, &sum.dropped_points));
     if (kept == 0) return Status::InvalidArgument(scan_path + ": no finite points");
     if (raw) {
       HDMAP_ASSIGN_OR_RETURN(std::vector<double> rec, ReadOxtsRecord(JoinPath(oxts_dir, oxts_files[i])));
@@ -363,8 +431,9 @@ Result<ImportSummary> ImportKitti(const KittiImportOptions& o, const std::string
   }
   HDMAP_RETURN_IF_ERROR(emitter->Close());
   sum.frames = n;
-  sum.first_timestamp_ns = times.front();
-  sum.last_timestamp_ns = times[n - 1];
+  sum.intensity = true;
+  sum.first_timestamp_ns = frame_times.front();
+  sum.last_timestamp_ns = frame_times[n - 1];
   return sum;
 }
 
@@ -407,37 +476,50 @@ Result<ImportSummary> ImportSequence(const SequenceImportOptions& o, const std::
 
   const core::Pose T_sensor_vehicle = o.T_vehicle_sensor.inverse();
   const size_t n = Limit(clouds.size(), o.log.max_frames);
-  size_t ambiguous_count = 0;
-  std::vector<float> values;
+  size_t ambiguous_count = 0, timed = 0, with_intensity = 0, with_rings = 0;
+  storage::LidarScan scan;
+  CloudReadOptions ro;
+  ro.bin_fields = o.bin_fields;
   for (size_t i = 0; i < n; ++i) {
     const std::string path = JoinPath(o.clouds_dir, clouds[i]);
-    size_t stride = 3;
+    HDMAP_ASSIGN_OR_RETURN(Cloud c, ReadCloud(path, ro));
     if (internal::Lower(fs::path(path).extension().string()) == ".bin") {
-      bool ambiguous = false;
-      HDMAP_RETURN_IF_ERROR(internal::ReadBinScan(path, o.bin_fields, &values, &stride, &ambiguous));
-      if (ambiguous && ambiguous_count++ == 0) {
-        sum.notes.push_back(path + ": size fits both 16-byte x y z i and 12-byte x y z records; assumed x y z i");
-      }
-    } else {
-      HDMAP_ASSIGN_OR_RETURN(Cloud c, ReadCloud(path));
-      values.clear();
-      values.reserve(c.points.size() * 3);
-      for (const auto& p : c.points) {
-        values.push_back(static_cast<float>(p.x()));
-        values.push_back(static_cast<float>(p.y()));
-        values.push_back(static_cast<float>(p.z()));
-      }
+      if (!c.note.empty() && ambiguous_count++ == 0) sum.notes.push_back(c.note);
+    } else if (!c.note.empty() && i == 0) {
+      sum.notes.push_back(c.note);
     }
+    scan.xyz.resize(c.points.size());
+    for (size_t k = 0; k < c.points.size(); ++k) scan.xyz[k] = c.points[k].cast<float>();
+    scan.intensity = std::move(c.intensity);
+    scan.ring = std::move(c.ring);
+    scan.time_offset.clear();
+    if (o.log.point_times == PointTimes::kAzimuth) {
+      scan.time_offset = AzimuthTimeOffsets(scan.xyz, 1.0 / o.log.rate_hz);
+    } else if (o.log.point_times == PointTimes::kAuto && !c.time_s.empty()) {
+      double t0 = std::numeric_limits<double>::infinity();
+      for (double t : c.time_s) t0 = std::isfinite(t) ? std::min(t0, t) : t0;
+      scan.time_offset.resize(c.time_s.size());
+      for (size_t k = 0; k < c.time_s.size(); ++k) scan.time_offset[k] = static_cast<float>(c.time_s[k] - t0);
+    }
+    timed += !scan.time_offset.empty();
+    with_intensity += !scan.intensity.empty();
+    with_rings += !scan.ring.empty();
     hdmap::v1::DriveLogFrame f;
     f.set_sensor_id(o.log.sensor_id);
     f.set_timestamp_ns(times[i]);
-    const size_t kept = internal::PackPoints(values, stride, &f, &sum.dropped_points);
+    HDMAP_ASSIGN_OR_RETURN(const size_t kept, internal::PackScan(&scan, &f, &sum.dropped_points));
     if (kept == 0) return Status::InvalidArgument(path + ": no finite points");
     const core::Pose T_local_vehicle = o.poses_are_sensor ? poses[i].T * T_sensor_vehicle : poses[i].T;
     internal::SetTransform(T_local_vehicle, f.mutable_t_local_vehicle());
     HDMAP_RETURN_IF_ERROR(emitter->Emit(&f, path));
     sum.points += kept;
   }
+  sum.point_times = o.log.point_times == PointTimes::kAzimuth ? "azimuth" : timed > 0 ? "field" : "none";
+  if (timed > 0 && timed < n) {
+    sum.notes.push_back(std::to_string(n - timed) + " of " + std::to_string(n) + " clouds have no time field");
+  }
+  sum.intensity = with_intensity > 0;
+  sum.rings = with_rings > 0;
   if (ambiguous_count > 1) {
     sum.notes.push_back(std::to_string(ambiguous_count) + " .bin files fit both layouts (x y z i assumed)");
   }

@@ -32,23 +32,28 @@ hdmap::v1::DriveLogHeader MakeImportHeader(const ImportLogOptions& o, const std:
   return h;
 }
 
-size_t PackPoints(const std::vector<float>& v, size_t stride, hdmap::v1::DriveLogFrame* frame, uint64_t* dropped) {
-  const size_t n = v.size() / stride;
-  std::string bytes;
-  bytes.reserve(n * storage::kBytesPerPoint);
+Result<size_t> PackScan(storage::LidarScan* scan, hdmap::v1::DriveLogFrame* frame, uint64_t* dropped) {
+  const size_t n = scan->size();
+  const bool has_i = !scan->intensity.empty(), has_t = !scan->time_offset.empty(), has_r = !scan->ring.empty();
   size_t kept = 0;
   for (size_t i = 0; i < n; ++i) {
-    float rec[4] = {v[i * stride], v[i * stride + 1], v[i * stride + 2], stride == 4 ? v[i * stride + 3] : 0.0f};
-    if (!std::isfinite(rec[0]) || !std::isfinite(rec[1]) || !std::isfinite(rec[2]) || !std::isfinite(rec[3])) {
+    const bool finite = scan->xyz[i].allFinite() && (!has_i || std::isfinite(scan->intensity[i])) &&
+                        (!has_t || std::isfinite(scan->time_offset[i]));
+    if (!finite) {
       ++*dropped;
       continue;
     }
-    char buf[16];
-    std::memcpy(buf, rec, 16);  // little-endian host (x86-64, aarch64): the wire layout
-    bytes.append(buf, 16);
+    scan->xyz[kept] = scan->xyz[i];
+    if (has_i) scan->intensity[kept] = scan->intensity[i];
+    if (has_t) scan->time_offset[kept] = scan->time_offset[i];
+    if (has_r) scan->ring[kept] = scan->ring[i];
     ++kept;
   }
-  frame->mutable_points()->set_xyzi(std::move(bytes));
+  scan->xyz.resize(kept);
+  if (has_i) scan->intensity.resize(kept);
+  if (has_t) scan->time_offset.resize(kept);
+  if (has_r) scan->ring.resize(kept);
+  HDMAP_RETURN_IF_ERROR(storage::PackLidarScan(*scan, frame->mutable_points()));
   return kept;
 }
 

@@ -6,6 +6,7 @@
 
 #include "hdmap/core/geometry/pose.hpp"
 #include "hdmap/core/status.hpp"
+#include "hdmap/storage/log/lidar_points.hpp"
 #include "hdmap/storage/log/log_validation.hpp"
 #include "hdmap/storage/log/log_writer.hpp"
 #include "hdmap/tools/import/importers.hpp"
@@ -21,9 +22,9 @@ hdmap::v1::DriveLogHeader MakeImportHeader(const ImportLogOptions& o, const std:
                                            const std::string& default_model, uint32_t default_beams,
                                            const core::Pose& T_vehicle_sensor);
 
-/// Packs xyz (+ intensity) into `frame->points`, dropping non-finite points (counted in *dropped).
-/// Returns the number kept.
-size_t PackPoints(const std::vector<float>& xyzi, size_t stride, hdmap::v1::DriveLogFrame* frame, uint64_t* dropped);
+/// Packs a scan into `frame->points`, dropping the points whose x, y, z, intensity or time offset
+/// is not finite (counted in *dropped) from every per-point field. Returns the number kept.
+Result<size_t> PackScan(storage::LidarScan* scan, hdmap::v1::DriveLogFrame* frame, uint64_t* dropped);
 
 class LogEmitter {
  public:

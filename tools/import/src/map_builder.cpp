@@ -26,7 +26,6 @@ namespace {
 using core::Pose;
 using core::Vec3;
 constexpr double kDeg = M_PI / 180.0;
-constexpr double kMinMotionDt = 0.02;  // s: shorter spans between frames give no motion estimate
 
 using Motion = core::VehicleMotion;
 using storage::HasGnssFix;
@@ -40,8 +39,8 @@ class Builder {
 
  private:
   Status Setup(const hdmap::v1::DriveLogHeader& header, const hdmap::v1::DriveLogFrame& first);
-  // The prior T_map_vehicle of a frame; nullopt if it has none (GNSS mode without a fix).
-  Result<std::optional<Pose>> Prior(const hdmap::v1::DriveLogFrame& f) const;
+  // The frame's prior pose (GNSS/INS moved to the frame timestamp with `motion`, or the log's pose).
+  Result<std::optional<Pose>> Prior(const hdmap::v1::DriveLogFrame& f, const Motion& motion) const;
   Status Process(const hdmap::v1::DriveLogFrame& f, const Pose& prior, const Motion& motion);
   // One pass over the log: the build (Process) or, after it, the evidence (Evidence, with the
   // poses the build used).
@@ -225,7 +224,7 @@ Status Builder::Setup(const hdmap::v1::DriveLogHeader& header, const hdmap::v1::
   return Status::Ok();
 }
 
-Result<std::optional<Pose>> Builder::Prior(const hdmap::v1::DriveLogFrame& f) const {
+Result<std::optional<Pose>> Builder::Prior(const hdmap::v1::DriveLogFrame& f, const Motion& motion) const {
   if (sum_.pose_source == PoseSource::kLog) {
     if (!f.has_t_local_vehicle()) {
       return Status::InvalidArgument("frame " + std::to_string(f.index()) +
@@ -234,7 +233,7 @@ Result<std::optional<Pose>> Builder::Prior(const hdmap::v1::DriveLogFrame& f) co
     return std::optional<Pose>(storage::PoseFromTransform(f.t_local_vehicle()));
   }
   if (!HasGnssFix(f)) return std::optional<Pose>();
-  HDMAP_ASSIGN_OR_RETURN(Pose T, storage::GnssInsPose(f, *projector_, rig_));
+  HDMAP_ASSIGN_OR_RETURN(Pose T, storage::GnssInsPose(f, *projector_, rig_, motion));
   return std::optional<Pose>(T);
 }
 
@@ -331,51 +330,27 @@ Status Builder::Pass(const std::string& log_path, bool evidence_pass) {
   if (!have) return Status::InvalidArgument(log_path + ": the log has no frames");
   HDMAP_RETURN_IF_ERROR(validator.CheckFrame(cur).WithContext(log_path));
   if (!evidence_pass) HDMAP_RETURN_IF_ERROR(Setup(header, cur));
-  HDMAP_ASSIGN_OR_RETURN(std::optional<Pose> cur_prior, Prior(cur));
-  Motion last_motion;
+  Motion motion;
   const uint64_t limit = cfg_.max_frames < 0 ? UINT64_MAX : static_cast<uint64_t>(cfg_.max_frames);
   uint64_t read = 0;
   while (have && read < limit) {
     ++read;
     if (!evidence_pass) ++sum_.frames_read;
     HDMAP_ASSIGN_OR_RETURN(bool have_next, reader->Next(&next));
-    std::optional<Pose> next_prior;
-    if (have_next) {
-      HDMAP_RETURN_IF_ERROR(validator.CheckFrame(next).WithContext(log_path));
-      HDMAP_ASSIGN_OR_RETURN(next_prior, Prior(next));
-    }
-    if (!cur_prior) {
+    if (have_next) HDMAP_RETURN_IF_ERROR(validator.CheckFrame(next).WithContext(log_path));
+    motion = storage::FrameMotion(cur, have_next ? &next : nullptr, motion);
+    HDMAP_ASSIGN_OR_RETURN(std::optional<Pose> prior, Prior(cur, motion));
+    if (!prior) {
       if (!evidence_pass) ++sum_.frames_skipped;
+    } else if (!evidence_pass) {
+      HDMAP_RETURN_IF_ERROR(Process(cur, *prior, motion));
     } else {
-      // The vehicle's motion during this frame: log poses → towards the next frame (if it is far
-      // enough in time), else the last estimate; GNSS poses → wheel odometry (GNSS noise would
-      // dominate a pose difference).
-      Motion motion;
-      const double dt = have_next ? static_cast<double>(next.timestamp_ns() - cur.timestamp_ns()) * 1e-9 : 0.0;
-      if (sum_.pose_source == PoseSource::kLog) {
-        if (next_prior && dt >= kMinMotionDt) {
-          motion.delta = cur_prior->inverse() * *next_prior;
-          motion.dt = dt;
-          motion.valid = true;
-          last_motion = motion;
-        } else {
-          motion = last_motion;
-        }
-      } else {
-        motion = MotionFromOdometry(cur, dt >= kMinMotionDt ? dt : 0.1);
-      }
-      if (!evidence_pass) {
-        HDMAP_RETURN_IF_ERROR(Process(cur, *cur_prior, motion));
-      } else {
-        if (evidence_frame_ >= used_poses_.size())
-          return Status::Internal(log_path + ": the log changed during the build");
-        HDMAP_RETURN_IF_ERROR(Evidence(cur, used_poses_[evidence_frame_++], motion));
-      }
+      if (evidence_frame_ >= used_poses_.size())
+        return Status::Internal(log_path + ": the log changed during the build");
+      HDMAP_RETURN_IF_ERROR(Evidence(cur, used_poses_[evidence_frame_++], motion));
     }
     if (!have_next) break;
     std::swap(cur, next);
-    cur_prior = next_prior;
-    have = true;
   }
   return Status::Ok();
 }

@@ -57,14 +57,14 @@ Result<ChangeEvidence> DetectChanges(const JobContext& ctx, const RegisteredLog&
     core::Vec3 origin;
     std::map<core::TileKey, core::Tile> delta;  // merged into out.delta in log order
   };
-  auto prepare = [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
-                     const AcceptedFrame* af) -> Result<ChangeFrame> {
+  auto prepare = [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig, const AcceptedFrame* af,
+                     const core::VehicleMotion& motion) -> Result<ChangeFrame> {
     ChangeFrame c;
     const bool observe = observer && remove_dynamic;
     std::vector<uint8_t> labels;
     core::Points full;
-    HDMAP_ASSIGN_OR_RETURN(core::Points pts,
-                           observe ? WorkPoints(ctx.cfg, f, rig, &labels, &full) : WorkPoints(ctx.cfg, f, rig));
+    HDMAP_ASSIGN_OR_RETURN(core::Points pts, observe ? WorkPoints(ctx.cfg, f, rig, motion, &labels, &full)
+                                                     : WorkPoints(ctx.cfg, f, rig, motion));
     if (observe) HDMAP_RETURN_IF_ERROR(observer->OnFrame({f, af->pose, full, labels, dynamic}));
     core::Points map_pts = core::Transformed(af->pose, pts);
     c.kept = remove_dynamic ? dynamic.RemoveDynamic(map_pts, &c.removed) : std::move(map_pts);

@@ -10,9 +10,9 @@ Result<core::DynamicMap> ClassifyDynamic(const JobContext& ctx, RegisteredLog& l
     core::Points map_pts;
     core::Vec3 origin;
   };
-  auto prepare = [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
-                     const AcceptedFrame* af) -> Result<RayFrame> {
-    HDMAP_ASSIGN_OR_RETURN(core::Points pts, WorkPoints(ctx.cfg, f, rig));
+  auto prepare = [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig, const AcceptedFrame* af,
+                     const core::VehicleMotion& motion) -> Result<RayFrame> {
+    HDMAP_ASSIGN_OR_RETURN(core::Points pts, WorkPoints(ctx.cfg, f, rig, motion));
     return RayFrame{core::Transformed(af->pose, pts), SensorOrigin(f, rig, af->pose)};
   };
   auto consume = [&](const hdmap::v1::DriveLogFrame&, const storage::SensorRig&, const AcceptedFrame* af,

@@ -36,10 +36,23 @@ Result<FrameStream> FrameStream::Open(const std::string& path) {
   return s;
 }
 
-Result<bool> FrameStream::Next(hdmap::v1::DriveLogFrame* f) {
+Result<bool> FrameStream::ReadValidated(hdmap::v1::DriveLogFrame* f) {
   HDMAP_ASSIGN_OR_RETURN(bool have, reader_->Next(f));
   if (have) HDMAP_RETURN_IF_ERROR(validator_.CheckFrame(*f).WithContext(path_));
   return have;
+}
+
+Result<bool> FrameStream::Next(hdmap::v1::DriveLogFrame* f, core::VehicleMotion* motion) {
+  if (!started_) {
+    HDMAP_ASSIGN_OR_RETURN(have_ahead_, ReadValidated(&ahead_));
+    started_ = true;
+  }
+  if (!have_ahead_) return false;
+  f->Swap(&ahead_);
+  HDMAP_ASSIGN_OR_RETURN(have_ahead_, ReadValidated(&ahead_));
+  last_motion_ = storage::FrameMotion(*f, have_ahead_ ? &ahead_ : nullptr, last_motion_);
+  if (motion) *motion = last_motion_;
+  return true;
 }
 
 size_t FramesInFlight(int num_threads) {
@@ -48,7 +61,8 @@ size_t FramesInFlight(int num_threads) {
 }
 
 Result<core::Points> WorkPoints(const PipelineConfig& cfg, const hdmap::v1::DriveLogFrame& f,
-                                const storage::SensorRig& rig, std::vector<uint8_t>* labels, core::Points* full) {
+                                const storage::SensorRig& rig, const core::VehicleMotion& motion,
+                                std::vector<uint8_t>* labels, core::Points* full) {
   storage::FramePointOptions po;
   po.min_range_m = cfg.registration.min_range_m;
   po.max_range_m = cfg.registration.max_range_m;
@@ -56,7 +70,6 @@ Result<core::Points> WorkPoints(const PipelineConfig& cfg, const hdmap::v1::Driv
   // fresh buffer per frame is page-faulted in every time.
   thread_local core::Points pts;
   thread_local storage::LidarScan scratch;
-  const core::VehicleMotion motion = storage::MotionFromOdometry(f, 0.1);  // a frame spans one revolution (10 Hz)
   HDMAP_RETURN_IF_ERROR(storage::FramePoints(f, rig, po, motion, &pts, &scratch, labels).status());
   if (labels && full && std::any_of(labels->begin(), labels->end(), [](uint8_t l) { return l != 0; })) {
     *full = pts;

@@ -16,32 +16,38 @@
 
 namespace hdmap::workers::stages {
 
-/// The frames of a log, each validated (storage::DriveLogValidator) as it is read.
+/// The frames of a log, each validated (storage::DriveLogValidator) as it is read, with the
+/// vehicle's motion during each (storage::FrameMotion: the stream reads one frame ahead).
 class FrameStream {
  public:
   static Result<FrameStream> Open(const std::string& path);
-  /// False at the end of the log.
-  Result<bool> Next(hdmap::v1::DriveLogFrame* f);
+  /// False at the end of the log. `motion` (optional): the motion during `*f`.
+  Result<bool> Next(hdmap::v1::DriveLogFrame* f, core::VehicleMotion* motion = nullptr);
   const storage::SensorRig& rig() const { return rig_; }
 
  private:
+  Result<bool> ReadValidated(hdmap::v1::DriveLogFrame* f);
+
   std::unique_ptr<storage::LogReader> reader_;
   hdmap::v1::DriveLogHeader header_;
   storage::DriveLogValidator validator_;
   storage::SensorRig rig_;
   std::string path_;
+  hdmap::v1::DriveLogFrame ahead_;  // the frame after the one Next returned
+  bool started_ = false, have_ahead_ = false;
+  core::VehicleMotion last_motion_;
 };
 
 /// Frames in flight in StreamFrames: 2 per thread (1 single-threaded).
 size_t FramesInFlight(int num_threads);
 
-/// A frame's points in the vehicle frame (range-gated by the registration config, deskewed over
-/// one revolution), downsampled to work_voxel_m. With `labels`: the kept points' truth labels
-/// too, and in `*full` the full-resolution points when any label is set (else both empty).
-/// Thread-safe.
+/// A frame's points in the vehicle frame (range-gated by the registration config, deskewed with
+/// `motion`, the frame's FrameMotion), downsampled to work_voxel_m. With `labels`: the kept
+/// points' truth labels too, and in `*full` the full-resolution points when any label is set
+/// (else both empty). Thread-safe.
 Result<core::Points> WorkPoints(const PipelineConfig& cfg, const hdmap::v1::DriveLogFrame& f,
-                                const storage::SensorRig& rig, std::vector<uint8_t>* labels = nullptr,
-                                core::Points* full = nullptr);
+                                const storage::SensorRig& rig, const core::VehicleMotion& motion,
+                                std::vector<uint8_t>* labels = nullptr, core::Points* full = nullptr);
 
 /// Where the frame's sensor was, in the map frame, for a vehicle at `pose`.
 core::Vec3 SensorOrigin(const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig, const core::Pose& pose);
@@ -53,7 +59,8 @@ core::Vec3 SensorOrigin(const hdmap::v1::DriveLogFrame& f, const storage::Sensor
 /// frame is, with `af` null. Progress goes out every 10 frames as (stage, n, total). Returns the
 /// number of frames read; the first error stops the stream and is returned instead. Consumers
 /// see frames in log order whatever the thread timing, so results do not depend on it.
-///   prepare: (const DriveLogFrame&, const SensorRig&, const AcceptedFrame*) → Result<Prepared>
+///   prepare: (const DriveLogFrame&, const SensorRig&, const AcceptedFrame*, const VehicleMotion&)
+///            → Result<Prepared>   (the motion: FrameStream's, for WorkPoints and GnssInsPose)
 ///   consume: (const DriveLogFrame&, const SensorRig&, const AcceptedFrame*, Prepared&&) → Status
 template <class Prepared, class PrepareFn, class ConsumeFn>
 Result<uint64_t> StreamFrames(const JobContext& ctx, const std::string& stage, const RegisteredLog* accepted,
@@ -61,6 +68,7 @@ Result<uint64_t> StreamFrames(const JobContext& ctx, const std::string& stage, c
   struct Item {
     hdmap::v1::DriveLogFrame frame;
     const AcceptedFrame* af = nullptr;
+    core::VehicleMotion motion;
     uint64_t n = 0;  // frames read so far, this one included
     Result<Prepared> prepared = Status::Internal("not prepared");
   };
@@ -81,7 +89,7 @@ Result<uint64_t> StreamFrames(const JobContext& ctx, const std::string& stage, c
       FramesInFlight(ctx.cfg.num_threads),
       tbb::make_filter<void, ItemPtr>(tbb::filter_mode::serial_in_order, [&](tbb::flow_control& fc) -> ItemPtr {
         auto item = std::make_shared<Item>();
-        auto have = failed.load() ? Result<bool>(false) : stream.Next(&item->frame);
+        auto have = failed.load() ? Result<bool>(false) : stream.Next(&item->frame, &item->motion);
         if (!have.ok()) fail(have.status());
         if (!have.ok() || !*have) {
           fc.stop();
@@ -92,7 +100,7 @@ Result<uint64_t> StreamFrames(const JobContext& ctx, const std::string& stage, c
         return item;
       }) & tbb::make_filter<ItemPtr, ItemPtr>(tbb::filter_mode::parallel, [&](ItemPtr item) -> ItemPtr {
         if (!failed.load() && (!accepted_only || item->af)) {
-          item->prepared = prepare(item->frame, rig, item->af);
+          item->prepared = prepare(item->frame, rig, item->af, item->motion);
         }
         return item;
       }) & tbb::make_filter<ItemPtr, void>(tbb::filter_mode::serial_in_order, [&](ItemPtr item) {

@@ -105,11 +105,11 @@ Result<RegisteredLog> Register(const JobContext& ctx, MapSnapshot& cache) {
     std::optional<core::Pose> prior, local_pose;
     core::Points pts, source;
   };
-  auto prepare = [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig,
-                     const AcceptedFrame*) -> Result<RegFrame> {
+  auto prepare = [&](const hdmap::v1::DriveLogFrame& f, const storage::SensorRig& rig, const AcceptedFrame*,
+                     const core::VehicleMotion& motion) -> Result<RegFrame> {
     RegFrame r;
     if (storage::HasGnssFix(f)) {
-      auto p = storage::GnssInsPose(f, ctx.in.projector, rig);
+      auto p = storage::GnssInsPose(f, ctx.in.projector, rig, motion);
       if (p.ok()) r.prior = *p;
     }
     if (f.has_t_local_vehicle()) {
@@ -117,7 +117,7 @@ Result<RegisteredLog> Register(const JobContext& ctx, MapSnapshot& cache) {
       // No fix: the log's own pose, anchored in the map by its header.
       if (!r.prior && rig.has_T_map_local) r.prior = rig.T_map_local * *r.local_pose;
     }
-    HDMAP_ASSIGN_OR_RETURN(r.pts, WorkPoints(ctx.cfg, f, rig));
+    HDMAP_ASSIGN_OR_RETURN(r.pts, WorkPoints(ctx.cfg, f, rig, motion));
     r.source = core::VoxelDownsample(r.pts, rc.source_voxel_m);
     return r;
   };

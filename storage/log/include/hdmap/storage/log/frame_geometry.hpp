@@ -11,7 +11,9 @@
 /// · R_enu_vehicle; p_vehicle = p_antenna − R_map_vehicle · t_vehicle_gnss.
 /// Deskewing: a frame's timestamp is its first point's time; a point taken `o` seconds later is
 /// moved by the vehicle's motion over `o` (T_v(0)_v(o), interpolated on SE(3)), so every point is
-/// expressed in the vehicle frame at the frame timestamp.
+/// expressed in the vehicle frame at the frame timestamp. The motion comes from FrameMotion (wheel
+/// odometry, else the log's own poses). A header's `lidar_gnss_time_offset_ns` (the fix taken that
+/// long after the frame timestamp) is undone with the same motion.
 #pragma once
 
 #include <map>
@@ -37,6 +39,20 @@ hdmap::v1::Transform TransformFromPose(const core::Pose& T);
 /// (core::MotionFromWheelOdometry over the frame's odometry message).
 core::VehicleMotion MotionFromOdometry(const hdmap::v1::DriveLogFrame& f, double dt);
 
+/// Frames closer in time than this give no motion from their poses (too noisy a difference) ...
+inline constexpr double kMinPoseMotionDt = 0.02;
+/// ... and frames farther apart than this none either (constant velocity no longer holds).
+inline constexpr double kMaxPoseMotionDt = 2.0;
+
+/// The vehicle's motion during frame `f`, the one source used for deskewing and for moving a GNSS
+/// fix to the frame timestamp: constant velocity from f's T_local_vehicle to `next`'s (the
+/// following frame, null at the end of the log) when both carry one and are
+/// kMinPoseMotionDt..kMaxPoseMotionDt apart (a trajectory is smoother than wheel odometry); else,
+/// for a frame with a pose, `previous` (the motion of the frame before, when valid: the end of the
+/// log); else the frame's wheel odometry when it has one; else invalid (no deskew).
+core::VehicleMotion FrameMotion(const hdmap::v1::DriveLogFrame& f, const hdmap::v1::DriveLogFrame* next,
+                                const core::VehicleMotion& previous);
+
 /// The frame has a GNSS fix (not NONE) and an INS attitude.
 bool HasGnssFix(const hdmap::v1::DriveLogFrame& f);
 
@@ -46,13 +62,17 @@ struct SensorRig {
   core::Pose T_vehicle_gnss = core::Pose::Identity();
   core::Pose T_map_local = core::Pose::Identity();  ///< the header's anchor of its local frame ...
   bool has_T_map_local = false;                     ///< ... when it sets one
+  double gnss_time_offset_s = 0.0;                  ///< header.lidar_gnss_time_offset_ns: t_gnss − t_frame
   static SensorRig FromHeader(const hdmap::v1::DriveLogHeader& header);
 };
 
-/// T_map_vehicle of a frame from its GNSS fix and INS attitude. Errors: FAILED_PRECONDITION
-/// when the frame has no fix (HasGnssFix); the projector's errors (a fix outside its domain).
+/// T_map_vehicle at the frame timestamp from the frame's GNSS fix and INS attitude. With a rig
+/// whose gnss_time_offset_s is not 0 and a valid `motion` (FrameMotion), the fix is moved from
+/// its own time back to the frame timestamp; without motion it is taken as is. Errors:
+/// FAILED_PRECONDITION when the frame has no fix (HasGnssFix); the projector's errors (a fix
+/// outside its domain).
 Result<core::Pose> GnssInsPose(const hdmap::v1::DriveLogFrame& f, const core::MapProjector& projector,
-                               const SensorRig& rig);
+                               const SensorRig& rig, const core::VehicleMotion& motion = {});
 
 struct FramePointOptions {
   double min_range_m = 0.0;  ///< points closer to the sensor are dropped (0 = keep)

@@ -20,6 +20,16 @@
 ///   pose file (TUM or CSV, pose_file.hpp), one pose per cloud in the same order. Poses are
 ///   T_local_sensor (default) or T_local_vehicle; T_vehicle_sensor is given (default identity).
 ///
+/// Per-point times (for deskewing; ImportLogOptions::point_times): KITTI raw scans are not motion
+/// compensated, so each point gets its time within the sweep from its azimuth (AzimuthTimeOffsets)
+/// over the sweep's duration (`timestamps_end − timestamps_start` per scan when those files are
+/// there, else 1 / rate_hz); the frame timestamp is then the sweep start, and the header's
+/// lidar_gnss_time_offset_ns says that the OXTS record is for the moment the scanner faced
+/// forward (the median of timestamps − timestamps_start, else half a sweep). KITTI odometry scans
+/// are compensated by KITTI: no times. Sequences: the clouds' own time field (`time`, `t`,
+/// `timestamp`: Cloud::time_s), made relative to the cloud's earliest point; the pose file's time
+/// is taken as the sweep start. Intensity and ring are kept where the files have them.
+///
 /// Timestamps (ns since the Unix epoch, UTC): KITTI raw `velodyne_points/timestamps.txt`
 /// (`YYYY-MM-DD HH:MM:SS.fffffffff`, read as UTC; KITTI stamps the moment the scanner faced
 /// forward), KITTI odometry `times.txt` (seconds since the sequence start); sequences: the pose
@@ -33,6 +43,7 @@
 /// no log). Non-finite points are dropped and counted.
 #pragma once
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -49,6 +60,19 @@ inline constexpr int64_t kDefaultImportStartTimeNs = 946684800LL * 1000000000LL;
 /// Timestamps below this (1990-01-01T00:00:00Z, in ns) are relative.
 inline constexpr int64_t kAbsoluteTimeThresholdNs = 631152000LL * 1000000000LL;
 
+/// Where per-point times come from.
+enum class PointTimes {
+  kAuto,     ///< KITTI raw: the azimuth; KITTI odometry: none; sequences: the clouds' time field if any
+  kAzimuth,  ///< the azimuth over one sweep (AzimuthTimeOffsets): spinning LiDARs without a time field
+  kNone,     ///< none (the scans are already motion compensated)
+};
+
+/// Time offsets of a spinning LiDAR's points within its sweep, from their azimuth φ = atan2(y, x)
+/// in the sensor frame: a sensor turning clockwise seen from above (Velodyne; KITTI's HDL-64E)
+/// whose sweep starts facing backward (−x) measures φ at (π − φ) / 2π of the sweep, so the offset
+/// is that fraction × `sweep_s`, in [0, sweep_s). Non-finite points get 0.
+std::vector<float> AzimuthTimeOffsets(const std::vector<Eigen::Vector3f>& xyz, double sweep_s);
+
 /// What goes into the drive-log header (and how the log is written).
 struct ImportLogOptions {
   std::string log_id;      ///< "" = the output file name without its extension
@@ -60,6 +84,7 @@ struct ImportLogOptions {
   double rate_hz = 10.0;                              ///< nominal scan rate; frame spacing when there are no timestamps
   int64_t start_time_ns = kDefaultImportStartTimeNs;  ///< base of relative / missing timestamps
   int64_t max_frames = -1;                            ///< import at most this many scans (-1 = all)
+  PointTimes point_times = PointTimes::kAuto;         ///< per-point times (deskewing)
   bool overwrite = false;                             ///< replace an existing log file
   bool sync = true;                                   ///< fsync the log
 };
@@ -71,8 +96,10 @@ struct ImportSummary {
   uint64_t points = 0;          ///< points written
   uint64_t dropped_points = 0;  ///< non-finite points dropped
   int64_t first_timestamp_ns = 0, last_timestamp_ns = 0;
-  std::string local_frame;         ///< header.local_frame ("" when frames carry no pose)
-  std::vector<std::string> notes;  ///< what was assumed (files found beside the inputs, layouts)
+  std::string local_frame;                ///< header.local_frame ("" when frames carry no pose)
+  std::string point_times;                ///< where per-point times came from: "azimuth", a field name, or "none"
+  bool intensity = false, rings = false;  ///< whether the frames carry them
+  std::vector<std::string> notes;         ///< what was assumed (files found beside the inputs, layouts)
 };
 
 struct KittiImportOptions {
