@@ -1,8 +1,9 @@
 # hdmapd container image: multi-stage on debian:12.
 #   docker build -f deploy/Dockerfile -t hdmap .        (from the repository root)
 # Stage "build" installs the build dependencies through deploy/install-deps.sh (the same list CI
-# uses) and builds hdmapd and hdmapctl; stage "runtime" carries hdmapd and only the shared
-# libraries it links. hdmapctl (which links PCL for its point-cloud commands) stays in the build
+# uses) and builds hdmapd, hdmap-worker and hdmapctl; stage "runtime" carries hdmapd and
+# hdmap-worker (the same libraries: run the worker with `--entrypoint /usr/local/bin/hdmap-worker`)
+# and only the shared libraries they link. hdmapctl (which links PCL for its point-cloud commands) stays in the build
 # stage: `docker build --target build` gives an image with both tools.
 # CI validates this file and deploy/compose.yaml without a Docker engine (`docker-compose config
 # -q`); the image itself is not built there.
@@ -14,8 +15,9 @@ COPY deploy/apt-packages.txt deploy/install-deps.sh deploy/
 RUN bash deploy/install-deps.sh && rm -rf /var/lib/apt/lists/*
 COPY . .
 RUN cmake --preset release -DHDMAP_BUILD_TESTS=OFF -DHDMAP_BUILD_BENCH=OFF > /dev/null \
- && cmake --build build/release --target hdmapd hdmapctl -j"$(nproc)" \
- && install -m 0755 build/release/server/hdmapd build/release/client/hdmapctl /usr/local/bin/
+ && cmake --build build/release --target hdmapd hdmap-worker hdmapctl -j"$(nproc)" \
+ && install -m 0755 build/release/server/hdmapd build/release/workers/hdmap-worker build/release/client/hdmapctl \
+      /usr/local/bin/
 
 FROM debian:12-slim AS runtime
 ENV DEBIAN_FRONTEND=noninteractive
@@ -28,7 +30,7 @@ RUN apt-get update -qq \
  && useradd --system --uid 10001 --home-dir /var/lib/hdmap hdmap \
  && mkdir -p /var/lib/hdmap /etc/hdmap \
  && chown hdmap:hdmap /var/lib/hdmap
-COPY --from=build /usr/local/bin/hdmapd /usr/local/bin/hdmapd
+COPY --from=build /usr/local/bin/hdmapd /usr/local/bin/hdmap-worker /usr/local/bin/
 COPY deploy/hdmap.example.yaml /etc/hdmap/hdmap.yaml
 USER hdmap
 VOLUME ["/var/lib/hdmap"]

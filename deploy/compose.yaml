@@ -1,5 +1,8 @@
 # hdmapd with a persistent volume for its embedded store, the example config and a health check on
-# grpc.health.v1. Validate without an engine: docker-compose -f deploy/compose.yaml config -q
+# grpc.health.v1, and hdmap-worker processes over the same store (one host: the embedded store is
+# SQLite on a shared volume; `docker compose up --scale hdmap-worker=3` for more). hdmapd's own
+# in-process worker (workers.threads) leases from the same queue. Validate without an engine:
+# docker-compose -f deploy/compose.yaml config -q
 # Tokens: put the hashed tokens file (docs/api.md "Roles and tokens") at deploy/tokens.yaml
 # (`echo -n "$TOKEN" | hdmapd --hash-token` prints a hash).
 version: "3.8"
@@ -26,6 +29,21 @@ services:
       start_period: 10s
     stop_signal: SIGTERM
     stop_grace_period: 30s
+    restart: unless-stopped
+
+  hdmap-worker:
+    image: hdmap/hdmapd:0.1.0
+    entrypoint: ["/usr/local/bin/hdmap-worker", "--config", "/etc/hdmap/hdmap.yaml"]
+    volumes:
+      - hdmap-data:/var/lib/hdmap
+      - ./hdmap.example.yaml:/etc/hdmap/hdmap.yaml:ro
+    depends_on:
+      hdmapd:
+        condition: service_healthy
+    healthcheck:
+      disable: true                  # the image's check is hdmapd's (a worker serves no port)
+    stop_signal: SIGTERM             # drains: the running job is released to the queue, exit 0
+    stop_grace_period: 60s
     restart: unless-stopped
 
 volumes:

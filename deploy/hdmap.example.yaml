@@ -40,10 +40,12 @@ uploads:
 
 watch:
   poll_interval_ms: 200          # WatchJob / WatchTiles poll the store this often [10, 60000]
-workers:                         # in-process job workers (workers/: register, dynamic, change, publish)
-  threads: 1                     # workers in this process [0 (none: a separate worker process), 64]
+workers:                         # job workers (workers/: register, dynamic, change, publish)
+  threads: 1                     # hdmapd's in-process workers [0 (none: hdmap-worker processes), 64]
+  concurrency: 1                 # jobs one hdmap-worker process runs at once [1, 64] (hdmapd ignores it)
   pipeline_threads: 0            # TBB threads per job (0 = all cores) [0, 256]
   lease_ms: 120000               # a job's lease without heartbeat [1000, 86400000]
+  heartbeat_ms: 2000             # a running job's heartbeat at most this often [100, lease_ms / 2]
   tile_cache_bytes: 536870912    # decoded map tiles per job [1048576, 1099511627776]
   score_truth_labels: false      # score dynamic removal against simulator truth labels (evaluation only)
   # pipeline:                    # the drive-log pipeline's settings; every key, default and range:

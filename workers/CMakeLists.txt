@@ -19,4 +19,9 @@ hdmap_add_library(hdmap_workers
     src/region_payload.cpp
     src/worker.cpp
   PUBLIC_DEPS hdmap::core hdmap::geo hdmap::storage hdmap::logio
-  PRIVATE_DEPS hdmap::proto hdmap::codec TBB::tbb)
+  PRIVATE_DEPS hdmap::proto hdmap::codec hdmap::projector_yaml TBB::tbb)
+
+# hdmap-worker: the job loop as a process of its own (docs/workers.md, "Worker processes"). It
+# reads hdmapd's config format, so it links the server's config loader (not the gRPC service).
+hdmap_add_executable(hdmap-worker SOURCES hdmap-worker/main.cpp
+  DEPS hdmap::workers hdmap::server hdmap::storage CLI11::CLI11 spdlog::spdlog)

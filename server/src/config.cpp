@@ -4,6 +4,7 @@
 
 #include "hdmap/workers/pipeline_settings.hpp"
 
+#include <algorithm>
 #include <charconv>
 #include <filesystem>
 #include <fstream>
@@ -168,6 +169,9 @@ Status ValidateServerConfig(const ServerConfig& c) {
                               uint64_t{1} << 20, uint64_t{16} << 30));
   HDMAP_RETURN_IF_ERROR(range("watch.poll_interval_ms", c.watch.poll_interval_ms, int64_t{10}, int64_t{60000}));
   HDMAP_RETURN_IF_ERROR(range("workers.threads", c.workers.threads, 0, 64));
+  HDMAP_RETURN_IF_ERROR(range("workers.concurrency", c.workers.concurrency, 1, 64));
+  HDMAP_RETURN_IF_ERROR(range("workers.heartbeat_ms", c.workers.heartbeat_ms, int64_t{100},
+                              std::max(int64_t{100}, c.workers.lease_ms / 2)));
   HDMAP_RETURN_IF_ERROR(range("workers.pipeline_threads", c.workers.pipeline_threads, 0, 256));
   HDMAP_RETURN_IF_ERROR(range("workers.lease_ms", c.workers.lease_ms, int64_t{1000}, int64_t{86400000}));
   HDMAP_RETURN_IF_ERROR(
@@ -288,6 +292,14 @@ Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::st
              n, k,
              {{"threads", [&](const YAML::Node& v,
                               const std::string& kk) { return ReadInt(v, kk, 0, 1 << 20, &c.workers.threads); }},
+              {"concurrency",
+               [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadInt(v, kk, 0, 1 << 20, &c.workers.concurrency);
+               }},
+              {"heartbeat_ms",
+               [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadInt<int64_t>(v, kk, 0, kI64Max, &c.workers.heartbeat_ms);
+               }},
               {"pipeline_threads",
                [&](const YAML::Node& v, const std::string& kk) {
                  return ReadInt(v, kk, 0, 1 << 20, &c.workers.pipeline_threads);
@@ -317,6 +329,27 @@ Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::st
   if (!s.ok()) return s.WithContext(source);
   HDMAP_RETURN_IF_ERROR(ValidateServerConfig(c).WithContext(source));
   return c;
+}
+
+workers::WorkerConfig MakeWorkerConfig(const WorkersConfig& w, std::string worker_id) {
+  workers::WorkerConfig wc;
+  wc.worker_id = std::move(worker_id);
+  wc.lease_ms = w.lease_ms;
+  wc.heartbeat_ms = w.heartbeat_ms;
+  wc.pipeline = w.pipeline;
+  wc.pipeline.num_threads = w.pipeline_threads;
+  wc.pipeline.tile_cache_bytes = w.tile_cache_bytes;
+  wc.score_truth_labels = w.score_truth_labels;
+  return wc;
+}
+
+storage::EmbeddedStoreConfig MakeStoreConfig(const ServerConfig& c) {
+  storage::EmbeddedStoreConfig sc;
+  sc.root = c.storage.root;
+  sc.fsync = c.storage.fsync;
+  sc.busy_timeout_ms = c.storage.busy_timeout_ms;
+  sc.max_upload_bytes = c.limits.max_upload_bytes;
+  return sc;
 }
 
 Result<ServerConfig> LoadServerConfig(const std::string& path) {

@@ -669,12 +669,7 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config) 
   std::error_code ec;
   std::filesystem::create_directories(config.storage.root, ec);
   if (ec) return Status::Unavailable("storage.root: cannot create '" + config.storage.root + "': " + ec.message());
-  storage::EmbeddedStoreConfig sc;
-  sc.root = config.storage.root;
-  sc.fsync = config.storage.fsync;
-  sc.busy_timeout_ms = config.storage.busy_timeout_ms;
-  sc.max_upload_bytes = config.limits.max_upload_bytes;
-  HDMAP_ASSIGN_OR_RETURN(storage::Stores stores, storage::OpenEmbeddedStore(sc));
+  HDMAP_ASSIGN_OR_RETURN(storage::Stores stores, storage::OpenEmbeddedStore(MakeStoreConfig(config)));
   return Start(config, std::move(stores));
 }
 
@@ -749,18 +744,11 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
     s->state_->sweep_keepalive = sweep;
     ctx.executor->PostAfter(interval, *sweep);
     // In-process workers: the map's geo-referencing comes from its stored projector YAML.
-    workers::ProjectorFn projector = [](const storage::MapInfo& m) -> Result<core::MapProjector> {
-      HDMAP_ASSIGN_OR_RETURN(core::ProjectorInfo info, storage::ParseProjectorInfoYaml(m.projector_yaml));
-      return core::MapProjector::Create(info);
-    };
+    const workers::ProjectorFn projector = workers::StoredProjector();
     for (int i = 0; i < config.workers.threads; ++i) {
-      workers::WorkerConfig wc;
-      wc.worker_id = "hdmapd-" + std::to_string(::getpid()) + "-" + std::to_string(i);
-      wc.lease_ms = config.workers.lease_ms;
-      wc.pipeline = config.workers.pipeline;
-      wc.pipeline.num_threads = config.workers.pipeline_threads;
-      wc.pipeline.tile_cache_bytes = config.workers.tile_cache_bytes;
-      wc.score_truth_labels = config.workers.score_truth_labels;
+      workers::WorkerConfig wc =
+          MakeWorkerConfig(config.workers, "hdmapd-" + std::to_string(::getpid()) + "-" + std::to_string(i));
+      wc.log_line = [log = ctx.log](const std::string& line) { log->info("{}", line); };
       auto w = std::make_unique<workers::Worker>(*ctx.stores, projector, wc);
       w->Start();
       s->state_->workers.push_back(std::move(w));

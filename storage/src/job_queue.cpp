@@ -254,6 +254,24 @@ class SqliteJobQueue final : public JobQueue {
     });
   }
 
+  Status Release(const std::string& job_id, const std::string& worker_id) override {
+    HDMAP_RETURN_IF_ERROR(ValidateId("job_id", job_id));
+    HDMAP_RETURN_IF_ERROR(ValidateId("worker_id", worker_id));
+    const int64_t now = e_->Now();
+    return e_->db().Write([&](sql::Connection& c) -> Status {
+      HDMAP_ASSIGN_OR_RETURN(Job j, LoadJob(c, job_id));
+      HDMAP_RETURN_IF_ERROR(CheckLease(j, worker_id, now));
+      HDMAP_ASSIGN_OR_RETURN(
+          sql::Stmt s,
+          c.Prepare(j.cancel_requested
+                        ? "UPDATE jobs SET state = 4, lease_expiry_ns = 0, updated_ns = ?2 WHERE job_id = ?1"
+                        : "UPDATE jobs SET state = 0, lease_owner = '', lease_expiry_ns = 0, attempts = "
+                          "MAX(attempts - 1, 0), stage = '', frames_done = 0, frames_total = 0, eta_s = 0, "
+                          "updated_ns = ?2 WHERE job_id = ?1"));
+      return s.Bind(1, job_id).Bind(2, now).Run();
+    });
+  }
+
   Status Cancel(const std::string& job_id) override {
     HDMAP_RETURN_IF_ERROR(ValidateId("job_id", job_id));
     const int64_t now = e_->Now();

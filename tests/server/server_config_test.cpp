@@ -37,6 +37,10 @@ TEST(ServerConfig, ExampleFileLoadsWithDocumentedValues) {
   EXPECT_EQ(c->uploads.expire_after_s, d.uploads.expire_after_s);
   EXPECT_EQ(c->uploads.checkpoint_interval_bytes, d.uploads.checkpoint_interval_bytes);
   EXPECT_EQ(c->watch.poll_interval_ms, d.watch.poll_interval_ms);
+  EXPECT_EQ(c->workers.threads, d.workers.threads);
+  EXPECT_EQ(c->workers.concurrency, d.workers.concurrency);
+  EXPECT_EQ(c->workers.lease_ms, d.workers.lease_ms);
+  EXPECT_EQ(c->workers.heartbeat_ms, d.workers.heartbeat_ms);
 }
 
 TEST(ServerConfig, EmptyDocumentGivesDefaults) {
@@ -74,6 +78,8 @@ TEST(ServerConfig, OutOfRangeAndWrongTypesFailNamingTheKey) {
       {"tls:\n  cert_file: a.pem\n", "tls.key_file"},
       {"limits:\n  max_chunk_bytes: 16777216\n", "limits.max_chunk_bytes"},  // > max_message - 4 KiB
       {"server: [1, 2]\n", "server"},
+      {"workers:\n  concurrency: 0\n", "workers.concurrency"},
+      {"workers:\n  lease_ms: 2000\n  heartbeat_ms: 1500\n", "workers.heartbeat_ms"},  // > lease / 2
   };
   for (const auto& c : cases) {
     auto r = ParseServerConfig(c.yaml);

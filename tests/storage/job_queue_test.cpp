@@ -193,6 +193,37 @@ TEST_F(JobQueueTest, Cancellation) {
   EXPECT_EQ(stores_.jobs->Get(orphan.job_id)->state, JobState::kCancelled);
 }
 
+TEST_F(JobQueueTest, AReleasedJobIsQueuedAgainAtOnceWithoutCountingTheLease) {
+  const Job a = Enqueue("log-1");
+  auto l = Lease("w1", 60'000);
+  ASSERT_TRUE(l && l->job_id == a.job_id);
+  JobProgress p;
+  p.stage = "dynamic";
+  p.frames_done = 40;
+  p.frames_total = 100;
+  ASSERT_TRUE(stores_.jobs->Heartbeat(a.job_id, "w1", 60'000, p).ok());
+  // Only the lease holder may give it back.
+  HDMAP_EXPECT_CODE(stores_.jobs->Release(a.job_id, "w2"), kAborted);
+  ASSERT_TRUE(stores_.jobs->Release(a.job_id, "w1").ok());
+  Job j = stores_.jobs->Get(a.job_id).value();
+  EXPECT_EQ(j.state, JobState::kQueued);
+  EXPECT_EQ(j.attempts, 0u);
+  EXPECT_EQ(j.progress.stage, "");
+  EXPECT_EQ(j.progress.frames_done, 0u);
+  // Another worker takes it at once (no lease to wait out); the first lost its lease.
+  auto l2 = Lease("w2", 60'000);
+  ASSERT_TRUE(l2 && l2->job_id == a.job_id);
+  EXPECT_EQ(l2->attempts, 1u);
+  HDMAP_EXPECT_CODE(stores_.jobs->Heartbeat(a.job_id, "w1", 60'000, p), kAborted);
+  HDMAP_EXPECT_CODE(stores_.jobs->Release(a.job_id, "w1"), kAborted);
+  // Released with a cancel request pending: cancelled, not queued again.
+  ASSERT_TRUE(stores_.jobs->Cancel(a.job_id).ok());
+  ASSERT_TRUE(stores_.jobs->Release(a.job_id, "w2").ok());
+  EXPECT_EQ(stores_.jobs->Get(a.job_id)->state, JobState::kCancelled);
+  EXPECT_FALSE(Lease("w3"));
+  HDMAP_EXPECT_CODE(stores_.jobs->Release("job-none", "w1"), kNotFound);
+}
+
 TEST_F(JobQueueTest, ListFiltersNewestFirst) {
   const Job a = Enqueue("log-a");
   const Job b = Enqueue("log-b");

@@ -1,5 +1,6 @@
-// hdmap::testing::ServerProcess: runs the real hdmapd binary as a child process (fork + exec),
-// reads the port it prints with --print-port, and stops it with SIGTERM (graceful) or SIGKILL.
+// hdmap::testing::ServerProcess: runs the real hdmapd (or hdmap-worker) binary as a child process
+// (fork + exec), reads the port hdmapd prints with --print-port, and stops it with SIGTERM
+// (graceful) or SIGKILL.
 #pragma once
 
 #include <signal.h>
@@ -19,8 +20,10 @@ namespace hdmap::testing {
 class ServerProcess {
  public:
   /// Starts `binary args... --print-port`; stderr goes to `stderr_path`. port() is 0 when the
-  /// process exited before printing a port (exit_code() then tells why).
-  ServerProcess(const std::string& binary, const std::vector<std::string>& args, const std::string& stderr_path)
+  /// process exited before printing a port (exit_code() then tells why). With `print_port` false
+  /// (a process that serves no port: hdmap-worker), `binary args...` and no waiting.
+  ServerProcess(const std::string& binary, const std::vector<std::string>& args, const std::string& stderr_path,
+                bool print_port = true)
       : stderr_path_(stderr_path) {
     int out[2];
     if (::pipe(out) != 0) return;
@@ -32,7 +35,7 @@ class ServerProcess {
       ::close(out[0]);
       std::vector<std::string> all = {binary};
       all.insert(all.end(), args.begin(), args.end());
-      all.push_back("--print-port");
+      if (print_port) all.push_back("--print-port");
       std::vector<char*> argv;
       for (auto& a : all) argv.push_back(a.data());
       argv.push_back(nullptr);
@@ -40,6 +43,10 @@ class ServerProcess {
       std::_Exit(127);
     }
     ::close(out[1]);
+    if (!print_port) {
+      ::close(out[0]);
+      return;
+    }
     std::string line;
     char c;
     while (::read(out[0], &c, 1) == 1) {
@@ -70,6 +77,8 @@ class ServerProcess {
     return Reap(true);
   }
   int exit_code() { return Reap(true); }
+  /// Whether the process is still running (reaps it when it has exited).
+  bool Running() { return pid_ > 0 && !reaped_ && (Reap(false), !reaped_); }
   std::string Stderr() const {
     std::ifstream in(stderr_path_);
     std::stringstream ss;

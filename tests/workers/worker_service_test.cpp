@@ -1,12 +1,15 @@
-// The in-process worker of hdmapd end to end through the real service: a real MapServer on
-// 127.0.0.1 (embedded store, workers.threads 1), the real client library creating the map,
-// importing a base map built from a simulated drive, uploading a simulated drive of the changed
-// world; the job must be processed by the server's own worker and publish tiles and a report.
+// Job workers end to end through the real service: a real MapServer on 127.0.0.1 (embedded
+// store), the real client library creating the map, importing a base map built from a simulated
+// drive, uploading a simulated drive of the changed world. The job is processed by the server's
+// own worker (workers.threads 1), or, with workers.threads 0, by hdmap-worker processes over the
+// same store (started as real processes; SIGTERM drains them).
 #include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <chrono>
 #include <filesystem>
+#include <fstream>
+#include <functional>
 #include <thread>
 
 #include "hdmap/client/map_client.hpp"
@@ -15,6 +18,7 @@
 #include "hdmap/tools/import/map_builder.hpp"
 #include "hdmap/tools/import/map_dir.hpp"
 #include "hdmap/tools/sim/output.hpp"
+#include "testing/server_process.hpp"
 
 namespace hdmap::workers {
 namespace {
@@ -25,8 +29,20 @@ Status SimulateTo(const tools::sim::SimConfig& cfg, const std::string& path) {
   return tools::sim::SimulateToLog(cfg, path).status();
 }
 
-TEST(WorkerService, HdmapdProcessesAnUploadedLogWithItsOwnWorker) {
-  const std::string dir = fs::temp_directory_path() / ("hdmap-worker-svc-" + std::to_string(::getpid()));
+// A real MapServer on 127.0.0.1 over a fresh embedded store with `threads` in-process workers,
+// holding map "svc" imported from a base map built from a simulated drive (as `hdmapctl map
+// build` does); `drive` is a simulated drive of the changed world over the same route.
+struct Service {
+  std::string dir;
+  std::unique_ptr<server::MapServer> server;
+  std::unique_ptr<client::MapClient> client;
+  uint64_t base_version = 0;
+  std::string drive_log;
+};
+
+void StartService(const std::string& name, int threads, Service* svc) {
+  svc->dir = fs::temp_directory_path() / ("hdmap-" + name + "-" + std::to_string(::getpid()));
+  const std::string& dir = svc->dir;
   fs::remove_all(dir);
   fs::create_directories(dir);
   tools::sim::SimConfig base;
@@ -54,11 +70,12 @@ TEST(WorkerService, HdmapdProcessesAnUploadedLogWithItsOwnWorker) {
   sc.storage.fsync = false;
   sc.auth.enabled = false;
   sc.log_level = "warn";
-  sc.workers.threads = 1;
+  sc.workers.threads = threads;
   sc.workers.pipeline_threads = 2;
   auto server = server::MapServer::Start(sc);
   ASSERT_TRUE(server.ok()) << server.status().ToString();
-  auto client = client::MapClient::Connect("127.0.0.1:" + std::to_string((*server)->port()));
+  svc->server = std::move(*server);
+  svc->client = client::MapClient::Connect("127.0.0.1:" + std::to_string(svc->server->port()));
 
   hdmap::v1::CreateMapRequest req;
   req.set_map_id("svc");
@@ -67,7 +84,7 @@ TEST(WorkerService, HdmapdProcessesAnUploadedLogWithItsOwnWorker) {
   req.mutable_projection()->set_origin_longitude_deg(base.origin.longitude_deg);
   req.mutable_projection()->set_origin_altitude_m(base.origin.height_m);
   req.mutable_settings()->set_confirmations_k(1);
-  ASSERT_TRUE(client->CreateMap(req).ok());
+  ASSERT_TRUE(svc->client->CreateMap(req).ok());
   auto mapdir = tools::MapDir::Open(dir + "/basemap");
   ASSERT_TRUE(mapdir.ok());
   std::vector<std::string> blobs;
@@ -76,30 +93,49 @@ TEST(WorkerService, HdmapdProcessesAnUploadedLogWithItsOwnWorker) {
     eo.map_id = "svc";
     blobs.push_back(codec::EncodeTile(mapdir->LoadTile(e.key).value(), eo).value());
   }
-  auto imported = client->ImportBaseMap("svc", "base", false, blobs);
+  auto imported = svc->client->ImportBaseMap("svc", "base", false, blobs);
   ASSERT_TRUE(imported.ok()) << imported.status().ToString();
+  svc->base_version = imported->map_version();
 
   tools::sim::SimConfig drive = base;
   drive.log_true_poses = false;
   drive.scenario = {.changed = true, .dynamic = true};
   drive.drive_seed = 19;
-  ASSERT_TRUE(SimulateTo(drive, dir + "/drive.hdlog").ok());
-  auto up = client->UploadLog(dir + "/drive.hdlog");
-  ASSERT_TRUE(up.ok()) << up.status().ToString();
+  svc->drive_log = dir + "/drive.hdlog";
+  ASSERT_TRUE(SimulateTo(drive, svc->drive_log).ok());
+}
 
+// Polls the job until it ends (or `until` says stop) or the deadline passes.
+hdmap::v1::Job WaitForJob(client::MapClient& c, const std::string& job_id, std::chrono::seconds timeout,
+                          const std::function<bool(const hdmap::v1::Job&)>& until = nullptr) {
   hdmap::v1::Job job;
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::minutes(3);
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
   while (std::chrono::steady_clock::now() < deadline) {
-    auto j = client->GetJob(up->job_id);
-    ASSERT_TRUE(j.ok()) << j.status().ToString();
+    auto j = c.GetJob(job_id);
+    EXPECT_TRUE(j.ok()) << j.status().ToString();
+    if (!j.ok()) break;
     job = *j;
     if (job.state() == hdmap::v1::JOB_SUCCEEDED || job.state() == hdmap::v1::JOB_FAILED) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    if (until && until(job)) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
   }
+  return job;
+}
+
+TEST(WorkerService, HdmapdProcessesAnUploadedLogWithItsOwnWorker) {
+  Service svc;
+  ASSERT_NO_FATAL_FAILURE(StartService("worker-svc", 1, &svc));
+  const std::string& dir = svc.dir;
+  client::MapClient* client = svc.client.get();
+  auto up = client->UploadLog(svc.drive_log);
+  ASSERT_TRUE(up.ok()) << up.status().ToString();
+
+  const hdmap::v1::Job job = WaitForJob(*client, up->job_id, std::chrono::minutes(3));
   ASSERT_EQ(job.state(), hdmap::v1::JOB_SUCCEEDED) << job.error();
   EXPECT_GE(job.result().frames_accepted(), job.result().frames_total() * 9 / 10);
   EXPECT_GT(job.result().tiles_updated(), 0u);
-  EXPECT_EQ(job.result().map_version(), imported->map_version() + 1);
+  EXPECT_EQ(job.result().map_version(), svc.base_version + 1);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::minutes(3);
   hdmap::v1::GetChangeReportRequest rr;
   rr.set_report_id(job.result().report_id());
   auto report = client->GetChangeReport(rr);
@@ -134,8 +170,85 @@ TEST(WorkerService, HdmapdProcessesAnUploadedLogWithItsOwnWorker) {
   ASSERT_EQ(rj.state(), hdmap::v1::JOB_SUCCEEDED) << rj.error();
   EXPECT_EQ(rj.result().map_version(), job.result().map_version() + 1);
   EXPECT_GT(rj.result().tiles_updated(), 0u);
-  (*server)->Shutdown();
+  svc.server->Shutdown();
   fs::remove_all(dir);
+}
+
+// hdmap-worker as a process of its own over the same store: hdmapd runs no workers
+// (workers.threads 0), so the uploaded log's job waits until a worker process leases it.
+std::string WriteWorkerConfig(const std::string& dir) {
+  const std::string path = dir + "/worker.yaml";
+  std::ofstream out(path);
+  out << "server:\n  log_level: info\nstorage:\n  root: store\n  fsync: false\nworkers:\n  concurrency: 1\n"
+         "  pipeline_threads: 2\n  heartbeat_ms: 200\n";
+  return path;
+}
+
+TEST(WorkerService, AWorkerProcessRunsTheJobsHdmapdLeavesQueuedAndLogsEachEvent) {
+  Service svc;
+  ASSERT_NO_FATAL_FAILURE(StartService("worker-proc", 0, &svc));
+  auto up = svc.client->UploadLog(svc.drive_log);
+  ASSERT_TRUE(up.ok()) << up.status().ToString();
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  EXPECT_EQ(svc.client->GetJob(up->job_id)->state(), hdmap::v1::JOB_QUEUED);  // nobody to run it
+
+  testing::ServerProcess worker(HDMAP_WORKER_BINARY, {"--config", WriteWorkerConfig(svc.dir)},
+                                svc.dir + "/worker.stderr", /*print_port=*/false);
+  const hdmap::v1::Job job = WaitForJob(*svc.client, up->job_id, std::chrono::minutes(3));
+  ASSERT_EQ(job.state(), hdmap::v1::JOB_SUCCEEDED) << job.error() << "\n" << worker.Stderr();
+  EXPECT_EQ(job.result().map_version(), svc.base_version + 1);
+  EXPECT_GT(job.result().tiles_updated(), 0u);
+  EXPECT_EQ(worker.Terminate(), 0);
+  const std::string log = worker.Stderr();
+  for (const std::string& want :
+       std::vector<std::string>{"event=worker_started", "event=job_leased job=" + up->job_id, "kind=drive_log map=svc",
+                                "event=stage_done job=" + up->job_id,
+                                "stage=register ms=", "stage=change ms=", "event=job_succeeded job=" + up->job_id,
+                                "map_version=" + std::to_string(svc.base_version + 1), "event=worker_stopped"}) {
+    EXPECT_NE(log.find(want), std::string::npos) << want << " not in:\n" << log;
+  }
+  svc.server->Shutdown();
+  fs::remove_all(svc.dir);
+}
+
+TEST(WorkerService, SigtermDrainsAWorkerProcessAndItsJobGoesBackToTheQueueForTheNext) {
+  Service svc;
+  ASSERT_NO_FATAL_FAILURE(StartService("worker-drain", 0, &svc));
+  auto up = svc.client->UploadLog(svc.drive_log);
+  ASSERT_TRUE(up.ok()) << up.status().ToString();
+  const std::string config = WriteWorkerConfig(svc.dir);
+  {
+    testing::ServerProcess first(HDMAP_WORKER_BINARY, {"--config", config, "--worker-id", "first"},
+                                 svc.dir + "/first.stderr", /*print_port=*/false);
+    // Once it is into the job (past registration), stop it.
+    const hdmap::v1::Job running = WaitForJob(*svc.client, up->job_id, std::chrono::minutes(2), [](const auto& j) {
+      return j.state() == hdmap::v1::JOB_RUNNING && !j.progress().stage().empty() && j.progress().stage() != "register";
+    });
+    ASSERT_EQ(running.state(), hdmap::v1::JOB_RUNNING) << first.Stderr();
+    const auto t0 = std::chrono::steady_clock::now();
+    EXPECT_EQ(first.Terminate(), 0);
+    EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(20));  // a stage, not the job
+    const std::string log = first.Stderr();
+    EXPECT_NE(log.find("event=job_released job=" + up->job_id + " worker=first-0"), std::string::npos) << log;
+    EXPECT_NE(log.find("event=worker_stopped"), std::string::npos) << log;
+    // Back in the queue at once, its lease not counted, nothing committed.
+    auto j = svc.client->GetJob(up->job_id);
+    ASSERT_TRUE(j.ok());
+    EXPECT_EQ(j->state(), hdmap::v1::JOB_QUEUED);
+    EXPECT_EQ(j->attempts(), 0u);
+    auto info = svc.client->GetMapInfo("svc");
+    ASSERT_TRUE(info.ok());
+    EXPECT_EQ(info->map_version(), svc.base_version);
+  }
+  testing::ServerProcess second(HDMAP_WORKER_BINARY, {"--config", config, "--worker-id", "second"},
+                                svc.dir + "/second.stderr", /*print_port=*/false);
+  const hdmap::v1::Job job = WaitForJob(*svc.client, up->job_id, std::chrono::minutes(3));
+  ASSERT_EQ(job.state(), hdmap::v1::JOB_SUCCEEDED) << job.error() << "\n" << second.Stderr();
+  EXPECT_EQ(job.attempts(), 1u);
+  EXPECT_EQ(job.result().map_version(), svc.base_version + 1);  // applied once
+  EXPECT_EQ(second.Terminate(), 0);
+  svc.server->Shutdown();
+  fs::remove_all(svc.dir);
 }
 
 }  // namespace

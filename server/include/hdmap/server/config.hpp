@@ -1,6 +1,7 @@
 /// @file config.hpp
-/// @brief `ServerConfig`: everything hdmapd can be told, with documented defaults and units, and
-/// the one strict YAML loader (deploy/hdmap.example.yaml shows every key).
+/// @brief `ServerConfig`: everything hdmapd (and, through its `storage` and `workers` sections,
+/// hdmap-worker) can be told, with documented defaults and units, and the one strict YAML loader
+/// (deploy/hdmap.example.yaml shows every key).
 ///
 /// Strictness: an unknown key, a duplicate key, a value of the wrong kind or an out-of-range value
 /// fails with INVALID_ARGUMENT naming the key (`limits.max_message_bytes: 12 is out of range
@@ -21,6 +22,7 @@
 
 #include "hdmap/core/status.hpp"
 #include "hdmap/workers/pipeline.hpp"
+#include "hdmap/workers/worker.hpp"
 
 namespace hdmap::server {
 
@@ -71,7 +73,9 @@ struct WatchConfig {
 
 /// In-process workers (workers/): each leases jobs from the store's queue and runs the pipeline.
 struct WorkersConfig {
-  int threads = 1;                           ///< workers in this process, [0 (none: a separate worker process), 64]
+  int threads = 1;                           ///< hdmapd's in-process workers, [0 (none: hdmap-worker processes), 64]
+  int concurrency = 1;                       ///< jobs one hdmap-worker process runs at once, [1, 64]
+  int64_t heartbeat_ms = 2000;               ///< a running job's heartbeat at most this often, [100, lease_ms / 2]
   int pipeline_threads = 0;                  ///< TBB threads per job for NDT, rays, change (0 = all cores), [0, 256]
   int64_t lease_ms = 120000;                 ///< a job's lease without heartbeat, [1000, 86400000]
   uint64_t tile_cache_bytes = 512ull << 20;  ///< decoded map tiles per job, [1 MiB, 1 TiB]
@@ -106,5 +110,10 @@ Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::st
 Result<ServerConfig> LoadServerConfig(const std::string& path);
 /// Range and consistency checks (also run by the parsers). Errors: INVALID_ARGUMENT naming the key.
 Status ValidateServerConfig(const ServerConfig& config);
+
+/// The settings of one job worker (hdmapd's in-process ones and hdmap-worker's) from `workers`.
+workers::WorkerConfig MakeWorkerConfig(const WorkersConfig& w, std::string worker_id);
+/// The embedded store's settings from `storage` (and limits.max_upload_bytes).
+storage::EmbeddedStoreConfig MakeStoreConfig(const ServerConfig& c);
 
 }  // namespace hdmap::server

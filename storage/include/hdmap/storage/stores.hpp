@@ -324,6 +324,10 @@ class JobQueue {
   /// Ends a leased job (kSucceeded, kFailed or kCancelled). Errors: ABORTED (lease lost).
   virtual Status Finish(const std::string& job_id, const std::string& worker_id, JobState final_state,
                         const std::string& result, const std::string& error) = 0;
+  /// Gives a leased job back unfinished (a worker draining on shutdown): queued again at once for
+  /// any worker, its progress cleared, and the lease not counted in `attempts`. A job with a
+  /// cancel request is cancelled instead. Errors: ABORTED (lease lost), NOT_FOUND.
+  virtual Status Release(const std::string& job_id, const std::string& worker_id) = 0;
   /// Cancels a queued job at once; a running one at its next heartbeat. Errors: NOT_FOUND,
   /// FAILED_PRECONDITION (already finished).
   virtual Status Cancel(const std::string& job_id) = 0;

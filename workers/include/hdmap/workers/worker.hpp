@@ -22,8 +22,11 @@
 
 namespace hdmap::workers {
 
-/// The map's geo-referencing from its stored settings (the server parses projector_yaml).
+/// The map's geo-referencing from its stored settings.
 using ProjectorFn = std::function<Result<core::MapProjector>(const storage::MapInfo&)>;
+/// The one ProjectorFn of hdmapd's and hdmap-worker's workers: MapInfo.projector_yaml parsed
+/// (storage::ParseProjectorInfoYaml) into a MapProjector.
+ProjectorFn StoredProjector();
 
 struct WorkerConfig {
   std::string worker_id = "worker";  ///< lease owner name (unique per worker)
@@ -34,6 +37,11 @@ struct WorkerConfig {
   /// Score the dynamic filter against the logs' truth labels (TruthLabelScorer) and add the
   /// figures to each drive-log job's summary: for simulator logs (the demo, evaluations).
   bool score_truth_labels = false;
+  /// One structured line per job event, `key=value` pairs (docs/workers.md, "Worker processes"):
+  /// `event=job_leased`, `event=stage_done` (with the stage's `ms`), `event=job_succeeded`,
+  /// `event=job_failed` (with its `reason`), `event=job_cancelled`, `event=job_released`. Null:
+  /// silent. Called from the worker's thread.
+  std::function<void(const std::string&)> log_line;
 };
 
 /// What RunOnce did.
@@ -55,8 +63,9 @@ class Worker {
   Result<WorkerRun> RunOnce();
   /// Runs RunOnce in a background thread until Stop().
   void Start();
-  /// Stops the background thread after its current job step (a running job is abandoned at its
-  /// next heartbeat; its lease expires and another worker takes it over). Idempotent.
+  /// Stops the background thread after its current job step: a running job stops at its next
+  /// progress report and is released (JobQueue::Release: queued again for any worker at once;
+  /// nothing of it was committed). Idempotent.
   void Stop();
 
  private:
