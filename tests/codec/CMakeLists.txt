@@ -3,7 +3,7 @@ hdmap_add_test(tile_codec_test
   DEPS hdmap::codec hdmap::core
   LABELS unit)
 
-# libFuzzer target (clang, -DHDMAP_FUZZ=ON): tools/fuzz_tiles.sh builds and runs it.
+# libFuzzer target (clang, -DHDMAP_FUZZ=ON): tools/fuzz.sh builds and runs it.
 if(HDMAP_FUZZ)
   add_executable(tile_fuzz tile_fuzz_target.cpp)
   target_link_libraries(tile_fuzz PRIVATE hdmap::codec)

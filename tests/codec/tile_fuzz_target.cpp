@@ -1,5 +1,5 @@
 // libFuzzer entry point for the tile decoder (hash check off, so the fuzzer reaches the parser).
-// Built as a fuzzer with clang (-DHDMAP_FUZZ=ON, tools/fuzz_tiles.sh) and, in every build, linked
+// Built as a fuzzer with clang (-DHDMAP_FUZZ=ON, tools/fuzz.sh) and, in every build, linked
 // into tile_codec_test, which replays the committed corpus in tests/codec/corpus under ASan.
 #include <cstddef>
 #include <cstdint>

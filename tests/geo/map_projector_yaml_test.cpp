@@ -207,7 +207,12 @@ TEST(ProjectorInfoYaml, RejectsBadValuesNamingTheKey) {
 TEST(ProjectorInfoYaml, RejectsMalformedYaml) {
   ExpectRejected("projector_type: MGRS\nmap_origin: {latitude: 35, longitude: [1, 2}\n", "YAML syntax error at line");
   ExpectRejected("- projector_type\n- MGRS\n", "the top level must be a mapping");
-  ExpectRejected("projector_type: MGRS\nmgrs_grid: 54SUE\n---\nprojector_type: Local\n", "one YAML document, found 2");
+  ExpectRejected("projector_type: MGRS\nmgrs_grid: 54SUE\n---\nprojector_type: Local\n", "one YAML document, found more");
+  // yaml-cpp 0.7's LoadAll loops forever, allocating, on a leading comma (jbeder/yaml-cpp#1040;
+  // found by tests/fuzz projector_yaml_fuzz): the parser must answer, not hang.
+  ExpectRejected(",e:", "");
+  ExpectRejected(",", "");
+  ExpectRejected("projector_type: MGRS\n,", "");
   ExpectRejected("? [a, b]\n: 1\nprojector_type: Local\n", "is not a string");
 }
 

@@ -1,11 +1,13 @@
 #include "hdmap/storage/projector_yaml.hpp"
 
+#include <yaml-cpp/eventhandler.h>
 #include <yaml-cpp/yaml.h>
 
 #include <charconv>
 #include <cmath>
 #include <initializer_list>
 #include <set>
+#include <sstream>
 #include <vector>
 
 namespace hdmap::storage {
@@ -132,19 +134,42 @@ Result<ProjectorInfo> ParseRoot(const YAML::Node& root) {
   return info;
 }
 
+// The number of YAML documents in `text`, counted up to `limit`. Not YAML::LoadAll: yaml-cpp 0.7
+// loops forever on some malformed streams (a leading ',': jbeder/yaml-cpp#1040), allocating one
+// document after another without consuming input (found by tests/fuzz projector_yaml_fuzz);
+// counting stops at the limit. Throws YAML::Exception on a syntax error.
+size_t CountDocuments(const std::string& text, size_t limit) {
+  struct Ignore final : YAML::EventHandler {
+    void OnDocumentStart(const YAML::Mark&) override {}
+    void OnDocumentEnd() override {}
+    void OnNull(const YAML::Mark&, YAML::anchor_t) override {}
+    void OnAlias(const YAML::Mark&, YAML::anchor_t) override {}
+    void OnScalar(const YAML::Mark&, const std::string&, YAML::anchor_t, const std::string&) override {}
+    void OnSequenceStart(const YAML::Mark&, const std::string&, YAML::anchor_t, YAML::EmitterStyle::value) override {}
+    void OnSequenceEnd() override {}
+    void OnMapStart(const YAML::Mark&, const std::string&, YAML::anchor_t, YAML::EmitterStyle::value) override {}
+    void OnMapEnd() override {}
+  } ignore;
+  std::istringstream in(text);
+  YAML::Parser parser(in);
+  size_t n = 0;
+  while (n < limit && parser.HandleNextDocument(ignore)) ++n;
+  return n;
+}
+
 }  // namespace
 
 Result<ProjectorInfo> ParseProjectorInfoYaml(const std::string& text) {
-  std::vector<YAML::Node> docs;
+  YAML::Node root;
   try {
-    docs = YAML::LoadAll(text);
+    if (CountDocuments(text, 2) > 1) return Invalid("expected one YAML document, found more");
+    root = YAML::Load(text);
   } catch (const YAML::Exception& e) {
     return Invalid("YAML syntax error at line " + std::to_string(e.mark.line + 1) + ", column " +
                    std::to_string(e.mark.column + 1) + ": " + e.msg);
   }
-  if (docs.size() > 1) return Invalid("expected one YAML document, found " + std::to_string(docs.size()));
   try {
-    return ParseRoot(docs.empty() ? YAML::Node() : docs.front());
+    return ParseRoot(root);
   } catch (const YAML::Exception& e) {
     return Invalid(std::string("unexpected YAML structure: ") + e.what());
   }
