@@ -41,6 +41,7 @@ Result<Cloud> ReadBin(const std::string& path, BinFields fields) {
     return Status::InvalidArgument(path + ": size " + std::to_string(size) + " is not a multiple of the " +
                                    std::to_string(stride) + "-byte record");
   }
+  if (size > (1ull << 31)) return Status::InvalidArgument(path + ": larger than 2 GiB");
   std::ifstream in(path, std::ios::binary);
   if (!in) return Status::NotFound("cannot open " + path);
   std::vector<float> buf(size / sizeof(float));

@@ -400,20 +400,13 @@ Result<ImportSummary> ImportKitti(const KittiImportOptions& o, const std::string
 
   const core::Pose Tr_inv = Tr.inverse();
   const size_t n = Limit(scans.size(), o.log.max_frames);
-  std::vector<float> values;
   storage::LidarScan scan;
+  CloudReadOptions ro;
+  ro.bin_fields = BinFields::kXyzi;
   for (size_t i = 0; i < n; ++i) {
     const std::string scan_path = JoinPath(scan_dir, scans[i]);
-    size_t stride = 4;
-    bool ambiguous = false;
-    HDMAP_RETURN_IF_ERROR(internal::ReadBinScan(scan_path, BinFields::kXyzi, &values, &stride, &ambiguous));
-    const size_t count = values.size() / 4;
-    scan.xyz.resize(count);
-    scan.intensity.resize(count);
-    for (size_t k = 0; k < count; ++k) {
-      scan.xyz[k] = Eigen::Vector3f(values[4 * k], values[4 * k + 1], values[4 * k + 2]);
-      scan.intensity[k] = values[4 * k + 3];
-    }
+    HDMAP_ASSIGN_OR_RETURN(Cloud c, ReadCloud(scan_path, ro));
+    internal::ScanFromCloud(std::move(c), &scan);
     scan.time_offset = azimuth ? AzimuthTimeOffsets(scan.xyz, sweep_s[i]) : std::vector<float>();
     hdmap::v1::DriveLogFrame f;
     f.set_sensor_id(o.log.sensor_id);
@@ -488,18 +481,15 @@ Result<ImportSummary> ImportSequence(const SequenceImportOptions& o, const std::
     } else if (!c.note.empty() && i == 0) {
       sum.notes.push_back(c.note);
     }
-    scan.xyz.resize(c.points.size());
-    for (size_t k = 0; k < c.points.size(); ++k) scan.xyz[k] = c.points[k].cast<float>();
-    scan.intensity = std::move(c.intensity);
-    scan.ring = std::move(c.ring);
-    scan.time_offset.clear();
+    std::vector<double> times_s = std::move(c.time_s);
+    internal::ScanFromCloud(std::move(c), &scan);
     if (o.log.point_times == PointTimes::kAzimuth) {
       scan.time_offset = AzimuthTimeOffsets(scan.xyz, 1.0 / o.log.rate_hz);
-    } else if (o.log.point_times == PointTimes::kAuto && !c.time_s.empty()) {
+    } else if (o.log.point_times == PointTimes::kAuto && !times_s.empty()) {
       double t0 = std::numeric_limits<double>::infinity();
-      for (double t : c.time_s) t0 = std::isfinite(t) ? std::min(t0, t) : t0;
-      scan.time_offset.resize(c.time_s.size());
-      for (size_t k = 0; k < c.time_s.size(); ++k) scan.time_offset[k] = static_cast<float>(c.time_s[k] - t0);
+      for (double t : times_s) t0 = std::isfinite(t) ? std::min(t0, t) : t0;
+      scan.time_offset.resize(times_s.size());
+      for (size_t k = 0; k < times_s.size(); ++k) scan.time_offset[k] = static_cast<float>(times_s[k] - t0);
     }
     timed += !scan.time_offset.empty();
     with_intensity += !scan.intensity.empty();

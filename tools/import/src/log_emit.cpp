@@ -3,7 +3,6 @@
 #include <cmath>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
 
 #include "hdmap/storage/log/frame_geometry.hpp"
 #include "hdmap/storage/log/lidar_points.hpp"
@@ -80,33 +79,13 @@ Status LogEmitter::Emit(hdmap::v1::DriveLogFrame* frame, const std::string& what
 
 Status LogEmitter::Close() { return writer_->Close(); }
 
-Status ReadBinScan(const std::string& path, BinFields fields, std::vector<float>* values, size_t* stride,
-                   bool* ambiguous) {
-  std::error_code ec;
-  if (!std::filesystem::is_regular_file(path, ec)) return Status::NotFound("no such scan file: " + path);
-  const uint64_t size = std::filesystem::file_size(path, ec);
-  if (ec) return Status::Unavailable("cannot stat " + path + ": " + ec.message());
-  const bool fits16 = size % 16 == 0, fits12 = size % 12 == 0;
-  *ambiguous = false;
-  size_t bytes_per = 16;
-  if (fields == BinFields::kXyz) {
-    bytes_per = 12;
-  } else if (fields == BinFields::kAuto) {
-    bytes_per = fits16 || !fits12 ? 16 : 12;
-    *ambiguous = fits16 && fits12;
-  }
-  if (size % bytes_per != 0) {
-    return Status::InvalidArgument(path + ": size " + std::to_string(size) + " is not a multiple of the " +
-                                   std::to_string(bytes_per) + "-byte record");
-  }
-  if (size > (1ull << 31)) return Status::InvalidArgument(path + ": larger than 2 GiB");
-  *stride = bytes_per / 4;
-  values->resize(size / 4);
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return Status::Unavailable("cannot open " + path);
-  in.read(reinterpret_cast<char*>(values->data()), static_cast<std::streamsize>(size));
-  if (static_cast<uint64_t>(in.gcount()) != size) return Status::Unavailable("short read from " + path);
-  return Status::Ok();
+void ScanFromCloud(Cloud&& cloud, storage::LidarScan* scan) {
+  scan->xyz.resize(cloud.points.size());
+  for (size_t k = 0; k < cloud.points.size(); ++k) scan->xyz[k] = cloud.points[k].cast<float>();
+  scan->intensity = std::move(cloud.intensity);
+  scan->ring = std::move(cloud.ring);
+  scan->time_offset.clear();
+  scan->label.clear();
 }
 
 }  // namespace hdmap::tools::internal

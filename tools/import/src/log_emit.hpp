@@ -42,9 +42,7 @@ class LogEmitter {
   uint64_t frames_ = 0;
 };
 
-/// Reads a .bin scan as float records (x y z i or x y z): *stride is 4 or 3. kAuto picks 16-byte
-/// records unless the size only fits 12; *ambiguous tells when it fits both.
-Status ReadBinScan(const std::string& path, BinFields fields, std::vector<float>* values, size_t* stride,
-                   bool* ambiguous);
+/// A cloud as a scan to pack: its points (float, as read), intensity and rings; no times or labels.
+void ScanFromCloud(Cloud&& cloud, storage::LidarScan* scan);
 
 }  // namespace hdmap::tools::internal

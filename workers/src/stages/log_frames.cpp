@@ -33,6 +33,7 @@ Result<FrameStream> FrameStream::Open(const std::string& path) {
   HDMAP_RETURN_IF_ERROR(s.validator_.CheckHeader(s.header_).WithContext(path));
   s.rig_ = storage::SensorRig::FromHeader(s.header_);
   s.path_ = path;
+  HDMAP_ASSIGN_OR_RETURN(s.have_ahead_, s.ReadValidated(&s.ahead_));
   return s;
 }
 
@@ -43,10 +44,6 @@ Result<bool> FrameStream::ReadValidated(hdmap::v1::DriveLogFrame* f) {
 }
 
 Result<bool> FrameStream::Next(hdmap::v1::DriveLogFrame* f, core::VehicleMotion* motion) {
-  if (!started_) {
-    HDMAP_ASSIGN_OR_RETURN(have_ahead_, ReadValidated(&ahead_));
-    started_ = true;
-  }
   if (!have_ahead_) return false;
   f->Swap(&ahead_);
   HDMAP_ASSIGN_OR_RETURN(have_ahead_, ReadValidated(&ahead_));

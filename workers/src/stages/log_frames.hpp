@@ -33,8 +33,8 @@ class FrameStream {
   storage::DriveLogValidator validator_;
   storage::SensorRig rig_;
   std::string path_;
-  hdmap::v1::DriveLogFrame ahead_;  // the frame after the one Next returned
-  bool started_ = false, have_ahead_ = false;
+  hdmap::v1::DriveLogFrame ahead_;  // the frame Next returns next (read by Open, then one ahead)
+  bool have_ahead_ = false;
   core::VehicleMotion last_motion_;
 };
 
