@@ -13,6 +13,11 @@ storage:
   root: /var/lib/hdmap           # embedded store: SQLite (WAL) + blobs + logs + uploads
   fsync: true                    # false only for throwaway stores
   busy_timeout_ms: 5000          # [1, 600000]
+  # PostgreSQL for the metadata (any number of hdmapd replicas and hdmap-worker processes):
+  # database_url: "postgresql://hdmap@db:5432/hdmap", or database_url_file (a mounted secret),
+  # or the environment variable HDMAP_DATABASE_URL. Empty: SQLite in root.
+  database_url: ""
+  database_connections: 8        # PostgreSQL sessions per process [1, 256]
 
 auth:
   enabled: true                  # false: every caller is admin (development only)

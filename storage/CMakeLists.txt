@@ -12,12 +12,14 @@ foreach(sub codec logformat log projector digest)
   endif()
 endforeach()
 
-# hdmap_storage: the embedded default of the storage interfaces (stores.hpp): SQLite (WAL) for
-# metadata, content-addressed blob files, durable resumable uploads (docs/storage.md).
+# hdmap_storage: the storage interfaces (stores.hpp): metadata in SQLite (WAL, the embedded
+# default) or PostgreSQL (libpq), content-addressed blob files, durable resumable uploads
+# (docs/storage.md).
 hdmap_add_library(hdmap_storage
   SOURCES
     src/posix_file_system.cpp
     src/sqlite.cpp
+    src/postgres.cpp
     src/schema.cpp
     src/tile_write.cpp
     src/engine.cpp
@@ -28,4 +30,4 @@ hdmap_add_library(hdmap_storage
     src/report_store.cpp
     src/embedded_store.cpp
   PUBLIC_DEPS hdmap::core
-  PRIVATE_DEPS hdmap::codec hdmap::digest SQLite::SQLite3 Threads::Threads)
+  PRIVATE_DEPS hdmap::codec hdmap::digest SQLite::SQLite3 PostgreSQL::PostgreSQL Threads::Threads)

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <charconv>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <functional>
@@ -147,6 +148,10 @@ Status ValidateServerConfig(const ServerConfig& c) {
   }
   HDMAP_RETURN_IF_ERROR(range("server.tile_cache_bytes", c.tile_cache_bytes, uint64_t{0}, uint64_t{64} << 30));
   HDMAP_RETURN_IF_ERROR(range("storage.busy_timeout_ms", c.storage.busy_timeout_ms, int64_t{1}, int64_t{600000}));
+  HDMAP_RETURN_IF_ERROR(range("storage.database_connections", c.storage.database_connections, 1, 256));
+  if (!c.storage.database_url.empty() && !c.storage.database_url_file.empty()) {
+    return KeyError("storage.database_url_file", "give storage.database_url or storage.database_url_file, not both");
+  }
   if (c.tls.cert_file.empty() != c.tls.key_file.empty()) {
     return KeyError(c.tls.cert_file.empty() ? "tls.cert_file" : "tls.key_file",
                     "tls.cert_file and tls.key_file must be given together");
@@ -224,8 +229,15 @@ Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::st
              n, k,
              {{"root", path_into(&c.storage.root)},
               {"fsync", [&](const YAML::Node& v, const std::string& kk) { return ReadBool(v, kk, &c.storage.fsync); }},
-              {"busy_timeout_ms", [&](const YAML::Node& v, const std::string& kk) {
+              {"busy_timeout_ms",
+               [&](const YAML::Node& v, const std::string& kk) {
                  return ReadInt<int64_t>(v, kk, 1, 600000, &c.storage.busy_timeout_ms);
+               }},
+              {"database_url",
+               [&](const YAML::Node& v, const std::string& kk) { return ReadString(v, kk, &c.storage.database_url); }},
+              {"database_url_file", path_into(&c.storage.database_url_file)},
+              {"database_connections", [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadInt<int>(v, kk, 1, 256, &c.storage.database_connections);
                }}});
        }},
       {"auth",
@@ -343,8 +355,28 @@ workers::WorkerConfig MakeWorkerConfig(const WorkersConfig& w, std::string worke
   return wc;
 }
 
-storage::EmbeddedStoreConfig MakeStoreConfig(const ServerConfig& c) {
+Result<std::string> ResolveDatabaseUrl(const StorageConfig& s) {
+  if (!s.database_url.empty()) return s.database_url;
+  if (!s.database_url_file.empty()) {
+    std::ifstream in(s.database_url_file, std::ios::binary);
+    if (!in) return KeyError("storage.database_url_file", s.database_url_file + ": cannot open");
+    std::ostringstream ss;
+    ss << in.rdbuf();
+    std::string url = ss.str();
+    const size_t b = url.find_first_not_of(" \t\r\n");
+    const size_t e = url.find_last_not_of(" \t\r\n");
+    url = b == std::string::npos ? std::string() : url.substr(b, e - b + 1);
+    if (url.empty()) return KeyError("storage.database_url_file", s.database_url_file + ": empty");
+    return url;
+  }
+  const char* env = std::getenv("HDMAP_DATABASE_URL");
+  return std::string(env != nullptr ? env : "");
+}
+
+Result<storage::EmbeddedStoreConfig> MakeStoreConfig(const ServerConfig& c) {
   storage::EmbeddedStoreConfig sc;
+  HDMAP_ASSIGN_OR_RETURN(sc.database_url, ResolveDatabaseUrl(c.storage));
+  sc.database_connections = c.storage.database_connections;
   sc.root = c.storage.root;
   sc.fsync = c.storage.fsync;
   sc.busy_timeout_ms = c.storage.busy_timeout_ms;

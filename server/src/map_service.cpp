@@ -669,7 +669,8 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config) 
   std::error_code ec;
   std::filesystem::create_directories(config.storage.root, ec);
   if (ec) return Status::Unavailable("storage.root: cannot create '" + config.storage.root + "': " + ec.message());
-  HDMAP_ASSIGN_OR_RETURN(storage::Stores stores, storage::OpenEmbeddedStore(MakeStoreConfig(config)));
+  HDMAP_ASSIGN_OR_RETURN(storage::EmbeddedStoreConfig store_config, MakeStoreConfig(config));
+  HDMAP_ASSIGN_OR_RETURN(storage::Stores stores, storage::OpenEmbeddedStore(store_config));
   return Start(config, std::move(stores));
 }
 
@@ -754,9 +755,10 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
       s->state_->workers.push_back(std::move(w));
     }
   }
-  ctx.log->info("event=listening port={} tls={} auth={} store={} version={}", s->port_,
+  ctx.log->info("event=listening port={} tls={} auth={} store={} metadata={} version={}", s->port_,
                 config.tls.cert_file.empty() ? "off" : "on", config.auth.enabled ? "on" : "off",
-                have_store ? (config.storage.root.empty() ? "given" : config.storage.root) : "none", hdmap::kVersion);
+                have_store ? (config.storage.root.empty() ? "given" : config.storage.root) : "none",
+                stores.metadata.empty() ? "none" : stores.metadata, hdmap::kVersion);
   return s;
 }
 

@@ -10,7 +10,9 @@
 
 #include "hdmap/codec/tile_codec.hpp"
 #include "hdmap/digest/sha256.hpp"
+#include "postgres.hpp"
 #include "schema.hpp"
+#include "sqlite.hpp"
 
 namespace hdmap::storage {
 namespace {
@@ -135,14 +137,23 @@ Result<std::shared_ptr<Engine>> Engine::Open(const EmbeddedStoreConfig& config) 
     HDMAP_RETURN_IF_ERROR(fs.SyncDir(root));
   }
 
-  sql::Database::Options o;
-  o.connection.path = JoinPath(root, "hdmap.db");
-  o.connection.fsync = config.fsync;
-  o.connection.busy_timeout_ms = config.busy_timeout_ms;
-  o.read_connections = config.read_connections;
-  HDMAP_ASSIGN_OR_RETURN(e->db_, sql::Database::Open(o));
   const int64_t now = e->Now();
-  HDMAP_RETURN_IF_ERROR(e->db_->WithWriter([&](sql::Connection& c) { return MigrateSchema(c, now, nullptr); }));
+  if (config.database_url.empty()) {
+    sql::SqliteOptions o;
+    o.path = JoinPath(root, "hdmap.db");
+    o.fsync = config.fsync;
+    o.busy_timeout_ms = config.busy_timeout_ms;
+    o.read_connections = config.read_connections;
+    HDMAP_ASSIGN_OR_RETURN(e->db_, sql::OpenSqlite(o));
+    HDMAP_RETURN_IF_ERROR(e->db_->WithWriter([&](sql::Connection& c) { return MigrateSchema(c, now, nullptr); }));
+  } else {
+    sql::PostgresOptions o;
+    o.conninfo = config.database_url;
+    o.connections = config.database_connections;
+    HDMAP_ASSIGN_OR_RETURN(e->db_, sql::OpenPostgres(o));
+    HDMAP_RETURN_IF_ERROR(
+        e->db_->WithWriter([&](sql::Connection& c) { return MigratePostgresSchema(c, now, nullptr); }));
+  }
   HDMAP_RETURN_IF_ERROR(e->RemoveStaleTmp());
   return e;
 }

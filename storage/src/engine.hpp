@@ -16,7 +16,7 @@
 
 #include "hdmap/storage/file_system.hpp"
 #include "hdmap/storage/stores.hpp"
-#include "sqlite.hpp"
+#include "sql.hpp"
 
 namespace hdmap::storage {
 

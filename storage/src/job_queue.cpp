@@ -158,7 +158,9 @@ class SqliteJobQueue final : public JobQueue {
     const int64_t now = e_->Now();
     const int64_t max_attempts = e_->config().max_job_attempts;
     std::optional<Job> out;
-    HDMAP_RETURN_IF_ERROR(e_->db().Write([&](sql::Connection& c) -> Status {
+    // Row-locked: on PostgreSQL each worker takes the oldest job no other worker has locked
+    // (SKIP LOCKED) instead of every worker conflicting on the same one and retrying.
+    HDMAP_RETURN_IF_ERROR(e_->db().WriteRowLocked([&](sql::Connection& c) -> Status {
       // Expired leases first: a cancel request ends the job; too many attempts fail it.
       {
         HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("UPDATE jobs SET state = 4, updated_ns = ?1 WHERE state = 1 "
@@ -174,8 +176,10 @@ class SqliteJobQueue final : public JobQueue {
       }
       std::string job_id;
       {
-        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("SELECT job_id FROM jobs WHERE state = 0 OR (state = 1 AND "
-                                                      "lease_expiry_ns < ?1) ORDER BY created_ns, rowid LIMIT 1"));
+        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s,
+                               c.Prepare(std::string("SELECT job_id FROM jobs WHERE state = 0 OR (state = 1 AND "
+                                                     "lease_expiry_ns < ?1) ORDER BY created_ns, rowid LIMIT 1") +
+                                         (c.dialect() == sql::Dialect::kPostgres ? " FOR UPDATE SKIP LOCKED" : "")));
         HDMAP_ASSIGN_OR_RETURN(bool row, s.Bind(1, now).Step());
         if (!row) return Status::Ok();
         job_id = s.Text(0);
@@ -266,7 +270,8 @@ class SqliteJobQueue final : public JobQueue {
           c.Prepare(j.cancel_requested
                         ? "UPDATE jobs SET state = 4, lease_expiry_ns = 0, updated_ns = ?2 WHERE job_id = ?1"
                         : "UPDATE jobs SET state = 0, lease_owner = '', lease_expiry_ns = 0, attempts = "
-                          "MAX(attempts - 1, 0), stage = '', frames_done = 0, frames_total = 0, eta_s = 0, "
+                          "CASE WHEN attempts > 0 THEN attempts - 1 ELSE 0 END, stage = '', frames_done = 0, "
+                          "frames_total = 0, eta_s = 0, "
                           "updated_ns = ?2 WHERE job_id = ?1"));
       return s.Bind(1, job_id).Bind(2, now).Run();
     });
@@ -315,9 +320,9 @@ class SqliteJobQueue final : public JobQueue {
     HDMAP_RETURN_IF_ERROR(e_->db().Read([&](sql::Connection& c) -> Status {
       HDMAP_ASSIGN_OR_RETURN(
           sql::Stmt s,
-          c.Prepare(std::string(kJobSelect) + "WHERE (?1 IS NULL OR map_id = ?1) AND (?2 IS NULL OR vehicle_id = ?2) "
-                                              "AND (?3 IS NULL OR log_id = ?3) AND (?4 IS NULL OR state = ?4) "
-                                              "AND (?6 IS NULL OR kind = ?6) "
+          c.Prepare(std::string(kJobSelect) + "WHERE (map_id = ?1 OR ?1 IS NULL) AND (vehicle_id = ?2 OR ?2 IS NULL) "
+                                              "AND (log_id = ?3 OR ?3 IS NULL) AND (state = ?4 OR ?4 IS NULL) "
+                                              "AND (kind = ?6 OR ?6 IS NULL) "
                                               "ORDER BY created_ns DESC, rowid DESC LIMIT ?5"));
       if (filter.map_id) s.Bind(1, *filter.map_id);
       if (filter.vehicle_id) s.Bind(2, *filter.vehicle_id);

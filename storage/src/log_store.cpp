@@ -227,10 +227,10 @@ class SqliteLogStore final : public LogStore {
       // Reset (metadata first, then the file: the part file never holds fewer bytes than
       // durable_offset) so the client can send the log again from offset 0.
       HDMAP_RETURN_IF_ERROR(e_->db().Write([&](sql::Connection& c) -> Status {
-        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("UPDATE uploads SET durable_offset = 0, checkpoint = x'', "
+        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("UPDATE uploads SET durable_offset = 0, checkpoint = ?3, "
                                                       "checkpoint_offset = 0, updated_ns = ?2 "
                                                       "WHERE upload_id = ?1 AND state = 0"));
-        return s.Bind(1, upload_id).Bind(2, now).Run();
+        return s.Bind(1, upload_id).Bind(2, now).BindBlob(3, {}).Run();
       }));
       (void)e_->fs().Truncate(part, 0);
       return Status::DataLoss("upload " + upload_id + ": sha256 of the received bytes is " + actual + ", announced " +
@@ -265,9 +265,9 @@ class SqliteLogStore final : public LogStore {
                                   .Run());
       }
       HDMAP_ASSIGN_OR_RETURN(sql::Stmt s,
-                             c.Prepare("UPDATE uploads SET state = 1, checkpoint = x'', checkpoint_offset = 0, "
+                             c.Prepare("UPDATE uploads SET state = 1, checkpoint = ?3, checkpoint_offset = 0, "
                                        "updated_ns = ?2 WHERE upload_id = ?1"));
-      HDMAP_RETURN_IF_ERROR(s.Bind(1, upload_id).Bind(2, now).Run());
+      HDMAP_RETURN_IF_ERROR(s.Bind(1, upload_id).Bind(2, now).BindBlob(3, {}).Run());
       HDMAP_ASSIGN_OR_RETURN(info, LoadUpload(c, upload_id));
       return Status::Ok();
     }));
@@ -372,10 +372,10 @@ class SqliteLogStore final : public LogStore {
       bool changed = false;
       HDMAP_RETURN_IF_ERROR(e_->db().Write([&](sql::Connection& c) -> Status {
         HDMAP_ASSIGN_OR_RETURN(sql::Stmt s,
-                               c.Prepare("UPDATE uploads SET state = 2, checkpoint = x'', checkpoint_offset = 0, "
+                               c.Prepare("UPDATE uploads SET state = 2, checkpoint = ?4, checkpoint_offset = 0, "
                                          "updated_ns = ?3 WHERE upload_id = ?1 AND state = 0 AND "
                                          "updated_ns < ?2"));
-        HDMAP_RETURN_IF_ERROR(s.Bind(1, id).Bind(2, older_than_ns).Bind(3, now).Run());
+        HDMAP_RETURN_IF_ERROR(s.Bind(1, id).Bind(2, older_than_ns).Bind(3, now).BindBlob(4, {}).Run());
         changed = c.Changes() == 1;
         return Status::Ok();
       }));

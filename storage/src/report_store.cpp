@@ -81,10 +81,10 @@ class SqliteReportStore final : public ReportStore {
       HDMAP_ASSIGN_OR_RETURN(
           sql::Stmt s, c.Prepare(std::string("SELECT ") + kRegionColumns +
                                  ", held_evidence FROM regions WHERE map_id = ?1 "
-                                 "AND (?2 IS NULL OR (max_x >= ?2 AND max_y >= ?3 AND min_x <= ?4 AND min_y <= ?5)) "
-                                 "AND (?6 IS NULL OR last_seen_ns >= ?6) AND (?7 IS NULL OR first_seen_ns <= ?7) "
-                                 "AND (?8 IS NULL OR type = ?8) AND (?9 IS NULL OR state = ?9) "
-                                 "AND (?10 IS NULL OR review = ?10) AND confidence >= ?11 "
+                                 "AND ((max_x >= ?2 AND max_y >= ?3 AND min_x <= ?4 AND min_y <= ?5) OR ?2 IS NULL) "
+                                 "AND (last_seen_ns >= ?6 OR ?6 IS NULL) AND (first_seen_ns <= ?7 OR ?7 IS NULL) "
+                                 "AND (type = ?8 OR ?8 IS NULL) AND (state = ?9 OR ?9 IS NULL) "
+                                 "AND (review = ?10 OR ?10 IS NULL) AND confidence >= ?11 "
                                  "ORDER BY last_seen_ns DESC, region_id LIMIT ?12"));
       s.Bind(1, f.map_id);
       if (f.bbox) {

@@ -2,7 +2,7 @@
 #pragma once
 
 #include "hdmap/core/status.hpp"
-#include "sqlite.hpp"
+#include "sql.hpp"
 
 namespace hdmap::storage {
 
@@ -15,5 +15,12 @@ inline constexpr int32_t kApplicationId = 0x48444d50;
 /// found. Errors: FAILED_PRECONDITION (schema newer than this binary, or not an hdmap database),
 /// DATA_LOSS (corrupt), UNAVAILABLE (busy).
 Status MigrateSchema(sql::Connection& c, int64_t now_ns, int* from_version);
+
+/// Version of the PostgreSQL schema this binary writes (its own numbering; schema.cpp lists it).
+inline constexpr int kPostgresSchemaVersion = 1;
+
+/// The same for PostgreSQL: every missing migration in one transaction under an advisory lock
+/// (so any number of processes starting at once migrate it once).
+Status MigratePostgresSchema(sql::Connection& c, int64_t now_ns, int* from_version);
 
 }  // namespace hdmap::storage

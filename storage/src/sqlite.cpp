@@ -3,7 +3,10 @@
 #include <sqlite3.h>
 
 #include <algorithm>
-#include <limits>
+#include <condition_variable>
+#include <mutex>
+#include <unordered_map>
+#include <vector>
 
 namespace hdmap::storage::sql {
 
@@ -34,216 +37,233 @@ Status SqliteStatus(int rc, sqlite3* db, std::string_view context) {
 
 // ------------------------------------------------------------------------------------------ Stmt
 
-Stmt::~Stmt() {
-  if (stmt_ != nullptr) {
+namespace {
+
+class SqliteStmt final : public StmtImpl {
+ public:
+  SqliteStmt(sqlite3* db, sqlite3_stmt* stmt, const char* sql) : db_(db), stmt_(stmt), sql_(sql) {}
+
+  Status BindInt(int index, int64_t value) override { return Check(sqlite3_bind_int64(stmt_, index, value), index); }
+  Status BindDouble(int index, double value) override { return Check(sqlite3_bind_double(stmt_, index, value), index); }
+  Status BindText(int index, std::string_view text) override {
+    return Check(sqlite3_bind_text64(stmt_, index, text.data(), text.size(), SQLITE_TRANSIENT, SQLITE_UTF8), index);
+  }
+  Status BindBlob(int index, std::string_view bytes) override {
+    // A zero-length blob, not NULL (sqlite3_bind_blob with a null pointer binds NULL).
+    if (bytes.empty()) return Check(sqlite3_bind_zeroblob(stmt_, index, 0), index);
+    return Check(sqlite3_bind_blob64(stmt_, index, bytes.data(), bytes.size(), SQLITE_TRANSIENT), index);
+  }
+  Status BindNull(int index) override { return Check(sqlite3_bind_null(stmt_, index), index); }
+
+  Result<bool> Step() override {
+    const int rc = sqlite3_step(stmt_);
+    if (rc == SQLITE_ROW) return true;
+    if (rc == SQLITE_DONE) return false;
+    return SqliteStatus(rc, db_, sql_);
+  }
+
+  int64_t Int(int col) const override { return sqlite3_column_int64(stmt_, col); }
+  double Double(int col) const override { return sqlite3_column_double(stmt_, col); }
+  std::string Text(int col) const override {
+    const unsigned char* p = sqlite3_column_text(stmt_, col);
+    if (p == nullptr) return {};
+    return std::string(reinterpret_cast<const char*>(p), static_cast<size_t>(sqlite3_column_bytes(stmt_, col)));
+  }
+  std::string Blob(int col) const override {
+    const void* p = sqlite3_column_blob(stmt_, col);
+    if (p == nullptr) return {};
+    return std::string(static_cast<const char*>(p), static_cast<size_t>(sqlite3_column_bytes(stmt_, col)));
+  }
+  bool IsNull(int col) const override { return sqlite3_column_type(stmt_, col) == SQLITE_NULL; }
+  void Reset() override {
     sqlite3_reset(stmt_);
     sqlite3_clear_bindings(stmt_);
   }
-}
+  void Finalize() { sqlite3_finalize(stmt_); }
 
-void Stmt::NoteBind(int rc, int index) {
-  if (rc != SQLITE_OK && bind_status_.ok()) {
-    bind_status_ = SqliteStatus(rc, db_, "bind ?" + std::to_string(index) + " of " + std::string(sql_));
+ private:
+  Status Check(int rc, int index) {
+    if (rc == SQLITE_OK) return Status::Ok();
+    return SqliteStatus(rc, db_, "bind ?" + std::to_string(index) + " of " + std::string(sql_));
   }
-}
-
-Stmt& Stmt::Bind(int index, int64_t value) {
-  NoteBind(sqlite3_bind_int64(stmt_, index, value), index);
-  return *this;
-}
-
-Stmt& Stmt::Bind(int index, uint64_t value) {
-  if (value > static_cast<uint64_t>(std::numeric_limits<int64_t>::max())) {
-    if (bind_status_.ok()) bind_status_ = Status::InvalidArgument("value " + std::to_string(value) + " out of range");
-    return *this;
-  }
-  return Bind(index, static_cast<int64_t>(value));
-}
-
-Stmt& Stmt::Bind(int index, double value) {
-  NoteBind(sqlite3_bind_double(stmt_, index, value), index);
-  return *this;
-}
-
-Stmt& Stmt::Bind(int index, std::string_view text) {
-  NoteBind(sqlite3_bind_text64(stmt_, index, text.data(), text.size(), SQLITE_TRANSIENT, SQLITE_UTF8), index);
-  return *this;
-}
-
-Stmt& Stmt::BindBlob(int index, std::string_view bytes) {
-  // A zero-length blob, not NULL (sqlite3_bind_blob with a null pointer binds NULL).
-  if (bytes.empty()) {
-    NoteBind(sqlite3_bind_zeroblob(stmt_, index, 0), index);
-  } else {
-    NoteBind(sqlite3_bind_blob64(stmt_, index, bytes.data(), bytes.size(), SQLITE_TRANSIENT), index);
-  }
-  return *this;
-}
-
-Stmt& Stmt::BindNull(int index) {
-  NoteBind(sqlite3_bind_null(stmt_, index), index);
-  return *this;
-}
-
-Result<bool> Stmt::Step() {
-  if (!bind_status_.ok()) return bind_status_;
-  const int rc = sqlite3_step(stmt_);
-  if (rc == SQLITE_ROW) return true;
-  if (rc == SQLITE_DONE) return false;
-  return SqliteStatus(rc, db_, sql_);
-}
-
-Status Stmt::Run() {
-  HDMAP_ASSIGN_OR_RETURN(bool row, Step());
-  (void)row;
-  return Status::Ok();
-}
-
-int64_t Stmt::Int(int col) const { return sqlite3_column_int64(stmt_, col); }
-
-uint64_t Stmt::UInt(int col) const {
-  const int64_t v = sqlite3_column_int64(stmt_, col);
-  return v < 0 ? 0 : static_cast<uint64_t>(v);
-}
-
-double Stmt::Double(int col) const { return sqlite3_column_double(stmt_, col); }
-
-std::string Stmt::Text(int col) const {
-  const unsigned char* p = sqlite3_column_text(stmt_, col);
-  if (p == nullptr) return {};
-  return std::string(reinterpret_cast<const char*>(p), static_cast<size_t>(sqlite3_column_bytes(stmt_, col)));
-}
-
-std::string Stmt::Blob(int col) const {
-  const void* p = sqlite3_column_blob(stmt_, col);
-  if (p == nullptr) return {};
-  return std::string(static_cast<const char*>(p), static_cast<size_t>(sqlite3_column_bytes(stmt_, col)));
-}
-
-bool Stmt::IsNull(int col) const { return sqlite3_column_type(stmt_, col) == SQLITE_NULL; }
+  sqlite3* db_;
+  sqlite3_stmt* stmt_;
+  const char* sql_;
+};
 
 // ------------------------------------------------------------------------------------ Connection
 
-Result<std::unique_ptr<Connection>> Connection::Open(const Options& options) {
-  sqlite3* db = nullptr;
-  const int flags = SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOMUTEX | SQLITE_OPEN_EXRESCODE;
-  const int rc = sqlite3_open_v2(options.path.c_str(), &db, flags, nullptr);
-  if (rc != SQLITE_OK) {
-    Status s = SqliteStatus(rc, db, "open " + options.path);
-    sqlite3_close_v2(db);
-    if (s.code() != StatusCode::kDataLoss) return Status::Unavailable(s.message());
-    return s;
-  }
-  std::unique_ptr<Connection> c(new Connection(db));
-  sqlite3_busy_timeout(db, static_cast<int>(std::min<int64_t>(options.busy_timeout_ms, 1 << 30)));
-  // The first statement reads the header: a file that is not a database fails here (DATA_LOSS).
-  {
-    HDMAP_ASSIGN_OR_RETURN(Stmt s, c->Prepare("PRAGMA journal_mode=WAL"));
-    HDMAP_ASSIGN_OR_RETURN(bool row, s.Step());
-    if (!row || s.Text(0) != "wal") {
-      return Status::Unavailable("sqlite: " + options.path + ": cannot switch to WAL journal mode (got '" +
-                                 (row ? s.Text(0) : std::string()) + "')");
+class SqliteConnection final : public Connection {
+ public:
+  struct Options {
+    std::string path;
+    bool fsync = true;
+    int64_t busy_timeout_ms = 5000;
+    bool query_only = false;
+  };
+
+  static Result<std::unique_ptr<SqliteConnection>> Open(const Options& options) {
+    sqlite3* db = nullptr;
+    const int flags = SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOMUTEX | SQLITE_OPEN_EXRESCODE;
+    const int rc = sqlite3_open_v2(options.path.c_str(), &db, flags, nullptr);
+    if (rc != SQLITE_OK) {
+      Status s = SqliteStatus(rc, db, "open " + options.path);
+      sqlite3_close_v2(db);
+      if (s.code() != StatusCode::kDataLoss) return Status::Unavailable(s.message());
+      return s;
     }
+    std::unique_ptr<SqliteConnection> c(new SqliteConnection(db));
+    sqlite3_busy_timeout(db, static_cast<int>(std::min<int64_t>(options.busy_timeout_ms, 1 << 30)));
+    // The first statement reads the header: a file that is not a database fails here (DATA_LOSS).
+    {
+      HDMAP_ASSIGN_OR_RETURN(Stmt s, c->Prepare("PRAGMA journal_mode=WAL"));
+      HDMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+      if (!row || s.Text(0) != "wal") {
+        return Status::Unavailable("sqlite: " + options.path + ": cannot switch to WAL journal mode (got '" +
+                                   (row ? s.Text(0) : std::string()) + "')");
+      }
+    }
+    // synchronous=FULL: each commit fsyncs the WAL, so a commit that returned survives power loss.
+    HDMAP_RETURN_IF_ERROR(c->Exec(options.fsync ? "PRAGMA synchronous=FULL" : "PRAGMA synchronous=OFF"));
+    HDMAP_RETURN_IF_ERROR(c->Exec("PRAGMA foreign_keys=ON"));
+    if (options.query_only) HDMAP_RETURN_IF_ERROR(c->Exec("PRAGMA query_only=ON"));
+    return c;
   }
-  // synchronous=FULL: each commit fsyncs the WAL, so a commit that returned survives power loss.
-  HDMAP_RETURN_IF_ERROR(c->Exec(options.fsync ? "PRAGMA synchronous=FULL" : "PRAGMA synchronous=OFF"));
-  HDMAP_RETURN_IF_ERROR(c->Exec("PRAGMA foreign_keys=ON"));
-  if (options.query_only) HDMAP_RETURN_IF_ERROR(c->Exec("PRAGMA query_only=ON"));
-  return c;
-}
 
-Connection::~Connection() {
-  for (auto& [sql, stmt] : cache_) sqlite3_finalize(stmt);
-  sqlite3_close_v2(db_);
-}
-
-Status Connection::Exec(const char* sql) {
-  char* err = nullptr;
-  const int rc = sqlite3_exec(db_, sql, nullptr, nullptr, &err);
-  if (rc != SQLITE_OK) {
-    std::string msg = err != nullptr ? err : sqlite3_errstr(rc);
-    sqlite3_free(err);
-    Status s = SqliteStatus(rc, nullptr, sql);
-    return {s.code(), "sqlite: " + std::string(sql).substr(0, 80) + ": " + msg};
+  ~SqliteConnection() override {
+    for (auto& [sql, stmt] : cache_) stmt->Finalize();
+    sqlite3_close_v2(db_);
   }
-  return Status::Ok();
-}
 
-Result<Stmt> Connection::Prepare(const std::string& sql) {
-  auto it = cache_.find(sql);
-  if (it == cache_.end()) {
-    sqlite3_stmt* stmt = nullptr;
-    const int rc =
-        sqlite3_prepare_v3(db_, sql.c_str(), static_cast<int>(sql.size()), SQLITE_PREPARE_PERSISTENT, &stmt, nullptr);
-    if (rc != SQLITE_OK) return SqliteStatus(rc, db_, "prepare " + sql);
-    it = cache_.emplace(sql, stmt).first;
+  Dialect dialect() const override { return Dialect::kSqlite; }
+
+  Status Exec(const char* sql) override {
+    char* err = nullptr;
+    const int rc = sqlite3_exec(db_, sql, nullptr, nullptr, &err);
+    if (rc != SQLITE_OK) {
+      std::string msg = err != nullptr ? err : sqlite3_errstr(rc);
+      sqlite3_free(err);
+      Status s = SqliteStatus(rc, nullptr, sql);
+      return {s.code(), "sqlite: " + std::string(sql).substr(0, 80) + ": " + msg};
+    }
+    return Status::Ok();
   }
-  return Stmt(db_, it->second, it->first.c_str());
-}
 
-int64_t Connection::Changes() const { return sqlite3_changes64(db_); }
+  Result<Stmt> Prepare(const std::string& sql) override {
+    auto it = cache_.find(sql);
+    if (it == cache_.end()) {
+      sqlite3_stmt* stmt = nullptr;
+      const int rc =
+          sqlite3_prepare_v3(db_, sql.c_str(), static_cast<int>(sql.size()), SQLITE_PREPARE_PERSISTENT, &stmt, nullptr);
+      if (rc != SQLITE_OK) return SqliteStatus(rc, db_, "prepare " + sql);
+      it = cache_.emplace(sql, nullptr).first;
+      it->second = std::make_unique<SqliteStmt>(db_, stmt, it->first.c_str());
+    }
+    return Stmt(it->second.get());
+  }
+
+  int64_t Changes() const override { return sqlite3_changes64(db_); }
+  bool InTransaction() const { return !sqlite3_get_autocommit(db_); }
+
+ private:
+  explicit SqliteConnection(sqlite3* db) : db_(db) {}
+  sqlite3* db_;
+  std::unordered_map<std::string, std::unique_ptr<SqliteStmt>> cache_;
+};
 
 // -------------------------------------------------------------------------------------- Database
 
-Result<std::unique_ptr<Database>> Database::Open(const Options& options) {
-  std::unique_ptr<Database> d(new Database(options));
-  HDMAP_ASSIGN_OR_RETURN(d->writer_, Connection::Open(options.connection));
-  return d;
-}
+class SqliteDatabase final : public Database {
+ public:
+  explicit SqliteDatabase(SqliteOptions o) : options_(std::move(o)) {}
 
-Status Database::RunTxn(Connection& c, const char* begin, const std::function<Status(Connection&)>& fn) {
-  HDMAP_RETURN_IF_ERROR(c.Exec(begin));
-  Status s = fn(c);
-  if (s.ok()) s = c.Exec("COMMIT");
-  if (!s.ok() && !sqlite3_get_autocommit(c.raw())) (void)c.Exec("ROLLBACK");
-  return s;
-}
+  Status OpenWriter() {
+    HDMAP_ASSIGN_OR_RETURN(writer_, SqliteConnection::Open(ConnectionOptions(false)));
+    return Status::Ok();
+  }
 
-Status Database::Write(const std::function<Status(Connection&)>& fn) {
-  std::lock_guard<std::mutex> lock(write_mu_);
-  return RunTxn(*writer_, "BEGIN IMMEDIATE", fn);
-}
+  Dialect dialect() const override { return Dialect::kSqlite; }
 
-Status Database::WithWriter(const std::function<Status(Connection&)>& fn) {
-  std::lock_guard<std::mutex> lock(write_mu_);
-  return fn(*writer_);
-}
-
-Status Database::Read(const std::function<Status(Connection&)>& fn) {
-  if (options_.read_connections <= 0) {
+  Status Write(const std::function<Status(Connection&)>& fn) override {
     std::lock_guard<std::mutex> lock(write_mu_);
-    return RunTxn(*writer_, "BEGIN", fn);
+    return RunTxn(*writer_, "BEGIN IMMEDIATE", fn);
   }
-  std::unique_ptr<Connection> c;
-  {
-    std::unique_lock<std::mutex> lock(pool_mu_);
-    pool_cv_.wait(lock, [&] { return !idle_.empty() || readers_open_ < options_.read_connections; });
-    if (!idle_.empty()) {
-      c = std::move(idle_.back());
-      idle_.pop_back();
-    } else {
-      ++readers_open_;
+
+  Status WriteRowLocked(const std::function<Status(Connection&)>& fn) override { return Write(fn); }
+
+  Status WithWriter(const std::function<Status(Connection&)>& fn) override {
+    std::lock_guard<std::mutex> lock(write_mu_);
+    return fn(*writer_);
+  }
+
+  Status Read(const std::function<Status(Connection&)>& fn) override {
+    if (options_.read_connections <= 0) {
+      std::lock_guard<std::mutex> lock(write_mu_);
+      return RunTxn(*writer_, "BEGIN", fn);
     }
-  }
-  if (!c) {
-    Connection::Options o = options_.connection;
-    o.query_only = true;
-    auto opened = Connection::Open(o);
-    if (!opened.ok()) {
+    std::unique_ptr<SqliteConnection> c;
+    {
+      std::unique_lock<std::mutex> lock(pool_mu_);
+      pool_cv_.wait(lock, [&] { return !idle_.empty() || readers_open_ < options_.read_connections; });
+      if (!idle_.empty()) {
+        c = std::move(idle_.back());
+        idle_.pop_back();
+      } else {
+        ++readers_open_;
+      }
+    }
+    if (!c) {
+      auto opened = SqliteConnection::Open(ConnectionOptions(true));
+      if (!opened.ok()) {
+        std::lock_guard<std::mutex> lock(pool_mu_);
+        --readers_open_;
+        pool_cv_.notify_one();
+        return opened.status();
+      }
+      c = std::move(opened).value();
+    }
+    Status s = RunTxn(*c, "BEGIN", fn);
+    {
       std::lock_guard<std::mutex> lock(pool_mu_);
-      --readers_open_;
-      pool_cv_.notify_one();
-      return opened.status();
+      idle_.push_back(std::move(c));
     }
-    c = std::move(opened).value();
+    pool_cv_.notify_one();
+    return s;
   }
-  Status s = RunTxn(*c, "BEGIN", fn);
-  {
-    std::lock_guard<std::mutex> lock(pool_mu_);
-    idle_.push_back(std::move(c));
+
+ private:
+  SqliteConnection::Options ConnectionOptions(bool query_only) const {
+    SqliteConnection::Options o;
+    o.path = options_.path;
+    o.fsync = options_.fsync;
+    o.busy_timeout_ms = options_.busy_timeout_ms;
+    o.query_only = query_only;
+    return o;
   }
-  pool_cv_.notify_one();
-  return s;
+
+  static Status RunTxn(SqliteConnection& c, const char* begin, const std::function<Status(Connection&)>& fn) {
+    HDMAP_RETURN_IF_ERROR(c.Exec(begin));
+    Status s = fn(c);
+    if (s.ok()) s = c.Exec("COMMIT");
+    if (!s.ok() && c.InTransaction()) (void)c.Exec("ROLLBACK");
+    return s;
+  }
+
+  SqliteOptions options_;
+  std::mutex write_mu_;
+  std::unique_ptr<SqliteConnection> writer_;  // Guarded by write_mu_
+  std::mutex pool_mu_;
+  std::condition_variable pool_cv_;
+  std::vector<std::unique_ptr<SqliteConnection>> idle_;  // Guarded by pool_mu_
+  int readers_open_ = 0;                                 // Guarded by pool_mu_
+};
+
+}  // namespace
+
+Result<std::unique_ptr<Database>> OpenSqlite(const SqliteOptions& options) {
+  auto d = std::make_unique<SqliteDatabase>(options);
+  HDMAP_RETURN_IF_ERROR(d->OpenWriter());
+  return std::unique_ptr<Database>(std::move(d));
 }
 
 }  // namespace hdmap::storage::sql

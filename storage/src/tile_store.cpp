@@ -334,8 +334,8 @@ class SqliteTileStore final : public TileStore {
                                   .Run());
       }
       for (const BlobRef& r : refs) {
-        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("INSERT OR IGNORE INTO blobs(sha256, bytes, content_hash, "
-                                                      "created_ns) VALUES (?1, ?2, ?3, ?4)"));
+        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("INSERT INTO blobs(sha256, bytes, content_hash, created_ns) "
+                                                      "VALUES (?1, ?2, ?3, ?4) ON CONFLICT DO NOTHING"));
         HDMAP_RETURN_IF_ERROR(s.Bind(1, r.sha256).Bind(2, r.bytes).Bind(3, r.content_hash).Bind(4, now).Run());
       }
       for (size_t i = 0; i < commit.tiles.size(); ++i) {

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <fstream>
 #include <sstream>
 
@@ -41,6 +42,50 @@ TEST(ServerConfig, ExampleFileLoadsWithDocumentedValues) {
   EXPECT_EQ(c->workers.concurrency, d.workers.concurrency);
   EXPECT_EQ(c->workers.lease_ms, d.workers.lease_ms);
   EXPECT_EQ(c->workers.heartbeat_ms, d.workers.heartbeat_ms);
+  EXPECT_EQ(c->storage.database_url, d.storage.database_url);
+  EXPECT_EQ(c->storage.database_connections, d.storage.database_connections);
+}
+
+// The PostgreSQL URL: from the file's key, from a secret file (trimmed, relative to the config),
+// else from HDMAP_DATABASE_URL; both keys at once, an unreadable or empty file fail naming the key.
+TEST(ServerConfig, TheDatabaseUrlComesFromTheConfigASecretFileOrTheEnvironment) {
+  hdmap::testing::TempDir dir;
+  ::unsetenv("HDMAP_DATABASE_URL");
+  auto direct = ParseServerConfig("storage:\n  database_url: \"host=db dbname=hdmap\"\n");
+  ASSERT_TRUE(direct.ok()) << direct.status().ToString();
+  EXPECT_EQ(hdmap::server::MakeStoreConfig(*direct)->database_url, "host=db dbname=hdmap");
+
+  std::ofstream(dir.path() + "/db-url") << "  postgresql://hdmap:secret@db/hdmap\n";
+  const std::string path = dir.path() + "/hdmap.yaml";
+  std::ofstream(path) << "storage:\n  database_url_file: db-url\n  database_connections: 3\n";
+  auto from_file = hdmap::server::LoadServerConfig(path);
+  ASSERT_TRUE(from_file.ok()) << from_file.status().ToString();
+  auto sc = hdmap::server::MakeStoreConfig(*from_file);
+  ASSERT_TRUE(sc.ok()) << sc.status().ToString();
+  EXPECT_EQ(sc->database_url, "postgresql://hdmap:secret@db/hdmap");
+  EXPECT_EQ(sc->database_connections, 3);
+
+  auto none = ParseServerConfig("");
+  ASSERT_TRUE(none.ok());
+  EXPECT_EQ(hdmap::server::MakeStoreConfig(*none)->database_url, "");  // SQLite
+  ::setenv("HDMAP_DATABASE_URL", "postgresql://env@db/hdmap", 1);
+  EXPECT_EQ(hdmap::server::MakeStoreConfig(*none)->database_url, "postgresql://env@db/hdmap");
+  EXPECT_EQ(hdmap::server::MakeStoreConfig(*direct)->database_url, "host=db dbname=hdmap");  // the file wins
+  ::unsetenv("HDMAP_DATABASE_URL");
+
+  auto both = ParseServerConfig("storage:\n  database_url: x\n  database_url_file: /f\n");
+  EXPECT_EQ(both.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(both.status().message().find("storage.database_url_file"), std::string::npos);
+  auto missing = ParseServerConfig("storage:\n  database_url_file: " + dir.path() + "/nope\n");
+  ASSERT_TRUE(missing.ok());
+  auto bad = hdmap::server::MakeStoreConfig(*missing);
+  EXPECT_EQ(bad.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(bad.status().message().find("storage.database_url_file"), std::string::npos);
+  std::ofstream(dir.path() + "/empty") << " \n";
+  auto empty = ParseServerConfig("storage:\n  database_url_file: " + dir.path() + "/empty\n");
+  ASSERT_TRUE(empty.ok());
+  EXPECT_EQ(hdmap::server::MakeStoreConfig(*empty).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(ParseServerConfig("storage:\n  database_connections: 0\n").status().code(), StatusCode::kInvalidArgument);
 }
 
 TEST(ServerConfig, EmptyDocumentGivesDefaults) {

@@ -5,8 +5,8 @@ hdmap_add_test(logio_test
   DEPS hdmap::logio ZLIB::ZLIB
   LABELS unit)
 
-# store_test: the embedded store (storage/, hdmap::storage) on real SQLite files and real codec
-# blobs in temp dirs. crash_test forks and execs store_crash_child and SIGKILLs it; the raw SQLite
+# store_test: the stores (storage/, hdmap::storage) on real SQLite files and a real PostgreSQL
+# server (the ctest fixture "postgres"), real codec blobs in temp dirs. crash_test forks and execs store_crash_child and SIGKILLs it; the raw SQLite
 # and OpenSSL links are the tests' own independent access (schema fixtures, SHA-256 of uploads).
 hdmap_add_executable(store_crash_child
   SOURCES store_crash_child.cpp
@@ -14,9 +14,11 @@ hdmap_add_executable(store_crash_child
 hdmap_add_test(store_test
   SOURCES tile_store_test.cpp report_store_test.cpp job_queue_test.cpp log_store_test.cpp
           durability_test.cpp schema_test.cpp crash_test.cpp
-  DEPS hdmap::storage hdmap::codec SQLite::SQLite3 OpenSSL::Crypto
-  LABELS unit)
-target_compile_definitions(store_test PRIVATE HDMAP_STORE_CRASH_CHILD="$<TARGET_FILE:store_crash_child>")
+  DEPS hdmap::storage hdmap::codec SQLite::SQLite3 PostgreSQL::PostgreSQL OpenSSL::Crypto
+  LABELS unit
+  PROPERTIES FIXTURES_REQUIRED postgres)
+target_compile_definitions(store_test PRIVATE HDMAP_STORE_CRASH_CHILD="$<TARGET_FILE:store_crash_child>"
+                                              HDMAP_TEST_PG_DIR="${HDMAP_TEST_PG_DIR}")
 add_dependencies(store_test store_crash_child)
 # store_measure: timings of the embedded store on the local disk (not a test; docs/storage.md).
 hdmap_add_executable(store_measure

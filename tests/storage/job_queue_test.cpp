@@ -13,11 +13,11 @@ namespace {
 
 using testing::TestMap;
 
-class JobQueueTest : public ::testing::Test {
+class JobQueueTest : public testing::BackendTest {
  protected:
   void SetUp() override { Open(); }
   void Open(uint32_t max_attempts = 5) {
-    EmbeddedStoreConfig c = testing::ConfigFor(dir_.path(), nullptr, clock_.Fn());
+    EmbeddedStoreConfig c = StoreConfig(dir_.path(), nullptr, clock_.Fn());
     c.max_job_attempts = max_attempts;
     auto s = OpenEmbeddedStore(c);
     ASSERT_TRUE(s.ok()) << s.status().ToString();
@@ -42,7 +42,7 @@ class JobQueueTest : public ::testing::Test {
   Stores stores_;
 };
 
-TEST_F(JobQueueTest, EnqueueIsIdempotentPerLog) {
+TEST_P(JobQueueTest, EnqueueIsIdempotentPerLog) {
   Job a = Enqueue("log-1");
   EXPECT_EQ(a.state, JobState::kQueued);
   EXPECT_EQ(a.map_id, "m1");
@@ -60,7 +60,7 @@ TEST_F(JobQueueTest, EnqueueIsIdempotentPerLog) {
   HDMAP_EXPECT_CODE(stores_.jobs->Get("job-none").status(), kNotFound);
 }
 
-TEST_F(JobQueueTest, JobKindsAreTypedAndIdempotentPerTarget) {
+TEST_P(JobQueueTest, JobKindsAreTypedAndIdempotentPerTarget) {
   Job drive = Enqueue("log-1");
   EXPECT_EQ(drive.kind, JobKind::kDriveLog);
   EXPECT_EQ(drive.target_id, "");
@@ -90,12 +90,12 @@ TEST_F(JobQueueTest, JobKindsAreTypedAndIdempotentPerTarget) {
   JobFilter f;
   f.kind = JobKind::kReviewApply;
   auto listed = stores_.jobs->List(f);
-  ASSERT_TRUE(listed.ok());
+  ASSERT_TRUE(listed.ok()) << listed.status().ToString();
   ASSERT_EQ(listed->size(), 2u);
   for (const Job& j : *listed) EXPECT_EQ(j.kind, JobKind::kReviewApply);
 }
 
-TEST_F(JobQueueTest, LeasesGoOldestFirstAndExpire) {
+TEST_P(JobQueueTest, LeasesGoOldestFirstAndExpire) {
   const Job a = Enqueue("log-a");
   const Job b = Enqueue("log-b");
   auto l1 = Lease("w1", 1000);
@@ -150,7 +150,7 @@ TEST_F(JobQueueTest, LeasesGoOldestFirstAndExpire) {
   HDMAP_EXPECT_CODE(stores_.jobs->Heartbeat(b.job_id, "w3", 1000, p), kInvalidArgument);
 }
 
-TEST_F(JobQueueTest, AJobWhoseWorkersKeepDyingFailsAfterMaxAttempts) {
+TEST_P(JobQueueTest, AJobWhoseWorkersKeepDyingFailsAfterMaxAttempts) {
   Open(/*max_attempts=*/3);
   const Job j = Enqueue("log-a");
   for (uint32_t attempt = 1; attempt <= 3; ++attempt) {
@@ -166,7 +166,7 @@ TEST_F(JobQueueTest, AJobWhoseWorkersKeepDyingFailsAfterMaxAttempts) {
   EXPECT_NE(got->error.find("lease expired 3 times"), std::string::npos) << got->error;
 }
 
-TEST_F(JobQueueTest, Cancellation) {
+TEST_P(JobQueueTest, Cancellation) {
   const Job queued = Enqueue("log-a");
   const Job running = Enqueue("log-b");
   HDMAP_ASSERT_OK(stores_.jobs->Cancel(queued.job_id));
@@ -193,7 +193,7 @@ TEST_F(JobQueueTest, Cancellation) {
   EXPECT_EQ(stores_.jobs->Get(orphan.job_id)->state, JobState::kCancelled);
 }
 
-TEST_F(JobQueueTest, AReleasedJobIsQueuedAgainAtOnceWithoutCountingTheLease) {
+TEST_P(JobQueueTest, AReleasedJobIsQueuedAgainAtOnceWithoutCountingTheLease) {
   const Job a = Enqueue("log-1");
   auto l = Lease("w1", 60'000);
   ASSERT_TRUE(l && l->job_id == a.job_id);
@@ -224,7 +224,7 @@ TEST_F(JobQueueTest, AReleasedJobIsQueuedAgainAtOnceWithoutCountingTheLease) {
   HDMAP_EXPECT_CODE(stores_.jobs->Release("job-none", "w1"), kNotFound);
 }
 
-TEST_F(JobQueueTest, ListFiltersNewestFirst) {
+TEST_P(JobQueueTest, ListFiltersNewestFirst) {
   const Job a = Enqueue("log-a");
   const Job b = Enqueue("log-b");
   auto other = stores_.jobs->Enqueue("m1", "log-c", "veh-2");
@@ -256,12 +256,12 @@ TEST_F(JobQueueTest, ListFiltersNewestFirst) {
 // Several workers lease at once, in one process (threads on one store) and as separate store
 // instances over the same files (separate SQLite connections, as separate processes would have):
 // every job is leased exactly once.
-TEST_F(JobQueueTest, ConcurrentWorkersLeaseEachJobOnce) {
+TEST_P(JobQueueTest, ConcurrentWorkersLeaseEachJobOnce) {
   constexpr int kJobs = 120;
   std::set<std::string> all;
   for (int i = 0; i < kJobs; ++i) all.insert(stores_.jobs->Enqueue("m1", testing::Num("log-", i), "veh-1")->job_id);
   ASSERT_EQ(all.size(), static_cast<size_t>(kJobs));
-  auto second = OpenEmbeddedStore(testing::ConfigFor(dir_.path(), nullptr, clock_.Fn()));
+  auto second = OpenEmbeddedStore(StoreConfig(dir_.path(), nullptr, clock_.Fn()));
   ASSERT_TRUE(second.ok()) << second.status().ToString();
 
   std::mutex mu;
@@ -289,6 +289,8 @@ TEST_F(JobQueueTest, ConcurrentWorkersLeaseEachJobOnce) {
   for (const auto& [job, n] : leased) EXPECT_EQ(n, 1) << job;
   for (const auto& [job, n] : leased) EXPECT_TRUE(all.count(job)) << job;
 }
+
+INSTANTIATE_TEST_SUITE_P(Backends, JobQueueTest, testing::kBackends, testing::BackendName);
 
 }  // namespace
 }  // namespace hdmap::storage

@@ -22,10 +22,10 @@ std::string ReadAll(const std::string& path) {
   return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
 }
 
-class LogStoreTest : public ::testing::Test {
+class LogStoreTest : public testing::BackendTest {
  protected:
   void SetUp() override {
-    auto s = OpenEmbeddedStore(testing::ConfigFor(dir_.path(), nullptr, clock_.Fn()));
+    auto s = OpenEmbeddedStore(StoreConfig(dir_.path(), nullptr, clock_.Fn()));
     ASSERT_TRUE(s.ok()) << s.status().ToString();
     stores_ = *s;
     HDMAP_ASSERT_OK(stores_.tiles->CreateMap(TestMap("m1")));
@@ -57,7 +57,7 @@ class LogStoreTest : public ::testing::Test {
   Stores stores_;
 };
 
-TEST_F(LogStoreTest, UploadCommitAndReadBack) {
+TEST_P(LogStoreTest, UploadCommitAndReadBack) {
   const std::string content = LogBytes(300'000, 1);
   auto up = stores_.logs->BeginUpload(Request("log-1", content));
   ASSERT_TRUE(up.ok()) << up.status().ToString();
@@ -86,7 +86,7 @@ TEST_F(LogStoreTest, UploadCommitAndReadBack) {
   HDMAP_EXPECT_CODE(stores_.logs->AppendChunk(up->upload_id, 0, "x").status(), kFailedPrecondition);
 }
 
-TEST_F(LogStoreTest, ResumeRetriesAndBadChunks) {
+TEST_P(LogStoreTest, ResumeRetriesAndBadChunks) {
   const std::string content = LogBytes(100'000, 2);
   auto up = stores_.logs->BeginUpload(Request("log-1", content));
   ASSERT_TRUE(up.ok());
@@ -122,7 +122,7 @@ TEST_F(LogStoreTest, ResumeRetriesAndBadChunks) {
 
 // Bytes beyond the acknowledged offset (a write interrupted before its acknowledgement) are never
 // taken for data: the next append cuts them and continues at the durable offset.
-TEST_F(LogStoreTest, AnUnacknowledgedTailIsDiscarded) {
+TEST_P(LogStoreTest, AnUnacknowledgedTailIsDiscarded) {
   const std::string content = LogBytes(20'000, 4);
   auto up = stores_.logs->BeginUpload(Request("log-1", content));
   ASSERT_TRUE(up.ok());
@@ -137,7 +137,7 @@ TEST_F(LogStoreTest, AnUnacknowledgedTailIsDiscarded) {
   EXPECT_EQ(ReadAll(*stores_.logs->LogPath("log-1")), content);
 }
 
-TEST_F(LogStoreTest, AHashMismatchResetsTheUploadForAResend) {
+TEST_P(LogStoreTest, AHashMismatchResetsTheUploadForAResend) {
   const std::string content = LogBytes(50'000, 5);
   std::string corrupted = content;
   corrupted[12'345] ^= 0x01;  // the client's bytes got damaged on the way
@@ -157,7 +157,7 @@ TEST_F(LogStoreTest, AHashMismatchResetsTheUploadForAResend) {
   EXPECT_EQ(ReadAll(*stores_.logs->LogPath("log-1")), content);
 }
 
-TEST_F(LogStoreTest, TheSameLogTwiceIsRecognisedAndNamesItsJob) {
+TEST_P(LogStoreTest, TheSameLogTwiceIsRecognisedAndNamesItsJob) {
   const std::string content = LogBytes(10'000, 6);
   auto up = stores_.logs->BeginUpload(Request("log-1", content));
   ASSERT_TRUE(up.ok());
@@ -182,7 +182,7 @@ TEST_F(LogStoreTest, TheSameLogTwiceIsRecognisedAndNamesItsJob) {
   HDMAP_EXPECT_CODE(stores_.logs->BeginUpload(Request("log-1", LogBytes(10'000, 7))).status(), kFailedPrecondition);
 }
 
-TEST_F(LogStoreTest, AbandonedUploadsExpire) {
+TEST_P(LogStoreTest, AbandonedUploadsExpire) {
   const std::string a = LogBytes(5'000, 8), b = LogBytes(5'000, 9);
   auto ua = stores_.logs->BeginUpload(Request("log-a", a));
   ASSERT_TRUE(ua.ok());
@@ -216,7 +216,7 @@ TEST_F(LogStoreTest, AbandonedUploadsExpire) {
   ASSERT_TRUE(stores_.logs->CommitUpload(again->upload_id).ok());
 }
 
-TEST_F(LogStoreTest, CheckpointsStayWithinTheDurableBytesAndEndWithTheUpload) {
+TEST_P(LogStoreTest, CheckpointsStayWithinTheDurableBytesAndEndWithTheUpload) {
   const std::string content = LogBytes(30'000, 11);
   auto up = stores_.logs->BeginUpload(Request("log-c", content));
   ASSERT_TRUE(up.ok());
@@ -241,7 +241,7 @@ TEST_F(LogStoreTest, CheckpointsStayWithinTheDurableBytesAndEndWithTheUpload) {
 
   // A store reopened (a restarted server) still has it.
   stores_ = {};
-  auto reopened = OpenEmbeddedStore(testing::ConfigFor(dir_.path(), nullptr, clock_.Fn()));
+  auto reopened = OpenEmbeddedStore(StoreConfig(dir_.path(), nullptr, clock_.Fn()));
   ASSERT_TRUE(reopened.ok()) << reopened.status().ToString();
   stores_ = *reopened;
   EXPECT_EQ(stores_.logs->LoadUploadCheckpoint(id)->offset, 10'000u);
@@ -262,7 +262,7 @@ TEST_F(LogStoreTest, CheckpointsStayWithinTheDurableBytesAndEndWithTheUpload) {
   HDMAP_EXPECT_CODE(stores_.logs->SaveUploadCheckpoint(id, {30'000, state}), kFailedPrecondition);
 }
 
-TEST_F(LogStoreTest, RequestsAreValidated) {
+TEST_P(LogStoreTest, RequestsAreValidated) {
   const std::string content = LogBytes(100, 10);
   UploadRequest r = Request("log-1", content);
   r.log_id = "../escape";
@@ -284,6 +284,8 @@ TEST_F(LogStoreTest, RequestsAreValidated) {
   HDMAP_EXPECT_CODE(stores_.logs->GetUpload("up-none").status(), kNotFound);
   HDMAP_EXPECT_CODE(stores_.logs->GetUpload("").status(), kInvalidArgument);
 }
+
+INSTANTIATE_TEST_SUITE_P(Backends, LogStoreTest, testing::kBackends, testing::BackendName);
 
 }  // namespace
 }  // namespace hdmap::storage

@@ -31,10 +31,10 @@ ChangeRegion Region(const std::string& id, ChangeType type, core::Vec3 lo, core:
   return r;
 }
 
-class ReportStoreTest : public ::testing::Test {
+class ReportStoreTest : public testing::BackendTest {
  protected:
   void SetUp() override {
-    auto s = OpenEmbeddedStore(testing::ConfigFor(dir_.path()));
+    auto s = OpenEmbeddedStore(StoreConfig(dir_.path()));
     ASSERT_TRUE(s.ok()) << s.status().ToString();
     stores_ = *s;
     HDMAP_ASSERT_OK(stores_.tiles->CreateMap(TestMap("m1")));
@@ -57,7 +57,7 @@ class ReportStoreTest : public ::testing::Test {
   Stores stores_;
 };
 
-TEST_F(ReportStoreTest, AReportCommitsWithItsTilesAndRegionsKeepTheirIds) {
+TEST_P(ReportStoreTest, AReportCommitsWithItsTilesAndRegionsKeepTheirIds) {
   auto v1 = Commit("job-1", {Region("r-a", ChangeType::kAdded, {1, 1, 0}, {3, 2, 2}, 0.6, 100, 200)},
                    {MakeWrite("m1", {0, 0}, 1)});
   ASSERT_TRUE(v1.ok()) << v1.status().ToString();
@@ -100,7 +100,7 @@ TEST_F(ReportStoreTest, AReportCommitsWithItsTilesAndRegionsKeepTheirIds) {
   HDMAP_EXPECT_CODE(stores_.reports->GetRegion("nope", "r-a").status(), kNotFound);
 }
 
-TEST_F(ReportStoreTest, EmptyRegionIdsAreAssignedPerMapVersion) {
+TEST_P(ReportStoreTest, EmptyRegionIdsAreAssignedPerMapVersion) {
   ChangeRegion r = Region("", ChangeType::kRemoved, {0, 0, 0}, {1, 1, 1}, 0.5, 1, 2);
   auto v = Commit("job-1", {r, r});
   ASSERT_TRUE(v.ok()) << v.status().ToString();
@@ -108,7 +108,7 @@ TEST_F(ReportStoreTest, EmptyRegionIdsAreAssignedPerMapVersion) {
   EXPECT_TRUE(stores_.reports->GetRegion("m1", "reg:1:1").ok());
 }
 
-TEST_F(ReportStoreTest, AnInvalidReportRejectsTheWholeCommit) {
+TEST_P(ReportStoreTest, AnInvalidReportRejectsTheWholeCommit) {
   ChangeRegion bad = Region("r-a", ChangeType::kAdded, {0, 0, 0}, {1, 1, 1}, 0.5, 1, 2);
   bad.bbox_max.x() = std::nan("");
   auto r = Commit("job-1", {bad}, {MakeWrite("m1", {0, 0}, 1)});
@@ -133,7 +133,7 @@ TEST_F(ReportStoreTest, AnInvalidReportRejectsTheWholeCommit) {
   EXPECT_TRUE(stores_.reports->ListReports("m1", 10)->empty());
 }
 
-TEST_F(ReportStoreTest, ReviewsAreOnceAndSurviveLaterReports) {
+TEST_P(ReportStoreTest, ReviewsAreOnceAndSurviveLaterReports) {
   ASSERT_TRUE(Commit("job-1", {Region("r-a", ChangeType::kChanged, {0, 0, 0}, {1, 1, 1}, 0.7, 1, 2)}).ok());
   HDMAP_EXPECT_CODE(stores_.reports->Review("m1", "r-a", ReviewState::kPending, "", "eng"), kInvalidArgument);
   HDMAP_EXPECT_CODE(stores_.reports->Review("m1", "r-a", ReviewState::kAccepted, "", ""), kInvalidArgument);
@@ -161,7 +161,7 @@ TEST_F(ReportStoreTest, ReviewsAreOnceAndSurviveLaterReports) {
   EXPECT_EQ(stores_.reports->GetReport("rep:m1:job-2")->regions[0].review, ReviewState::kAccepted);
 }
 
-TEST_F(ReportStoreTest, ListRegionsFilters) {
+TEST_P(ReportStoreTest, ListRegionsFilters) {
   std::vector<ChangeRegion> regions = {
       Region("r-1", ChangeType::kAdded, {0, 0, 0}, {2, 2, 2}, 0.9, 100, 150),
       Region("r-2", ChangeType::kRemoved, {50, 50, 0}, {52, 53, 1}, 0.4, 200, 250),
@@ -242,6 +242,8 @@ TEST_F(ReportStoreTest, ListRegionsFilters) {
   bad.map_id = "nope";
   HDMAP_EXPECT_CODE(stores_.reports->ListRegions(bad).status(), kNotFound);
 }
+
+INSTANTIATE_TEST_SUITE_P(Backends, ReportStoreTest, testing::kBackends, testing::BackendName);
 
 }  // namespace
 }  // namespace hdmap::storage

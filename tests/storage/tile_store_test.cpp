@@ -20,10 +20,10 @@ using testing::MakeWrite;
 using testing::TestMap;
 namespace fs = std::filesystem;
 
-class TileStoreTest : public ::testing::Test {
+class TileStoreTest : public testing::BackendTest {
  protected:
   void SetUp() override {
-    auto s = OpenEmbeddedStore(testing::ConfigFor(dir_.path()));
+    auto s = OpenEmbeddedStore(StoreConfig(dir_.path()));
     ASSERT_TRUE(s.ok()) << s.status().ToString();
     stores_ = *s;
     HDMAP_ASSERT_OK(stores_.tiles->CreateMap(TestMap("m1")));
@@ -49,7 +49,7 @@ class TileStoreTest : public ::testing::Test {
   Stores stores_;
 };
 
-TEST_F(TileStoreTest, MapsAreCreatedOnceAndValidated) {
+TEST_P(TileStoreTest, MapsAreCreatedOnceAndValidated) {
   auto m = stores_.tiles->GetMap("m1");
   ASSERT_TRUE(m.ok()) << m.status().ToString();
   EXPECT_EQ(m->map_version, 0u);
@@ -91,7 +91,7 @@ TEST_F(TileStoreTest, MapsAreCreatedOnceAndValidated) {
   HDMAP_EXPECT_CODE(stores_.tiles->UpdateMapSettings("nope", ReviewPolicy::kReview, 1), kNotFound);
 }
 
-TEST_F(TileStoreTest, VersionsAreMonotonicAndEveryCommitAdvancesTheMapVersion) {
+TEST_P(TileStoreTest, VersionsAreMonotonicAndEveryCommitAdvancesTheMapVersion) {
   const TileKey a{0, 0}, b{1, 0}, c{-1, 2};
   EXPECT_EQ(Commit("job-1", {MakeWrite("m1", a, 1), MakeWrite("m1", b, 2)}), 1u);
   EXPECT_EQ(Commit("job-2", {MakeWrite("m1", a, 3)}), 2u);
@@ -120,7 +120,7 @@ TEST_F(TileStoreTest, VersionsAreMonotonicAndEveryCommitAdvancesTheMapVersion) {
   HDMAP_EXPECT_CODE(stores_.tiles->GetTileInfo("nope", a).status(), kNotFound);
 }
 
-TEST_F(TileStoreTest, BlobsRoundTripWithTheirContentHashes) {
+TEST_P(TileStoreTest, BlobsRoundTripWithTheirContentHashes) {
   const TileKey k{2, -3};
   const TileWrite w = MakeWrite("m1", k, 7);
   Commit("job-1", {w});
@@ -149,7 +149,7 @@ TEST_F(TileStoreTest, BlobsRoundTripWithTheirContentHashes) {
   EXPECT_EQ(on_disk, w.exact_blob);
 }
 
-TEST_F(TileStoreTest, IdenticalContentSharesOneBlobFile) {
+TEST_P(TileStoreTest, IdenticalContentSharesOneBlobFile) {
   const TileKey k{0, 0};
   const TileWrite w = MakeWrite("m1", k, 1);
   Commit("job-1", {w});
@@ -166,7 +166,7 @@ TEST_F(TileStoreTest, IdenticalContentSharesOneBlobFile) {
   EXPECT_EQ(*v1, *v3);
 }
 
-TEST_F(TileStoreTest, AJobIsAppliedAtMostOnce) {
+TEST_P(TileStoreTest, AJobIsAppliedAtMostOnce) {
   const TileKey k{0, 0};
   Commit("job-1", {MakeWrite("m1", k, 1)});
   auto applied = stores_.tiles->IsJobApplied("m1", "job-1");
@@ -189,7 +189,7 @@ TEST_F(TileStoreTest, AJobIsAppliedAtMostOnce) {
   HDMAP_EXPECT_CODE(stores_.tiles->GetTileInfo("m1", {1, 1}).status(), kNotFound);
 }
 
-TEST_F(TileStoreTest, BadBlobsAreRejectedAndNothingIsApplied) {
+TEST_P(TileStoreTest, BadBlobsAreRejectedAndNothingIsApplied) {
   const TileKey k{0, 0};
   Commit("job-0", {MakeWrite("m1", {5, 5}, 9)});
   auto expect_rejected = [&](std::vector<TileWrite> tiles, StatusCode code, const std::string& needle) {
@@ -250,7 +250,7 @@ TEST_F(TileStoreTest, BadBlobsAreRejectedAndNothingIsApplied) {
   HDMAP_EXPECT_CODE(stores_.tiles->CommitJob(bad_job).status(), kInvalidArgument);
 }
 
-TEST_F(TileStoreTest, DeletionMarkersAreVersions) {
+TEST_P(TileStoreTest, DeletionMarkersAreVersions) {
   const TileKey a{0, 0}, b{1, 0};
   Commit("job-1", {MakeWrite("m1", a, 1), MakeWrite("m1", b, 2)});
   Commit("job-2", {DeleteWrite(a)});
@@ -286,7 +286,7 @@ TEST_F(TileStoreTest, DeletionMarkersAreVersions) {
   EXPECT_FALSE(stores_.tiles->GetTileInfo("m1", a)->deleted);
 }
 
-TEST_F(TileStoreTest, AStaleBaseVersionIsAbortedAndChangesNothing) {
+TEST_P(TileStoreTest, AStaleBaseVersionIsAbortedAndChangesNothing) {
   const TileKey a{0, 0}, b{1, 0};
   Commit("job-1", {MakeWrite("m1", a, 1)});
   // Computed from version 1 of a, and from "no tile" for b: both current, accepted.
@@ -321,7 +321,7 @@ TEST_F(TileStoreTest, AStaleBaseVersionIsAbortedAndChangesNothing) {
   EXPECT_EQ(stores_.tiles->GetTileInfo("m1", b)->version, 3u);
 }
 
-TEST_F(TileStoreTest, JobTilesListsWhatACommitWrote) {
+TEST_P(TileStoreTest, JobTilesListsWhatACommitWrote) {
   const TileKey a{0, 0}, b{1, 0}, c{2, 0};
   Commit("job-1", {MakeWrite("m1", a, 1), MakeWrite("m1", b, 1)});
   Commit("job-2", {MakeWrite("m1", c, 2), DeleteWrite(a)});
@@ -342,7 +342,7 @@ TEST_F(TileStoreTest, JobTilesListsWhatACommitWrote) {
   HDMAP_EXPECT_CODE(stores_.tiles->JobTiles("m1", "bad id!").status(), kInvalidArgument);
 }
 
-TEST_F(TileStoreTest, ListTilesByBoxAndAsOfAMapVersion) {
+TEST_P(TileStoreTest, ListTilesByBoxAndAsOfAMapVersion) {
   // Tile (ix, iy) spans [64 ix, 64 ix + 64) x [64 iy, 64 iy + 64).
   const std::vector<TileKey> keys = {{0, 0}, {1, 0}, {0, 1}, {5, 5}, {-1, -1}, {-2, 0}};
   std::vector<TileWrite> tiles;
@@ -403,7 +403,7 @@ TEST_F(TileStoreTest, ListTilesByBoxAndAsOfAMapVersion) {
   HDMAP_EXPECT_CODE(stores_.tiles->ListTiles(q).status(), kNotFound);
 }
 
-TEST_F(TileStoreTest, ChangedSinceReturnsTheLatestPerTileIncludingDeletions) {
+TEST_P(TileStoreTest, ChangedSinceReturnsTheLatestPerTileIncludingDeletions) {
   Commit("job-1", {MakeWrite("m1", {0, 0}, 1), MakeWrite("m1", {1, 0}, 2), MakeWrite("m1", {2, 0}, 3)});
   Commit("job-2", {MakeWrite("m1", {0, 0}, 4)});
   Commit("job-3", {MakeWrite("m1", {0, 0}, 5), DeleteWrite({1, 0})});
@@ -431,7 +431,7 @@ TEST_F(TileStoreTest, ChangedSinceReturnsTheLatestPerTileIncludingDeletions) {
   HDMAP_EXPECT_CODE(stores_.tiles->ChangedSince("nope", 0).status(), kNotFound);
 }
 
-TEST_F(TileStoreTest, ACorruptOrMissingBlobIsDataLoss) {
+TEST_P(TileStoreTest, ACorruptOrMissingBlobIsDataLoss) {
   const TileKey k{0, 0};
   const TileWrite w = MakeWrite("m1", k, 1);
   Commit("job-1", {w});
@@ -457,7 +457,7 @@ TEST_F(TileStoreTest, ACorruptOrMissingBlobIsDataLoss) {
 }
 
 // Readers running beside a writer only ever see complete versions whose blobs decode.
-TEST_F(TileStoreTest, ConcurrentReadersNeverSeeAHalfWrittenTile) {
+TEST_P(TileStoreTest, ConcurrentReadersNeverSeeAHalfWrittenTile) {
   constexpr int kCommits = 12;
   std::vector<std::vector<TileWrite>> jobs;
   for (int j = 0; j < kCommits; ++j) {
@@ -501,7 +501,7 @@ TEST_F(TileStoreTest, ConcurrentReadersNeverSeeAHalfWrittenTile) {
 }
 
 // Writers in several threads: map versions stay contiguous and per-tile versions never skip.
-TEST_F(TileStoreTest, ConcurrentCommitsGetDistinctContiguousVersions) {
+TEST_P(TileStoreTest, ConcurrentCommitsGetDistinctContiguousVersions) {
   constexpr int kThreads = 3, kPerThread = 4;
   std::vector<std::vector<TileWrite>> writes(kThreads * kPerThread);
   for (int i = 0; i < kThreads * kPerThread; ++i) writes[i] = {MakeWrite("m1", {0, 0}, 300 + i)};
@@ -533,6 +533,80 @@ TEST_F(TileStoreTest, ConcurrentCommitsGetDistinctContiguousVersions) {
     EXPECT_EQ(info->job_id, "job-" + std::to_string(n));
   }
 }
+
+// Two store instances (two processes' worth of connections) race jobs that each start from the
+// same snapshot of one tile (base_version): exactly one commit per base wins, the others are
+// ABORTED and change nothing, so no job's contribution is ever overwritten unseen.
+TEST_P(TileStoreTest, RacingJobsOnOneTileFromTwoInstancesNeverLoseAnUpdate) {
+  auto second = OpenEmbeddedStore(StoreConfig(dir_.path()));
+  ASSERT_TRUE(second.ok()) << second.status().ToString();
+  ASSERT_EQ(Commit("base", {MakeWrite("m1", {0, 0}, 1)}), 1u);
+  constexpr int kRounds = 5, kRacers = 4;
+  int won_total = 0;
+  for (int round = 0; round < kRounds; ++round) {
+    auto latest = stores_.tiles->GetTileInfo("m1", {0, 0});
+    ASSERT_TRUE(latest.ok());
+    std::vector<Status> results(kRacers);
+    std::vector<std::thread> threads;
+    for (int r = 0; r < kRacers; ++r) {
+      threads.emplace_back([&, r] {
+        JobCommit c;
+        c.map_id = "m1";
+        c.job_id = testing::Num("race-", round * kRacers + r);
+        TileWrite w = MakeWrite("m1", {0, 0}, 100 + round * kRacers + r);
+        w.base_version = latest->version;
+        c.tiles = {w};
+        TileStore& store = r % 2 == 0 ? *stores_.tiles : *second->tiles;
+        results[r] = store.CommitJob(c).status();
+      });
+    }
+    for (auto& t : threads) t.join();
+    int won = 0;
+    for (const Status& st : results) {
+      if (st.ok()) {
+        ++won;
+      } else {
+        EXPECT_EQ(st.code(), StatusCode::kAborted) << st.ToString();
+      }
+    }
+    EXPECT_EQ(won, 1) << "round " << round;
+    won_total += won;
+  }
+  auto map = second->tiles->GetMap("m1");
+  ASSERT_TRUE(map.ok());
+  EXPECT_EQ(map->map_version, static_cast<uint64_t>(1 + won_total));
+  auto tile = second->tiles->GetTileInfo("m1", {0, 0});
+  ASSERT_TRUE(tile.ok());
+  EXPECT_EQ(tile->version, static_cast<uint64_t>(1 + won_total));
+}
+
+// Several processes starting at once against one fresh database migrate it once.
+TEST_P(TileStoreTest, StoresOpeningAtOnceMigrateOnce) {
+  ::hdmap::testing::TempDir root;
+  EmbeddedStoreConfig fresh = testing::ConfigFor(root.path());
+  std::unique_ptr<::hdmap::testing::PgDatabase> db;
+  if (GetParam() == testing::Backend::kPostgres) {
+    db = std::make_unique<::hdmap::testing::PgDatabase>();
+    fresh.database_url = db->url();
+  }
+  std::vector<Result<Stores>> opened(4, Status::Internal("not run"));
+  std::vector<std::thread> threads;
+  for (size_t i = 0; i < opened.size(); ++i) {
+    threads.emplace_back([&, i] { opened[i] = OpenEmbeddedStore(fresh); });
+  }
+  for (auto& t : threads) t.join();
+  for (const auto& o : opened) ASSERT_TRUE(o.ok()) << o.status().ToString();
+  HDMAP_ASSERT_OK(opened[0]->tiles->CreateMap(TestMap("fresh")));
+  EXPECT_TRUE(opened[3]->tiles->GetMap("fresh").ok());
+  const std::string count_sql = "SELECT COUNT(*) FROM schema_version";
+  if (db) {
+    EXPECT_EQ(::hdmap::testing::PgDatabase::QueryInt(db->url(), count_sql), 1);
+  } else {
+    EXPECT_EQ(testing::SqliteQueryInt(root.path() + "/hdmap.db", count_sql), kEmbeddedSchemaVersion);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Backends, TileStoreTest, testing::kBackends, testing::BackendName);
 
 }  // namespace
 }  // namespace hdmap::storage

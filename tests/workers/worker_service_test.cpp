@@ -18,6 +18,7 @@
 #include "hdmap/tools/import/map_builder.hpp"
 #include "hdmap/tools/import/map_dir.hpp"
 #include "hdmap/tools/sim/output.hpp"
+#include "testing/pg_database.hpp"
 #include "testing/server_process.hpp"
 
 namespace hdmap::workers {
@@ -40,7 +41,7 @@ struct Service {
   std::string drive_log;
 };
 
-void StartService(const std::string& name, int threads, Service* svc) {
+void StartService(const std::string& name, int threads, Service* svc, const std::string& database_url = "") {
   svc->dir = fs::temp_directory_path() / ("hdmap-" + name + "-" + std::to_string(::getpid()));
   const std::string& dir = svc->dir;
   fs::remove_all(dir);
@@ -68,6 +69,7 @@ void StartService(const std::string& name, int threads, Service* svc) {
   sc.listen_address = "127.0.0.1:0";
   sc.storage.root = dir + "/store";
   sc.storage.fsync = false;
+  sc.storage.database_url = database_url;
   sc.auth.enabled = false;
   sc.log_level = "warn";
   sc.workers.threads = threads;
@@ -176,11 +178,12 @@ TEST(WorkerService, HdmapdProcessesAnUploadedLogWithItsOwnWorker) {
 
 // hdmap-worker as a process of its own over the same store: hdmapd runs no workers
 // (workers.threads 0), so the uploaded log's job waits until a worker process leases it.
-std::string WriteWorkerConfig(const std::string& dir) {
+std::string WriteWorkerConfig(const std::string& dir, const std::string& database_url = "") {
   const std::string path = dir + "/worker.yaml";
   std::ofstream out(path);
-  out << "server:\n  log_level: info\nstorage:\n  root: store\n  fsync: false\nworkers:\n  concurrency: 1\n"
-         "  pipeline_threads: 2\n  heartbeat_ms: 200\n";
+  out << "server:\n  log_level: info\nstorage:\n  root: store\n  fsync: false\n";
+  if (!database_url.empty()) out << "  database_url: \"" << database_url << "\"\n";
+  out << "workers:\n  concurrency: 1\n  pipeline_threads: 2\n  heartbeat_ms: 200\n";
   return path;
 }
 
@@ -247,6 +250,75 @@ TEST(WorkerService, SigtermDrainsAWorkerProcessAndItsJobGoesBackToTheQueueForThe
   EXPECT_EQ(job.attempts(), 1u);
   EXPECT_EQ(job.result().map_version(), svc.base_version + 1);  // applied once
   EXPECT_EQ(second.Terminate(), 0);
+  svc.server->Shutdown();
+  fs::remove_all(svc.dir);
+}
+
+// The scale-out shape on one machine: metadata in PostgreSQL, two hdmapd replicas (this test's
+// in-process server and an hdmapd process) and two hdmap-worker processes over it. Uploads
+// through one replica, the job runs once on one of the workers, and both replicas serve the same
+// map version, tiles and report.
+TEST(WorkerService, TwoReplicasAndTwoWorkerProcessesShareOnePostgresStore) {
+  ::hdmap::testing::PgDatabase db;
+  Service svc;
+  ASSERT_NO_FATAL_FAILURE(StartService("worker-pg", 0, &svc, db.url()));
+  const std::string replica_yaml = svc.dir + "/replica.yaml";
+  {
+    std::ofstream out(replica_yaml);
+    out << "server:\n  listen: 127.0.0.1:0\n  log_level: warn\nstorage:\n  root: store\n  fsync: false\n"
+           "  database_url: \""
+        << db.url() << "\"\nauth:\n  enabled: false\nworkers:\n  threads: 0\n";
+  }
+  testing::ServerProcess replica(std::string(HDMAP_BINARY_DIR) + "/server/hdmapd", {"--config", replica_yaml},
+                                 svc.dir + "/replica.stderr");
+  ASSERT_NE(replica.port(), 0) << replica.Stderr();
+  auto other = client::MapClient::Connect("127.0.0.1:" + std::to_string(replica.port()));
+  auto seen = other->GetMapInfo("svc");
+  ASSERT_TRUE(seen.ok()) << seen.status().ToString();
+  EXPECT_EQ(seen->map_version(), svc.base_version);  // the import through the first replica
+
+  auto up = other->UploadLog(svc.drive_log);
+  ASSERT_TRUE(up.ok()) << up.status().ToString();
+  const std::string config = WriteWorkerConfig(svc.dir, db.url());
+  testing::ServerProcess w1(HDMAP_WORKER_BINARY, {"--config", config, "--worker-id", "w1"}, svc.dir + "/w1.stderr",
+                            /*print_port=*/false);
+  testing::ServerProcess w2(HDMAP_WORKER_BINARY, {"--config", config, "--worker-id", "w2"}, svc.dir + "/w2.stderr",
+                            /*print_port=*/false);
+  const hdmap::v1::Job job = WaitForJob(*svc.client, up->job_id, std::chrono::minutes(3));
+  ASSERT_EQ(job.state(), hdmap::v1::JOB_SUCCEEDED) << job.error() << "\n" << w1.Stderr() << w2.Stderr();
+  EXPECT_EQ(job.attempts(), 1u);
+  EXPECT_EQ(job.result().map_version(), svc.base_version + 1);
+  EXPECT_GT(job.result().tiles_updated(), 0u);
+  EXPECT_EQ(w1.Terminate(), 0);
+  EXPECT_EQ(w2.Terminate(), 0);
+  const std::string logs = w1.Stderr() + w2.Stderr();
+  size_t leased = 0;
+  for (size_t at = logs.find("event=job_leased job=" + up->job_id); at != std::string::npos;
+       at = logs.find("event=job_leased job=" + up->job_id, at + 1)) {
+    ++leased;
+  }
+  EXPECT_EQ(leased, 1u) << logs;
+
+  for (client::MapClient* c : {svc.client.get(), other.get()}) {
+    auto info = c->GetMapInfo("svc");
+    ASSERT_TRUE(info.ok()) << info.status().ToString();
+    EXPECT_EQ(info->map_version(), svc.base_version + 1);
+    hdmap::v1::GetChangeReportRequest rr;
+    rr.set_report_id(job.result().report_id());
+    auto report = c->GetChangeReport(rr);
+    ASSERT_TRUE(report.ok()) << report.status().ToString();
+    EXPECT_EQ(report->report().job_id(), up->job_id);
+  }
+  hdmap::v1::ListTilesRequest lt;
+  lt.set_map_id("svc");
+  auto a = svc.client->ListTiles(lt);
+  auto b = other->ListTiles(lt);
+  ASSERT_TRUE(a.ok() && b.ok());
+  ASSERT_EQ(a->tiles_size(), b->tiles_size());
+  for (int i = 0; i < a->tiles_size(); ++i) {
+    EXPECT_EQ(a->tiles(i).compact_hash(), b->tiles(i).compact_hash());
+    EXPECT_EQ(a->tiles(i).version(), b->tiles(i).version());
+  }
   svc.server->Shutdown();
   fs::remove_all(svc.dir);
 }

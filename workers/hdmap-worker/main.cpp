@@ -74,7 +74,12 @@ int main(int argc, char** argv) {
   log->set_level(spdlog::level::from_str(config.log_level));
   log->flush_on(spdlog::level::info);
 
-  auto stores = hdmap::storage::OpenEmbeddedStore(hdmap::server::MakeStoreConfig(config));
+  auto store_config = hdmap::server::MakeStoreConfig(config);
+  if (!store_config.ok()) {
+    std::fprintf(stderr, "hdmap-worker: %s\n", store_config.status().ToString().c_str());
+    return 2;
+  }
+  auto stores = hdmap::storage::OpenEmbeddedStore(*store_config);
   if (!stores.ok()) {
     std::fprintf(stderr, "hdmap-worker: %s\n", stores.status().ToString().c_str());
     return 2;
@@ -91,8 +96,9 @@ int main(int argc, char** argv) {
     pool.push_back(std::make_unique<hdmap::workers::Worker>(*stores, hdmap::workers::StoredProjector(), wc));
     pool.back()->Start();
   }
-  log->info("event=worker_started worker={} concurrency={} store={} lease_ms={} version={}", worker_id,
-            config.workers.concurrency, config.storage.root, config.workers.lease_ms, hdmap::kVersion);
+  log->info("event=worker_started worker={} concurrency={} store={} metadata={} lease_ms={} version={}", worker_id,
+            config.workers.concurrency, config.storage.root, stores->metadata, config.workers.lease_ms,
+            hdmap::kVersion);
   while (!g_stop) std::this_thread::sleep_for(std::chrono::milliseconds(50));
   log->info("event=worker_draining worker={}", worker_id);
   for (auto& w : pool) w->Stop();  // each releases its running job

@@ -32,6 +32,13 @@ struct StorageConfig {
   std::string root;
   bool fsync = true;               ///< false only for throwaway test/bench stores
   int64_t busy_timeout_ms = 5000;  ///< SQLite busy timeout, [1, 600000]
+  /// PostgreSQL for the metadata (storage::EmbeddedStoreConfig::database_url): a libpq URI or
+  /// connection string. Empty: SQLite in `root`. Or `database_url_file`: a file holding it (a
+  /// mounted secret; surrounding whitespace ignored). Neither given: the environment variable
+  /// HDMAP_DATABASE_URL, when set. Never logged.
+  std::string database_url;
+  std::string database_url_file;
+  int database_connections = 8;  ///< PostgreSQL sessions per process, [1, 256]
 };
 
 struct AuthConfig {
@@ -113,7 +120,9 @@ Status ValidateServerConfig(const ServerConfig& config);
 
 /// The settings of one job worker (hdmapd's in-process ones and hdmap-worker's) from `workers`.
 workers::WorkerConfig MakeWorkerConfig(const WorkersConfig& w, std::string worker_id);
-/// The embedded store's settings from `storage` (and limits.max_upload_bytes).
-storage::EmbeddedStoreConfig MakeStoreConfig(const ServerConfig& c);
+/// The store's settings from `storage` (and limits.max_upload_bytes), the database URL resolved
+/// from its file or the environment. Errors: INVALID_ARGUMENT (database_url_file unreadable or
+/// empty).
+Result<storage::EmbeddedStoreConfig> MakeStoreConfig(const ServerConfig& c);
 
 }  // namespace hdmap::server

@@ -372,7 +372,14 @@ class ReportStore {
 inline constexpr int kEmbeddedSchemaVersion = 4;
 
 struct EmbeddedStoreConfig {
-  std::string root;                ///< directory: hdmap.db (SQLite, WAL) + blobs/ + logs/ + uploads/
+  std::string root;  ///< directory: hdmap.db (SQLite, WAL) + blobs/ + logs/ + uploads/
+  /// Where the metadata lives. Empty: SQLite at <root>/hdmap.db, the embedded default. A libpq
+  /// connection string or URI ("postgresql://hdmap@db:5432/hdmap", "host=db dbname=hdmap"):
+  /// PostgreSQL, so that any number of processes on any hosts share the store (schema migrated
+  /// at open under an advisory lock; docs/storage.md). Blobs, logs and uploads stay under `root`,
+  /// which those processes must then share. Never logged (it may hold a password).
+  std::string database_url;
+  int database_connections = 8;    ///< PostgreSQL sessions per process, [1, 256]
   bool fsync = true;               ///< false only in benchmarks/tests that say so
   int64_t busy_timeout_ms = 5000;  ///< SQLite busy timeout
   /// The file layer for blobs, uploads and logs (null: PosixFileSystem()). Tests hook it.
@@ -398,10 +405,12 @@ struct Stores {
   std::shared_ptr<LogStore> logs;
   std::shared_ptr<JobQueue> jobs;
   std::shared_ptr<ReportStore> reports;
+  std::string metadata;  ///< where the metadata lives, for logs: "sqlite" or "postgres"
 };
 
-/// Opens (creating and migrating as needed) the embedded store. Several processes may open the
-/// same root (SQLite locking; uploads of one upload id must come through one process).
+/// Opens (creating and migrating as needed) the store: SQLite, or PostgreSQL when
+/// `database_url` is set. Several processes may open the same root (SQLite locking; uploads of
+/// one upload id must come through one process).
 /// Errors: UNAVAILABLE (cannot open), DATA_LOSS (corrupt database), FAILED_PRECONDITION
 /// (schema newer than this binary, or not an hdmap database), INVALID_ARGUMENT (config).
 Result<Stores> OpenEmbeddedStore(const EmbeddedStoreConfig& config);
