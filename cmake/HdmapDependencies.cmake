@@ -27,6 +27,7 @@ hdmap_find(CLI11 libcli11-dev CONFIG)
 hdmap_find(yaml-cpp libyaml-cpp-dev CONFIG)
 hdmap_find(SQLite3 libsqlite3-dev)
 hdmap_find(PostgreSQL libpq-dev)           # libpq: the PostgreSQL metadata backend
+hdmap_find(CURL libcurl4-openssl-dev)      # S3 blobs (SigV4 signing)
 hdmap_find(OpenSSL libssl-dev)               # OpenSSL::Crypto: SHA-256 of uploads and blobs
 hdmap_find(nlohmann_json nlohmann-json3-dev CONFIG)
 hdmap_find(ZLIB zlib1g-dev)

@@ -18,6 +18,16 @@ storage:
   # or the environment variable HDMAP_DATABASE_URL. Empty: SQLite in root.
   database_url: ""
   database_connections: 8        # PostgreSQL sessions per process [1, 256]
+  s3:                            # tile blobs in an S3-compatible bucket; empty bucket: files in root
+    endpoint: ""                 # "https://s3.eu-central-1.amazonaws.com", "http://minio:9000"
+    region: us-east-1            # SigV4 signing region
+    bucket: ""
+    prefix: ""                   # key prefix, e.g. "hdmap/": objects <prefix>blobs/ab/cdef...
+    path_style: true             # endpoint/bucket/key (false: bucket.host/key)
+    create_bucket: false         # create the bucket at start-up when missing
+    access_key: ""               # or the environment variable AWS_ACCESS_KEY_ID
+    secret_key_file: ""          # a file holding the secret, or AWS_SECRET_ACCESS_KEY
+    timeout_ms: 30000            # per request [100, 600000]
 
 auth:
   enabled: true                  # false: every caller is admin (development only)

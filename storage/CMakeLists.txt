@@ -13,13 +13,14 @@ foreach(sub codec logformat log projector digest)
 endforeach()
 
 # hdmap_storage: the storage interfaces (stores.hpp): metadata in SQLite (WAL, the embedded
-# default) or PostgreSQL (libpq), content-addressed blob files, durable resumable uploads
-# (docs/storage.md).
+# default) or PostgreSQL (libpq), content-addressed tile blobs as files or S3 objects (libcurl,
+# SigV4), durable resumable uploads (docs/storage.md).
 hdmap_add_library(hdmap_storage
   SOURCES
     src/posix_file_system.cpp
     src/sqlite.cpp
     src/postgres.cpp
+    src/s3.cpp
     src/schema.cpp
     src/tile_write.cpp
     src/engine.cpp
@@ -30,4 +31,4 @@ hdmap_add_library(hdmap_storage
     src/report_store.cpp
     src/embedded_store.cpp
   PUBLIC_DEPS hdmap::core
-  PRIVATE_DEPS hdmap::codec hdmap::digest SQLite::SQLite3 PostgreSQL::PostgreSQL Threads::Threads)
+  PRIVATE_DEPS hdmap::codec hdmap::digest SQLite::SQLite3 PostgreSQL::PostgreSQL CURL::libcurl Threads::Threads)

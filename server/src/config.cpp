@@ -149,6 +149,10 @@ Status ValidateServerConfig(const ServerConfig& c) {
   HDMAP_RETURN_IF_ERROR(range("server.tile_cache_bytes", c.tile_cache_bytes, uint64_t{0}, uint64_t{64} << 30));
   HDMAP_RETURN_IF_ERROR(range("storage.busy_timeout_ms", c.storage.busy_timeout_ms, int64_t{1}, int64_t{600000}));
   HDMAP_RETURN_IF_ERROR(range("storage.database_connections", c.storage.database_connections, 1, 256));
+  HDMAP_RETURN_IF_ERROR(range("storage.s3.timeout_ms", c.storage.s3.timeout_ms, int64_t{100}, int64_t{600000}));
+  if (!c.storage.s3.bucket.empty() && c.storage.s3.endpoint.empty()) {
+    return KeyError("storage.s3.endpoint", "required with storage.s3.bucket");
+  }
   if (!c.storage.database_url.empty() && !c.storage.database_url_file.empty()) {
     return KeyError("storage.database_url_file", "give storage.database_url or storage.database_url_file, not both");
   }
@@ -236,8 +240,30 @@ Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::st
               {"database_url",
                [&](const YAML::Node& v, const std::string& kk) { return ReadString(v, kk, &c.storage.database_url); }},
               {"database_url_file", path_into(&c.storage.database_url_file)},
-              {"database_connections", [&](const YAML::Node& v, const std::string& kk) {
+              {"database_connections",
+               [&](const YAML::Node& v, const std::string& kk) {
                  return ReadInt<int>(v, kk, 1, 256, &c.storage.database_connections);
+               }},
+              {"s3", [&](const YAML::Node& v, const std::string& kk) {
+                 S3StorageConfig& s3 = c.storage.s3;
+                 auto str = [](std::string* f) {
+                   return [f](const YAML::Node& x, const std::string& k3) { return ReadString(x, k3, f); };
+                 };
+                 auto flag = [](bool* f) {
+                   return [f](const YAML::Node& x, const std::string& k3) { return ReadBool(x, k3, f); };
+                 };
+                 return Section(v, kk,
+                                {{"endpoint", str(&s3.endpoint)},
+                                 {"region", str(&s3.region)},
+                                 {"bucket", str(&s3.bucket)},
+                                 {"prefix", str(&s3.prefix)},
+                                 {"path_style", flag(&s3.path_style)},
+                                 {"create_bucket", flag(&s3.create_bucket)},
+                                 {"access_key", str(&s3.access_key)},
+                                 {"secret_key_file", path_into(&s3.secret_key_file)},
+                                 {"timeout_ms", [&](const YAML::Node& x, const std::string& k3) {
+                                    return ReadInt<int64_t>(x, k3, 100, 600000, &s3.timeout_ms);
+                                  }}});
                }}});
        }},
       {"auth",
@@ -355,28 +381,54 @@ workers::WorkerConfig MakeWorkerConfig(const WorkersConfig& w, std::string worke
   return wc;
 }
 
-Result<std::string> ResolveDatabaseUrl(const StorageConfig& s) {
-  if (!s.database_url.empty()) return s.database_url;
-  if (!s.database_url_file.empty()) {
-    std::ifstream in(s.database_url_file, std::ios::binary);
-    if (!in) return KeyError("storage.database_url_file", s.database_url_file + ": cannot open");
+// A secret: the contents of `file` (surrounding whitespace dropped), else the environment
+// variable `env`, else "". Errors name `key` (the file's), never the value.
+Result<std::string> ResolveSecret(const std::string& key, const std::string& file, const char* env) {
+  if (!file.empty()) {
+    std::ifstream in(file, std::ios::binary);
+    if (!in) return KeyError(key, file + ": cannot open");
     std::ostringstream ss;
     ss << in.rdbuf();
-    std::string url = ss.str();
-    const size_t b = url.find_first_not_of(" \t\r\n");
-    const size_t e = url.find_last_not_of(" \t\r\n");
-    url = b == std::string::npos ? std::string() : url.substr(b, e - b + 1);
-    if (url.empty()) return KeyError("storage.database_url_file", s.database_url_file + ": empty");
-    return url;
+    std::string v = ss.str();
+    const size_t b = v.find_first_not_of(" \t\r\n");
+    const size_t e = v.find_last_not_of(" \t\r\n");
+    v = b == std::string::npos ? std::string() : v.substr(b, e - b + 1);
+    if (v.empty()) return KeyError(key, file + ": empty");
+    return v;
   }
-  const char* env = std::getenv("HDMAP_DATABASE_URL");
-  return std::string(env != nullptr ? env : "");
+  const char* value = std::getenv(env);
+  return std::string(value != nullptr ? value : "");
+}
+
+Result<std::string> ResolveDatabaseUrl(const StorageConfig& s) {
+  if (!s.database_url.empty()) return s.database_url;
+  return ResolveSecret("storage.database_url_file", s.database_url_file, "HDMAP_DATABASE_URL");
+}
+
+Result<storage::S3Config> ResolveS3(const S3StorageConfig& s) {
+  storage::S3Config o;
+  o.endpoint = s.endpoint;
+  o.region = s.region;
+  o.bucket = s.bucket;
+  o.prefix = s.prefix;
+  o.path_style = s.path_style;
+  o.create_bucket = s.create_bucket;
+  o.timeout_ms = s.timeout_ms;
+  if (s.bucket.empty()) return o;
+  HDMAP_ASSIGN_OR_RETURN(o.access_key, ResolveSecret("storage.s3.access_key", "", "AWS_ACCESS_KEY_ID"));
+  if (!s.access_key.empty()) o.access_key = s.access_key;
+  HDMAP_ASSIGN_OR_RETURN(o.secret_key,
+                         ResolveSecret("storage.s3.secret_key_file", s.secret_key_file, "AWS_SECRET_ACCESS_KEY"));
+  if (o.access_key.empty()) return KeyError("storage.s3.access_key", "not set (nor AWS_ACCESS_KEY_ID)");
+  if (o.secret_key.empty()) return KeyError("storage.s3.secret_key_file", "not set (nor AWS_SECRET_ACCESS_KEY)");
+  return o;
 }
 
 Result<storage::EmbeddedStoreConfig> MakeStoreConfig(const ServerConfig& c) {
   storage::EmbeddedStoreConfig sc;
   HDMAP_ASSIGN_OR_RETURN(sc.database_url, ResolveDatabaseUrl(c.storage));
   sc.database_connections = c.storage.database_connections;
+  HDMAP_ASSIGN_OR_RETURN(sc.blobs_s3, ResolveS3(c.storage.s3));
   sc.root = c.storage.root;
   sc.fsync = c.storage.fsync;
   sc.busy_timeout_ms = c.storage.busy_timeout_ms;

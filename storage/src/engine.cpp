@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cstdio>
 #include <system_error>
@@ -155,7 +156,43 @@ Result<std::shared_ptr<Engine>> Engine::Open(const EmbeddedStoreConfig& config) 
         e->db_->WithWriter([&](sql::Connection& c) { return MigratePostgresSchema(c, now, nullptr); }));
   }
   HDMAP_RETURN_IF_ERROR(e->RemoveStaleTmp());
+  if (!config.blobs_s3.bucket.empty()) HDMAP_RETURN_IF_ERROR(e->OpenS3());
   return e;
+}
+
+Status Engine::OpenS3() {
+  const S3Config& c = config_.blobs_s3;
+  for (char ch : c.prefix) {
+    if (!(std::isalnum(static_cast<unsigned char>(ch)) || ch == '/' || ch == '.' || ch == '_' || ch == '-')) {
+      return Status::InvalidArgument("blobs_s3.prefix: character '" + std::string(1, ch) +
+                                     "' not allowed (use [A-Za-z0-9/._-])");
+    }
+  }
+  s3::Options o;
+  o.endpoint = c.endpoint;
+  o.region = c.region;
+  o.bucket = c.bucket;
+  o.access_key = c.access_key;
+  o.secret_key = c.secret_key;
+  o.path_style = c.path_style;
+  o.timeout_ms = c.timeout_ms;
+  o.attempts = c.attempts;
+  HDMAP_ASSIGN_OR_RETURN(s3::Client client, s3::Client::Create(std::move(o)));
+  Status st = client.CheckBucket();
+  if (st.code() == StatusCode::kNotFound) {
+    if (!c.create_bucket) {
+      return Status::FailedPrecondition("blobs_s3: bucket '" + c.bucket + "' does not exist at " + c.endpoint +
+                                        " (create it, or set create_bucket)");
+    }
+    st = client.CreateBucket();
+  }
+  HDMAP_RETURN_IF_ERROR(st.WithContext("blobs_s3"));
+  s3_ = std::move(client);
+  return Status::Ok();
+}
+
+std::string Engine::S3Key(const std::string& sha256) const {
+  return config_.blobs_s3.prefix + "blobs/" + sha256.substr(0, 2) + "/" + sha256.substr(2);
 }
 
 Status Engine::RemoveStaleTmp() {
@@ -185,6 +222,10 @@ Result<BlobRef> Engine::WriteBlob(std::string_view bytes, std::string content_ha
   ref.sha256 = digest::Sha256Hex(bytes);
   ref.content_hash = std::move(content_hash);
   ref.bytes = bytes.size();
+  if (s3_) {
+    HDMAP_RETURN_IF_ERROR(s3_->Put(S3Key(ref.sha256), bytes, ref.sha256).WithContext("blob " + ref.sha256));
+    return ref;
+  }
   const std::string path = BlobPath(ref.sha256);
   // Content addressing: an intact copy (an earlier commit, or a retried one) is reused. A copy
   // that does not match is rewritten, which also heals a damaged file.
@@ -229,7 +270,7 @@ Status Engine::EnsureBlobDir(const std::string& sha256) {
 }
 
 Status Engine::SyncBlobDirs(const std::vector<BlobRef>& refs) {
-  if (!config_.fsync) return Status::Ok();
+  if (!config_.fsync || s3_) return Status::Ok();
   std::vector<std::string> dirs;
   for (const BlobRef& r : refs) dirs.push_back(r.sha256.substr(0, 2));
   std::sort(dirs.begin(), dirs.end());
@@ -239,8 +280,9 @@ Status Engine::SyncBlobDirs(const std::vector<BlobRef>& refs) {
 }
 
 Result<std::string> Engine::ReadBlob(const std::string& sha256, uint64_t bytes, const std::string& content_hash) {
-  const std::string path = BlobPath(sha256);
-  auto data = fs_->ReadFile(path, std::max<uint64_t>(bytes, 1));
+  const std::string path = s3_ ? "s3://" + config_.blobs_s3.bucket + "/" + S3Key(sha256) : BlobPath(sha256);
+  auto data =
+      s3_ ? s3_->Get(S3Key(sha256), std::max<uint64_t>(bytes, 1)) : fs_->ReadFile(path, std::max<uint64_t>(bytes, 1));
   if (!data.ok()) {
     if (data.status().code() == StatusCode::kNotFound) return Status::DataLoss("blob " + path + " is missing");
     if (data.status().code() == StatusCode::kResourceExhausted) {

@@ -1,5 +1,6 @@
-// State shared by the four embedded stores: the database, the file layer, the content-addressed
-// blob files, the clock and id generation (internal to hdmap_storage).
+// State shared by the four stores: the database, the file layer, the content-addressed tile
+// blobs (files under root/blobs, or objects in S3), the clock and id generation (internal to
+// hdmap_storage).
 #pragma once
 
 #include <array>
@@ -8,6 +9,7 @@
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <random>
 #include <string>
 #include <string_view>
@@ -16,6 +18,7 @@
 
 #include "hdmap/storage/file_system.hpp"
 #include "hdmap/storage/stores.hpp"
+#include "s3.hpp"
 #include "sql.hpp"
 
 namespace hdmap::storage {
@@ -48,14 +51,16 @@ class Engine {
   std::string LogFilePath(const std::string& log_id) const;
 
   // ---- content-addressed blobs
-  /// Hashes `bytes`, and unless an intact copy exists writes blobs/tmp/<unique> (write + fsync),
-  /// renames it to blobs/ab/cdef... (creating blobs/ab/ and syncing blobs/ on its first use).
-  /// Does NOT sync blobs/ab/: call SyncBlobDirs with every ref before committing metadata that
-  /// names them.
+  /// Hashes `bytes`. Files: unless an intact copy exists writes blobs/tmp/<unique> (write +
+  /// fsync), renames it to blobs/ab/cdef... (creating blobs/ab/ and syncing blobs/ on its first
+  /// use); does NOT sync blobs/ab/: call SyncBlobDirs with every ref before committing metadata
+  /// that names them. S3: PUT of <prefix>blobs/ab/cdef... (durable once it returns; a PUT again
+  /// of the same bytes is harmless and heals a damaged object).
   Result<BlobRef> WriteBlob(std::string_view bytes, std::string content_hash);
-  /// fsync of each distinct blob directory of `refs` (makes the renames durable).
+  /// Files: fsync of each distinct blob directory of `refs` (makes the renames durable). S3: nothing.
   Status SyncBlobDirs(const std::vector<BlobRef>& refs);
-  /// Reads a blob and verifies size and content hash. Errors: DATA_LOSS (missing, short, wrong).
+  /// Reads a blob and verifies size and content hash. Errors: DATA_LOSS (missing, short, wrong),
+  /// and with S3 UNAVAILABLE / PERMISSION_DENIED (object store unreachable, credentials refused).
   Result<std::string> ReadBlob(const std::string& sha256, uint64_t bytes, const std::string& content_hash);
 
   /// A per-upload mutex (serialises appends/commit of one upload inside this process).
@@ -65,10 +70,13 @@ class Engine {
   Engine() = default;
   Status RemoveStaleTmp();
   Status EnsureBlobDir(const std::string& sha256);
+  Status OpenS3();
+  std::string S3Key(const std::string& sha256) const;
 
   EmbeddedStoreConfig config_;
   std::shared_ptr<FileSystem> fs_;
   std::unique_ptr<sql::Database> db_;
+  std::optional<s3::Client> s3_;  // tile blobs in S3 (config_.blobs_s3.bucket set), else files
   std::function<int64_t()> clock_;
   std::string blobs_dir_, tmp_dir_, uploads_dir_, logs_dir_;
 

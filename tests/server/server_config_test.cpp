@@ -46,6 +46,55 @@ TEST(ServerConfig, ExampleFileLoadsWithDocumentedValues) {
   EXPECT_EQ(c->storage.database_connections, d.storage.database_connections);
 }
 
+// storage.s3: keys parsed, the secret from its file (never from YAML), the access key from the
+// file or AWS_ACCESS_KEY_ID; a bucket without endpoint or credentials fails naming the key.
+TEST(ServerConfig, S3SettingsAndCredentials) {
+  hdmap::testing::TempDir dir;
+  ::unsetenv("AWS_ACCESS_KEY_ID");
+  ::unsetenv("AWS_SECRET_ACCESS_KEY");
+  std::ofstream(dir.path() + "/s3-secret") << "s3cr3t\n";
+  const std::string path = dir.path() + "/hdmap.yaml";
+  std::ofstream(path) << "storage:\n  s3:\n    endpoint: http://minio:9000\n    bucket: tiles\n    prefix: hdmap/\n"
+                         "    region: eu-central-1\n    path_style: false\n    create_bucket: true\n"
+                         "    access_key: AKIA1\n    secret_key_file: s3-secret\n    timeout_ms: 5000\n";
+  auto c = hdmap::server::LoadServerConfig(path);
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  auto sc = hdmap::server::MakeStoreConfig(*c);
+  ASSERT_TRUE(sc.ok()) << sc.status().ToString();
+  EXPECT_EQ(sc->blobs_s3.endpoint, "http://minio:9000");
+  EXPECT_EQ(sc->blobs_s3.bucket, "tiles");
+  EXPECT_EQ(sc->blobs_s3.prefix, "hdmap/");
+  EXPECT_EQ(sc->blobs_s3.region, "eu-central-1");
+  EXPECT_FALSE(sc->blobs_s3.path_style);
+  EXPECT_TRUE(sc->blobs_s3.create_bucket);
+  EXPECT_EQ(sc->blobs_s3.access_key, "AKIA1");
+  EXPECT_EQ(sc->blobs_s3.secret_key, "s3cr3t");
+  EXPECT_EQ(sc->blobs_s3.timeout_ms, 5000);
+
+  auto env_only = ParseServerConfig("storage:\n  s3:\n    endpoint: http://x:1\n    bucket: tiles\n");
+  ASSERT_TRUE(env_only.ok());
+  auto missing = hdmap::server::MakeStoreConfig(*env_only);
+  EXPECT_EQ(missing.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(missing.status().message().find("storage.s3.access_key"), std::string::npos) << missing.status().message();
+  ::setenv("AWS_ACCESS_KEY_ID", "AKIA2", 1);
+  ::setenv("AWS_SECRET_ACCESS_KEY", "from-env", 1);
+  auto from_env = hdmap::server::MakeStoreConfig(*env_only);
+  ASSERT_TRUE(from_env.ok()) << from_env.status().ToString();
+  EXPECT_EQ(from_env->blobs_s3.access_key, "AKIA2");
+  EXPECT_EQ(from_env->blobs_s3.secret_key, "from-env");
+  ::unsetenv("AWS_ACCESS_KEY_ID");
+  ::unsetenv("AWS_SECRET_ACCESS_KEY");
+
+  EXPECT_EQ(ParseServerConfig("storage:\n  s3:\n    bucket: tiles\n").status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(ParseServerConfig("storage:\n  s3:\n    secret_key: x\n").status().code(), StatusCode::kInvalidArgument)
+      << "no secret in the YAML";
+  EXPECT_EQ(ParseServerConfig("storage:\n  s3:\n    timeout_ms: 5\n").status().code(), StatusCode::kInvalidArgument);
+  // Without a bucket, tile blobs stay files: no credentials needed.
+  auto files = hdmap::server::MakeStoreConfig(*ParseServerConfig(""));
+  ASSERT_TRUE(files.ok());
+  EXPECT_TRUE(files->blobs_s3.bucket.empty());
+}
+
 // The PostgreSQL URL: from the file's key, from a secret file (trimmed, relative to the config),
 // else from HDMAP_DATABASE_URL; both keys at once, an unreadable or empty file fail naming the key.
 TEST(ServerConfig, TheDatabaseUrlComesFromTheConfigASecretFileOrTheEnvironment) {
@@ -86,6 +135,20 @@ TEST(ServerConfig, TheDatabaseUrlComesFromTheConfigASecretFileOrTheEnvironment) 
   ASSERT_TRUE(empty.ok());
   EXPECT_EQ(hdmap::server::MakeStoreConfig(*empty).status().code(), StatusCode::kInvalidArgument);
   EXPECT_EQ(ParseServerConfig("storage:\n  database_connections: 0\n").status().code(), StatusCode::kInvalidArgument);
+}
+
+// The fleet config of deploy/compose.yaml loads; its secrets are files the stack mounts (absent
+// here: resolving them fails naming the key, never printing a value).
+TEST(ServerConfig, FleetFileLoadsAndReadsItsSecretsFromFiles) {
+  auto c = hdmap::server::LoadServerConfig(std::string(HDMAP_SOURCE_DIR) + "/deploy/hdmap.fleet.yaml");
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  EXPECT_EQ(c->storage.s3.bucket, "hdmap-tiles");
+  EXPECT_EQ(c->storage.database_url_file, "/run/secrets/db_url");
+  EXPECT_EQ(c->storage.s3.secret_key_file, "/run/secrets/s3_secret");
+  EXPECT_EQ(c->workers.threads, 0);
+  auto sc = hdmap::server::MakeStoreConfig(*c);
+  EXPECT_EQ(sc.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(sc.status().message().find("storage.database_url_file"), std::string::npos) << sc.status().message();
 }
 
 TEST(ServerConfig, EmptyDocumentGivesDefaults) {

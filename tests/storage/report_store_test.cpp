@@ -243,7 +243,7 @@ TEST_P(ReportStoreTest, ListRegionsFilters) {
   HDMAP_EXPECT_CODE(stores_.reports->ListRegions(bad).status(), kNotFound);
 }
 
-INSTANTIATE_TEST_SUITE_P(Backends, ReportStoreTest, testing::kBackends, testing::BackendName);
+INSTANTIATE_TEST_SUITE_P(Backends, ReportStoreTest, testing::kBlobBackends, testing::BackendName);
 
 }  // namespace
 }  // namespace hdmap::storage

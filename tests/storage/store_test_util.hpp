@@ -5,8 +5,11 @@
 
 #include <sqlite3.h>
 
+#include <fstream>
 #include <memory>
+#include <optional>
 #include <ostream>
+#include <random>
 #include <string>
 
 #include "store_fixtures.hpp"
@@ -42,30 +45,67 @@ inline long long SqliteQueryInt(const std::string& path, const std::string& sql)
   return v;
 }
 
-/// Where a store test keeps its metadata: every store test runs on both.
-enum class Backend { kSqlite, kPostgres };
-inline const auto kBackends = ::testing::Values(Backend::kSqlite, Backend::kPostgres);
-inline std::string BackendName(const ::testing::TestParamInfo<Backend>& info) {
-  return info.param == Backend::kSqlite ? "Sqlite" : "Postgres";
+/// The first line of a file the S3 test server wrote (tools/s3-test.sh; the ctest fixture "s3").
+inline std::string S3ServerFile(const std::string& name) {
+  const std::string path = std::string(HDMAP_TEST_S3_DIR) + "/" + name;
+  std::ifstream f(path);
+  std::string line;
+  if (!std::getline(f, line)) {
+    throw std::runtime_error("no S3 test server (" + path + " missing): run through ctest, or tools/s3-test.sh start " +
+                             std::string(HDMAP_TEST_S3_DIR));
+  }
+  return line;
 }
-inline void PrintTo(Backend b, std::ostream* os) { *os << (b == Backend::kSqlite ? "Sqlite" : "Postgres"); }
 
-/// Base of the parameterised store tests: StoreConfig is ConfigFor plus, on kPostgres, this
-/// test's own fresh database (created on first use, dropped with the test).
+/// A fresh bucket (created at open) on the S3 test server, keys under "maps/"; `endpoint`
+/// overrides the server's (a proxy in front of it).
+inline S3Config TestBucket(const std::string& endpoint = "") {
+  std::random_device rd;
+  S3Config c;
+  c.endpoint = endpoint.empty() ? S3ServerFile("endpoint") : endpoint;
+  c.access_key = S3ServerFile("access_key");
+  c.secret_key = S3ServerFile("secret_key");
+  c.bucket = "hdmap-test-" + std::to_string(rd() % 1000000000u);
+  c.prefix = "maps/";
+  c.create_bucket = true;
+  return c;
+}
+
+/// Where a store test keeps its metadata and tile blobs: every store test runs on SQLite and
+/// PostgreSQL with blob files; the tile and report tests also on PostgreSQL with blobs in S3.
+enum class Backend { kSqlite, kPostgres, kPostgresS3 };
+inline const auto kBackends = ::testing::Values(Backend::kSqlite, Backend::kPostgres);
+inline const auto kBlobBackends = ::testing::Values(Backend::kSqlite, Backend::kPostgres, Backend::kPostgresS3);
+inline const char* BackendLabel(Backend b) {
+  return b == Backend::kSqlite ? "Sqlite" : b == Backend::kPostgres ? "Postgres" : "PostgresS3";
+}
+inline std::string BackendName(const ::testing::TestParamInfo<Backend>& info) { return BackendLabel(info.param); }
+inline void PrintTo(Backend b, std::ostream* os) { *os << BackendLabel(b); }
+
+/// Base of the parameterised store tests: StoreConfig is ConfigFor plus, on PostgreSQL, this
+/// test's own fresh database (created on first use, dropped with the test) and, on kPostgresS3,
+/// its own bucket.
 class BackendTest : public ::testing::TestWithParam<Backend> {
  protected:
   EmbeddedStoreConfig StoreConfig(const std::string& root, std::shared_ptr<FileSystem> fs = nullptr,
                                   std::function<int64_t()> clock = nullptr) {
     EmbeddedStoreConfig c = ConfigFor(root, std::move(fs), std::move(clock));
-    if (GetParam() == Backend::kPostgres) {
+    if (GetParam() != Backend::kSqlite) {
       if (!pg_) pg_ = std::make_unique<hdmap::testing::PgDatabase>();
       c.database_url = pg_->url();
     }
+    if (GetParam() == Backend::kPostgresS3) {
+      if (!bucket_) bucket_ = TestBucket();
+      c.blobs_s3 = *bucket_;
+    }
     return c;
   }
+  /// Tile blobs are files under the root (not S3).
+  bool BlobFiles() const { return GetParam() != Backend::kPostgresS3; }
 
  private:
   std::unique_ptr<hdmap::testing::PgDatabase> pg_;
+  std::optional<S3Config> bucket_;
 };
 
 }  // namespace hdmap::storage::testing

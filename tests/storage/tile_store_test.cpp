@@ -142,7 +142,8 @@ TEST_P(TileStoreTest, BlobsRoundTripWithTheirContentHashes) {
   EXPECT_TRUE(decoded->tile.Equals(MakeTile(k, 7)));
   HDMAP_EXPECT_CODE(stores_.tiles->ReadTileBlob("m1", k, 1, 3).status(), kInvalidArgument);
 
-  // Layout: blobs/ab/cdef... named by the SHA-256 of the bytes.
+  // Layout: blobs/ab/cdef... named by the SHA-256 of the bytes (S3: s3_blob_test).
+  if (!BlobFiles()) return;
   std::ifstream f(BlobFile(w.exact_blob), std::ios::binary);
   ASSERT_TRUE(f.good());
   std::string on_disk((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
@@ -150,6 +151,7 @@ TEST_P(TileStoreTest, BlobsRoundTripWithTheirContentHashes) {
 }
 
 TEST_P(TileStoreTest, IdenticalContentSharesOneBlobFile) {
+  if (!BlobFiles()) GTEST_SKIP() << "blob files only; objects in S3: s3_blob_test";
   const TileKey k{0, 0};
   const TileWrite w = MakeWrite("m1", k, 1);
   Commit("job-1", {w});
@@ -432,6 +434,7 @@ TEST_P(TileStoreTest, ChangedSinceReturnsTheLatestPerTileIncludingDeletions) {
 }
 
 TEST_P(TileStoreTest, ACorruptOrMissingBlobIsDataLoss) {
+  if (!BlobFiles()) GTEST_SKIP() << "blob files only; damaged objects in S3: s3_blob_test";
   const TileKey k{0, 0};
   const TileWrite w = MakeWrite("m1", k, 1);
   Commit("job-1", {w});
@@ -606,7 +609,7 @@ TEST_P(TileStoreTest, StoresOpeningAtOnceMigrateOnce) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(Backends, TileStoreTest, testing::kBackends, testing::BackendName);
+INSTANTIATE_TEST_SUITE_P(Backends, TileStoreTest, testing::kBlobBackends, testing::BackendName);
 
 }  // namespace
 }  // namespace hdmap::storage

@@ -54,6 +54,11 @@ class TcpProxy {
   /// (once). New connections are forwarded normally.
   void CutAfter(int64_t bytes) { budget_.store(bytes); }
   void CutNow() { epoch_.fetch_add(1); }
+  /// While down, open connections are cut and new ones closed at once (an outage of the target).
+  void SetDown(bool down) {
+    down_.store(down);
+    if (down) CutNow();
+  }
   int accepted() const { return accepted_.load(); }
   int cuts() const { return cuts_.load(); }
   uint64_t forwarded_to_server() const { return to_server_.load(); }
@@ -64,6 +69,10 @@ class TcpProxy {
       const int c = ::accept(listen_fd_, nullptr, nullptr);
       if (c < 0) {
         if (stop_.load()) return;
+        continue;
+      }
+      if (down_.load()) {
+        ::close(c);
         continue;
       }
       const int s = ::socket(AF_INET, SOCK_STREAM, 0);
@@ -143,6 +152,7 @@ class TcpProxy {
   std::atomic<bool> stop_{false};
   std::atomic<int64_t> budget_{-1};
   std::atomic<uint64_t> epoch_{0};
+  std::atomic<bool> down_{false};
   std::atomic<int> accepted_{0}, cuts_{0};
   std::atomic<uint64_t> to_server_{0};
   std::thread accept_thread_;

@@ -6,14 +6,15 @@ hdmap_add_test(pipeline_test
   LABELS integration)
 
 # hdmapd's in-process worker and hdmap-worker processes through the real server and client, on
-# SQLite and on PostgreSQL (two replicas, two workers).
+# SQLite and on PostgreSQL + S3 (two replicas, two workers).
 hdmap_add_test(worker_service_test
   SOURCES worker_service_test.cpp
   DEPS hdmap::server hdmap::client hdmap::sim hdmap::import hdmap::codec hdmap::proto PostgreSQL::PostgreSQL
   LABELS integration
-  PROPERTIES FIXTURES_REQUIRED postgres)
+  PROPERTIES FIXTURES_REQUIRED "postgres;s3")
 target_compile_definitions(worker_service_test PRIVATE HDMAP_WORKER_BINARY="$<TARGET_FILE:hdmap-worker>"
-                                                       HDMAP_TEST_PG_DIR="${HDMAP_TEST_PG_DIR}")
+                                                       HDMAP_TEST_PG_DIR="${HDMAP_TEST_PG_DIR}"
+                                                       HDMAP_TEST_S3_DIR="${HDMAP_TEST_S3_DIR}")
 add_dependencies(worker_service_test hdmap-worker hdmapd)
 
 # The persisted change-region payload: round trip, golden file, damaged bytes.

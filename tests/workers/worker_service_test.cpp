@@ -41,7 +41,10 @@ struct Service {
   std::string drive_log;
 };
 
-void StartService(const std::string& name, int threads, Service* svc, const std::string& database_url = "") {
+// With `database_url`, metadata in PostgreSQL; with `s3_yaml` (a `storage.s3` section's body,
+// indented), tile blobs in that bucket.
+void StartService(const std::string& name, int threads, Service* svc, const std::string& database_url = "",
+                  const std::string& s3_yaml = "") {
   svc->dir = fs::temp_directory_path() / ("hdmap-" + name + "-" + std::to_string(::getpid()));
   const std::string& dir = svc->dir;
   fs::remove_all(dir);
@@ -70,6 +73,11 @@ void StartService(const std::string& name, int threads, Service* svc, const std:
   sc.storage.root = dir + "/store";
   sc.storage.fsync = false;
   sc.storage.database_url = database_url;
+  if (!s3_yaml.empty()) {
+    auto parsed = server::ParseServerConfig("storage:\n  s3:\n" + s3_yaml);
+    ASSERT_TRUE(parsed.ok()) << parsed.status().ToString();
+    sc.storage.s3 = parsed->storage.s3;
+  }
   sc.auth.enabled = false;
   sc.log_level = "warn";
   sc.workers.threads = threads;
@@ -178,11 +186,13 @@ TEST(WorkerService, HdmapdProcessesAnUploadedLogWithItsOwnWorker) {
 
 // hdmap-worker as a process of its own over the same store: hdmapd runs no workers
 // (workers.threads 0), so the uploaded log's job waits until a worker process leases it.
-std::string WriteWorkerConfig(const std::string& dir, const std::string& database_url = "") {
+std::string WriteWorkerConfig(const std::string& dir, const std::string& database_url = "",
+                              const std::string& s3_yaml = "") {
   const std::string path = dir + "/worker.yaml";
   std::ofstream out(path);
   out << "server:\n  log_level: info\nstorage:\n  root: store\n  fsync: false\n";
   if (!database_url.empty()) out << "  database_url: \"" << database_url << "\"\n";
+  if (!s3_yaml.empty()) out << "  s3:\n" << s3_yaml;
   out << "workers:\n  concurrency: 1\n  pipeline_threads: 2\n  heartbeat_ms: 200\n";
   return path;
 }
@@ -254,20 +264,35 @@ TEST(WorkerService, SigtermDrainsAWorkerProcessAndItsJobGoesBackToTheQueueForThe
   fs::remove_all(svc.dir);
 }
 
-// The scale-out shape on one machine: metadata in PostgreSQL, two hdmapd replicas (this test's
-// in-process server and an hdmapd process) and two hdmap-worker processes over it. Uploads
-// through one replica, the job runs once on one of the workers, and both replicas serve the same
-// map version, tiles and report.
+// The scale-out shape on one machine: metadata in PostgreSQL, tile blobs in S3 (Swift with
+// s3api), two hdmapd replicas (this test's in-process server and an hdmapd process) and two
+// hdmap-worker processes over them. Uploads through one replica, the job runs once on one of the
+// workers, and both replicas serve the same map version, tiles and report; no tile blob is a
+// file under the store's root.
 TEST(WorkerService, TwoReplicasAndTwoWorkerProcessesShareOnePostgresStore) {
   ::hdmap::testing::PgDatabase db;
+  const auto line = [](const std::string& name) {
+    std::ifstream f(std::string(HDMAP_TEST_S3_DIR) + "/" + name);
+    std::string v;
+    std::getline(f, v);
+    EXPECT_FALSE(v.empty()) << "no S3 test server: run through ctest (fixture s3)";
+    return v;
+  };
+  const std::string secret_file =
+      (fs::temp_directory_path() / ("hdmap-s3-secret-" + std::to_string(::getpid()))).string();
+  std::ofstream(secret_file) << line("secret_key") << "\n";
+  const std::string s3_yaml = "    endpoint: \"" + line("endpoint") + "\"\n    bucket: hdmap-e2e-" +
+                              std::to_string(::getpid()) + "\n    create_bucket: true\n    access_key: \"" +
+                              line("access_key") + "\"\n    secret_key_file: \"" + secret_file + "\"\n";
   Service svc;
-  ASSERT_NO_FATAL_FAILURE(StartService("worker-pg", 0, &svc, db.url()));
+  ASSERT_NO_FATAL_FAILURE(StartService("worker-pg", 0, &svc, db.url(), s3_yaml));
   const std::string replica_yaml = svc.dir + "/replica.yaml";
   {
     std::ofstream out(replica_yaml);
     out << "server:\n  listen: 127.0.0.1:0\n  log_level: warn\nstorage:\n  root: store\n  fsync: false\n"
            "  database_url: \""
-        << db.url() << "\"\nauth:\n  enabled: false\nworkers:\n  threads: 0\n";
+        << db.url() << "\"\n  s3:\n"
+        << s3_yaml << "auth:\n  enabled: false\nworkers:\n  threads: 0\n";
   }
   testing::ServerProcess replica(std::string(HDMAP_BINARY_DIR) + "/server/hdmapd", {"--config", replica_yaml},
                                  svc.dir + "/replica.stderr");
@@ -279,7 +304,7 @@ TEST(WorkerService, TwoReplicasAndTwoWorkerProcessesShareOnePostgresStore) {
 
   auto up = other->UploadLog(svc.drive_log);
   ASSERT_TRUE(up.ok()) << up.status().ToString();
-  const std::string config = WriteWorkerConfig(svc.dir, db.url());
+  const std::string config = WriteWorkerConfig(svc.dir, db.url(), s3_yaml);
   testing::ServerProcess w1(HDMAP_WORKER_BINARY, {"--config", config, "--worker-id", "w1"}, svc.dir + "/w1.stderr",
                             /*print_port=*/false);
   testing::ServerProcess w2(HDMAP_WORKER_BINARY, {"--config", config, "--worker-id", "w2"}, svc.dir + "/w2.stderr",
@@ -319,8 +344,18 @@ TEST(WorkerService, TwoReplicasAndTwoWorkerProcessesShareOnePostgresStore) {
     EXPECT_EQ(a->tiles(i).compact_hash(), b->tiles(i).compact_hash());
     EXPECT_EQ(a->tiles(i).version(), b->tiles(i).version());
   }
+  hdmap::v1::GetTileRequest gt;
+  gt.set_map_id("svc");
+  *gt.mutable_key() = a->tiles(0).key();
+  auto blob = other->GetTile(gt);
+  ASSERT_TRUE(blob.ok()) << blob.status().ToString();
+  EXPECT_EQ(blob->info().compact_hash(), a->tiles(0).compact_hash());
+  for (const auto& e : fs::recursive_directory_iterator(svc.dir + "/store/blobs")) {
+    EXPECT_TRUE(e.is_directory()) << e.path() << ": tile blobs belong in the bucket";
+  }
   svc.server->Shutdown();
   fs::remove_all(svc.dir);
+  fs::remove(secret_file);
 }
 
 }  // namespace

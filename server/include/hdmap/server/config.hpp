@@ -26,6 +26,21 @@
 
 namespace hdmap::server {
 
+/// `storage.s3`: tile blobs in an S3-compatible bucket (storage::S3Config). The secret never
+/// sits in this file: `secret_key_file` (a mounted secret), else the environment variable
+/// AWS_SECRET_ACCESS_KEY; `access_key` else AWS_ACCESS_KEY_ID.
+struct S3StorageConfig {
+  std::string endpoint;  ///< "https://s3.eu-central-1.amazonaws.com", "http://minio:9000"
+  std::string region = "us-east-1";
+  std::string bucket;  ///< empty: tile blobs are files under storage.root
+  std::string prefix;  ///< key prefix, e.g. "hdmap/"
+  bool path_style = true;
+  bool create_bucket = false;
+  std::string access_key;
+  std::string secret_key_file;
+  int64_t timeout_ms = 30000;  ///< per request, [100, 600000]
+};
+
 struct StorageConfig {
   /// Directory of the embedded store (SQLite + blobs + logs + uploads). Empty: no storage; the
   /// server then answers only GetServerInfo and health (every other RPC: FAILED_PRECONDITION).
@@ -39,6 +54,7 @@ struct StorageConfig {
   std::string database_url;
   std::string database_url_file;
   int database_connections = 8;  ///< PostgreSQL sessions per process, [1, 256]
+  S3StorageConfig s3;
 };
 
 struct AuthConfig {
@@ -120,9 +136,9 @@ Status ValidateServerConfig(const ServerConfig& config);
 
 /// The settings of one job worker (hdmapd's in-process ones and hdmap-worker's) from `workers`.
 workers::WorkerConfig MakeWorkerConfig(const WorkersConfig& w, std::string worker_id);
-/// The store's settings from `storage` (and limits.max_upload_bytes), the database URL resolved
-/// from its file or the environment. Errors: INVALID_ARGUMENT (database_url_file unreadable or
-/// empty).
+/// The store's settings from `storage` (and limits.max_upload_bytes), the database URL and the
+/// S3 credentials resolved from their files or the environment. Errors: INVALID_ARGUMENT (a
+/// file unreadable or empty; S3 credentials missing).
 Result<storage::EmbeddedStoreConfig> MakeStoreConfig(const ServerConfig& c);
 
 }  // namespace hdmap::server

@@ -371,6 +371,22 @@ class ReportStore {
 /// Version of the SQLite schema this binary writes (docs/storage.md lists the history).
 inline constexpr int kEmbeddedSchemaVersion = 4;
 
+/// An S3-compatible bucket for the tile blobs (AWS S3, MinIO, Ceph RGW, Swift's s3api), signed
+/// with AWS Signature V4. Objects are immutable and content-addressed:
+/// `<prefix>blobs/<first 2 hex digits of the SHA-256>/<other 62>`, so any CDN or cache may serve
+/// them; every read is checked against its recorded size and content hash.
+struct S3Config {
+  std::string endpoint;                ///< "https://s3.eu-central-1.amazonaws.com", "http://minio:9000"
+  std::string region = "us-east-1";    ///< the SigV4 signing region
+  std::string bucket;                  ///< empty: tile blobs are files under root/blobs
+  std::string prefix;                  ///< key prefix, e.g. "hdmap/" ([A-Za-z0-9/._-])
+  std::string access_key, secret_key;  ///< never logged
+  bool path_style = true;              ///< endpoint/bucket/key; false: bucket.endpoint-host/key
+  bool create_bucket = false;          ///< create the bucket at open when it does not exist
+  int64_t timeout_ms = 30000;          ///< per request, >= 100
+  int attempts = 4;                    ///< tries of a request failing transiently (5xx, 429, network)
+};
+
 struct EmbeddedStoreConfig {
   std::string root;  ///< directory: hdmap.db (SQLite, WAL) + blobs/ + logs/ + uploads/
   /// Where the metadata lives. Empty: SQLite at <root>/hdmap.db, the embedded default. A libpq
@@ -379,7 +395,11 @@ struct EmbeddedStoreConfig {
   /// at open under an advisory lock; docs/storage.md). Blobs, logs and uploads stay under `root`,
   /// which those processes must then share. Never logged (it may hold a password).
   std::string database_url;
-  int database_connections = 8;    ///< PostgreSQL sessions per process, [1, 256]
+  int database_connections = 8;  ///< PostgreSQL sessions per process, [1, 256]
+  /// Tile blobs in this bucket when `blobs_s3.bucket` is set (checked at open: reachable, the
+  /// credentials accepted), else files under root/blobs. A commit PUTs its blobs (each PUT
+  /// acknowledged is durable) before the transaction that names them.
+  S3Config blobs_s3;
   bool fsync = true;               ///< false only in benchmarks/tests that say so
   int64_t busy_timeout_ms = 5000;  ///< SQLite busy timeout
   /// The file layer for blobs, uploads and logs (null: PosixFileSystem()). Tests hook it.
