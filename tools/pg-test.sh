@@ -5,7 +5,8 @@
 #                                create database "hdmap", write the connection URI to DIR/url
 #   tools/pg-test.sh stop DIR    stop it and remove DIR
 #
-# Trust authentication on 127.0.0.1 only, fsync off (test data), socket in DIR. Run as root, the
+# Trust authentication on 127.0.0.1 only, fsync off (test data; PG_FSYNC=on for benchmarks that
+# compare durable commits), socket in DIR. Run as root, the
 # server runs as the "postgres" user (initdb refuses root). The binaries come from Debian's
 # postgresql-15 (deploy/apt-packages.txt). ctest starts and stops it as a fixture (tests/storage).
 set -euo pipefail
@@ -28,6 +29,8 @@ case "$cmd" in
     [[ "$(id -u)" == 0 ]] && chown -R postgres: "$dir"
     as_pg "$bin/initdb" -D "$dir/data" -A trust -U postgres -E UTF8 --locale=C.UTF-8 >"$dir/initdb.log" 2>&1 ||
       { cat "$dir/initdb.log" >&2; exit 1; }
+    durability="-c fsync=off -c synchronous_commit=off -c full_page_writes=off"
+    [[ "${PG_FSYNC:-off}" == on ]] && durability="-c fsync=on -c synchronous_commit=on"
     port=""
     for _ in $(seq 1 20); do
       p=$((20000 + RANDOM % 20000))
@@ -35,7 +38,7 @@ case "$cmd" in
     done
     [[ -n "$port" ]] || { echo "$0: no free port" >&2; exit 1; }
     as_pg "$bin/pg_ctl" -D "$dir/data" -l "$dir/data/server.log" -w -t 60 \
-      -o "-p $port -k $dir/sock -c listen_addresses=127.0.0.1 -c fsync=off -c synchronous_commit=off -c full_page_writes=off -c max_connections=200" \
+      -o "-p $port -k $dir/sock -c listen_addresses=127.0.0.1 $durability -c max_connections=200" \
       start >/dev/null || { cat "$dir/data/server.log" >&2; exit 1; }
     as_pg "$bin/psql" -q -h 127.0.0.1 -p "$port" -U postgres -d postgres -c "CREATE DATABASE hdmap" >/dev/null
     echo "postgresql://postgres@127.0.0.1:$port/hdmap" >"$dir/url"

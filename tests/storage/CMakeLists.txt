@@ -17,7 +17,7 @@ hdmap_add_test(store_test
           durability_test.cpp schema_test.cpp crash_test.cpp s3_blob_test.cpp
   DEPS hdmap::storage hdmap::codec SQLite::SQLite3 PostgreSQL::PostgreSQL CURL::libcurl OpenSSL::Crypto
   LABELS unit
-  PROPERTIES FIXTURES_REQUIRED "postgres;s3")
+  PROPERTIES FIXTURES_REQUIRED services)
 target_compile_definitions(store_test PRIVATE HDMAP_STORE_CRASH_CHILD="$<TARGET_FILE:store_crash_child>"
                                               HDMAP_TEST_PG_DIR="${HDMAP_TEST_PG_DIR}"
                                               HDMAP_TEST_S3_DIR="${HDMAP_TEST_S3_DIR}")

@@ -11,7 +11,7 @@ hdmap_add_test(worker_service_test
   SOURCES worker_service_test.cpp
   DEPS hdmap::server hdmap::client hdmap::sim hdmap::import hdmap::codec hdmap::proto PostgreSQL::PostgreSQL
   LABELS integration
-  PROPERTIES FIXTURES_REQUIRED "postgres;s3")
+  PROPERTIES FIXTURES_REQUIRED services)
 target_compile_definitions(worker_service_test PRIVATE HDMAP_WORKER_BINARY="$<TARGET_FILE:hdmap-worker>"
                                                        HDMAP_TEST_PG_DIR="${HDMAP_TEST_PG_DIR}"
                                                        HDMAP_TEST_S3_DIR="${HDMAP_TEST_S3_DIR}")

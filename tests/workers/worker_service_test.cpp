@@ -187,13 +187,14 @@ TEST(WorkerService, HdmapdProcessesAnUploadedLogWithItsOwnWorker) {
 // hdmap-worker as a process of its own over the same store: hdmapd runs no workers
 // (workers.threads 0), so the uploaded log's job waits until a worker process leases it.
 std::string WriteWorkerConfig(const std::string& dir, const std::string& database_url = "",
-                              const std::string& s3_yaml = "") {
+                              const std::string& s3_yaml = "", int64_t lease_ms = 0) {
   const std::string path = dir + "/worker.yaml";
   std::ofstream out(path);
   out << "server:\n  log_level: info\nstorage:\n  root: store\n  fsync: false\n";
   if (!database_url.empty()) out << "  database_url: \"" << database_url << "\"\n";
   if (!s3_yaml.empty()) out << "  s3:\n" << s3_yaml;
   out << "workers:\n  concurrency: 1\n  pipeline_threads: 2\n  heartbeat_ms: 200\n";
+  if (lease_ms > 0) out << "  lease_ms: " << lease_ms << "\n";
   return path;
 }
 
@@ -266,9 +267,9 @@ TEST(WorkerService, SigtermDrainsAWorkerProcessAndItsJobGoesBackToTheQueueForThe
 
 // The scale-out shape on one machine: metadata in PostgreSQL, tile blobs in S3 (Swift with
 // s3api), two hdmapd replicas (this test's in-process server and an hdmapd process) and two
-// hdmap-worker processes over them. Uploads through one replica, the job runs once on one of the
-// workers, and both replicas serve the same map version, tiles and report; no tile blob is a
-// file under the store's root.
+// hdmap-worker processes over them. Uploads through one replica; the first worker is killed
+// (SIGKILL) mid-job, the second leases it when the lease expires and commits it once; both
+// replicas serve the same map version, tiles and report; no tile blob is a file under the root.
 TEST(WorkerService, TwoReplicasAndTwoWorkerProcessesShareOnePostgresStore) {
   ::hdmap::testing::PgDatabase db;
   const auto line = [](const std::string& name) {
@@ -304,25 +305,30 @@ TEST(WorkerService, TwoReplicasAndTwoWorkerProcessesShareOnePostgresStore) {
 
   auto up = other->UploadLog(svc.drive_log);
   ASSERT_TRUE(up.ok()) << up.status().ToString();
-  const std::string config = WriteWorkerConfig(svc.dir, db.url(), s3_yaml);
-  testing::ServerProcess w1(HDMAP_WORKER_BINARY, {"--config", config, "--worker-id", "w1"}, svc.dir + "/w1.stderr",
-                            /*print_port=*/false);
+  const std::string config = WriteWorkerConfig(svc.dir, db.url(), s3_yaml, /*lease_ms=*/2000);
+  {
+    // The first worker is killed (SIGKILL: no drain) in the middle of the job...
+    testing::ServerProcess w1(HDMAP_WORKER_BINARY, {"--config", config, "--worker-id", "w1"}, svc.dir + "/w1.stderr",
+                              /*print_port=*/false);
+    const hdmap::v1::Job running = WaitForJob(*svc.client, up->job_id, std::chrono::minutes(2), [](const auto& j) {
+      return j.state() == hdmap::v1::JOB_RUNNING && !j.progress().stage().empty() && j.progress().stage() != "register";
+    });
+    ASSERT_EQ(running.state(), hdmap::v1::JOB_RUNNING) << w1.Stderr();
+    w1.Kill();
+    auto info = other->GetMapInfo("svc");
+    ASSERT_TRUE(info.ok());
+    EXPECT_EQ(info->map_version(), svc.base_version);  // nothing committed
+  }
+  // ...the second leases it once the lease expires and finishes it: applied once.
   testing::ServerProcess w2(HDMAP_WORKER_BINARY, {"--config", config, "--worker-id", "w2"}, svc.dir + "/w2.stderr",
                             /*print_port=*/false);
   const hdmap::v1::Job job = WaitForJob(*svc.client, up->job_id, std::chrono::minutes(3));
-  ASSERT_EQ(job.state(), hdmap::v1::JOB_SUCCEEDED) << job.error() << "\n" << w1.Stderr() << w2.Stderr();
-  EXPECT_EQ(job.attempts(), 1u);
+  ASSERT_EQ(job.state(), hdmap::v1::JOB_SUCCEEDED) << job.error() << "\n" << w2.Stderr();
+  EXPECT_EQ(job.attempts(), 2u);
   EXPECT_EQ(job.result().map_version(), svc.base_version + 1);
   EXPECT_GT(job.result().tiles_updated(), 0u);
-  EXPECT_EQ(w1.Terminate(), 0);
   EXPECT_EQ(w2.Terminate(), 0);
-  const std::string logs = w1.Stderr() + w2.Stderr();
-  size_t leased = 0;
-  for (size_t at = logs.find("event=job_leased job=" + up->job_id); at != std::string::npos;
-       at = logs.find("event=job_leased job=" + up->job_id, at + 1)) {
-    ++leased;
-  }
-  EXPECT_EQ(leased, 1u) << logs;
+  EXPECT_NE(w2.Stderr().find("event=job_succeeded job=" + up->job_id), std::string::npos) << w2.Stderr();
 
   for (client::MapClient* c : {svc.client.get(), other.get()}) {
     auto info = c->GetMapInfo("svc");
