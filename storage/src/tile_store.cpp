@@ -319,6 +319,13 @@ class SqliteTileStore final : public TileStore {
     const int64_t now = e_->Now();
     uint64_t new_version = 0;
     HDMAP_RETURN_IF_ERROR(e_->db().Write([&](sql::Connection& c) -> Status {
+      // Lock the map row first: commits to one map queue here (PostgreSQL: the later one is
+      // aborted for the conflict and re-run on the new state) instead of colliding later on the
+      // map version's unique index, which would be a constraint error, not a retry.
+      {
+        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("UPDATE maps SET map_version = map_version WHERE map_id = ?1"));
+        HDMAP_RETURN_IF_ERROR(s.Bind(1, commit.map_id).Run());
+      }
       HDMAP_ASSIGN_OR_RETURN(MapInfo current, LoadMap(c, commit.map_id));
       HDMAP_ASSIGN_OR_RETURN(uint64_t at, AppliedAt(c, commit.map_id, commit.job_id));
       if (at != 0) return AlreadyApplied(commit, at);

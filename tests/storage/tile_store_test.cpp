@@ -583,6 +583,50 @@ TEST_P(TileStoreTest, RacingJobsOnOneTileFromTwoInstancesNeverLoseAnUpdate) {
   EXPECT_EQ(tile->version, static_cast<uint64_t>(1 + won_total));
 }
 
+// Writers that keep retrying on ABORTED (read the latest version, commit on it) from two
+// instances: every commit lands once, no update is lost, and the only error a writer ever sees is
+// ABORTED (never a constraint error from two commits taking the same map version).
+TEST_P(TileStoreTest, ContendedCompareAndSwapWritersFromTwoInstancesAllLand) {
+  auto second = OpenEmbeddedStore(StoreConfig(dir_.path()));
+  ASSERT_TRUE(second.ok()) << second.status().ToString();
+  ASSERT_EQ(Commit("base", {MakeWrite("m1", {0, 0}, 1)}), 1u);
+  constexpr int kWriters = 4, kEach = 8;
+  std::vector<std::string> errors(kWriters);
+  std::vector<std::thread> threads;
+  for (int w = 0; w < kWriters; ++w) {
+    threads.emplace_back([&, w] {
+      TileStore& store = w % 2 == 0 ? *stores_.tiles : *second->tiles;
+      const TileWrite content = MakeWrite("m1", {0, 0}, 50 + w);
+      for (int i = 0; i < kEach && errors[w].empty(); ++i) {
+        while (true) {
+          auto latest = store.GetTileInfo("m1", {0, 0});
+          if (!latest.ok()) {
+            errors[w] = latest.status().ToString();
+            break;
+          }
+          JobCommit c;
+          c.map_id = "m1";
+          c.job_id = testing::Num("cas-", w * 100 + i);
+          c.tiles = {content};
+          c.tiles[0].base_version = latest->version;
+          auto r = store.CommitJob(c);
+          if (r.ok()) break;
+          if (r.status().code() != StatusCode::kAborted) {
+            errors[w] = r.status().ToString();
+            break;
+          }
+        }
+      }
+    });
+  }
+  for (auto& t : threads) t.join();
+  for (const std::string& e : errors) EXPECT_EQ(e, "");
+  auto tile = second->tiles->GetTileInfo("m1", {0, 0});
+  ASSERT_TRUE(tile.ok());
+  EXPECT_EQ(tile->version, static_cast<uint64_t>(1 + kWriters * kEach));
+  EXPECT_EQ(second->tiles->GetMap("m1")->map_version, static_cast<uint64_t>(1 + kWriters * kEach));
+}
+
 // Several processes starting at once against one fresh database migrate it once.
 TEST_P(TileStoreTest, StoresOpeningAtOnceMigrateOnce) {
   ::hdmap::testing::TempDir root;

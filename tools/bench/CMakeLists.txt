@@ -2,8 +2,10 @@
 if(HDMAP_BUILD_BENCH)
   hdmap_add_executable(hdmap-bench
     SOURCES bench_main.cpp ndt_bench.cpp logio_bench.cpp codec_bench.cpp layout_bench.cpp service_bench.cpp
+            store_bench.cpp
     DEPS hdmap::core hdmap::cloud_io hdmap::pcl CLI11::CLI11 nlohmann_json::nlohmann_json TBB::tbb hdmap::logio hdmap::codec OpenVDB::openvdb hdmap::mapdir
-         hdmap::server hdmap::client hdmap::proto)
+         hdmap::server hdmap::client hdmap::proto hdmap::storage hdmap::digest)
+  target_compile_definitions(hdmap-bench PRIVATE HDMAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   # The pipeline benchmark is its own executable without PCL (pipeline_bench.cpp says why);
   # `hdmap-bench pipeline` runs it.
   hdmap_add_executable(hdmap-bench-pipeline

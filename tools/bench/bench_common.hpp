@@ -40,6 +40,7 @@ void AddLogioBench(CLI::App& app);
 void AddCodecBench(CLI::App& app);
 void AddLayoutBench(CLI::App& app);
 void AddServiceBench(CLI::App& app);
+void AddStoreBench(CLI::App& app);
 /// `hdmap-bench pipeline ARGS...`: runs the sibling executable hdmap-bench-pipeline with ARGS.
 void AddPipelineBench(CLI::App& app);
 /// The options of hdmap-bench-pipeline (pipeline_bench.cpp).

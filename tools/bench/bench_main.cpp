@@ -40,6 +40,7 @@ int main(int argc, char** argv) {
   hdmap::bench::AddCodecBench(app);
   hdmap::bench::AddLayoutBench(app);
   hdmap::bench::AddServiceBench(app);
+  hdmap::bench::AddStoreBench(app);
   hdmap::bench::AddPipelineBench(app);
   CLI11_PARSE(app, argc, argv);
   return hdmap::bench::g_exit_code;
