@@ -20,6 +20,7 @@
 #include "hdmap/tools/sim/output.hpp"
 #include "testing/pg_database.hpp"
 #include "testing/server_process.hpp"
+#include "testing/tcp_proxy.hpp"
 
 namespace hdmap::workers {
 namespace {
@@ -267,7 +268,8 @@ TEST(WorkerService, SigtermDrainsAWorkerProcessAndItsJobGoesBackToTheQueueForThe
 
 // The scale-out shape on one machine: metadata in PostgreSQL, tile blobs in S3 (Swift with
 // s3api), two hdmapd replicas (this test's in-process server and an hdmapd process) and two
-// hdmap-worker processes over them. Uploads through one replica; the first worker is killed
+// hdmap-worker processes over them. An upload cut off from one replica resumes through the other;
+// the first worker is killed
 // (SIGKILL) mid-job, the second leases it when the lease expires and commits it once; both
 // replicas serve the same map version, tiles and report; no tile blob is a file under the root.
 TEST(WorkerService, TwoReplicasAndTwoWorkerProcessesShareOnePostgresStore) {
@@ -303,8 +305,39 @@ TEST(WorkerService, TwoReplicasAndTwoWorkerProcessesShareOnePostgresStore) {
   ASSERT_TRUE(seen.ok()) << seen.status().ToString();
   EXPECT_EQ(seen->map_version(), svc.base_version);  // the import through the first replica
 
-  auto up = other->UploadLog(svc.drive_log);
+  // The upload starts through the first replica, which becomes unreachable halfway (a proxy in
+  // front of it goes down); the vehicle resumes it through the second from the durable offset.
+  const uint64_t size = fs::file_size(svc.drive_log);
+  ASSERT_GT(size, 1u << 20);
+  ::hdmap::testing::TcpProxy to_a(svc.server->port());
+  auto via_a = client::MapClient::Connect("127.0.0.1:" + std::to_string(to_a.port()));
+  client::UploadOptions uo;
+  uo.chunk_bytes = 64 << 10;
+  uo.window_bytes = 256 << 10;
+  uo.max_attempts = 2;
+  uint64_t acked_on_a = 0;
+  uo.on_progress = [&](const client::UploadProgress& p) {
+    acked_on_a = std::max(acked_on_a, p.acked_bytes);
+    if (p.acked_bytes >= size / 2) to_a.SetDown(true);
+  };
+  auto cut = via_a->UploadLog(svc.drive_log, uo);
+  ASSERT_FALSE(cut.ok());
+  EXPECT_EQ(cut.status().code(), StatusCode::kUnavailable) << cut.status().ToString();
+  ASSERT_GE(acked_on_a, size / 2);
+  ASSERT_LT(acked_on_a, size);
+  uint64_t resumed_from = 0;
+  client::UploadOptions ub;
+  ub.chunk_bytes = 64 << 10;
+  ub.on_progress = [&](const client::UploadProgress& p) { resumed_from = std::max(resumed_from, p.resumed_from); };
+  auto up = other->UploadLog(svc.drive_log, ub);
   ASSERT_TRUE(up.ok()) << up.status().ToString();
+  EXPECT_FALSE(up->duplicate);
+  // The second replica went on near where the first stopped: at its last validation checkpoint,
+  // which the first saved in the store when its stream ended (a frame before the durable offset
+  // at most; docs/api.md "Resume").
+  EXPECT_GT(resumed_from, size / 4);
+  EXPECT_GE(resumed_from + (1u << 20), acked_on_a);
+  EXPECT_LE(up->bytes_sent, size - resumed_from + (256u << 10));
   const std::string config = WriteWorkerConfig(svc.dir, db.url(), s3_yaml, /*lease_ms=*/2000);
   {
     // The first worker is killed (SIGKILL: no drain) in the middle of the job...
