@@ -30,5 +30,6 @@ hdmap_add_library(hdmap_storage
     src/job_queue.cpp
     src/report_store.cpp
     src/embedded_store.cpp
+    src/copy_store.cpp
   PUBLIC_DEPS hdmap::core
   PRIVATE_DEPS hdmap::codec hdmap::digest SQLite::SQLite3 PostgreSQL::PostgreSQL CURL::libcurl Threads::Threads)

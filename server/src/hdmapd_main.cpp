@@ -4,6 +4,7 @@
 // message, uploads checkpointed, in-flight calls finish within server.shutdown_grace_ms), exit 0.
 #include <csignal>
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <string>
 #include <thread>
@@ -16,6 +17,7 @@
 #include "hdmap/server/auth.hpp"
 #include "hdmap/server/config.hpp"
 #include "hdmap/server/map_service.hpp"
+#include "hdmap/storage/stores.hpp"
 #include "hdmap/version.hpp"
 #include "hdmap/workers/pipeline_settings.hpp"
 
@@ -40,6 +42,43 @@ int HealthCheck(const std::string& address) {
   std::printf("%s\n", grpc::health::v1::HealthCheckResponse::ServingStatus_Name(resp.status()).c_str());
   return resp.status() == grpc::health::v1::HealthCheckResponse::SERVING ? 0 : 1;
 }
+// `hdmapd migrate-store --from DIR --config NEW.yaml`: copies the embedded store at DIR into the
+// (empty) store NEW.yaml describes (storage.*: PostgreSQL, S3), then exits: 0 done, 1 the copy
+// failed (nothing committed in the destination: run it again), 2 bad arguments or config.
+int MigrateStore(const std::string& from_dir, const hdmap::server::ServerConfig& config) {
+  namespace fs = std::filesystem;
+  if (!fs::is_regular_file(fs::path(from_dir) / "hdmap.db")) {
+    std::fprintf(stderr, "hdmapd: migrate-store: %s holds no embedded store (no hdmap.db)\n", from_dir.c_str());
+    return 2;
+  }
+  if (config.storage.root.empty()) {
+    std::fprintf(stderr, "hdmapd: migrate-store: the destination config has no storage.root\n");
+    return 2;
+  }
+  auto to = hdmap::server::MakeStoreConfig(config);
+  if (!to.ok()) {
+    std::fprintf(stderr, "hdmapd: migrate-store: %s\n", to.status().ToString().c_str());
+    return 2;
+  }
+  hdmap::storage::EmbeddedStoreConfig from;
+  from.root = from_dir;
+  from.fsync = config.storage.fsync;
+  auto stats = hdmap::storage::CopyStore(from, *to);
+  if (!stats.ok()) {
+    std::fprintf(stderr, "hdmapd: migrate-store: %s\n", stats.status().ToString().c_str());
+    return 1;
+  }
+  std::printf(
+      "copied %llu maps, %llu tile versions, %llu blobs (%llu bytes), %llu jobs, %llu uploads, %llu logs, "
+      "%llu reports, %llu regions\n",
+      static_cast<unsigned long long>(stats->maps), static_cast<unsigned long long>(stats->tile_versions),
+      static_cast<unsigned long long>(stats->blobs), static_cast<unsigned long long>(stats->blob_bytes),
+      static_cast<unsigned long long>(stats->jobs), static_cast<unsigned long long>(stats->uploads),
+      static_cast<unsigned long long>(stats->logs), static_cast<unsigned long long>(stats->reports),
+      static_cast<unsigned long long>(stats->regions));
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -59,6 +98,12 @@ int main(int argc, char** argv) {
   app.add_option("--health-check", health_address,
                  "check a running hdmapd at host:port (grpc.health.v1), exit 0 if SERVING");
   app.set_version_flag("--version", std::string("hdmapd ") + hdmap::kVersion);
+  std::string migrate_from;
+  auto* migrate = app.add_subcommand(
+      "migrate-store",
+      "copy the embedded store at --from into the empty store --config describes (PostgreSQL, S3), exit");
+  migrate->add_option("--from", migrate_from, "root of the embedded store to copy (stop its hdmapd first)")->required();
+  migrate->fallthrough();  // --config (and the other flags) may follow the subcommand
   CLI11_PARSE(app, argc, argv);
 
   if (!health_address.empty()) return HealthCheck(health_address);
@@ -95,6 +140,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "hdmapd: %s\n", s.ToString().c_str());
     return 2;
   }
+  if (migrate->parsed()) return MigrateStore(migrate_from, config);
 
   std::signal(SIGTERM, OnSignal);
   std::signal(SIGINT, OnSignal);

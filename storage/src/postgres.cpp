@@ -107,6 +107,27 @@ class PgStmt final : public StmtImpl {
     return out;
   }
   bool IsNull(int col) const override { return Null(col); }
+  int Columns() const override { return result_ != nullptr ? PQnfields(result_) : 0; }
+  std::string ColumnName(int col) const override {
+    const char* n = result_ != nullptr ? PQfname(result_, col) : nullptr;
+    return n != nullptr ? n : "";
+  }
+  ValueKind Kind(int col) const override {
+    if (Null(col)) return ValueKind::kNull;
+    switch (PQftype(result_, col)) {  // pg_type OIDs
+      case 20:                        // int8
+      case 21:                        // int2
+      case 23:                        // int4
+        return ValueKind::kInt;
+      case 700:  // float4
+      case 701:  // float8
+        return ValueKind::kDouble;
+      case 17:  // bytea
+        return ValueKind::kBlob;
+      default:
+        return ValueKind::kText;
+    }
+  }
   void Reset() override {
     Clear();
     for (auto& v : values_) v.reset();

@@ -32,6 +32,9 @@ namespace hdmap::storage::sql {
 
 enum class Dialect { kSqlite, kPostgres };
 
+/// The type of a value in a result column (SQLite: the stored value's; PostgreSQL: the column's).
+enum class ValueKind { kNull, kInt, kDouble, kText, kBlob };
+
 /// What an engine implements behind a Stmt (columns are 0-based, binds 1-based).
 class StmtImpl {
  public:
@@ -47,6 +50,10 @@ class StmtImpl {
   virtual std::string Text(int col) const = 0;
   virtual std::string Blob(int col) const = 0;
   virtual bool IsNull(int col) const = 0;
+  /// Columns of the current result (after a Step), their names and value kinds.
+  virtual int Columns() const = 0;
+  virtual std::string ColumnName(int col) const = 0;
+  virtual ValueKind Kind(int col) const = 0;
   /// Back to unexecuted, bindings cleared.
   virtual void Reset() = 0;
 };
@@ -100,6 +107,9 @@ class Stmt {
   std::string Text(int col) const { return impl_->Text(col); }
   std::string Blob(int col) const { return impl_->Blob(col); }
   bool IsNull(int col) const { return impl_->IsNull(col); }
+  int Columns() const { return impl_->Columns(); }
+  std::string ColumnName(int col) const { return impl_->ColumnName(col); }
+  ValueKind Kind(int col) const { return impl_->Kind(col); }
 
  private:
   Stmt& Note(Status s) {

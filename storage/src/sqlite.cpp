@@ -75,6 +75,25 @@ class SqliteStmt final : public StmtImpl {
     return std::string(static_cast<const char*>(p), static_cast<size_t>(sqlite3_column_bytes(stmt_, col)));
   }
   bool IsNull(int col) const override { return sqlite3_column_type(stmt_, col) == SQLITE_NULL; }
+  int Columns() const override { return sqlite3_column_count(stmt_); }
+  std::string ColumnName(int col) const override {
+    const char* n = sqlite3_column_name(stmt_, col);
+    return n != nullptr ? n : "";
+  }
+  ValueKind Kind(int col) const override {
+    switch (sqlite3_column_type(stmt_, col)) {
+      case SQLITE_INTEGER:
+        return ValueKind::kInt;
+      case SQLITE_FLOAT:
+        return ValueKind::kDouble;
+      case SQLITE_TEXT:
+        return ValueKind::kText;
+      case SQLITE_BLOB:
+        return ValueKind::kBlob;
+      default:
+        return ValueKind::kNull;
+    }
+  }
   void Reset() override {
     sqlite3_reset(stmt_);
     sqlite3_clear_bindings(stmt_);

@@ -14,8 +14,11 @@ hdmap_add_test(server_integration_test
 hdmap_add_test(hdmapd_process_test
   SOURCES hdmapd_process_test.cpp
   DEPS hdmap::server hdmap::client hdmap::storage hdmap::logio hdmap::codec hdmap::proto nlohmann_json::nlohmann_json
-       ZLIB::ZLIB
-  LABELS integration)
+       ZLIB::ZLIB PostgreSQL::PostgreSQL
+  LABELS integration
+  PROPERTIES FIXTURES_REQUIRED services)
+target_compile_definitions(hdmapd_process_test PRIVATE HDMAP_TEST_PG_DIR="${HDMAP_TEST_PG_DIR}"
+                                                       HDMAP_TEST_S3_DIR="${HDMAP_TEST_S3_DIR}")
 add_dependencies(hdmapd_process_test hdmapd hdmapctl)
 
 hdmap_add_test(sigkill_test

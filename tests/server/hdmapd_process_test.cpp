@@ -11,8 +11,10 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include "hdmap/storage/stores.hpp"
 #include "service_fixtures.hpp"
 #include "testing/cli_run.hpp"
+#include "testing/pg_database.hpp"
 #include "testing/server_process.hpp"
 
 namespace {
@@ -260,6 +262,75 @@ TEST(HdmapdProcess, CliAgainstTheRealServer) {
   EXPECT_NE(log_text.find("event=shutdown_done"), std::string::npos);
   EXPECT_NE(log_text.find("rpc=UploadDriveLog"), std::string::npos) << "structured access log";
   EXPECT_NE(log_text.find("request_id="), std::string::npos);
+}
+
+}  // namespace
+
+namespace {
+
+// hdmapd migrate-store: an embedded store (a map and a commit) copied into PostgreSQL + S3 (the
+// real servers of the ctest fixture "services") by the real binary; the copy serves the tile; a
+// second run is refused (the destination is not empty) and a directory without a store is a usage
+// error.
+TEST(HdmapdProcess, MigrateStoreCopiesAnEmbeddedStoreIntoPostgresAndS3) {
+  t::TempDir src, dst;
+  hdmap::testing::PgDatabase db;
+  const hdmap::core::TileKey key{1, 2};
+  const hdmap::core::Tile tile = t::MakeTile(key, 7);
+  {
+    hdmap::storage::EmbeddedStoreConfig c;
+    c.root = src.path();
+    auto s = hdmap::storage::OpenEmbeddedStore(c);
+    ASSERT_TRUE(s.ok()) << s.status().ToString();
+    hdmap::storage::MapInfo m;
+    m.map_id = "city";
+    m.projector_yaml =
+        "projector_type: LocalCartesian\nvertical_datum: WGS84\nmap_origin:\n  latitude: 35.0\n"
+        "  longitude: 139.0\n  altitude: 0.0\n";
+    m.tile_config = t::MapTileConfig();
+    ASSERT_TRUE(s->tiles->CreateMap(m).ok());
+    hdmap::storage::JobCommit commit;
+    commit.map_id = "city";
+    commit.job_id = "base";
+    commit.tiles = {t::TileWriteOf(tile, "city")};
+    ASSERT_TRUE(s->tiles->CommitJob(commit).ok());
+  }
+  auto line = [](const std::string& name) {
+    std::ifstream f(std::string(HDMAP_TEST_S3_DIR) + "/" + name);
+    std::string v;
+    std::getline(f, v);
+    return v;
+  };
+  t::WriteText(dst.path() + "/secret", line("secret_key") + "\n");
+  const std::string yaml = t::WriteText(
+      dst.path() + "/hdmap.yaml",
+      "storage:\n  root: " + dst.path() + "/store\n  database_url: \"" + db.url() + "\"\n  s3:\n    endpoint: \"" +
+          line("endpoint") + "\"\n    bucket: hdmap-migrate-" + std::to_string(::getpid()) +
+          "\n    create_bucket: true\n    access_key: \"" + line("access_key") + "\"\n    secret_key_file: secret\n");
+  const std::string err = dst.path() + "/err.txt";
+  auto run = [&](const std::string& from) {
+    return t::RunCommand(kHdmapd + " migrate-store --from " + from + " --config " + yaml + " 2>" + err, err);
+  };
+  auto first = run(src.path());
+  ASSERT_EQ(first.exit_code, 0) << first.out << first.err;
+  EXPECT_NE(first.out.find("copied 1 maps, 1 tile versions, 2 blobs"), std::string::npos) << first.out;
+
+  auto loaded = hdmap::server::LoadServerConfig(yaml);
+  ASSERT_TRUE(loaded.ok());
+  auto sc = hdmap::server::MakeStoreConfig(*loaded);
+  ASSERT_TRUE(sc.ok()) << sc.status().ToString();
+  auto copy = hdmap::storage::OpenEmbeddedStore(*sc);
+  ASSERT_TRUE(copy.ok()) << copy.status().ToString();
+  auto blob = copy->tiles->ReadTileBlob("city", key, 0, 1);
+  ASSERT_TRUE(blob.ok()) << blob.status().ToString();
+  EXPECT_EQ(*blob, t::ExactBlob(tile, "city"));
+
+  auto again = run(src.path());
+  EXPECT_EQ(again.exit_code, 1);
+  EXPECT_NE(again.err.find("not empty"), std::string::npos) << again.err;
+  auto nothing = run(dst.path() + "/no-such-store");
+  EXPECT_EQ(nothing.exit_code, 2);
+  EXPECT_NE(nothing.err.find("no embedded store"), std::string::npos) << nothing.err;
 }
 
 }  // namespace

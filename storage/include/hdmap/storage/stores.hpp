@@ -435,4 +435,20 @@ struct Stores {
 /// (schema newer than this binary, or not an hdmap database), INVALID_ARGUMENT (config).
 Result<Stores> OpenEmbeddedStore(const EmbeddedStoreConfig& config);
 
+struct CopyStats {
+  uint64_t maps = 0, tile_versions = 0, blobs = 0, blob_bytes = 0, jobs = 0, uploads = 0, logs = 0, reports = 0,
+           regions = 0;
+};
+
+/// Copies the whole store `from` into the empty store `to` (hdmapd migrate-store: an embedded
+/// store into PostgreSQL + S3, or any backend into any other). Blobs are read back and verified,
+/// then written to the destination; drive logs and open uploads' bytes are copied (unless both
+/// stores have the same root); then every row (maps, tile versions, jobs with their queue order,
+/// uploads with their checkpoints, logs, reports, regions with their reviews) is inserted in one
+/// transaction, so the destination is either empty or complete, and a failed copy can be run
+/// again. Stop every process writing `from` first. Errors: FAILED_PRECONDITION (the destination
+/// holds maps, uploads or jobs), DATA_LOSS (a source blob does not match its hash), and the
+/// stores' own open and write errors.
+Result<CopyStats> CopyStore(const EmbeddedStoreConfig& from, const EmbeddedStoreConfig& to);
+
 }  // namespace hdmap::storage
