@@ -4,6 +4,8 @@
 #   tools/pg-test.sh start DIR   initdb into DIR (removed first), start on 127.0.0.1 at a free port,
 #                                create database "hdmap", write the connection URI to DIR/url
 #   tools/pg-test.sh stop DIR    stop it and remove DIR
+#   tools/pg-test.sh pause DIR   stop it, keeping its data (an outage)
+#   tools/pg-test.sh resume DIR  start it again on the same port
 #
 # Trust authentication on 127.0.0.1 only, fsync off (test data; PG_FSYNC=on for benchmarks that
 # compare durable commits), socket in DIR. Run as root, the
@@ -13,7 +15,7 @@ set -euo pipefail
 
 cmd="${1:-}"
 dir="${2:-}"
-[[ -n "$cmd" && -n "$dir" ]] || { echo "usage: $0 start|stop DIR" >&2; exit 2; }
+[[ -n "$cmd" && -n "$dir" ]] || { echo "usage: $0 start|stop|pause|resume DIR" >&2; exit 2; }
 bin=/usr/lib/postgresql/15/bin
 [[ -x "$bin/initdb" ]] || { echo "$0: $bin/initdb not found: install postgresql-15 (deploy/install-deps.sh)" >&2; exit 1; }
 
@@ -37,8 +39,8 @@ case "$cmd" in
       if ! (exec 3<>"/dev/tcp/127.0.0.1/$p") 2>/dev/null; then port=$p; break; fi
     done
     [[ -n "$port" ]] || { echo "$0: no free port" >&2; exit 1; }
-    as_pg "$bin/pg_ctl" -D "$dir/data" -l "$dir/data/server.log" -w -t 60 \
-      -o "-p $port -k $dir/sock -c listen_addresses=127.0.0.1 $durability -c max_connections=200" \
+    echo "-p $port -k $dir/sock -c listen_addresses=127.0.0.1 $durability -c max_connections=200" >"$dir/opts"
+    as_pg "$bin/pg_ctl" -D "$dir/data" -l "$dir/data/server.log" -w -t 60 -o "$(cat "$dir/opts")" \
       start >/dev/null || { cat "$dir/data/server.log" >&2; exit 1; }
     as_pg "$bin/psql" -q -h 127.0.0.1 -p "$port" -U postgres -d postgres -c "CREATE DATABASE hdmap" >/dev/null
     echo "postgresql://postgres@127.0.0.1:$port/hdmap" >"$dir/url"
@@ -48,8 +50,15 @@ case "$cmd" in
     if [[ -f "$dir/data/postmaster.pid" ]]; then as_pg "$bin/pg_ctl" -D "$dir/data" -m fast -w stop >/dev/null || true; fi
     rm -rf "$dir"
     ;;
+  pause)
+    as_pg "$bin/pg_ctl" -D "$dir/data" -m fast -w stop >/dev/null
+    ;;
+  resume)
+    as_pg "$bin/pg_ctl" -D "$dir/data" -l "$dir/data/server.log" -w -t 60 -o "$(cat "$dir/opts")" start >/dev/null ||
+      { cat "$dir/data/server.log" >&2; exit 1; }
+    ;;
   *)
-    echo "usage: $0 start|stop DIR" >&2
+    echo "usage: $0 start|stop|pause|resume DIR" >&2
     exit 2
     ;;
 esac

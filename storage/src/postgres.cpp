@@ -242,6 +242,7 @@ class PgConnection final : public Connection {
   }
 
   bool Broken() const { return PQstatus(conn_) != CONNECTION_OK; }
+  bool stale = false;  ///< found dead at the start of a transaction (PgDatabase::Txn)
   bool InTransaction() const { return PQtransactionStatus(conn_) != PQTRANS_IDLE; }
   /// Whether a statement since the last call failed with a conflict the transaction may retry.
   bool TakeRetryable() {
@@ -327,36 +328,50 @@ class PgDatabase final : public Database {
   }
 
   static Status Txn(PgConnection& c, const char* begin, const std::function<Status(Connection&)>& fn) {
-    HDMAP_RETURN_IF_ERROR(c.Exec(begin));
+    Status b = c.Exec(begin);
+    if (!b.ok()) {
+      // A pooled session the server closed (a restart, an idle timeout) fails at its first
+      // statement, before anything was done: WithSession runs the call again on a new one.
+      if (c.Broken()) c.stale = true;
+      return b;
+    }
     Status s = fn(c);
     if (s.ok()) s = c.Exec("COMMIT");
     if (c.InTransaction() && !c.Broken()) (void)c.Exec("ROLLBACK");
     return s;
   }
 
+  // Runs `fn` on a pooled session. A session found dead at the start of a transaction (`stale`)
+  // is dropped and `fn` runs again on another, at most once per session the pool can hold (plus
+  // one fresh connection), so a server restart costs no failed call once it is back.
   Status WithSession(const std::function<Status(PgConnection&)>& fn) {
-    std::unique_ptr<PgConnection> c;
-    {
-      std::unique_lock<std::mutex> lock(mu_);
-      cv_.wait(lock, [&] { return !idle_.empty() || open_ < options_.connections; });
-      if (!idle_.empty()) {
-        c = std::move(idle_.back());
-        idle_.pop_back();
-      } else {
-        ++open_;
+    Status s;
+    for (int attempt = 0; attempt <= options_.connections; ++attempt) {
+      std::unique_ptr<PgConnection> c;
+      {
+        std::unique_lock<std::mutex> lock(mu_);
+        cv_.wait(lock, [&] { return !idle_.empty() || open_ < options_.connections; });
+        if (!idle_.empty()) {
+          c = std::move(idle_.back());
+          idle_.pop_back();
+        } else {
+          ++open_;
+        }
       }
-    }
-    if (c && c->Broken()) c.reset();
-    if (!c) {
-      auto opened = PgConnection::Open(options_);
-      if (!opened.ok()) {
-        Release(nullptr);
-        return opened.status();
+      if (c && c->Broken()) c.reset();
+      if (!c) {
+        auto opened = PgConnection::Open(options_);
+        if (!opened.ok()) {
+          Release(nullptr);
+          return opened.status();
+        }
+        c = std::move(opened).value();
       }
-      c = std::move(opened).value();
+      s = fn(*c);
+      const bool stale = c->stale;
+      Release(c->Broken() ? nullptr : std::move(c));
+      if (!stale) return s;
     }
-    Status s = fn(*c);
-    Release(c->Broken() ? nullptr : std::move(c));
     return s;
   }
 

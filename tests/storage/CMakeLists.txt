@@ -15,6 +15,7 @@ hdmap_add_executable(store_crash_child
 hdmap_add_test(store_test
   SOURCES tile_store_test.cpp report_store_test.cpp job_queue_test.cpp log_store_test.cpp
           durability_test.cpp schema_test.cpp crash_test.cpp s3_blob_test.cpp copy_store_test.cpp
+          pg_outage_test.cpp
   DEPS hdmap::storage hdmap::codec SQLite::SQLite3 PostgreSQL::PostgreSQL CURL::libcurl OpenSSL::Crypto
   LABELS unit
   PROPERTIES FIXTURES_REQUIRED services)
