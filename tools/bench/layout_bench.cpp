@@ -70,7 +70,7 @@ int RunLayout(const LayoutOptions& o) {
     std::vector<double> ms;
     int64_t sink = 0;
     for (int r = 0; r < o.runs; ++r) ms.push_back(TimeMs([&] { sink += body(); }));
-    if (sink == 42) std::printf(" ");  // keep the work observable
+    if (sink == 42) std::printf(" ");   // keep the work observable
     return Median(ms) * 1e6 / lookups;  // ns per lookup
   };
   const double ns543 = time([&] {
@@ -108,12 +108,8 @@ int RunLayout(const LayoutOptions& o) {
       }
     return s;
   });
-  const nlohmann::json j = {{"cells", cells.size()},
-                            {"lookups", lookups},
-                            {"vdb_543_ns", ns543},
-                            {"vdb_43_ns", ns43},
-                            {"unordered_map_ns", ns_hash},
-                            {"sorted_vector_ns", ns_sorted}};
+  const nlohmann::json j = {{"cells", cells.size()}, {"lookups", lookups},          {"vdb_543_ns", ns543},
+                            {"vdb_43_ns", ns43},     {"unordered_map_ns", ns_hash}, {"sorted_vector_ns", ns_sorted}};
   if (o.json) {
     std::cout << j.dump() << std::endl;
   } else {

@@ -4,6 +4,8 @@
 //    (one channel each, one call in flight each), each level bounded by --requests calls and
 //    --seconds. Reported: tiles/s, p50 and p99 latency (ms), tile bytes. --cache-mb 0 measures the
 //    uncached path (every call reads SQLite and the blob file and checks its hash).
+//  - --backends sqlite postgres-s3: the same run over the embedded store and over PostgreSQL
+//    (fsync on) + tile blobs in S3 (Swift), side by side, with the fetch ratios.
 //  - Upload: one drive log of ~--upload-mb MB through UploadDriveLog (4 MiB chunks, 32 MiB in
 //    flight) into the durable store (every acknowledged chunk fsync'd); MB/s excludes the
 //    client's SHA-256 pass over the file.
@@ -41,6 +43,7 @@ struct ServiceFlags {
   double upload_mb = 64;
   uint64_t cache_mb = 256;
   std::vector<int> clients = {1, 16, 64};
+  std::vector<std::string> backends = {"sqlite"};
 };
 
 double Percentile(std::vector<double> v, double p) {
@@ -64,7 +67,9 @@ core::Tile DenseTile(core::TileKey key, const core::TileConfig& cfg, size_t poin
   return tile;
 }
 
-int RunService(const ServiceFlags& f) {
+// One backend's run; its figures go to `out` (and to stdout without --json, each line prefixed
+// with the backend).
+int RunServiceOn(const ServiceFlags& f, const std::string& backend, nlohmann::json* out) {
   const fs::path dir = fs::temp_directory_path() / ("hdmap-bench-service-" + std::to_string(::getpid()));
   fs::create_directories(dir);
   struct Cleanup {
@@ -89,6 +94,27 @@ int RunService(const ServiceFlags& f) {
   config.log_level = "error";
   config.worker_threads = 8;
   config.tile_cache_bytes = f.cache_mb << 20;
+  std::unique_ptr<ScriptServer> pg, s3;
+  if (backend == "postgres-s3") {
+    const std::string src = HDMAP_SOURCE_DIR, tag = std::to_string(::getpid());
+    pg = std::make_unique<ScriptServer>(src + "/tools/pg-test.sh", "/tmp/hdmap-bench-svc-pg-" + tag, "PG_FSYNC=on");
+    s3 = std::make_unique<ScriptServer>(src + "/tools/s3-test.sh", "/tmp/hdmap-bench-svc-s3-" + tag);
+    if (!pg->ok() || !s3->ok()) {
+      std::fprintf(stderr, "hdmap-bench service: cannot start PostgreSQL or the S3 server (tools/*-test.sh)\n");
+      return 1;
+    }
+    config.storage.database_url = pg->File("url");
+    config.storage.s3.endpoint = s3->File("endpoint");
+    config.storage.s3.bucket = "hdmap-bench";
+    config.storage.s3.create_bucket = true;
+    config.storage.s3.access_key = s3->File("access_key");
+    const std::string secret = (dir / "s3-secret").string();
+    std::ofstream(secret) << s3->File("secret_key") << "\n";
+    config.storage.s3.secret_key_file = secret;
+  } else if (backend != "sqlite") {
+    std::fprintf(stderr, "hdmap-bench service: unknown backend '%s' (sqlite, postgres-s3)\n", backend.c_str());
+    return 2;
+  }
   auto server = server::MapServer::Start(config);
   if (!server.ok()) {
     std::fprintf(stderr, "hdmap-bench service: %s\n", server.status().ToString().c_str());
@@ -180,16 +206,17 @@ int RunService(const ServiceFlags& f) {
     std::vector<double> all;
     for (auto& v : lat) all.insert(all.end(), v.begin(), v.end());
     if (failed.load()) std::fprintf(stderr, "hdmap-bench service: some GetTile calls failed\n");
-    fetch.push_back({{"clients", n},
+    fetch.push_back({{"backend", backend},
+                     {"clients", n},
                      {"tiles_per_s", static_cast<double>(all.size()) / secs},
                      {"p50_ms", Percentile(all, 0.50)},
                      {"p99_ms", Percentile(all, 0.99)},
                      {"tile_bytes", tile_bytes},
                      {"requests", all.size()}});
     if (!f.json) {
-      std::printf("fetch %2d clients: %8.0f tiles/s  p50 %6.2f ms  p99 %6.2f ms  (%zu calls, %llu B tiles)\n", n,
-                  static_cast<double>(all.size()) / secs, Percentile(all, 0.5), Percentile(all, 0.99), all.size(),
-                  static_cast<unsigned long long>(tile_bytes));
+      std::printf("%-11s fetch %2d clients: %8.0f tiles/s  p50 %6.2f ms  p99 %6.2f ms  (%zu calls, %llu B tiles)\n",
+                  backend.c_str(), n, static_cast<double>(all.size()) / secs, Percentile(all, 0.5),
+                  Percentile(all, 0.99), all.size(), static_cast<unsigned long long>(tile_bytes));
     }
   }
 
@@ -239,16 +266,39 @@ int RunService(const ServiceFlags& f) {
     return 1;
   }
   (*server)->Shutdown();
+  *out = nlohmann::json({{"backend", backend},
+                         {"fetch", fetch},
+                         {"upload_mb_s", up->mb_per_s},
+                         {"upload_bytes", up->bytes},
+                         {"upload_seconds", up->seconds}});
+  if (!f.json) {
+    std::printf("%-11s upload: %.1f MB in %.2f s = %.1f MB/s (fsync per acknowledged chunk)\n", backend.c_str(),
+                up->bytes / 1e6, up->seconds, up->mb_per_s);
+  }
+  return 0;
+}
+
+// Every backend in turn (one JSON object for one backend, an array for several); without --json,
+// the fetch throughput of each backend as a ratio to the first's.
+int RunService(const ServiceFlags& f) {
+  std::vector<nlohmann::json> runs;
+  for (const std::string& b : f.backends) {
+    nlohmann::json out;
+    if (int rc = RunServiceOn(f, b, &out); rc != 0) return rc;
+    runs.push_back(std::move(out));
+  }
   if (f.json) {
-    std::printf("%s\n", nlohmann::json({{"fetch", fetch},
-                                        {"upload_mb_s", up->mb_per_s},
-                                        {"upload_bytes", up->bytes},
-                                        {"upload_seconds", up->seconds}})
-                            .dump()
-                            .c_str());
-  } else {
-    std::printf("upload: %.1f MB in %.2f s = %.1f MB/s (fsync per acknowledged chunk)\n", up->bytes / 1e6, up->seconds,
-                up->mb_per_s);
+    std::printf("%s\n", (runs.size() == 1 ? runs.front() : nlohmann::json(runs)).dump().c_str());
+    return 0;
+  }
+  for (size_t r = 1; r < runs.size(); ++r) {
+    for (size_t i = 0; i < runs[r]["fetch"].size() && i < runs[0]["fetch"].size(); ++i) {
+      const auto& a = runs[0]["fetch"][i];
+      const auto& b = runs[r]["fetch"][i];
+      std::printf("%s / %s fetch at %d clients: %.2f\n", runs[r]["backend"].get<std::string>().c_str(),
+                  runs[0]["backend"].get<std::string>().c_str(), b["clients"].get<int>(),
+                  b["tiles_per_s"].get<double>() / std::max(1e-9, a["tiles_per_s"].get<double>()));
+    }
   }
   return 0;
 }
@@ -266,6 +316,8 @@ void AddServiceBench(CLI::App& app) {
   c->add_option("--upload-mb", f->upload_mb, "size of the uploaded drive log (default 64)");
   c->add_option("--clients", f->clients, "concurrency levels (default 1 16 64)");
   c->add_option("--cache-mb", f->cache_mb, "server tile blob cache (server.tile_cache_bytes), 0 = off (default 256)");
+  c->add_option("--backends", f->backends,
+                "sqlite (default) and/or postgres-s3 (PostgreSQL + Swift's S3, started by tools/*-test.sh)");
   c->callback([f] { g_exit_code = RunService(*f); });
 }
 

@@ -43,27 +43,6 @@ struct StoreFlags {
   double upload_mb = 64;
 };
 
-// A throw-away server started by one of the project's scripts; stopped on destruction.
-class ScriptServer {
- public:
-  ScriptServer(const std::string& script, const std::string& dir, const std::string& env = "")
-      : script_(script), dir_(dir) {
-    ok_ = std::system((env + " '" + script_ + "' start '" + dir_ + "' >/dev/null").c_str()) == 0;
-  }
-  ~ScriptServer() { (void)std::system(("'" + script_ + "' stop '" + dir_ + "' >/dev/null 2>&1").c_str()); }
-  bool ok() const { return ok_; }
-  std::string File(const std::string& name) const {
-    std::ifstream f(dir_ + "/" + name);
-    std::string line;
-    std::getline(f, line);
-    return line;
-  }
-
- private:
-  std::string script_, dir_;
-  bool ok_ = false;
-};
-
 storage::TileWrite MakeTileWrite(const std::string& map_id, core::TileKey key, uint32_t seed) {
   core::TileConfig cfg;
   core::Tile t(key, cfg);
