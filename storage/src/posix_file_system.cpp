@@ -245,7 +245,8 @@ Status WriteFileAtomically(FileSystem& fs, const std::string& path, std::string_
     return s;
   }
   const size_t slash = path.find_last_of('/');
-  return fs.SyncDir(slash == std::string::npos ? std::string(".") : (slash == 0 ? std::string("/") : path.substr(0, slash)));
+  return fs.SyncDir(slash == std::string::npos ? std::string(".")
+                                               : (slash == 0 ? std::string("/") : path.substr(0, slash)));
 }
 
 std::string JoinPath(std::string_view a, std::string_view b) {

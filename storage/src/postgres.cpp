@@ -301,6 +301,16 @@ class PgDatabase final : public Database {
     return WithSession([&](PgConnection& c) { return Txn(c, "BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY", fn); });
   }
 
+  Status ReadEach(const std::function<Status(Connection&)>& fn) override {
+    return WithSession([&](PgConnection& c) {
+      Status s = fn(c);
+      // A dead pooled session: these reads have no effects and assign their results, so they
+      // simply run again on a new session.
+      if (!s.ok() && c.Broken()) c.stale = true;
+      return s;
+    });
+  }
+
   Status WithWriter(const std::function<Status(Connection&)>& fn) override {
     return WithSession([&](PgConnection& c) { return fn(c); });
   }

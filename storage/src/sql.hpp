@@ -145,6 +145,11 @@ class Database {
   virtual Status WriteRowLocked(const std::function<Status(Connection&)>& fn) = 0;
   /// A read-only transaction on a snapshot.
   virtual Status Read(const std::function<Status(Connection&)>& fn) = 0;
+  /// Reads whose statements need not share a snapshot: each sees the latest committed state on
+  /// its own (a lookup of one row, with a second query only to word an error). PostgreSQL runs
+  /// them outside a transaction: one round trip per statement instead of BEGIN + it + COMMIT. On
+  /// SQLite the same as Read.
+  virtual Status ReadEach(const std::function<Status(Connection&)>& fn) = 0;
   /// A connection without a transaction (migrations manage their own).
   virtual Status WithWriter(const std::function<Status(Connection&)>& fn) = 0;
 };

@@ -209,6 +209,7 @@ class SqliteDatabase final : public Database {
   }
 
   Status WriteRowLocked(const std::function<Status(Connection&)>& fn) override { return Write(fn); }
+  Status ReadEach(const std::function<Status(Connection&)>& fn) override { return Read(fn); }
 
   Status WithWriter(const std::function<Status(Connection&)>& fn) override {
     std::lock_guard<std::mutex> lock(write_mu_);

@@ -226,7 +226,7 @@ class SqliteTileStore final : public TileStore {
   Result<MapInfo> GetMap(const std::string& map_id) override {
     HDMAP_RETURN_IF_ERROR(ValidateMapId(map_id));
     MapInfo out;
-    HDMAP_RETURN_IF_ERROR(e_->db().Read([&](sql::Connection& c) -> Status {
+    HDMAP_RETURN_IF_ERROR(e_->db().ReadEach([&](sql::Connection& c) -> Status {
       HDMAP_ASSIGN_OR_RETURN(out, LoadMap(c, map_id));
       return Status::Ok();
     }));
@@ -514,7 +514,8 @@ class SqliteTileStore final : public TileStore {
   Result<TileRow> FindTile(const std::string& map_id, core::TileKey key, uint64_t version) {
     HDMAP_RETURN_IF_ERROR(ValidateMapId(map_id));
     TileRow out;
-    HDMAP_RETURN_IF_ERROR(e_->db().Read([&](sql::Connection& c) -> Status {
+    // One row; the map is read only to word a miss (a tile lookup is the hot path of GetTile).
+    HDMAP_RETURN_IF_ERROR(e_->db().ReadEach([&](sql::Connection& c) -> Status {
       const std::string where = version == 0 ? "WHERE t.map_id = ?1 AND t.ix = ?2 AND t.iy = ?3 "
                                                "ORDER BY t.version DESC LIMIT 1"
                                              : "WHERE t.map_id = ?1 AND t.ix = ?2 AND t.iy = ?3 AND t.version = ?4";
