@@ -445,4 +445,15 @@ Result<ServerConfig> LoadServerConfig(const std::string& path) {
   return ParseServerConfig(ss.str(), path, base);
 }
 
+Result<ServerConfig> LoadServerConfigWith(const std::string& path,
+                                          const std::function<void(ServerConfig&)>& overrides) {
+  ServerConfig config;
+  if (!path.empty()) {
+    HDMAP_ASSIGN_OR_RETURN(config, LoadServerConfig(path));
+  }
+  if (overrides) overrides(config);
+  HDMAP_RETURN_IF_ERROR(ValidateServerConfig(config));
+  return config;
+}
+
 }  // namespace hdmap::server

@@ -123,23 +123,17 @@ int main(int argc, char** argv) {
     return 0;
   }
 
-  hdmap::server::ServerConfig config;
-  if (!config_path.empty()) {
-    auto loaded = hdmap::server::LoadServerConfig(config_path);
-    if (!loaded.ok()) {
-      std::fprintf(stderr, "hdmapd: %s\n", loaded.status().ToString().c_str());
-      return 2;
-    }
-    config = *loaded;
-  }
-  if (!listen.empty()) config.listen_address = listen;
-  if (!data_dir.empty()) config.storage.root = data_dir;
-  if (!tokens.empty()) config.auth.tokens_file = tokens;
-  if (!log_level.empty()) config.log_level = log_level;
-  if (auto s = hdmap::server::ValidateServerConfig(config); !s.ok()) {
-    std::fprintf(stderr, "hdmapd: %s\n", s.ToString().c_str());
+  auto loaded = hdmap::server::LoadServerConfigWith(config_path, [&](hdmap::server::ServerConfig& c) {
+    if (!listen.empty()) c.listen_address = listen;
+    if (!data_dir.empty()) c.storage.root = data_dir;
+    if (!tokens.empty()) c.auth.tokens_file = tokens;
+    if (!log_level.empty()) c.log_level = log_level;
+  });
+  if (!loaded.ok()) {
+    std::fprintf(stderr, "hdmapd: %s\n", loaded.status().ToString().c_str());
     return 2;
   }
+  const hdmap::server::ServerConfig& config = *loaded;
   if (migrate->parsed()) return MigrateStore(migrate_from, config);
 
   std::signal(SIGTERM, OnSignal);

@@ -49,22 +49,16 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", std::string("hdmap-worker ") + hdmap::kVersion);
   CLI11_PARSE(app, argc, argv);
 
-  hdmap::server::ServerConfig config;
-  if (!config_path.empty()) {
-    auto loaded = hdmap::server::LoadServerConfig(config_path);
-    if (!loaded.ok()) {
-      std::fprintf(stderr, "hdmap-worker: %s\n", loaded.status().ToString().c_str());
-      return 2;
-    }
-    config = *loaded;
-  }
-  if (!data_dir.empty()) config.storage.root = data_dir;
-  if (concurrency > 0) config.workers.concurrency = concurrency;
-  if (!log_level.empty()) config.log_level = log_level;
-  if (auto s = hdmap::server::ValidateServerConfig(config); !s.ok()) {
-    std::fprintf(stderr, "hdmap-worker: %s\n", s.ToString().c_str());
+  auto loaded = hdmap::server::LoadServerConfigWith(config_path, [&](hdmap::server::ServerConfig& c) {
+    if (!data_dir.empty()) c.storage.root = data_dir;
+    if (concurrency > 0) c.workers.concurrency = concurrency;
+    if (!log_level.empty()) c.log_level = log_level;
+  });
+  if (!loaded.ok()) {
+    std::fprintf(stderr, "hdmap-worker: %s\n", loaded.status().ToString().c_str());
     return 2;
   }
+  const hdmap::server::ServerConfig& config = *loaded;
   if (config.storage.root.empty()) {
     std::fprintf(stderr, "hdmap-worker: no store: set storage.root or pass --data-dir\n");
     return 2;

@@ -17,6 +17,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <string_view>
 
@@ -131,6 +132,11 @@ Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::st
                                        const std::string& base_dir = "");
 /// Reads and parses a file. Errors: NOT_FOUND, INVALID_ARGUMENT (message starts with the path).
 Result<ServerConfig> LoadServerConfig(const std::string& path);
+/// What the executables (hdmapd, hdmap-worker) start from: the file at `path` (or the defaults
+/// when `path` is empty), then `overrides` (their command-line flags), then ValidateServerConfig.
+/// Errors: the loader's (NOT_FOUND, INVALID_ARGUMENT naming the key).
+Result<ServerConfig> LoadServerConfigWith(const std::string& path, const std::function<void(ServerConfig&)>& overrides);
+
 /// Range and consistency checks (also run by the parsers). Errors: INVALID_ARGUMENT naming the key.
 Status ValidateServerConfig(const ServerConfig& config);
 
