@@ -161,6 +161,7 @@ class SqliteJobQueue final : public JobQueue {
     // Row-locked: on PostgreSQL each worker takes the oldest job no other worker has locked
     // (SKIP LOCKED) instead of every worker conflicting on the same one and retrying.
     HDMAP_RETURN_IF_ERROR(e_->db().WriteRowLocked([&](sql::Connection& c) -> Status {
+      out.reset();  // a transaction run again must not return the rolled-back attempt's job
       // Expired leases first: a cancel request ends the job; too many attempts fail it.
       {
         HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("UPDATE jobs SET state = 4, updated_ns = ?1 WHERE state = 1 "

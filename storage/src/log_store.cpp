@@ -80,6 +80,7 @@ class SqliteLogStore final : public LogStore {
     const std::string new_id = e_->NewId("up-");
     UploadInfo info;
     HDMAP_RETURN_IF_ERROR(e_->db().Write([&](sql::Connection& c) -> Status {
+      info = UploadInfo{};  // a transaction run again must not see the rolled-back attempt's upload
       {
         HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("SELECT 1 FROM maps WHERE map_id = ?1"));
         HDMAP_ASSIGN_OR_RETURN(bool row, s.Bind(1, request.map_id).Step());

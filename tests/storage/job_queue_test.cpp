@@ -290,6 +290,31 @@ TEST_P(JobQueueTest, ConcurrentWorkersLeaseEachJobOnce) {
   for (const auto& [job, n] : leased) EXPECT_TRUE(all.count(job)) << job;
 }
 
+// Two replicas enqueueing the job of one log at once (a retried CommitUpload): one job.
+TEST_P(JobQueueTest, ConcurrentEnqueuesOfOneLogFromTwoInstancesMakeOneJob) {
+  auto second = OpenEmbeddedStore(StoreConfig(dir_.path(), nullptr, clock_.Fn()));
+  ASSERT_TRUE(second.ok()) << second.status().ToString();
+  for (int round = 0; round < 5; ++round) {
+    std::vector<Result<Job>> got(6, Status::Internal("not run"));
+    std::vector<std::thread> threads;
+    for (size_t i = 0; i < got.size(); ++i) {
+      threads.emplace_back([&, i] {
+        got[i] = (i % 2 == 0 ? *stores_.jobs : *second->jobs).Enqueue("m1", testing::Num("same-", round), "veh-1");
+      });
+    }
+    for (auto& t : threads) t.join();
+    for (const auto& g : got) {
+      ASSERT_TRUE(g.ok()) << "round " << round << ": " << g.status().ToString();
+      EXPECT_EQ(g->job_id, got[0]->job_id);
+    }
+  }
+  JobFilter f;
+  f.vehicle_id = "veh-1";
+  auto all = second->jobs->List(f);
+  ASSERT_TRUE(all.ok());
+  EXPECT_EQ(all->size(), 5u);
+}
+
 INSTANTIATE_TEST_SUITE_P(Backends, JobQueueTest, testing::kBackends, testing::BackendName);
 
 }  // namespace

@@ -2,7 +2,9 @@
 // commit, duplicate logs, expiry.
 #include <fcntl.h>
 #include <gtest/gtest.h>
+
 #include <sys/stat.h>
+#include <thread>
 
 #include <filesystem>
 #include <fstream>
@@ -283,6 +285,30 @@ TEST_P(LogStoreTest, RequestsAreValidated) {
   HDMAP_EXPECT_CODE(stores_.logs->BeginUpload(r).status(), kInvalidArgument);
   HDMAP_EXPECT_CODE(stores_.logs->GetUpload("up-none").status(), kNotFound);
   HDMAP_EXPECT_CODE(stores_.logs->GetUpload("").status(), kInvalidArgument);
+}
+
+// Vehicles retrying BeginUpload of one log through two instances (two replicas) at once: one
+// upload, every caller gets its id (no constraint error from two inserts of the same open log).
+TEST_P(LogStoreTest, ConcurrentBeginsOfOneLogFromTwoInstancesShareOneUpload) {
+  auto second = OpenEmbeddedStore(StoreConfig(dir_.path(), nullptr, clock_.Fn()));
+  ASSERT_TRUE(second.ok()) << second.status().ToString();
+  for (int round = 0; round < 5; ++round) {
+    const std::string content = testing::LogBytes(1000 + round, 40 + round);
+    const UploadRequest r = Request(testing::Num("race-log-", round), content);
+    std::vector<Result<UploadInfo>> got(6, Status::Internal("not run"));
+    std::vector<std::thread> threads;
+    for (size_t i = 0; i < got.size(); ++i) {
+      threads.emplace_back([&, i] { got[i] = (i % 2 == 0 ? *stores_.logs : *second->logs).BeginUpload(r); });
+    }
+    for (auto& t : threads) t.join();
+    for (const auto& g : got) {
+      ASSERT_TRUE(g.ok()) << "round " << round << ": " << g.status().ToString();
+      EXPECT_EQ(g->upload_id, got[0]->upload_id);
+    }
+    auto info = second->logs->GetUpload(got[0]->upload_id);
+    ASSERT_TRUE(info.ok()) << info.status().ToString();
+    EXPECT_EQ(info->state, UploadState::kOpen);
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(Backends, LogStoreTest, testing::kBackends, testing::BackendName);
