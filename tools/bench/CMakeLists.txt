@@ -12,8 +12,12 @@ if(HDMAP_BUILD_BENCH)
     SOURCES pipeline_bench.cpp
     DEPS hdmap::workers hdmap::sim hdmap::import hdmap::storage hdmap::logio hdmap::geo CLI11::CLI11
          nlohmann_json::nlohmann_json)
+  # `hdmap-bench workers` (jobs per hour with 1 or 2 hdmap-worker processes) runs it.
+  hdmap_add_executable(hdmap-bench-workers
+    SOURCES workers_bench.cpp
+    DEPS hdmap::sim hdmap::import hdmap::storage CLI11::CLI11 nlohmann_json::nlohmann_json)
   # `hdmap-bench codec` builds its simulated map with the sibling hdmapctl (sim + map build).
-  add_dependencies(hdmap-bench hdmap-bench-pipeline hdmapctl)
+  add_dependencies(hdmap-bench hdmap-bench-pipeline hdmap-bench-workers hdmapctl hdmap-worker)
 endif()
 # GCC 12 reports -Warray-bounds inside Eigen's SSE code as inlined into PCL's registration
 # templates (xmmintrin.h, a system header; a known false positive). Not in project code.

@@ -66,6 +66,8 @@ void AddServiceBench(CLI::App& app);
 void AddStoreBench(CLI::App& app);
 /// `hdmap-bench pipeline ARGS...`: runs the sibling executable hdmap-bench-pipeline with ARGS.
 void AddPipelineBench(CLI::App& app);
+/// `hdmap-bench NAME ARGS...`: runs the sibling executable hdmap-bench-NAME with ARGS.
+void AddDispatch(CLI::App& app, const std::string& name, const std::string& what);
 /// The options of hdmap-bench-pipeline (pipeline_bench.cpp).
 void AddPipelineOptions(CLI::App* cmd);
 

@@ -11,13 +11,14 @@
 
 namespace hdmap::bench {
 
-void AddPipelineBench(CLI::App& app) {
-  auto* cmd =
-      app.add_subcommand("pipeline", "worker pipeline on the simulator scenario suite (runs hdmap-bench-pipeline)");
+// `hdmap-bench NAME ARGS...` runs the sibling executable hdmap-bench-NAME with ARGS (benchmarks
+// that link the workers and the simulator but not PCL).
+void AddDispatch(CLI::App& app, const std::string& name, const std::string& what) {
+  auto* cmd = app.add_subcommand(name, what);
   cmd->allow_extras();
-  cmd->set_help_flag();  // --help goes to hdmap-bench-pipeline
-  cmd->callback([cmd] {
-    const std::string exe = SelfDir() + "hdmap-bench-pipeline";
+  cmd->set_help_flag();  // --help goes to the executable
+  cmd->callback([cmd, name] {
+    const std::string exe = SelfDir() + "hdmap-bench-" + name;
     std::vector<std::string> args = {exe};
     for (const auto& a : cmd->remaining()) args.push_back(a);
     std::vector<char*> av;
@@ -27,6 +28,10 @@ void AddPipelineBench(CLI::App& app) {
     std::perror(("hdmap-bench: cannot run " + exe).c_str());
     g_exit_code = 5;
   });
+}
+
+void AddPipelineBench(CLI::App& app) {
+  AddDispatch(app, "pipeline", "worker pipeline on the simulator scenario suite (runs hdmap-bench-pipeline)");
 }
 
 }  // namespace hdmap::bench
@@ -42,6 +47,8 @@ int main(int argc, char** argv) {
   hdmap::bench::AddServiceBench(app);
   hdmap::bench::AddStoreBench(app);
   hdmap::bench::AddPipelineBench(app);
+  hdmap::bench::AddDispatch(
+      app, "workers", "jobs per hour with 1 and 2 hdmap-worker processes on one queue (runs hdmap-bench-workers)");
   CLI11_PARSE(app, argc, argv);
   return hdmap::bench::g_exit_code;
 }
