@@ -428,7 +428,7 @@ class MapServiceImpl final : public MapService::CallbackService {
       HDMAP_ASSIGN_OR_RETURN(MapStatic ms, c_->GetMapStatic(m.map_id, "map_id"));
       HDMAP_ASSIGN_OR_RETURN(auto box, RegionToMapBox(req->region(), "region", ms.projector));
       if (req->at_map_version() > m.map_version) {
-        return Status::InvalidArgument("at_map_version " + std::to_string(req->at_map_version()) +
+        return Status::OutOfRange("at_map_version " + std::to_string(req->at_map_version()) +
                                        " is beyond the map's version " + std::to_string(m.map_version));
       }
       storage::TileQuery q;

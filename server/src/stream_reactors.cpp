@@ -280,7 +280,7 @@ class FetchTilesReactor final : public StreamReactor<grpc::ServerWriteReactor<Ti
     if (!TileProfile_IsValid(req_->profile())) return Status::InvalidArgument("profile is not a TileProfile");
     exact_ = req_->profile() == TILE_PROFILE_EXACT;
     if (req_->since_map_version() > m.map_version) {
-      return Status::InvalidArgument("since_map_version " + std::to_string(req_->since_map_version()) +
+      return Status::OutOfRange("since_map_version " + std::to_string(req_->since_map_version()) +
                                      " is beyond the map's version " + std::to_string(m.map_version));
     }
     if (req_->held_size() > 10000000) return Status::InvalidArgument("held has more than 10^7 tiles");
@@ -385,7 +385,7 @@ class WatchTilesReactor final : public StreamReactor<grpc::ServerWriteReactor<Ti
     HDMAP_ASSIGN_OR_RETURN(ms_, c_->GetMapStatic(m.map_id, "map_id"));
     HDMAP_ASSIGN_OR_RETURN(box_, RegionToMapBox(req_->region(), "region", ms_.projector));
     if (req_->since_map_version() > m.map_version) {
-      return Status::InvalidArgument("since_map_version " + std::to_string(req_->since_map_version()) +
+      return Status::OutOfRange("since_map_version " + std::to_string(req_->since_map_version()) +
                                      " is beyond the map's version " + std::to_string(m.map_version));
     }
     watermark_ = req_->since_map_version() != 0 ? req_->since_map_version() : m.map_version;

@@ -413,7 +413,7 @@ class SqliteTileStore final : public TileStore {
       HDMAP_ASSIGN_OR_RETURN(MapInfo map, LoadMap(c, query.map_id));
       const uint64_t at = query.at_map_version.value_or(map.map_version);
       if (at > map.map_version) {
-        return Status::InvalidArgument("at_map_version: " + std::to_string(at) + " is beyond map '" + map.map_id +
+        return Status::OutOfRange("at_map_version: " + std::to_string(at) + " is beyond map '" + map.map_id +
                                        "' version " + std::to_string(map.map_version));
       }
       std::pair<int64_t, int64_t> xr{std::numeric_limits<int32_t>::min(), std::numeric_limits<int32_t>::max()};
@@ -483,7 +483,7 @@ class SqliteTileStore final : public TileStore {
     HDMAP_RETURN_IF_ERROR(e_->db().Read([&](sql::Connection& c) -> Status {
       HDMAP_ASSIGN_OR_RETURN(MapInfo map, LoadMap(c, map_id));
       if (map_version > map.map_version) {
-        return Status::InvalidArgument("map_version: " + std::to_string(map_version) + " is beyond map '" + map_id +
+        return Status::OutOfRange("map_version: " + std::to_string(map_version) + " is beyond map '" + map_id +
                                        "' version " + std::to_string(map.map_version));
       }
       HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare(std::string(kTileSelect) +

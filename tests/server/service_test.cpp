@@ -191,6 +191,15 @@ TEST_F(ServiceTest, ABaseMapImportIsAppliedOnceAndItsTilesServedByBoxAndLatLon) 
   ASSERT_TRUE(all.ok()) << all.status().ToString();
   ASSERT_EQ(all->tiles_size(), 4);
   EXPECT_EQ(all->map_version(), 1u);
+  // A version beyond the map's is OUT_OF_RANGE (canonical gRPC: iterating past the end).
+  lt.set_at_map_version(2);
+  EXPECT_EQ(reader_->ListTiles(lt).status().code(), StatusCode::kOutOfRange);
+  lt.set_at_map_version(0);
+  v1::FetchUpdatedTilesRequest beyond;
+  beyond.set_map_id("city");
+  beyond.set_since_map_version(7);
+  EXPECT_EQ(reader_->FetchUpdatedTiles(beyond, [](v1::TileUpdate&) { return hdmap::Status::Ok(); }).status().code(),
+            StatusCode::kOutOfRange);
   auto* box = lt.mutable_region()->mutable_map_box();
   box->set_min_x(1);
   box->set_min_y(1);

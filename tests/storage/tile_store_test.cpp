@@ -391,7 +391,7 @@ TEST_P(TileStoreTest, ListTilesByBoxAndAsOfAMapVersion) {
   EXPECT_TRUE(r->empty());
 
   q.at_map_version = 4;
-  HDMAP_EXPECT_CODE(stores_.tiles->ListTiles(q).status(), kInvalidArgument);
+  HDMAP_EXPECT_CODE(stores_.tiles->ListTiles(q).status(), kOutOfRange);
   q.at_map_version.reset();
   q.bbox = {{10.0, 0.0, 0.0}, {0.0, 10.0, 0.0}};
   HDMAP_EXPECT_CODE(stores_.tiles->ListTiles(q).status(), kInvalidArgument);
@@ -429,7 +429,7 @@ TEST_P(TileStoreTest, ChangedSinceReturnsTheLatestPerTileIncludingDeletions) {
   auto since3 = stores_.tiles->ChangedSince("m1", 3);
   ASSERT_TRUE(since3.ok());
   EXPECT_TRUE(since3->empty());
-  HDMAP_EXPECT_CODE(stores_.tiles->ChangedSince("m1", 4).status(), kInvalidArgument);
+  HDMAP_EXPECT_CODE(stores_.tiles->ChangedSince("m1", 4).status(), kOutOfRange);
   HDMAP_EXPECT_CODE(stores_.tiles->ChangedSince("nope", 0).status(), kNotFound);
 }
 

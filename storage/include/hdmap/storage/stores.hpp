@@ -159,8 +159,8 @@ class TileStore {
   /// Errors: NOT_FOUND (map, or the job was never applied to it).
   virtual Result<std::vector<TileVersionInfo>> JobTiles(const std::string& map_id, const std::string& job_id) = 0;
   /// Latest (or as-of) version of every tile matching the query, sorted by key. Errors:
-  /// NOT_FOUND (map), INVALID_ARGUMENT (non-finite or inverted bbox, at_map_version beyond the
-  /// map's version).
+  /// NOT_FOUND (map), INVALID_ARGUMENT (non-finite or inverted bbox), OUT_OF_RANGE (at_map_version
+  /// beyond the map's version).
   virtual Result<std::vector<TileVersionInfo>> ListTiles(const TileQuery& query) = 0;
   /// One tile version (0 = latest). A deletion marker is returned as such (`deleted`).
   /// Errors: NOT_FOUND (map, tile or version).
@@ -171,7 +171,7 @@ class TileStore {
   virtual Result<std::string> ReadTileBlob(const std::string& map_id, core::TileKey key, uint64_t version,
                                            int profile) = 0;
   /// Tile versions (incl. deletion markers) committed after `map_version`, latest per tile,
-  /// sorted by key. Errors: NOT_FOUND (map), INVALID_ARGUMENT (map_version beyond the map's).
+  /// sorted by key. Errors: NOT_FOUND (map), OUT_OF_RANGE (map_version beyond the map's).
   virtual Result<std::vector<TileVersionInfo>> ChangedSince(const std::string& map_id, uint64_t map_version) = 0;
 };
 
