@@ -406,19 +406,15 @@ Result<std::string> ResolveDatabaseUrl(const StorageConfig& s) {
 }
 
 Result<storage::S3Config> ResolveS3(const S3StorageConfig& s) {
-  storage::S3Config o;
-  o.endpoint = s.endpoint;
-  o.region = s.region;
-  o.bucket = s.bucket;
-  o.prefix = s.prefix;
-  o.path_style = s.path_style;
-  o.create_bucket = s.create_bucket;
-  o.timeout_ms = s.timeout_ms;
+  storage::S3Config o = s;  // the settings; the credentials below
   if (s.bucket.empty()) return o;
-  HDMAP_ASSIGN_OR_RETURN(o.access_key, ResolveSecret("storage.s3.access_key", "", "AWS_ACCESS_KEY_ID"));
-  if (!s.access_key.empty()) o.access_key = s.access_key;
-  HDMAP_ASSIGN_OR_RETURN(o.secret_key,
-                         ResolveSecret("storage.s3.secret_key_file", s.secret_key_file, "AWS_SECRET_ACCESS_KEY"));
+  if (o.access_key.empty()) {
+    HDMAP_ASSIGN_OR_RETURN(o.access_key, ResolveSecret("storage.s3.access_key", "", "AWS_ACCESS_KEY_ID"));
+  }
+  if (o.secret_key.empty()) {  // only code sets it directly: the YAML has no key for it
+    HDMAP_ASSIGN_OR_RETURN(o.secret_key,
+                           ResolveSecret("storage.s3.secret_key_file", s.secret_key_file, "AWS_SECRET_ACCESS_KEY"));
+  }
   if (o.access_key.empty()) return KeyError("storage.s3.access_key", "not set (nor AWS_ACCESS_KEY_ID)");
   if (o.secret_key.empty()) return KeyError("storage.s3.secret_key_file", "not set (nor AWS_SECRET_ACCESS_KEY)");
   return o;

@@ -168,16 +168,7 @@ Status Engine::OpenS3() {
                                      "' not allowed (use [A-Za-z0-9/._-])");
     }
   }
-  s3::Options o;
-  o.endpoint = c.endpoint;
-  o.region = c.region;
-  o.bucket = c.bucket;
-  o.access_key = c.access_key;
-  o.secret_key = c.secret_key;
-  o.path_style = c.path_style;
-  o.timeout_ms = c.timeout_ms;
-  o.attempts = c.attempts;
-  HDMAP_ASSIGN_OR_RETURN(s3::Client client, s3::Client::Create(std::move(o)));
+  HDMAP_ASSIGN_OR_RETURN(s3::Client client, s3::Client::Create(c));
   Status st = client.CheckBucket();
   if (st.code() == StatusCode::kNotFound) {
     if (!c.create_bucket) {

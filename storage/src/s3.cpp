@@ -63,7 +63,7 @@ struct SlistDeleter {
 
 }  // namespace
 
-Result<Client> Client::Create(Options o) {
+Result<Client> Client::Create(S3Config o) {
   if (o.endpoint.rfind("http://", 0) != 0 && o.endpoint.rfind("https://", 0) != 0) {
     return Status::InvalidArgument("s3.endpoint: must start with http:// or https:// (got '" + o.endpoint + "')");
   }

@@ -24,23 +24,18 @@
 #include <string_view>
 
 #include "hdmap/core/status.hpp"
+#include "hdmap/storage/stores.hpp"
 
 namespace hdmap::storage::s3 {
 
-struct Options {
-  std::string endpoint;  ///< "https://s3.eu-central-1.amazonaws.com", "http://minio:9000"
-  std::string region = "us-east-1";
-  std::string bucket;
-  std::string access_key, secret_key;
-  bool path_style = true;
-  int64_t timeout_ms = 30000;  ///< per request
-  int attempts = 4;            ///< tries of a transiently failing request
-};
+using storage::S3Config;
 
 class Client {
  public:
-  /// Checks the options (endpoint http(s)://, bucket name rules). Errors: INVALID_ARGUMENT.
-  static Result<Client> Create(Options options);
+  /// Checks the settings (endpoint http(s)://, bucket name rules, credentials, timeout, attempts).
+  /// `prefix` and `create_bucket` are the store's business, not the client's. Errors:
+  /// INVALID_ARGUMENT.
+  static Result<Client> Create(S3Config options);
 
   /// Whether the bucket is reachable with these credentials (HEAD bucket). Errors as above
   /// (NOT_FOUND: no such bucket).
@@ -54,10 +49,10 @@ class Client {
   Result<std::optional<uint64_t>> Head(const std::string& key) const;
   Status Delete(const std::string& key) const;
 
-  const Options& options() const { return o_; }
+  const S3Config& options() const { return o_; }
 
  private:
-  explicit Client(Options o) : o_(std::move(o)) {}
+  explicit Client(S3Config o) : o_(std::move(o)) {}
   struct Response {
     long http = 0;
     std::string body;
@@ -68,7 +63,7 @@ class Client {
                            const std::string& payload_sha256, uint64_t max_bytes) const;
   std::string Url(const std::string& key) const;
   Status ToStatus(const Response& r, const char* method, const std::string& key) const;
-  Options o_;
+  S3Config o_;
 };
 
 }  // namespace hdmap::storage::s3

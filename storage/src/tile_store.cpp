@@ -414,7 +414,7 @@ class SqliteTileStore final : public TileStore {
       const uint64_t at = query.at_map_version.value_or(map.map_version);
       if (at > map.map_version) {
         return Status::OutOfRange("at_map_version: " + std::to_string(at) + " is beyond map '" + map.map_id +
-                                       "' version " + std::to_string(map.map_version));
+                                  "' version " + std::to_string(map.map_version));
       }
       std::pair<int64_t, int64_t> xr{std::numeric_limits<int32_t>::min(), std::numeric_limits<int32_t>::max()};
       std::pair<int64_t, int64_t> yr = xr;
@@ -484,7 +484,7 @@ class SqliteTileStore final : public TileStore {
       HDMAP_ASSIGN_OR_RETURN(MapInfo map, LoadMap(c, map_id));
       if (map_version > map.map_version) {
         return Status::OutOfRange("map_version: " + std::to_string(map_version) + " is beyond map '" + map_id +
-                                       "' version " + std::to_string(map.map_version));
+                                  "' version " + std::to_string(map.map_version));
       }
       HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare(std::string(kTileSelect) +
                                                     "WHERE t.map_id = ?1 AND t.map_version > ?2 AND t.version = "

@@ -15,6 +15,7 @@
 #include "service_fixtures.hpp"
 #include "testing/cli_run.hpp"
 #include "testing/pg_database.hpp"
+#include "testing/s3_server.hpp"
 #include "testing/server_process.hpp"
 
 namespace {
@@ -295,18 +296,13 @@ TEST(HdmapdProcess, MigrateStoreCopiesAnEmbeddedStoreIntoPostgresAndS3) {
     commit.tiles = {t::TileWriteOf(tile, "city")};
     ASSERT_TRUE(s->tiles->CommitJob(commit).ok());
   }
-  auto line = [](const std::string& name) {
-    std::ifstream f(std::string(HDMAP_TEST_S3_DIR) + "/" + name);
-    std::string v;
-    std::getline(f, v);
-    return v;
-  };
-  t::WriteText(dst.path() + "/secret", line("secret_key") + "\n");
-  const std::string yaml = t::WriteText(
-      dst.path() + "/hdmap.yaml",
-      "storage:\n  root: " + dst.path() + "/store\n  database_url: \"" + db.url() + "\"\n  s3:\n    endpoint: \"" +
-          line("endpoint") + "\"\n    bucket: hdmap-migrate-" + std::to_string(::getpid()) +
-          "\n    create_bucket: true\n    access_key: \"" + line("access_key") + "\"\n    secret_key_file: secret\n");
+  t::WriteText(dst.path() + "/secret", t::S3ServerFile("secret_key") + "\n");
+  const std::string yaml =
+      t::WriteText(dst.path() + "/hdmap.yaml",
+                   "storage:\n  root: " + dst.path() + "/store\n  database_url: \"" + db.url() +
+                       "\"\n  s3:\n    endpoint: \"" + t::S3ServerFile("endpoint") + "\"\n    bucket: hdmap-migrate-" +
+                       std::to_string(::getpid()) + "\n    create_bucket: true\n    access_key: \"" +
+                       t::S3ServerFile("access_key") + "\"\n    secret_key_file: secret\n");
   const std::string err = dst.path() + "/err.txt";
   auto run = [&](const std::string& from) {
     return t::RunCommand(kHdmapd + " migrate-store --from " + from + " --config " + yaml + " 2>" + err, err);

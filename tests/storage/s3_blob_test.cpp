@@ -21,14 +21,7 @@ using testing::TestMap;
 namespace fs = std::filesystem;
 
 // The test's own view of the bucket (the same client code, but keys spelled out here).
-s3::Client Raw(const S3Config& c) {
-  s3::Options o;
-  o.endpoint = c.endpoint;
-  o.bucket = c.bucket;
-  o.access_key = c.access_key;
-  o.secret_key = c.secret_key;
-  return s3::Client::Create(o).value();
-}
+s3::Client Raw(const S3Config& c) { return s3::Client::Create(c).value(); }
 
 std::string KeyOf(const std::string& blob) {
   const std::string sha = testing::Sha256Of(blob);

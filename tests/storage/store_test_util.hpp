@@ -14,6 +14,7 @@
 
 #include "store_fixtures.hpp"
 #include "testing/pg_database.hpp"
+#include "testing/s3_server.hpp"
 #include "testing/temp_dir.hpp"
 
 #define HDMAP_ASSERT_OK(expr)                                           \
@@ -45,17 +46,7 @@ inline long long SqliteQueryInt(const std::string& path, const std::string& sql)
   return v;
 }
 
-/// The first line of a file the S3 test server wrote (tools/s3-test.sh; the ctest fixture "s3").
-inline std::string S3ServerFile(const std::string& name) {
-  const std::string path = std::string(HDMAP_TEST_S3_DIR) + "/" + name;
-  std::ifstream f(path);
-  std::string line;
-  if (!std::getline(f, line)) {
-    throw std::runtime_error("no S3 test server (" + path + " missing): run through ctest, or tools/s3-test.sh start " +
-                             std::string(HDMAP_TEST_S3_DIR));
-  }
-  return line;
-}
+using hdmap::testing::S3ServerFile;
 
 /// A fresh bucket (created at open) on the S3 test server, keys under "maps/"; `endpoint`
 /// overrides the server's (a proxy in front of it).

@@ -19,6 +19,7 @@
 #include "hdmap/tools/import/map_dir.hpp"
 #include "hdmap/tools/sim/output.hpp"
 #include "testing/pg_database.hpp"
+#include "testing/s3_server.hpp"
 #include "testing/server_process.hpp"
 #include "testing/tcp_proxy.hpp"
 
@@ -274,19 +275,13 @@ TEST(WorkerService, SigtermDrainsAWorkerProcessAndItsJobGoesBackToTheQueueForThe
 // replicas serve the same map version, tiles and report; no tile blob is a file under the root.
 TEST(WorkerService, TwoReplicasAndTwoWorkerProcessesShareOnePostgresStore) {
   ::hdmap::testing::PgDatabase db;
-  const auto line = [](const std::string& name) {
-    std::ifstream f(std::string(HDMAP_TEST_S3_DIR) + "/" + name);
-    std::string v;
-    std::getline(f, v);
-    EXPECT_FALSE(v.empty()) << "no S3 test server: run through ctest (fixture s3)";
-    return v;
-  };
   const std::string secret_file =
       (fs::temp_directory_path() / ("hdmap-s3-secret-" + std::to_string(::getpid()))).string();
-  std::ofstream(secret_file) << line("secret_key") << "\n";
-  const std::string s3_yaml = "    endpoint: \"" + line("endpoint") + "\"\n    bucket: hdmap-e2e-" +
+  std::ofstream(secret_file) << testing::S3ServerFile("secret_key") << "\n";
+  const std::string s3_yaml = "    endpoint: \"" + testing::S3ServerFile("endpoint") + "\"\n    bucket: hdmap-e2e-" +
                               std::to_string(::getpid()) + "\n    create_bucket: true\n    access_key: \"" +
-                              line("access_key") + "\"\n    secret_key_file: \"" + secret_file + "\"\n";
+                              testing::S3ServerFile("access_key") + "\"\n    secret_key_file: \"" + secret_file +
+                              "\"\n";
   Service svc;
   ASSERT_NO_FATAL_FAILURE(StartService("worker-pg", 0, &svc, db.url(), s3_yaml));
   const std::string replica_yaml = svc.dir + "/replica.yaml";

@@ -70,15 +70,8 @@ core::Tile DenseTile(core::TileKey key, const core::TileConfig& cfg, size_t poin
 // One backend's run; its figures go to `out` (and to stdout without --json, each line prefixed
 // with the backend).
 int RunServiceOn(const ServiceFlags& f, const std::string& backend, nlohmann::json* out) {
-  const fs::path dir = fs::temp_directory_path() / ("hdmap-bench-service-" + std::to_string(::getpid()));
-  fs::create_directories(dir);
-  struct Cleanup {
-    fs::path d;
-    ~Cleanup() {
-      std::error_code ec;
-      fs::remove_all(d, ec);
-    }
-  } cleanup{dir};
+  const ScratchDir scratch("hdmap-bench-service");
+  const fs::path& dir = scratch.path();
   const std::string reader_token = "bench-reader", vehicle_token = "bench-vehicle", admin_token = "bench-admin";
   {
     std::ofstream t(dir / "tokens.yaml");

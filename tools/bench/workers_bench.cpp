@@ -149,15 +149,8 @@ RunResult Run(const WorkersOptions& o, const std::string& dir, const std::string
 }
 
 int RunWorkers(const WorkersOptions& o) {
-  const std::string dir = (fs::temp_directory_path() / ("hdmap-bench-workers-" + std::to_string(::getpid()))).string();
-  fs::create_directories(dir);
-  struct Cleanup {
-    std::string d;
-    ~Cleanup() {
-      std::error_code ec;
-      fs::remove_all(d, ec);
-    }
-  } cleanup{dir};
+  const ScratchDir scratch("hdmap-bench-workers");
+  const std::string dir = scratch.path().string();
   // The map: a base drive with true poses; the queue: short drives of the changed world.
   tools::sim::SimConfig base;
   base.seed = 9;

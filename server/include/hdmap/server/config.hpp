@@ -27,19 +27,13 @@
 
 namespace hdmap::server {
 
-/// `storage.s3`: tile blobs in an S3-compatible bucket (storage::S3Config). The secret never
-/// sits in this file: `secret_key_file` (a mounted secret), else the environment variable
-/// AWS_SECRET_ACCESS_KEY; `access_key` else AWS_ACCESS_KEY_ID.
-struct S3StorageConfig {
-  std::string endpoint;  ///< "https://s3.eu-central-1.amazonaws.com", "http://minio:9000"
-  std::string region = "us-east-1";
-  std::string bucket;  ///< empty: tile blobs are files under storage.root
-  std::string prefix;  ///< key prefix, e.g. "hdmap/"
-  bool path_style = true;
-  bool create_bucket = false;
-  std::string access_key;
+/// `storage.s3`: tile blobs in an S3-compatible bucket, the store's own settings
+/// (storage::S3Config: endpoint, region, bucket, prefix, path_style, create_bucket, access_key,
+/// timeout_ms are YAML keys) plus where the secret is. The secret never sits in this file:
+/// `secret_key_file` (a mounted secret), else the environment variable AWS_SECRET_ACCESS_KEY;
+/// `access_key` else AWS_ACCESS_KEY_ID (resolved by MakeStoreConfig).
+struct S3StorageConfig : storage::S3Config {
   std::string secret_key_file;
-  int64_t timeout_ms = 30000;  ///< per request, [100, 600000]
 };
 
 struct StorageConfig {
