@@ -12,6 +12,7 @@ const char* const kRegionColumns =
     "region_id, type, min_x, min_y, min_z, max_x, max_y, max_z, volume_m3, confidence, centroid_lat_deg, "
     "centroid_lon_deg, tiles, supporting_frames, supporting_logs, state, review, review_comment, reviewer, "
     "job_ids, first_seen_ns, last_seen_ns";
+const char* const kRegionStateColumns = "held_evidence, revision";
 
 namespace {
 
@@ -140,8 +141,21 @@ Status ValidateReport(const ChangeReport& report, const std::string& map_id, con
   return Status::Ok();
 }
 
+Status CheckRegionGuard(sql::Connection& c, const std::string& map_id, const RegionGuard& guard) {
+  HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("SELECT region_id, revision FROM regions WHERE map_id = ?1 AND "
+                                                "revision > ?2 AND max_x >= ?3 AND max_y >= ?4 AND min_x <= ?5 AND "
+                                                "min_y <= ?6 ORDER BY revision LIMIT 1"));
+  s.Bind(1, map_id).Bind(2, guard.read_at_map_version).Bind(3, guard.min.x()).Bind(4, guard.min.y());
+  HDMAP_ASSIGN_OR_RETURN(bool row, s.Bind(5, guard.max.x()).Bind(6, guard.max.y()).Step());
+  if (!row) return Status::Ok();
+  return Status(StatusCode::kAborted, "region '" + s.Text(0) + "' of map '" + map_id + "' was written at map version " +
+                                          std::to_string(s.UInt(1)) + ", after this job read the regions (at " +
+                                          std::to_string(guard.read_at_map_version) +
+                                          "): re-read the regions and retry");
+}
+
 Status WriteReport(sql::Connection& c, ChangeReport report, const std::string& map_id, const std::string& job_id,
-                   uint64_t map_version, int64_t now_ns) {
+                   uint64_t map_version, int64_t now_ns, const RegionGuard* guard) {
   if (report.report_id.empty()) report.report_id = "rep:" + map_id + ":" + job_id;
   {
     HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("SELECT 1 FROM reports WHERE report_id = ?1"));
@@ -159,19 +173,20 @@ Status WriteReport(sql::Connection& c, ChangeReport report, const std::string& m
                               .Bind(6, report.summary_json)
                               .Run());
   }
-  const std::string upsert = std::string("INSERT INTO regions(map_id, ") + kRegionColumns +
-                             ", held_evidence, report_id, updated_ns) VALUES (?, " + kRegionPlaceholders +
-                             ", ?, ?, ?) ON CONFLICT(map_id, region_id) DO UPDATE SET type = excluded.type, "
-                             "min_x = excluded.min_x, min_y = excluded.min_y, min_z = excluded.min_z, "
-                             "max_x = excluded.max_x, max_y = excluded.max_y, max_z = excluded.max_z, "
-                             "volume_m3 = excluded.volume_m3, confidence = excluded.confidence, "
-                             "centroid_lat_deg = excluded.centroid_lat_deg, "
-                             "centroid_lon_deg = excluded.centroid_lon_deg, tiles = excluded.tiles, "
-                             "supporting_frames = excluded.supporting_frames, "
-                             "supporting_logs = excluded.supporting_logs, state = excluded.state, "
-                             "job_ids = excluded.job_ids, first_seen_ns = excluded.first_seen_ns, "
-                             "last_seen_ns = excluded.last_seen_ns, held_evidence = excluded.held_evidence, "
-                             "report_id = excluded.report_id, updated_ns = excluded.updated_ns";
+  const std::string upsert =
+      std::string("INSERT INTO regions(map_id, ") + kRegionColumns +
+      ", held_evidence, report_id, updated_ns, revision) VALUES (?, " + kRegionPlaceholders +
+      ", ?, ?, ?, ?) ON CONFLICT(map_id, region_id) DO UPDATE SET type = excluded.type, "
+      "min_x = excluded.min_x, min_y = excluded.min_y, min_z = excluded.min_z, "
+      "max_x = excluded.max_x, max_y = excluded.max_y, max_z = excluded.max_z, "
+      "volume_m3 = excluded.volume_m3, confidence = excluded.confidence, "
+      "centroid_lat_deg = excluded.centroid_lat_deg, "
+      "centroid_lon_deg = excluded.centroid_lon_deg, tiles = excluded.tiles, "
+      "supporting_frames = excluded.supporting_frames, "
+      "supporting_logs = excluded.supporting_logs, state = excluded.state, "
+      "job_ids = excluded.job_ids, first_seen_ns = excluded.first_seen_ns, "
+      "last_seen_ns = excluded.last_seen_ns, held_evidence = excluded.held_evidence, "
+      "report_id = excluded.report_id, updated_ns = excluded.updated_ns, revision = excluded.revision";
   const std::string snapshot = std::string("INSERT INTO report_regions(report_id, ord, ") + kRegionColumns +
                                ") VALUES (?, ?, " + kRegionPlaceholders + ")";
   for (size_t i = 0; i < report.regions.size(); ++i) {
@@ -182,13 +197,19 @@ Status WriteReport(sql::Connection& c, ChangeReport report, const std::string& m
     r.review_comment.clear();
     r.reviewer.clear();
     {
-      HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("SELECT review, review_comment, reviewer FROM regions "
+      HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("SELECT review, review_comment, reviewer, revision FROM regions "
                                                     "WHERE map_id = ?1 AND region_id = ?2"));
       HDMAP_ASSIGN_OR_RETURN(bool row, s.Bind(1, map_id).Bind(2, r.region_id).Step());
       if (row) {
         r.review = static_cast<ReviewState>(s.Int(0));
         r.review_comment = s.Text(1);
         r.reviewer = s.Text(2);
+        if (guard && s.UInt(3) > guard->read_at_map_version) {
+          return Status(StatusCode::kAborted,
+                        "region '" + r.region_id + "' of map '" + map_id + "' was written at map version " +
+                            std::to_string(s.UInt(3)) + ", after this job read it (at " +
+                            std::to_string(guard->read_at_map_version) + "): re-read the regions and retry");
+        }
       }
     }
     {
@@ -197,7 +218,8 @@ Status WriteReport(sql::Connection& c, ChangeReport report, const std::string& m
       BindRegion(s, 2, r);
       s.BindBlob(2 + kRegionColumnCount, r.held_evidence)
           .Bind(3 + kRegionColumnCount, report.report_id)
-          .Bind(4 + kRegionColumnCount, now_ns);
+          .Bind(4 + kRegionColumnCount, now_ns)
+          .Bind(5 + kRegionColumnCount, map_version);
       HDMAP_RETURN_IF_ERROR(s.Run());
     }
     {

@@ -79,8 +79,8 @@ class SqliteReportStore final : public ReportStore {
     HDMAP_RETURN_IF_ERROR(e_->db().Read([&](sql::Connection& c) -> Status {
       HDMAP_RETURN_IF_ERROR(MapExists(c, f.map_id));
       HDMAP_ASSIGN_OR_RETURN(
-          sql::Stmt s, c.Prepare(std::string("SELECT ") + kRegionColumns +
-                                 ", held_evidence FROM regions WHERE map_id = ?1 "
+          sql::Stmt s, c.Prepare(std::string("SELECT ") + kRegionColumns + ", " + kRegionStateColumns +
+                                 " FROM regions WHERE map_id = ?1 "
                                  "AND ((max_x >= ?2 AND max_y >= ?3 AND min_x <= ?4 AND min_y <= ?5) OR ?2 IS NULL) "
                                  "AND (last_seen_ns >= ?6 OR ?6 IS NULL) AND (first_seen_ns <= ?7 OR ?7 IS NULL) "
                                  "AND (type = ?8 OR ?8 IS NULL) AND (state = ?9 OR ?9 IS NULL) "
@@ -102,6 +102,7 @@ class SqliteReportStore final : public ReportStore {
         HDMAP_ASSIGN_OR_RETURN(ChangeRegion r, ReadRegionColumns(s, 0));
         r.map_id = f.map_id;
         r.held_evidence = s.Blob(kRegionColumnCount);
+        r.revision = s.UInt(kRegionColumnCount + 1);
         out.push_back(std::move(r));
       }
       return Status::Ok();
@@ -114,9 +115,10 @@ class SqliteReportStore final : public ReportStore {
     HDMAP_RETURN_IF_ERROR(ValidateId("region_id", region_id));
     ChangeRegion out;
     HDMAP_RETURN_IF_ERROR(e_->db().Read([&](sql::Connection& c) -> Status {
-      HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare(std::string("SELECT ") + kRegionColumns +
-                                                    ", held_evidence FROM regions WHERE map_id = ?1 AND "
-                                                    "region_id = ?2"));
+      HDMAP_ASSIGN_OR_RETURN(sql::Stmt s,
+                             c.Prepare(std::string("SELECT ") + kRegionColumns + ", " + kRegionStateColumns +
+                                       " FROM regions WHERE map_id = ?1 AND "
+                                       "region_id = ?2"));
       HDMAP_ASSIGN_OR_RETURN(bool row, s.Bind(1, map_id).Bind(2, region_id).Step());
       if (!row) {
         HDMAP_RETURN_IF_ERROR(MapExists(c, map_id));
@@ -125,6 +127,7 @@ class SqliteReportStore final : public ReportStore {
       HDMAP_ASSIGN_OR_RETURN(out, ReadRegionColumns(s, 0));
       out.map_id = map_id;
       out.held_evidence = s.Blob(kRegionColumnCount);
+      out.revision = s.UInt(kRegionColumnCount + 1);
       return Status::Ok();
     }));
     return out;

@@ -5,9 +5,12 @@
 //       "review:<region>" / "revert:<job>" log ids with vehicle "review" / "revert")
 //   v4  upload checkpoints: uploads.checkpoint and uploads.checkpoint_offset (they were files in
 //       the server's <storage.root>/server-checkpoints folder)
+//   v5  region revisions: regions.revision, the map version of the commit that last wrote the
+//       region (0 for regions written before), for CommitJob's RegionGuard
 // PostgreSQL (its own numbering, same tables and columns as SQLite's latest):
 //   v1  the SQLite v4 schema; jobs.rowid is a BIGSERIAL (SQLite's implicit rowid orders jobs
 //       created in the same nanosecond)
+//   v2  regions.revision (as SQLite v5)
 #include "schema.hpp"
 
 #include <string>
@@ -185,12 +188,16 @@ constexpr const char* kV4 =
     "ALTER TABLE uploads ADD COLUMN checkpoint_offset INTEGER NOT NULL DEFAULT 0\n"
     "  CHECK(checkpoint_offset >= 0 AND checkpoint_offset <= durable_offset);\n";
 
+constexpr const char* kV5 =
+    "ALTER TABLE regions ADD COLUMN revision INTEGER NOT NULL DEFAULT 0 CHECK(revision >= 0);\n"
+    "CREATE INDEX regions_by_revision ON regions(map_id, revision);\n";
+
 struct Migration {
   int version;
   const char* sql;
 };
 
-constexpr Migration kMigrations[] = {{1, kV1}, {2, kV2}, {3, kV3}, {4, kV4}};
+constexpr Migration kMigrations[] = {{1, kV1}, {2, kV2}, {3, kV3}, {4, kV4}, {5, kV5}};
 static_assert(sizeof(kMigrations) / sizeof(kMigrations[0]) == kEmbeddedSchemaVersion,
               "one migration per schema version");
 
@@ -361,7 +368,11 @@ constexpr const char* kPgV1 =
 
 #undef HDMAP_PG_REGION_COLUMNS
 
-constexpr Migration kPgMigrations[] = {{1, kPgV1}};
+constexpr const char* kPgV2 =
+    "ALTER TABLE regions ADD COLUMN revision BIGINT NOT NULL DEFAULT 0 CHECK(revision >= 0);\n"
+    "CREATE INDEX regions_by_revision ON regions(map_id, revision);\n";
+
+constexpr Migration kPgMigrations[] = {{1, kPgV1}, {2, kPgV2}};
 static_assert(sizeof(kPgMigrations) / sizeof(kPgMigrations[0]) == kPostgresSchemaVersion,
               "one migration per schema version");
 

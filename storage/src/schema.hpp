@@ -17,7 +17,7 @@ inline constexpr int32_t kApplicationId = 0x48444d50;
 Status MigrateSchema(sql::Connection& c, int64_t now_ns, int* from_version);
 
 /// Version of the PostgreSQL schema this binary writes (its own numbering; schema.cpp lists it).
-inline constexpr int kPostgresSchemaVersion = 1;
+inline constexpr int kPostgresSchemaVersion = 2;
 
 /// The same for PostgreSQL: every missing migration in one transaction under an advisory lock
 /// (so any number of processes starting at once migrate it once).

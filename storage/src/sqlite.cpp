@@ -3,8 +3,10 @@
 #include <sqlite3.h>
 
 #include <algorithm>
+#include <chrono>
 #include <condition_variable>
 #include <mutex>
+#include <thread>
 #include <unordered_map>
 #include <vector>
 
@@ -134,13 +136,22 @@ class SqliteConnection final : public Connection {
     std::unique_ptr<SqliteConnection> c(new SqliteConnection(db));
     sqlite3_busy_timeout(db, static_cast<int>(std::min<int64_t>(options.busy_timeout_ms, 1 << 30)));
     // The first statement reads the header: a file that is not a database fails here (DATA_LOSS).
-    {
+    // Switching a fresh file to WAL takes an exclusive lock and can be SQLITE_BUSY at once, without
+    // the busy handler, while other processes open the same store: retried within the timeout.
+    const auto give_up = std::chrono::steady_clock::now() + std::chrono::milliseconds(options.busy_timeout_ms);
+    while (true) {
       HDMAP_ASSIGN_OR_RETURN(Stmt s, c->Prepare("PRAGMA journal_mode=WAL"));
-      HDMAP_ASSIGN_OR_RETURN(bool row, s.Step());
-      if (!row || s.Text(0) != "wal") {
-        return Status::Unavailable("sqlite: " + options.path + ": cannot switch to WAL journal mode (got '" +
-                                   (row ? s.Text(0) : std::string()) + "')");
+      Result<bool> row = s.Step();
+      if (!row.ok() && row.status().code() == StatusCode::kUnavailable && std::chrono::steady_clock::now() < give_up) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+        continue;
       }
+      HDMAP_RETURN_IF_ERROR(row.status());
+      if (!*row || s.Text(0) != "wal") {
+        return Status::Unavailable("sqlite: " + options.path + ": cannot switch to WAL journal mode (got '" +
+                                   (*row ? s.Text(0) : std::string()) + "')");
+      }
+      break;
     }
     // synchronous=FULL: each commit fsyncs the WAL, so a commit that returned survives power loss.
     HDMAP_RETURN_IF_ERROR(c->Exec(options.fsync ? "PRAGMA synchronous=FULL" : "PRAGMA synchronous=OFF"));

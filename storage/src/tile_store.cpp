@@ -264,6 +264,10 @@ class SqliteTileStore final : public TileStore {
     HDMAP_RETURN_IF_ERROR(ValidateMapId(commit.map_id));
     HDMAP_RETURN_IF_ERROR(ValidateId("job_id", commit.job_id));
     if (commit.report) HDMAP_RETURN_IF_ERROR(ValidateReport(*commit.report, commit.map_id, commit.job_id));
+    if (commit.region_guard) {
+      const RegionGuard& g = *commit.region_guard;
+      HDMAP_RETURN_IF_ERROR(ValidateBox(std::make_pair(g.min, g.max), "region_guard"));
+    }
     {
       std::set<core::TileKey> keys;
       for (const TileWrite& w : commit.tiles) {
@@ -330,6 +334,7 @@ class SqliteTileStore final : public TileStore {
       HDMAP_ASSIGN_OR_RETURN(uint64_t at, AppliedAt(c, commit.map_id, commit.job_id));
       if (at != 0) return AlreadyApplied(commit, at);
       new_version = current.map_version + 1;
+      if (commit.region_guard) HDMAP_RETURN_IF_ERROR(CheckRegionGuard(c, commit.map_id, *commit.region_guard));
       {
         HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("INSERT INTO applied_jobs(map_id, job_id, map_version, tiles, "
                                                       "applied_ns) VALUES (?1, ?2, ?3, ?4, ?5)"));
@@ -384,7 +389,8 @@ class SqliteTileStore final : public TileStore {
         HDMAP_RETURN_IF_ERROR(s.Run());
       }
       if (commit.report) {
-        HDMAP_RETURN_IF_ERROR(WriteReport(c, *commit.report, commit.map_id, commit.job_id, new_version, now));
+        HDMAP_RETURN_IF_ERROR(WriteReport(c, *commit.report, commit.map_id, commit.job_id, new_version, now,
+                                          commit.region_guard ? &*commit.region_guard : nullptr));
       }
       HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("UPDATE maps SET map_version = ?2 WHERE map_id = ?1"));
       return s.Bind(1, commit.map_id).Bind(2, new_version).Run();

@@ -131,7 +131,7 @@ class CrashTest : public ::testing::Test {
     auto s = OpenEmbeddedStore(Config(root));
     ASSERT_TRUE(s.ok()) << s.status().ToString();
     HDMAP_ASSERT_OK(s->tiles->CreateMap(testing::TestMap(kCrashMap)));
-    ASSERT_TRUE(s->tiles->CommitJob({kCrashMap, "job-base", {*base_}, std::nullopt}).ok());
+    ASSERT_TRUE(s->tiles->CommitJob({kCrashMap, "job-base", {*base_}, std::nullopt, std::nullopt}).ok());
   }
 
   // Everything that must hold after a crash, then completes the workload on the reopened store.

@@ -137,8 +137,8 @@ TEST_F(DurabilityTest, UploadChunksAreAcknowledgedOnlyAfterTheirFsync) {
 }
 
 TEST_F(DurabilityTest, BlobsAreDurableBeforeTheCommitThatNamesThem) {
-  ASSERT_TRUE(stores_.tiles->CommitJob({"m1", "job-0", {MakeWrite("m1", {5, 5}, 9)}, std::nullopt}).ok());
-  JobCommit c{"m1", "job-1", {MakeWrite("m1", {0, 0}, 1), MakeWrite("m1", {1, 0}, 2)}, std::nullopt};
+  ASSERT_TRUE(stores_.tiles->CommitJob({"m1", "job-0", {MakeWrite("m1", {5, 5}, 9)}, std::nullopt, std::nullopt}).ok());
+  JobCommit c{"m1", "job-1", {MakeWrite("m1", {0, 0}, 1), MakeWrite("m1", {1, 0}, 2)}, std::nullopt, std::nullopt};
   std::mutex mu;  // the blobs of a commit are written on several threads
   std::vector<uint64_t> version_seen;
   fs_->hook = [&](const FsEvent&, bool after) {
@@ -187,7 +187,7 @@ TEST_F(DurabilityTest, WithFsyncOffNothingIsSynced) {
   ASSERT_TRUE(up.ok());
   ASSERT_TRUE(stores_.logs->AppendChunk(up->upload_id, 0, content).ok());
   ASSERT_TRUE(stores_.logs->CommitUpload(up->upload_id).ok());
-  ASSERT_TRUE(stores_.tiles->CommitJob({"m1", "job-1", {MakeWrite("m1", {0, 0}, 1)}, std::nullopt}).ok());
+  ASSERT_TRUE(stores_.tiles->CommitJob({"m1", "job-1", {MakeWrite("m1", {0, 0}, 1)}, std::nullopt, std::nullopt}).ok());
   for (const FsEvent& e : fs_->Events()) EXPECT_TRUE(e.op != "sync" && e.op != "syncdir") << e.op << " " << e.path;
 }
 
@@ -245,8 +245,9 @@ TEST_F(DurabilityTest, AFullDiskWhenStartingAnUploadIsRetryable) {
 
 TEST_F(DurabilityTest, AFullDiskDuringACommitChangesNothing) {
   const TileWrite first = MakeWrite("m1", {0, 0}, 1);
-  ASSERT_TRUE(stores_.tiles->CommitJob({"m1", "job-1", {first}, std::nullopt}).ok());
-  const JobCommit c{"m1", "job-2", {MakeWrite("m1", {0, 0}, 2), MakeWrite("m1", {1, 0}, 3)}, std::nullopt};
+  ASSERT_TRUE(stores_.tiles->CommitJob({"m1", "job-1", {first}, std::nullopt, std::nullopt}).ok());
+  const JobCommit c{
+      "m1", "job-2", {MakeWrite("m1", {0, 0}, 2), MakeWrite("m1", {1, 0}, 3)}, std::nullopt, std::nullopt};
   auto expect_unchanged = [&] {
     EXPECT_EQ(stores_.tiles->GetMap("m1")->map_version, 1u);
     EXPECT_FALSE(*stores_.tiles->IsJobApplied("m1", "job-2"));

@@ -2,6 +2,9 @@
 // reviews, and the ListChangeReports filters.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <optional>
+
 #include "store_test_util.hpp"
 
 namespace hdmap::storage {
@@ -40,11 +43,12 @@ class ReportStoreTest : public testing::BackendTest {
     HDMAP_ASSERT_OK(stores_.tiles->CreateMap(TestMap("m1")));
   }
 
-  Result<uint64_t> Commit(const std::string& job, std::vector<ChangeRegion> regions,
-                          std::vector<TileWrite> tiles = {}) {
+  Result<uint64_t> Commit(const std::string& job, std::vector<ChangeRegion> regions, std::vector<TileWrite> tiles = {},
+                          std::optional<RegionGuard> guard = std::nullopt) {
     JobCommit c;
     c.map_id = "m1";
     c.job_id = job;
+    c.region_guard = guard;
     c.tiles = std::move(tiles);
     ChangeReport rep;
     rep.regions = std::move(regions);
@@ -159,6 +163,42 @@ TEST_P(ReportStoreTest, ReviewsAreOnceAndSurviveLaterReports) {
   EXPECT_EQ(r->reviewer, "alice");
   EXPECT_DOUBLE_EQ(r->confidence, 0.8);
   EXPECT_EQ(stores_.reports->GetReport("rep:m1:job-2")->regions[0].review, ReviewState::kAccepted);
+}
+
+// Regions carry the map version of the commit that last wrote them; a commit guarded by the
+// version it read the regions at is ABORTED by a region written since in its box, or by a later
+// write of a region it names, and nothing of it lands. A review does not move the revision.
+TEST_P(ReportStoreTest, ARegionGuardAbortsACommitThatReadTheRegionsBeforeAnotherCommitWroteThem) {
+  ASSERT_EQ(*Commit("job-1", {Region("r-a", ChangeType::kAdded, {10, 10, 0}, {12, 12, 2}, 0.6, 1, 2)}), 1u);
+  EXPECT_EQ(stores_.reports->GetRegion("m1", "r-a")->revision, 1u);
+  HDMAP_ASSERT_OK(stores_.reports->Review("m1", "r-a", ReviewState::kAccepted, "", "alice"));
+  EXPECT_EQ(stores_.reports->GetRegion("m1", "r-a")->revision, 1u);
+  // Read at version 1: r-a is no conflict; a box far from it or one that meets it, both fine.
+  ASSERT_EQ(*Commit("job-2", {Region("r-b", ChangeType::kRemoved, {50, 50, 0}, {51, 51, 1}, 0.5, 1, 2)}, {},
+                    RegionGuard{1, {0, 0, 0}, {100, 100, 0}}),
+            2u);
+  // Read at version 1, box meets r-b (written at 2): ABORTED, nothing of the commit lands.
+  auto r = Commit("job-3", {Region("r-c", ChangeType::kAdded, {40, 40, 0}, {41, 41, 1}, 0.5, 1, 2)},
+                  {MakeWrite("m1", {0, 0}, 3)}, RegionGuard{1, {45, 45, 0}, {60, 60, 0}});
+  EXPECT_EQ(r.status().code(), StatusCode::kAborted) << r.status().ToString();
+  EXPECT_NE(r.status().message().find("r-b"), std::string::npos) << r.status().message();
+  EXPECT_EQ(stores_.tiles->GetMap("m1")->map_version, 2u);
+  HDMAP_EXPECT_CODE(stores_.reports->GetRegion("m1", "r-c").status(), kNotFound);
+  HDMAP_EXPECT_CODE(stores_.tiles->GetTileInfo("m1", {0, 0}).status(), kNotFound);
+  // The same box, not meeting r-b's: fine. Read at 2: fine too.
+  ASSERT_EQ(*Commit("job-3", {}, {}, RegionGuard{1, {0, 0, 0}, {49.9, 49.9, 0}}), 3u);
+  ASSERT_EQ(*Commit("job-4", {}, {}, RegionGuard{2, {45, 45, 0}, {60, 60, 0}}), 4u);
+  // A region the report names, written after the read, aborts even outside the box.
+  ChangeRegion moved = Region("r-b", ChangeType::kRemoved, {50, 50, 0}, {52, 52, 1}, 0.7, 1, 3);
+  r = Commit("job-5", {moved}, {}, RegionGuard{1, {0, 0, 0}, {1, 1, 0}});
+  EXPECT_EQ(r.status().code(), StatusCode::kAborted) << r.status().ToString();
+  ASSERT_EQ(*Commit("job-5", {moved}, {}, RegionGuard{4, {0, 0, 0}, {1, 1, 0}}), 5u);
+  EXPECT_EQ(stores_.reports->GetRegion("m1", "r-b")->revision, 5u);
+  EXPECT_EQ(stores_.reports->GetRegion("m1", "r-a")->revision, 1u);
+  // A guard with a bad box is INVALID_ARGUMENT.
+  HDMAP_EXPECT_CODE(Commit("job-6", {}, {}, RegionGuard{5, {1, 1, 0}, {0, 0, 0}}).status(), kInvalidArgument);
+  HDMAP_EXPECT_CODE(Commit("job-6", {}, {}, RegionGuard{5, {0, 0, 0}, {std::nan(""), 0, 0}}).status(),
+                    kInvalidArgument);
 }
 
 TEST_P(ReportStoreTest, ListRegionsFilters) {

@@ -224,14 +224,15 @@ TEST(SchemaTest, AVersion1DatabaseIsMigratedWithItsData) {
   ASSERT_TRUE(leased.ok() && leased->has_value());
   HDMAP_ASSERT_OK(s->jobs->Heartbeat("job-old", "w1", 10'000, {"register", 5, 10, 1.0}));
   EXPECT_EQ(s->jobs->Get("job-old")->progress.frames_done, 5u);
-  JobCommit c{"m1", "job-old", {MakeWrite("m1", {3, 4}, 2)}, ChangeReport{}};
+  JobCommit c{"m1", "job-old", {MakeWrite("m1", {3, 4}, 2)}, ChangeReport{}, std::nullopt};
   c.report->regions.resize(1);
   c.report->regions[0].region_id = "r-1";
   auto v = s->tiles->CommitJob(c);
   ASSERT_TRUE(v.ok()) << v.status().ToString();
   EXPECT_EQ(*v, 2u);
   EXPECT_EQ(s->tiles->GetTileInfo("m1", {3, 4})->version, 2u);
-  EXPECT_TRUE(s->reports->GetRegion("m1", "r-1").ok());
+  // v5: the region carries the map version of the commit that wrote it.
+  EXPECT_EQ(s->reports->GetRegion("m1", "r-1")->revision, 2u);
   s = Status::Internal("closed");  // release the store before inspecting the file
 
   RawDb db(Db(dir));

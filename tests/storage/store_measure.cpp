@@ -91,7 +91,7 @@ int main(int argc, char** argv) {
       std::vector<double> ms;
       for (int rep = 0; rep < 12; ++rep) {
         // New content each time (no blob reuse): re-key nothing, vary the job and one tile's seed.
-        JobCommit c{"m1", "job-" + std::to_string(n) + "-" + std::to_string(rep), {}, std::nullopt};
+        JobCommit c{"m1", "job-" + std::to_string(n) + "-" + std::to_string(rep), {}, std::nullopt, std::nullopt};
         for (int i = 0; i < n; ++i) c.tiles.push_back(BigWrite(tiles[i].key, 1000 * n + 100 * rep + i));
         const auto t0 = Clock::now();
         auto v = s.tiles->CommitJob(c);
@@ -142,7 +142,7 @@ int main(int argc, char** argv) {
     {
       Stores s = Open(root + "/read", 4);
       (void)s.tiles->CreateMap(TestMap("m1"));
-      (void)s.tiles->CommitJob({"m1", "job-r", tiles, std::nullopt});
+      (void)s.tiles->CommitJob({"m1", "job-r", tiles, std::nullopt, std::nullopt});
     }
     for (int conns : {4, 0}) {
       Stores s = Open(root + "/read", conns);

@@ -8,6 +8,7 @@
 #include <set>
 #include <thread>
 
+#include "schema.hpp"  // kPostgresSchemaVersion (storage/src)
 #include "store_test_util.hpp"
 
 namespace hdmap::storage {
@@ -647,7 +648,7 @@ TEST_P(TileStoreTest, StoresOpeningAtOnceMigrateOnce) {
   EXPECT_TRUE(opened[3]->tiles->GetMap("fresh").ok());
   const std::string count_sql = "SELECT COUNT(*) FROM schema_version";
   if (db) {
-    EXPECT_EQ(::hdmap::testing::PgDatabase::QueryInt(db->url(), count_sql), 1);
+    EXPECT_EQ(::hdmap::testing::PgDatabase::QueryInt(db->url(), count_sql), kPostgresSchemaVersion);
   } else {
     EXPECT_EQ(testing::SqliteQueryInt(root.path() + "/hdmap.db", count_sql), kEmbeddedSchemaVersion);
   }

@@ -3,12 +3,14 @@
 // GNSS/INS noise, uploaded into the log store and processed by RunPipeline / Worker.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <optional>
 #include <set>
 #include <sstream>
+#include <tuple>
 
 #include "hdmap/codec/tile_codec.hpp"
 #include "hdmap/core/geo/map_projector.hpp"
@@ -22,6 +24,7 @@
 #include "hdmap/tools/sim/simulator.hpp"
 #include "hdmap/workers/map_snapshot.hpp"
 #include "hdmap/workers/pipeline.hpp"
+#include "hdmap/workers/region_payload.hpp"
 #include "hdmap/workers/worker.hpp"
 
 namespace hdmap::workers {
@@ -564,6 +567,129 @@ TEST_F(PipelineTest, ConcurrentCommitsKeepBothContributionsAndARevertSubtractsOn
     auto it = redone.find(k);
     ASSERT_NE(it, redone.end());
     ExpectSameTile(it->second, t, "re-applied tile " + std::to_string(k.ix) + "," + std::to_string(k.iy));
+  }
+}
+
+// Two drives of the changed world over the same tiles and the same change regions (K = 2, review
+// policy: their evidence is held in the regions), committed A then B, B then A, and concurrently
+// both ways (the second job runs whole while the first waits between reading the ledger and
+// committing, through the progress hook): the same tiles and the same regions with the same
+// supporting logs and jobs in every case. Without the region guard the concurrent commit
+// overwrote the other job's regions (one supporting log, one job each).
+TEST_F(PipelineTest, TwoJobsOnOneRegionGiveTheSameLedgerInEitherOrderAndConcurrently) {
+  const std::string a_path = *dir_ + "/ledger-a.hdlog", b_path = *dir_ + "/ledger-b.hdlog";
+  for (uint64_t seed : {41, 42}) {
+    tools::sim::SimConfig drive = SimBase(7);
+    drive.scenario = {.changed = true, .dynamic = false};
+    drive.drive_seed = seed;
+    drive.max_frames = 50;
+    Simulate(drive, seed == 41 ? a_path : b_path);
+  }
+  struct Outcome {
+    std::map<core::TileKey, core::Tile> tiles;
+    std::vector<storage::ChangeRegion> regions;  // sorted by box
+  };
+  PipelineConfig cfg;
+  cfg.num_threads = 2;
+  // order: "ab", "ba" (one after the other), "a|b", "b|a" (the second inside the first).
+  auto run = [&](const std::string& order) -> Outcome {
+    storage::Stores s = OpenStoreWithBaseMap("ledger-" + std::string(order == "a|b"   ? "ab-c"
+                                                                     : order == "b|a" ? "ba-c"
+                                                                                      : order),
+                                             2, storage::ReviewPolicy::kReview);
+    Upload(s, a_path, "log-a");
+    Upload(s, b_path, "log-b");
+    const storage::MapInfo map = s.tiles->GetMap("sim").value();
+    auto input = [&](char which) {
+      return PipelineInput{s, map, Projector(), std::string("job-") + which, std::string("log-") + which};
+    };
+    const char first = order[0], second = order.back();
+    if (order.size() == 2) {
+      for (char which : {first, second}) {
+        auto out = RunPipeline(input(which), cfg);
+        EXPECT_TRUE(out.ok()) << order << ": " << out.status().ToString();
+      }
+    } else {
+      bool ran = false;
+      auto out = RunPipeline(input(first), cfg, [&](const storage::JobProgress& p) -> Status {
+        if (ran || p.stage != "update") return Status::Ok();  // "update": the ledger is read, nothing committed
+        ran = true;
+        auto inner = RunPipeline(input(second), cfg);
+        return inner.ok() ? Status::Ok() : inner.status();
+      });
+      EXPECT_TRUE(out.ok()) << order << ": " << out.status().ToString();
+      EXPECT_TRUE(ran);
+      if (out.ok()) {
+        EXPECT_EQ(out->result.stats.map_version, map.map_version + 2) << "the first job commits second";
+      }
+    }
+    EXPECT_EQ(s.tiles->GetMap("sim").value().map_version, map.map_version + 2) << order;
+    Outcome o;
+    o.tiles = TilesAt(s, std::nullopt);
+    storage::ReportFilter rf;
+    rf.map_id = "sim";
+    o.regions = s.reports->ListRegions(rf).value();
+    std::sort(o.regions.begin(), o.regions.end(), [](const auto& x, const auto& y) {
+      return std::make_tuple(x.bbox_min.x(), x.bbox_min.y(), x.bbox_min.z()) <
+             std::make_tuple(y.bbox_min.x(), y.bbox_min.y(), y.bbox_min.z());
+    });
+    return o;
+  };
+  auto held_points = [](const storage::ChangeRegion& r) {
+    uint64_t n = 0;
+    auto pl = DecodeRegionPayload(r.held_evidence);
+    EXPECT_TRUE(pl.ok()) << r.region_id;
+    if (!pl.ok()) return n;
+    for (const auto& [k, blob] : pl->held_tiles) {
+      for (const auto& c : codec::DecodeTile(blob).value().tile.SortedCells(0)) n += c.stats.count;
+    }
+    return n;
+  };
+  const Outcome ref = run("ab");
+  ASSERT_FALSE(ref.regions.empty());
+  size_t both = 0;
+  for (const auto& r : ref.regions) both += r.supporting_logs == 2;
+  EXPECT_GT(both, 0u) << "the drives should share regions";
+  auto rel = [](double a, double b) { return std::abs(a - b) / std::max(1.0, std::max(std::abs(a), std::abs(b))); };
+  for (const std::string order : {"ba", "a|b", "b|a"}) {
+    const Outcome o = run(order);
+    // Tiles: the same tiles with both jobs' contributions; per tile the points agree to the few
+    // that registration against the other job's points (in the later job's snapshot) moves
+    // across a cell or region border.
+    ASSERT_EQ(o.tiles.size(), ref.tiles.size()) << order;
+    double worst_tile = 0;
+    for (const auto& [k, t] : ref.tiles) {
+      auto it = o.tiles.find(k);
+      ASSERT_NE(it, o.tiles.end()) << order;
+      EXPECT_EQ(it->second.provenance().size(), t.provenance().size()) << order << " tile " << k.ix << "," << k.iy;
+      for (const auto& [job, n] : t.provenance()) EXPECT_EQ(it->second.provenance().count(job), 1u) << order << job;
+      uint64_t na = 0, nb = 0;
+      for (const auto& c : t.SortedCells(0)) na += c.stats.count;
+      for (const auto& c : it->second.SortedCells(0)) nb += c.stats.count;
+      worst_tile = std::max(worst_tile, rel(static_cast<double>(na), static_cast<double>(nb)));
+    }
+    EXPECT_LT(worst_tile, 0.01) << order;
+    // Regions: the same regions (type, state, box, supporting logs and jobs) exactly; each job
+    // holds its points in the cells the region has when it commits, so cells and held points
+    // depend on the order by a few per cent (a lost update would halve them).
+    ASSERT_EQ(o.regions.size(), ref.regions.size()) << order;
+    double worst_volume = 0, worst_held = 0;
+    for (size_t i = 0; i < ref.regions.size(); ++i) {
+      const storage::ChangeRegion &x = ref.regions[i], &y = o.regions[i];
+      const std::string what = order + " region at " + Fmt(x.bbox_min);
+      EXPECT_EQ(y.type, x.type) << what;
+      EXPECT_EQ(y.state, x.state) << what;
+      EXPECT_TRUE(y.bbox_min.isApprox(x.bbox_min, 1e-12) && y.bbox_max.isApprox(x.bbox_max, 1e-12)) << what;
+      EXPECT_EQ(y.supporting_logs, x.supporting_logs) << what;
+      std::set<std::string> xj(x.job_ids.begin(), x.job_ids.end()), yj(y.job_ids.begin(), y.job_ids.end());
+      EXPECT_EQ(yj, xj) << what;
+      worst_volume = std::max(worst_volume, rel(x.volume_m3, y.volume_m3));
+      worst_held = std::max(worst_held, rel(static_cast<double>(held_points(x)), static_cast<double>(held_points(y))));
+    }
+    EXPECT_LT(worst_volume, 0.05) << order;
+    EXPECT_LT(worst_held, 0.3) << order;
+    std::printf("[ledger] %s vs ab: %zu tiles, worst tile points %.4f; %zu regions, worst volume %.4f, held %.4f\n",
+                order.c_str(), o.tiles.size(), worst_tile, o.regions.size(), worst_volume, worst_held);
   }
 }
 

@@ -5,13 +5,15 @@
 
 namespace hdmap::workers {
 
-Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std::string& region_id,
-                                           const PipelineConfig& config, const ProgressFn& progress_fn) {
+namespace {
+
+// One attempt: ABORTED when another job wrote the region or one of the tiles since it was read.
+Result<PipelineOutput> ApplyOnce(const PipelineInput& input, const std::string& region_id, const PipelineConfig& config,
+                                 const stages::ProgressReporter& progress) {
   PipelineOutput out;
   PipelineStats& st = out.result.stats;
-  const stages::ProgressReporter progress(progress_fn);
-  HDMAP_RETURN_IF_ERROR(progress.Report("apply", 0, 0));
   HDMAP_ASSIGN_OR_RETURN(bool done, input.stores.tiles->IsJobApplied(input.map.map_id, input.job_id));
+  HDMAP_ASSIGN_OR_RETURN(storage::MapInfo now, input.stores.tiles->GetMap(input.map.map_id));
   HDMAP_ASSIGN_OR_RETURN(storage::ChangeRegion region, input.stores.reports->GetRegion(input.map.map_id, region_id));
   if (region.review != storage::ReviewState::kAccepted) {
     return Status::FailedPrecondition("region " + region_id + " is not accepted");
@@ -37,14 +39,13 @@ Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std
   std::set<core::TileKey> keys;
   for (const auto& [k, t] : added) keys.insert(k);
   for (const auto& [k, r] : removals) keys.insert(k);
-  const stages::BuildWritesFn build = [&](MapSnapshot& snapshot) {
-    return stages::BuildTileWrites(snapshot, tc, input.map.map_id, keys, {}, added, removals, {}, nullptr);
-  };
   HDMAP_RETURN_IF_ERROR(progress.Report("apply", 0, keys.size()));
   storage::JobCommit commit;
   commit.map_id = input.map.map_id;
   commit.job_id = input.job_id;
-  HDMAP_ASSIGN_OR_RETURN(commit.tiles, build(cache));
+  commit.region_guard = storage::RegionGuard{now.map_version, region.bbox_min, region.bbox_max};
+  HDMAP_ASSIGN_OR_RETURN(commit.tiles,
+                         stages::BuildTileWrites(cache, tc, input.map.map_id, keys, {}, added, removals, {}, nullptr));
   region.held_evidence = EncodeRegionPayload(pl);
   storage::ChangeReport& report = commit.report.emplace();
   report.map_id = input.map.map_id;
@@ -56,10 +57,20 @@ Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std
   st.ms_update = stages::MsSince(t0);
   report.summary_json = st.ToJson();
   HDMAP_RETURN_IF_ERROR(progress.Report("commit", keys.size(), keys.size()));
-  HDMAP_ASSIGN_OR_RETURN(st.map_version, stages::CommitRebuilding(input, config.tile_cache_bytes, &commit, build));
+  HDMAP_ASSIGN_OR_RETURN(st.map_version, input.stores.tiles->CommitJob(commit));
   st.report_id = stages::ReportIdOf(input.map.map_id, input.job_id);
   out.regions.push_back(region);
   return out;
+}
+
+}  // namespace
+
+Result<PipelineOutput> ApplyReviewedRegion(const PipelineInput& input, const std::string& region_id,
+                                           const PipelineConfig& config, const ProgressFn& progress_fn) {
+  const stages::ProgressReporter progress(progress_fn);
+  HDMAP_RETURN_IF_ERROR(progress.Report("apply", 0, 0));
+  // A drive that supported the region or touched its tiles since they were read: read both again.
+  return stages::RetryConflicts<PipelineOutput>([&](int) { return ApplyOnce(input, region_id, config, progress); });
 }
 
 }  // namespace hdmap::workers

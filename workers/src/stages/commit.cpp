@@ -53,22 +53,15 @@ Result<std::vector<storage::TileWrite>> BuildTileWrites(
   return out;
 }
 
-constexpr int kCommitAttempts = 8;
-
 Result<uint64_t> CommitRebuilding(const PipelineInput& in, size_t cache_bytes, storage::JobCommit* commit,
                                   const BuildWritesFn& build) {
-  Result<uint64_t> r = in.stores.tiles->CommitJob(*commit);
-  for (int attempt = 1; attempt < kCommitAttempts && !r.ok() && r.status().code() == StatusCode::kAborted; ++attempt) {
-    HDMAP_ASSIGN_OR_RETURN(MapSnapshot fresh, MapSnapshot::Open(in.stores.tiles, in.map, cache_bytes));
-    HDMAP_ASSIGN_OR_RETURN(commit->tiles, build(fresh));
-    r = in.stores.tiles->CommitJob(*commit);
-  }
-  if (!r.ok() && r.status().code() == StatusCode::kAborted) {
-    // Not a lost lease (which would leave the job to another worker): the job fails naming it.
-    return Status::Unavailable("tile commit kept conflicting with other jobs after " + std::to_string(kCommitAttempts) +
-                               " attempts: " + r.status().message());
-  }
-  return r;
+  return RetryConflicts<uint64_t>([&](int attempt) -> Result<uint64_t> {
+    if (attempt > 0) {
+      HDMAP_ASSIGN_OR_RETURN(MapSnapshot fresh, MapSnapshot::Open(in.stores.tiles, in.map, cache_bytes));
+      HDMAP_ASSIGN_OR_RETURN(commit->tiles, build(fresh));
+    }
+    return in.stores.tiles->CommitJob(*commit);
+  });
 }
 
 Status CollectApplication(const core::TrackedRegion& r, std::map<core::TileKey, core::Tile> held, double eres,

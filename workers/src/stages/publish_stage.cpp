@@ -3,6 +3,7 @@
 // review policy; the new tile versions and the report committed atomically.
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "hdmap/codec/tile_codec.hpp"
 #include "hdmap/core/tile/tile_cells.hpp"
@@ -176,14 +177,41 @@ storage::ChangeRegion RegionRow(const JobContext& ctx, const core::TrackedRegion
   return cr;
 }
 
+// The x/y box of every cell the log observed, widened by how far region matching and the
+// disagreeing cells beside a region reach: what the log's region tracking read of the ledger.
+storage::RegionGuard GuardOf(const JobContext& ctx, const core::ChangeMask& mask, uint64_t read_at) {
+  storage::RegionGuard g;
+  g.read_at_map_version = read_at;
+  if (mask.cells().empty()) return g;  // an empty box at the origin: still guards the named regions
+  const double eres = mask.resolution();
+  core::Vec3 lo = core::Vec3::Constant(std::numeric_limits<double>::infinity()), hi = -lo;
+  for (const auto& c : mask.cells()) {
+    const core::Vec3 p = core::VoxelCentre(c.key, eres);
+    lo = lo.cwiseMin(p);
+    hi = hi.cwiseMax(p);
+  }
+  const double reach = std::max(ctx.cfg.cluster.merge_gap_m, (ctx.cfg.ledger.match_dilation_cells + 1) * eres) + eres;
+  g.min = lo - core::Vec3::Constant(reach);
+  g.max = hi + core::Vec3::Constant(reach);
+  return g;
+}
+
+// One attempt of Publish on `ev` (a copy: the held and withheld points are taken from it).
+Result<Publication> PublishOnce(const JobContext& ctx, ChangeEvidence ev, TrackedRegions& tracked, MapSnapshot& cache,
+                                const SummaryFn& summary);
+
 }  // namespace
 
 Result<TrackedRegions> LoadTrackedRegions(const JobContext& ctx) {
+  TrackedRegions out;
+  // The map version first: every region written at or before it is in the list below (a later
+  // one may be too, which costs at most a spurious retry).
+  HDMAP_ASSIGN_OR_RETURN(storage::MapInfo now, ctx.in.stores.tiles->GetMap(ctx.in.map.map_id));
+  out.read_at_map_version = now.map_version;
   storage::ReportFilter rf;
   rf.map_id = ctx.in.map.map_id;
   rf.limit = 10000;
   HDMAP_ASSIGN_OR_RETURN(std::vector<storage::ChangeRegion> stored, ctx.in.stores.reports->ListRegions(rf));
-  TrackedRegions out;
   std::vector<core::TrackedRegion> regions;
   std::set<std::string> logs;
   uint64_t next_id = 1;
@@ -209,8 +237,21 @@ Result<TrackedRegions> LoadTrackedRegions(const JobContext& ctx) {
   return out;
 }
 
-Result<Publication> Publish(const JobContext& ctx, ChangeEvidence& ev, TrackedRegions& tracked, MapSnapshot& cache,
-                            const SummaryFn& summary) {
+Result<Publication> Publish(const JobContext& ctx, const ChangeEvidence& evidence, TrackedRegions& tracked,
+                            MapSnapshot& cache, const SummaryFn& summary) {
+  return RetryConflicts<Publication>([&](int attempt) -> Result<Publication> {
+    if (attempt == 0) return PublishOnce(ctx, evidence, tracked, cache, summary);
+    HDMAP_ASSIGN_OR_RETURN(tracked, LoadTrackedRegions(ctx));
+    HDMAP_ASSIGN_OR_RETURN(MapSnapshot fresh,
+                           MapSnapshot::Open(ctx.in.stores.tiles, ctx.in.map, ctx.cfg.tile_cache_bytes));
+    return PublishOnce(ctx, evidence, tracked, fresh, summary);
+  });
+}
+
+namespace {
+
+Result<Publication> PublishOnce(const JobContext& ctx, ChangeEvidence ev, TrackedRegions& tracked, MapSnapshot& cache,
+                                const SummaryFn& summary) {
   const core::TileConfig& tc = ctx.in.map.tile_config;
   const std::string& map_id = ctx.in.map.map_id;
   Publication pub;
@@ -246,12 +287,10 @@ Result<Publication> Publish(const JobContext& ctx, ChangeEvidence& ev, TrackedRe
   for (const auto& [k, t] : fx.applied_add) keys.insert(k);
   for (const auto& [k, r] : fx.removals) keys.insert(k);
   for (const auto& [k, e] : evidence) keys.insert(k);
-  const BuildWritesFn build = [&](MapSnapshot& snapshot) {
-    return BuildTileWrites(snapshot, tc, map_id, keys, ev.delta, fx.applied_add, fx.removals, evidence, nullptr);
-  };
   storage::JobCommit commit;
   commit.map_id = map_id;
   commit.job_id = ctx.in.job_id;
+  commit.region_guard = GuardOf(ctx, ev.mask, tracked.read_at_map_version);
   HDMAP_ASSIGN_OR_RETURN(commit.tiles, BuildTileWrites(cache, tc, map_id, keys, ev.delta, fx.applied_add, fx.removals,
                                                        evidence, &pub.points_merged));
   pub.tiles_updated = commit.tiles.size();
@@ -275,9 +314,11 @@ Result<Publication> Publish(const JobContext& ctx, ChangeEvidence& ev, TrackedRe
   pub.changed_cells.erase(std::unique(pub.changed_cells.begin(), pub.changed_cells.end()), pub.changed_cells.end());
   pub.regions = report.regions;
   report.summary_json = summary(pub);
-  HDMAP_ASSIGN_OR_RETURN(pub.map_version, CommitRebuilding(ctx.in, ctx.cfg.tile_cache_bytes, &commit, build));
+  HDMAP_ASSIGN_OR_RETURN(pub.map_version, ctx.in.stores.tiles->CommitJob(commit));
   pub.report_id = ReportIdOf(map_id, ctx.in.job_id);
   return pub;
 }
+
+}  // namespace
 
 }  // namespace hdmap::workers::stages

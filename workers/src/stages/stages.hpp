@@ -81,8 +81,10 @@ Result<RegisteredLog> Register(const JobContext& ctx, MapSnapshot& cache);
 /// Stage 2: consumes `log.surfaces`.
 Result<core::DynamicMap> ClassifyDynamic(const JobContext& ctx, RegisteredLog& log, double* ms);
 
-/// The regions tracked for the map (from the report store), with their stored rows and payloads.
+/// The regions tracked for the map (from the report store), with their stored rows and payloads,
+/// and the map version they were read at (the commit's RegionGuard).
 struct TrackedRegions {
+  uint64_t read_at_map_version = 0;
   std::optional<core::ChangeLedger> ledger;
   std::map<uint64_t, storage::ChangeRegion> stored;  ///< by ledger id
   std::map<uint64_t, RegionPayload> payloads;
@@ -109,10 +111,29 @@ struct Publication {
   std::vector<core::VoxelKey> changed_cells;
 };
 /// Stage 4. `summary` makes the report's summary_json from the publication's counts (called
-/// once, before the commit).
+/// before each commit attempt). The commit carries the tiles' snapshot versions and a
+/// RegionGuard over the log's observed extent at `tracked.read_at_map_version`; when another job
+/// committed first (ABORTED), the regions are read again (`tracked` is replaced), the tiles
+/// taken from a fresh snapshot, and the stage runs again from `evidence` (left unchanged), up
+/// to kCommitAttempts times: two jobs on one map never lose each other's tiles or region support.
 using SummaryFn = std::function<std::string(const Publication&)>;
-Result<Publication> Publish(const JobContext& ctx, ChangeEvidence& evidence, TrackedRegions& tracked,
+Result<Publication> Publish(const JobContext& ctx, const ChangeEvidence& evidence, TrackedRegions& tracked,
                             MapSnapshot& cache, const SummaryFn& summary);
+
+/// Runs `attempt(n)` for n = 0, 1, ... while it returns ABORTED (another job committed first:
+/// the attempt re-reads what it depends on), at most kCommitAttempts times; still ABORTED then,
+/// UNAVAILABLE naming the last conflict.
+inline constexpr int kCommitAttempts = 8;
+template <typename T, typename Fn>
+Result<T> RetryConflicts(const Fn& attempt) {
+  Result<T> r = attempt(0);
+  for (int n = 1; n < kCommitAttempts && !r.ok() && r.status().code() == StatusCode::kAborted; ++n) r = attempt(n);
+  if (!r.ok() && r.status().code() == StatusCode::kAborted) {
+    return Status::Unavailable("commit kept conflicting with other jobs after " + std::to_string(kCommitAttempts) +
+                               " attempts: " + r.status().message());
+  }
+  return r;
+}
 
 // ---- commit helpers (publish, review apply, revert) ----
 

@@ -105,6 +105,9 @@ struct ChangeRegion {
   int64_t first_seen_ns = 0, last_seen_ns = 0;
   /// Opaque per-region payload the workers keep (held-aside evidence, cell list: codec bytes).
   std::string held_evidence;
+  /// The map version of the commit that last wrote this region (set by the store; ignored in a
+  /// JobCommit; 0 for regions written before schema v5). Reviews do not change it.
+  uint64_t revision = 0;
 };
 
 struct ChangeReport {
@@ -121,12 +124,24 @@ struct ChangeReport {
   std::string summary_json;  ///< counts, quality figures (free-form JSON object)
 };
 
+/// Optimistic concurrency for the change-region ledger, as TileWrite::base_version is for
+/// tiles: the job read the map's regions when the map was at `read_at_map_version`, and its
+/// report depends on what it read within the x/y box [min, max] (map frame). CommitJob fails with
+/// ABORTED when a later commit wrote a region (ChangeRegion::revision > read_at_map_version)
+/// whose box meets that box, or any region the report names; the job then re-reads the ledger
+/// and recomputes its regions.
+struct RegionGuard {
+  uint64_t read_at_map_version = 0;
+  core::Vec3 min = core::Vec3::Zero(), max = core::Vec3::Zero();  ///< z ignored
+};
+
 /// Everything one job publishes, committed atomically (tiles + report + job-applied marker).
 struct JobCommit {
   std::string map_id;
   std::string job_id;
   std::vector<TileWrite> tiles;
   std::optional<ChangeReport> report;
+  std::optional<RegionGuard> region_guard;  ///< unset: no check (base-map imports, tests)
 };
 
 struct TileQuery {
@@ -150,8 +165,9 @@ class TileStore {
   /// ALREADY_EXISTS (job already applied: nothing changes), INVALID_ARGUMENT (a blob that does
   /// not decode, or whose key/map id/config disagrees with the TileWrite or map; a key twice;
   /// a report whose map/job id differs from the commit's), FAILED_PRECONDITION (deleting a tile
-  /// that has no live version), ABORTED (a write's base_version is no longer the tile's latest:
-  /// another job committed it first; nothing changes, recompute from a fresh snapshot and retry),
+  /// that has no live version), ABORTED (a write's base_version is no longer the tile's latest,
+  /// or the region_guard saw a region written since: another job committed first; nothing
+  /// changes, recompute from a fresh snapshot and retry),
   /// RESOURCE_EXHAUSTED (disk full: nothing changes).
   virtual Result<uint64_t> CommitJob(const JobCommit& commit) = 0;
   virtual Result<bool> IsJobApplied(const std::string& map_id, const std::string& job_id) = 0;
@@ -369,7 +385,7 @@ class ReportStore {
 // ------------------------------------------------------------------------------ embedded store
 
 /// Version of the SQLite schema this binary writes (docs/storage.md lists the history).
-inline constexpr int kEmbeddedSchemaVersion = 4;
+inline constexpr int kEmbeddedSchemaVersion = 5;
 
 /// An S3-compatible bucket for the tile blobs (AWS S3, MinIO, Ceph RGW, Swift's s3api), signed
 /// with AWS Signature V4. Objects are immutable and content-addressed:
