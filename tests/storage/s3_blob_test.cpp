@@ -6,9 +6,11 @@
 // outage failing a commit without publishing anything.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 
+#include "hdmap/codec/tile_codec.hpp"
 #include "s3.hpp"
 #include "store_test_util.hpp"
 #include "testing/tcp_proxy.hpp"
@@ -177,6 +179,74 @@ TEST_F(S3BlobTest, AnObjectStoreOutageFailsTheCommitAndPublishesNothing) {
   auto blob = s->tiles->ReadTileBlob("m1", {3, 3}, 0, 2);
   ASSERT_TRUE(blob.ok()) << blob.status().ToString();
   EXPECT_EQ(*blob, second.tiles[1].compact_blob);
+}
+
+// An object store answering 500s (InternalError) or hanging: a few failed requests are retried
+// with backoff and the commit succeeds; more than the attempts allow fail the commit UNAVAILABLE
+// with the cause, nothing of it lands, reads fail UNAVAILABLE too; once the store answers again
+// the same commit goes through and every tile decodes.
+TEST_F(S3BlobTest, ServerErrorsAndTimeoutsAreRetriedThenFailUnavailableWithNothingHalfCommitted) {
+  const std::string endpoint = testing::S3ServerFile("endpoint");
+  ::hdmap::testing::TcpProxy proxy(std::stoi(endpoint.substr(endpoint.rfind(':') + 1)));
+  S3Config via = testing::TestBucket("http://127.0.0.1:" + std::to_string(proxy.port()));
+  via.attempts = 4;
+  via.timeout_ms = 1500;
+  auto s = OpenEmbeddedStore(Config(root_a_.path(), via));
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+  HDMAP_ASSERT_OK(s->tiles->CreateMap(TestMap("m1")));
+
+  // Three 500s: within the four attempts of the first PUT.
+  proxy.FailHttpRequests(3);
+  const JobCommit first = Commit("job-1", {MakeWrite("m1", {0, 0}, 1)});
+  auto ok = s->tiles->CommitJob(first);
+  ASSERT_TRUE(ok.ok()) << ok.status().ToString();
+  EXPECT_EQ(proxy.http_errors_left(), 0);
+
+  // 500s for longer than the attempts: UNAVAILABLE naming the status, nothing committed.
+  proxy.FailHttpRequests(1000);
+  const JobCommit second = Commit("job-2", {MakeWrite("m1", {0, 0}, 2), MakeWrite("m1", {3, 3}, 3)});
+  auto failed = s->tiles->CommitJob(second);
+  EXPECT_EQ(failed.status().code(), StatusCode::kUnavailable) << failed.status().ToString();
+  EXPECT_NE(failed.status().message().find("500"), std::string::npos) << failed.status().message();
+  EXPECT_EQ(s->tiles->GetMap("m1")->map_version, 1u);
+  EXPECT_FALSE(*s->tiles->IsJobApplied("m1", "job-2"));
+  EXPECT_EQ(s->tiles->GetTileInfo("m1", {3, 3}).status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(s->tiles->ReadTileBlob("m1", {0, 0}, 0, 2).status().code(), StatusCode::kUnavailable);
+
+  // A hung server: each attempt times out; UNAVAILABLE, nothing committed. (A second instance
+  // with two attempts of 1 s, to keep the test short.)
+  proxy.FailHttpRequests(0);
+  S3Config quick = via;
+  quick.attempts = 2;
+  quick.timeout_ms = 1000;
+  auto t = OpenEmbeddedStore(Config(root_b_.path(), quick));
+  ASSERT_TRUE(t.ok()) << t.status().ToString();
+  proxy.SetStalled(true);
+  const auto t0 = std::chrono::steady_clock::now();
+  auto timed_out = t->tiles->CommitJob(second);
+  const double waited_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_EQ(timed_out.status().code(), StatusCode::kUnavailable) << timed_out.status().ToString();
+  EXPECT_GE(waited_s, 1.0) << "each attempt waits for its timeout";
+  EXPECT_EQ(s->tiles->GetMap("m1")->map_version, 1u);
+  EXPECT_FALSE(*s->tiles->IsJobApplied("m1", "job-2"));
+
+  // Back: the same commit lands whole and every tile decodes from the bucket.
+  proxy.SetStalled(false);
+  auto retried = s->tiles->CommitJob(second);
+  ASSERT_TRUE(retried.ok()) << retried.status().ToString();
+  EXPECT_EQ(*retried, 2u);
+  TileQuery q;
+  q.map_id = "m1";
+  const auto tiles = s->tiles->ListTiles(q);
+  ASSERT_TRUE(tiles.ok());
+  ASSERT_EQ(tiles->size(), 2u);
+  for (const auto& t : *tiles) {
+    for (int profile : {1, 2}) {
+      auto blob = s->tiles->ReadTileBlob("m1", t.key, t.version, profile);
+      ASSERT_TRUE(blob.ok()) << blob.status().ToString();
+      EXPECT_TRUE(codec::DecodeTile(*blob).ok());
+    }
+  }
 }
 
 }  // namespace

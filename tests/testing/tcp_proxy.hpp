@@ -9,11 +9,13 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cstdint>
 #include <list>
 #include <mutex>
 #include <stdexcept>
+#include <string>
 #include <thread>
 
 namespace hdmap::testing {
@@ -59,6 +61,12 @@ class TcpProxy {
     down_.store(down);
     if (down) CutNow();
   }
+  /// The next `n` connections are answered "HTTP/1.1 500" (an S3 server's InternalError) once
+  /// their request headers arrived, and closed; later ones are forwarded again.
+  void FailHttpRequests(int n) { http_errors_.store(n); }
+  int http_errors_left() const { return http_errors_.load(); }
+  /// While stalled, new connections are accepted and read but never answered (a hung server).
+  void SetStalled(bool stalled) { stalled_.store(stalled); }
   int accepted() const { return accepted_.load(); }
   int cuts() const { return cuts_.load(); }
   uint64_t forwarded_to_server() const { return to_server_.load(); }
@@ -75,6 +83,17 @@ class TcpProxy {
         ::close(c);
         continue;
       }
+      if (stalled_.load()) {
+        std::lock_guard<std::mutex> lock(mu_);
+        conns_.emplace_back([this, c] { Stall(c); });
+        continue;
+      }
+      if (http_errors_.fetch_sub(1) > 0) {
+        std::lock_guard<std::mutex> lock(mu_);
+        conns_.emplace_back([c] { Answer500(c); });
+        continue;
+      }
+      http_errors_.store(std::max(0, http_errors_.load()));
       const int s = ::socket(AF_INET, SOCK_STREAM, 0);
       sockaddr_in a{};
       a.sin_family = AF_INET;
@@ -136,6 +155,42 @@ class TcpProxy {
     ::close(server);
   }
 
+  // Reads the request's headers (the body, if any, is left unread) and answers 500.
+  static void Answer500(int c) {
+    std::string got;
+    char buf[4096];
+    while (got.find("\r\n\r\n") == std::string::npos && got.size() < (1u << 16)) {
+      pollfd p{c, POLLIN, 0};
+      if (::poll(&p, 1, 2000) <= 0) break;
+      const ssize_t n = ::recv(c, buf, sizeof(buf), 0);
+      if (n <= 0) break;
+      got.append(buf, static_cast<size_t>(n));
+    }
+    const std::string body =
+        "<?xml version=\"1.0\" encoding=\"UTF-8\"?><Error><Code>InternalError</Code>"
+        "<Message>injected by the test proxy</Message></Error>";
+    const std::string reply =
+        "HTTP/1.1 500 Internal Server Error\r\nContent-Type: application/xml\r\n"
+        "Content-Length: " +
+        std::to_string(body.size()) + "\r\nConnection: close\r\n\r\n" + body;
+    SendAll(c, reply.data(), reply.size());
+    ::shutdown(c, SHUT_RDWR);
+    ::close(c);
+  }
+
+  // Reads and drops whatever arrives until the stall ends or the proxy stops.
+  void Stall(int c) {
+    char buf[1 << 14];
+    while (!stop_.load() && stalled_.load()) {
+      pollfd p{c, POLLIN, 0};
+      const int r = ::poll(&p, 1, 20);
+      if (r < 0) break;
+      if (r > 0 && ::recv(c, buf, sizeof(buf), 0) <= 0) break;
+    }
+    ::shutdown(c, SHUT_RDWR);
+    ::close(c);
+  }
+
   static bool SendAll(int fd, const char* p, size_t n) {
     while (n > 0) {
       const ssize_t w = ::send(fd, p, n, MSG_NOSIGNAL);
@@ -153,6 +208,8 @@ class TcpProxy {
   std::atomic<int64_t> budget_{-1};
   std::atomic<uint64_t> epoch_{0};
   std::atomic<bool> down_{false};
+  std::atomic<bool> stalled_{false};
+  std::atomic<int> http_errors_{0};
   std::atomic<int> accepted_{0}, cuts_{0};
   std::atomic<uint64_t> to_server_{0};
   std::thread accept_thread_;
