@@ -10,12 +10,13 @@ server:
   tile_cache_bytes: 268435456    # LRU of served tile blobs [0 (off), 68719476736]
 
 storage:
-  root: /var/lib/hdmap           # embedded store: SQLite (WAL) + blobs + logs + uploads
+  backend: embedded              # embedded: SQLite (WAL) in root | postgres: PostgreSQL (a fleet)
+  root: /var/lib/hdmap           # SQLite (embedded), blob files (no s3.bucket), logs and uploads
   fsync: true                    # false only for throwaway stores
   busy_timeout_ms: 5000          # [1, 600000]
-  # PostgreSQL for the metadata (any number of hdmapd replicas and hdmap-worker processes):
+  # backend: postgres (any number of hdmapd replicas and hdmap-worker processes) needs the DSN:
   # database_url: "postgresql://hdmap@db:5432/hdmap", or database_url_file (a mounted secret),
-  # or the environment variable HDMAP_DATABASE_URL. Empty: SQLite in root.
+  # or the environment variable HDMAP_DATABASE_URL. Refused with backend: embedded.
   database_url: ""
   database_connections: 8        # PostgreSQL sessions per process [1, 256]
   s3:                            # tile blobs in an S3-compatible bucket; empty bucket: files in root

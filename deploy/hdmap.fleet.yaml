@@ -5,6 +5,7 @@
 server:
   listen: 0.0.0.0:50051
 storage:
+  backend: postgres
   root: /var/lib/hdmap
   database_url_file: /run/secrets/db_url
   s3:

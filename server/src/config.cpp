@@ -153,6 +153,11 @@ Status ValidateServerConfig(const ServerConfig& c) {
   if (!c.storage.s3.bucket.empty() && c.storage.s3.endpoint.empty()) {
     return KeyError("storage.s3.endpoint", "required with storage.s3.bucket");
   }
+  if (c.storage.backend == StorageBackend::kEmbedded &&
+      (!c.storage.database_url.empty() || !c.storage.database_url_file.empty())) {
+    return KeyError(c.storage.database_url.empty() ? "storage.database_url_file" : "storage.database_url",
+                    "a PostgreSQL database needs storage.backend: postgres");
+  }
   if (!c.storage.database_url.empty() && !c.storage.database_url_file.empty()) {
     return KeyError("storage.database_url_file", "give storage.database_url or storage.database_url_file, not both");
   }
@@ -231,7 +236,20 @@ Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::st
        [&](const YAML::Node& n, const std::string& k) {
          return Section(
              n, k,
-             {{"root", path_into(&c.storage.root)},
+             {{"backend",
+               [&](const YAML::Node& v, const std::string& kk) -> Status {
+                 std::string b;
+                 HDMAP_RETURN_IF_ERROR(ReadString(v, kk, &b));
+                 if (b == "embedded") {
+                   c.storage.backend = StorageBackend::kEmbedded;
+                 } else if (b == "postgres") {
+                   c.storage.backend = StorageBackend::kPostgres;
+                 } else {
+                   return KeyError(kk, "'" + b + "' is not a backend: embedded or postgres");
+                 }
+                 return Status::Ok();
+               }},
+              {"root", path_into(&c.storage.root)},
               {"fsync", [&](const YAML::Node& v, const std::string& kk) { return ReadBool(v, kk, &c.storage.fsync); }},
               {"busy_timeout_ms",
                [&](const YAML::Node& v, const std::string& kk) {
@@ -401,8 +419,16 @@ Result<std::string> ResolveSecret(const std::string& key, const std::string& fil
 }
 
 Result<std::string> ResolveDatabaseUrl(const StorageConfig& s) {
+  if (s.backend == StorageBackend::kEmbedded) return std::string();  // HDMAP_DATABASE_URL is not read
   if (!s.database_url.empty()) return s.database_url;
-  return ResolveSecret("storage.database_url_file", s.database_url_file, "HDMAP_DATABASE_URL");
+  HDMAP_ASSIGN_OR_RETURN(std::string url,
+                         ResolveSecret("storage.database_url_file", s.database_url_file, "HDMAP_DATABASE_URL"));
+  if (url.empty()) {
+    return KeyError("storage.database_url",
+                    "storage.backend is postgres: give storage.database_url, storage.database_url_file or the "
+                    "environment variable HDMAP_DATABASE_URL");
+  }
+  return url;
 }
 
 Result<storage::S3Config> ResolveS3(const S3StorageConfig& s) {

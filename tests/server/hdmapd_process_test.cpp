@@ -299,7 +299,7 @@ TEST(HdmapdProcess, MigrateStoreCopiesAnEmbeddedStoreIntoPostgresAndS3) {
   t::WriteText(dst.path() + "/secret", t::S3ServerFile("secret_key") + "\n");
   const std::string yaml =
       t::WriteText(dst.path() + "/hdmap.yaml",
-                   "storage:\n  root: " + dst.path() + "/store\n  database_url: \"" + db.url() +
+                   "storage:\n  backend: postgres\n  root: " + dst.path() + "/store\n  database_url: \"" + db.url() +
                        "\"\n  s3:\n    endpoint: \"" + t::S3ServerFile("endpoint") + "\"\n    bucket: hdmap-migrate-" +
                        std::to_string(::getpid()) + "\n    create_bucket: true\n    access_key: \"" +
                        t::S3ServerFile("access_key") + "\"\n    secret_key_file: secret\n");

@@ -42,6 +42,7 @@ TEST(ServerConfig, ExampleFileLoadsWithDocumentedValues) {
   EXPECT_EQ(c->workers.concurrency, d.workers.concurrency);
   EXPECT_EQ(c->workers.lease_ms, d.workers.lease_ms);
   EXPECT_EQ(c->workers.heartbeat_ms, d.workers.heartbeat_ms);
+  EXPECT_EQ(c->storage.backend, d.storage.backend);
   EXPECT_EQ(c->storage.database_url, d.storage.database_url);
   EXPECT_EQ(c->storage.database_connections, d.storage.database_connections);
 }
@@ -95,18 +96,21 @@ TEST(ServerConfig, S3SettingsAndCredentials) {
   EXPECT_TRUE(files->blobs_s3.bucket.empty());
 }
 
-// The PostgreSQL URL: from the file's key, from a secret file (trimmed, relative to the config),
-// else from HDMAP_DATABASE_URL; both keys at once, an unreadable or empty file fail naming the key.
-TEST(ServerConfig, TheDatabaseUrlComesFromTheConfigASecretFileOrTheEnvironment) {
+// storage.backend picks the metadata store. postgres: the URL from the file's key, from a secret
+// file (trimmed, relative to the config), else from HDMAP_DATABASE_URL; none of them, both keys
+// at once, an unreadable or empty file fail naming the key. embedded (the default): a database
+// URL is refused, and HDMAP_DATABASE_URL is not read.
+TEST(ServerConfig, TheBackendKeyPicksPostgresAndItsUrlComesFromTheConfigAFileOrTheEnvironment) {
   hdmap::testing::TempDir dir;
   ::unsetenv("HDMAP_DATABASE_URL");
-  auto direct = ParseServerConfig("storage:\n  database_url: \"host=db dbname=hdmap\"\n");
+  auto direct = ParseServerConfig("storage:\n  backend: postgres\n  database_url: \"host=db dbname=hdmap\"\n");
   ASSERT_TRUE(direct.ok()) << direct.status().ToString();
+  EXPECT_EQ(direct->storage.backend, hdmap::server::StorageBackend::kPostgres);
   EXPECT_EQ(hdmap::server::MakeStoreConfig(*direct)->database_url, "host=db dbname=hdmap");
 
   std::ofstream(dir.path() + "/db-url") << "  postgresql://hdmap:secret@db/hdmap\n";
   const std::string path = dir.path() + "/hdmap.yaml";
-  std::ofstream(path) << "storage:\n  database_url_file: db-url\n  database_connections: 3\n";
+  std::ofstream(path) << "storage:\n  backend: postgres\n  database_url_file: db-url\n  database_connections: 3\n";
   auto from_file = hdmap::server::LoadServerConfig(path);
   ASSERT_TRUE(from_file.ok()) << from_file.status().ToString();
   auto sc = hdmap::server::MakeStoreConfig(*from_file);
@@ -114,24 +118,37 @@ TEST(ServerConfig, TheDatabaseUrlComesFromTheConfigASecretFileOrTheEnvironment) 
   EXPECT_EQ(sc->database_url, "postgresql://hdmap:secret@db/hdmap");
   EXPECT_EQ(sc->database_connections, 3);
 
+  auto pg_no_url = ParseServerConfig("storage:\n  backend: postgres\n");
+  ASSERT_TRUE(pg_no_url.ok());
+  auto unset = hdmap::server::MakeStoreConfig(*pg_no_url);
+  EXPECT_EQ(unset.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(unset.status().message().find("HDMAP_DATABASE_URL"), std::string::npos) << unset.status().message();
   auto none = ParseServerConfig("");
   ASSERT_TRUE(none.ok());
+  EXPECT_EQ(none->storage.backend, hdmap::server::StorageBackend::kEmbedded);
   EXPECT_EQ(hdmap::server::MakeStoreConfig(*none)->database_url, "");  // SQLite
   ::setenv("HDMAP_DATABASE_URL", "postgresql://env@db/hdmap", 1);
-  EXPECT_EQ(hdmap::server::MakeStoreConfig(*none)->database_url, "postgresql://env@db/hdmap");
+  EXPECT_EQ(hdmap::server::MakeStoreConfig(*pg_no_url)->database_url, "postgresql://env@db/hdmap");
+  EXPECT_EQ(hdmap::server::MakeStoreConfig(*none)->database_url, "") << "embedded does not read the environment";
   EXPECT_EQ(hdmap::server::MakeStoreConfig(*direct)->database_url, "host=db dbname=hdmap");  // the file wins
   ::unsetenv("HDMAP_DATABASE_URL");
 
-  auto both = ParseServerConfig("storage:\n  database_url: x\n  database_url_file: /f\n");
+  auto embedded_url = ParseServerConfig("storage:\n  database_url: \"host=db\"\n");
+  EXPECT_EQ(embedded_url.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(embedded_url.status().message().find("storage.backend: postgres"), std::string::npos);
+  auto unknown = ParseServerConfig("storage:\n  backend: mysql\n");
+  EXPECT_EQ(unknown.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(unknown.status().message().find("storage.backend"), std::string::npos) << unknown.status().message();
+  auto both = ParseServerConfig("storage:\n  backend: postgres\n  database_url: x\n  database_url_file: /f\n");
   EXPECT_EQ(both.status().code(), StatusCode::kInvalidArgument);
   EXPECT_NE(both.status().message().find("storage.database_url_file"), std::string::npos);
-  auto missing = ParseServerConfig("storage:\n  database_url_file: " + dir.path() + "/nope\n");
+  auto missing = ParseServerConfig("storage:\n  backend: postgres\n  database_url_file: " + dir.path() + "/nope\n");
   ASSERT_TRUE(missing.ok());
   auto bad = hdmap::server::MakeStoreConfig(*missing);
   EXPECT_EQ(bad.status().code(), StatusCode::kInvalidArgument);
   EXPECT_NE(bad.status().message().find("storage.database_url_file"), std::string::npos);
   std::ofstream(dir.path() + "/empty") << " \n";
-  auto empty = ParseServerConfig("storage:\n  database_url_file: " + dir.path() + "/empty\n");
+  auto empty = ParseServerConfig("storage:\n  backend: postgres\n  database_url_file: " + dir.path() + "/empty\n");
   ASSERT_TRUE(empty.ok());
   EXPECT_EQ(hdmap::server::MakeStoreConfig(*empty).status().code(), StatusCode::kInvalidArgument);
   EXPECT_EQ(ParseServerConfig("storage:\n  database_connections: 0\n").status().code(), StatusCode::kInvalidArgument);
@@ -143,6 +160,7 @@ TEST(ServerConfig, FleetFileLoadsAndReadsItsSecretsFromFiles) {
   auto c = hdmap::server::LoadServerConfig(std::string(HDMAP_SOURCE_DIR) + "/deploy/hdmap.fleet.yaml");
   ASSERT_TRUE(c.ok()) << c.status().ToString();
   EXPECT_EQ(c->storage.s3.bucket, "hdmap-tiles");
+  EXPECT_EQ(c->storage.backend, hdmap::server::StorageBackend::kPostgres);
   EXPECT_EQ(c->storage.database_url_file, "/run/secrets/db_url");
   EXPECT_EQ(c->storage.s3.secret_key_file, "/run/secrets/s3_secret");
   EXPECT_EQ(c->workers.threads, 0);

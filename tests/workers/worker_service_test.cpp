@@ -75,6 +75,7 @@ void StartService(const std::string& name, int threads, Service* svc, const std:
   sc.storage.root = dir + "/store";
   sc.storage.fsync = false;
   sc.storage.database_url = database_url;
+  if (!database_url.empty()) sc.storage.backend = server::StorageBackend::kPostgres;
   if (!s3_yaml.empty()) {
     auto parsed = server::ParseServerConfig("storage:\n  s3:\n" + s3_yaml);
     ASSERT_TRUE(parsed.ok()) << parsed.status().ToString();
@@ -193,7 +194,7 @@ std::string WriteWorkerConfig(const std::string& dir, const std::string& databas
   const std::string path = dir + "/worker.yaml";
   std::ofstream out(path);
   out << "server:\n  log_level: info\nstorage:\n  root: store\n  fsync: false\n";
-  if (!database_url.empty()) out << "  database_url: \"" << database_url << "\"\n";
+  if (!database_url.empty()) out << "  backend: postgres\n  database_url: \"" << database_url << "\"\n";
   if (!s3_yaml.empty()) out << "  s3:\n" << s3_yaml;
   out << "workers:\n  concurrency: 1\n  pipeline_threads: 2\n  heartbeat_ms: 200\n";
   if (lease_ms > 0) out << "  lease_ms: " << lease_ms << "\n";
@@ -288,7 +289,7 @@ TEST(WorkerService, TwoReplicasAndTwoWorkerProcessesShareOnePostgresStore) {
   {
     std::ofstream out(replica_yaml);
     out << "server:\n  listen: 127.0.0.1:0\n  log_level: warn\nstorage:\n  root: store\n  fsync: false\n"
-           "  database_url: \""
+           "  backend: postgres\n  database_url: \""
         << db.url() << "\"\n  s3:\n"
         << s3_yaml << "auth:\n  enabled: false\nworkers:\n  threads: 0\n";
   }

@@ -96,6 +96,7 @@ int RunServiceOn(const ServiceFlags& f, const std::string& backend, nlohmann::js
       std::fprintf(stderr, "hdmap-bench service: cannot start PostgreSQL or the S3 server (tools/*-test.sh)\n");
       return 1;
     }
+    config.storage.backend = server::StorageBackend::kPostgres;
     config.storage.database_url = pg->File("url");
     config.storage.s3.endpoint = s3->File("endpoint");
     config.storage.s3.bucket = "hdmap-bench";

@@ -36,16 +36,23 @@ struct S3StorageConfig : storage::S3Config {
   std::string secret_key_file;
 };
 
+/// Where the metadata lives: SQLite in `storage.root` (one machine), or PostgreSQL (a fleet:
+/// any number of hdmapd replicas and hdmap-worker processes on one database).
+enum class StorageBackend { kEmbedded, kPostgres };
+
 struct StorageConfig {
+  /// `storage.backend`: "embedded" (default) or "postgres". Tile blobs go to S3 with either when
+  /// `s3.bucket` is set.
+  StorageBackend backend = StorageBackend::kEmbedded;
   /// Directory of the embedded store (SQLite + blobs + logs + uploads). Empty: no storage; the
   /// server then answers only GetServerInfo and health (every other RPC: FAILED_PRECONDITION).
   std::string root;
   bool fsync = true;               ///< false only for throwaway test/bench stores
   int64_t busy_timeout_ms = 5000;  ///< SQLite busy timeout, [1, 600000]
-  /// PostgreSQL for the metadata (storage::EmbeddedStoreConfig::database_url): a libpq URI or
-  /// connection string. Empty: SQLite in `root`. Or `database_url_file`: a file holding it (a
+  /// The PostgreSQL database of `backend: postgres` (storage::EmbeddedStoreConfig::database_url):
+  /// a libpq URI or connection string (the DSN). Or `database_url_file`: a file holding it (a
   /// mounted secret; surrounding whitespace ignored). Neither given: the environment variable
-  /// HDMAP_DATABASE_URL, when set. Never logged.
+  /// HDMAP_DATABASE_URL. Required with `backend: postgres`, refused with `embedded`. Never logged.
   std::string database_url;
   std::string database_url_file;
   int database_connections = 8;  ///< PostgreSQL sessions per process, [1, 256]
