@@ -19,6 +19,8 @@ storage:
   # or the environment variable HDMAP_DATABASE_URL. Refused with backend: embedded.
   database_url: ""
   database_connections: 8        # PostgreSQL sessions per process [1, 256]
+  orphan_blob_grace_s: 86400     # unnamed tile blobs (failed commits) deleted once this old; 0: never
+  blob_sweep_interval_s: 3600    # checked this often [60, 604800]
   s3:                            # tile blobs in an S3-compatible bucket; empty bucket: files in root
     endpoint: ""                 # "https://s3.eu-central-1.amazonaws.com", "http://minio:9000"
     region: us-east-1            # SigV4 signing region

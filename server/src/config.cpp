@@ -149,6 +149,10 @@ Status ValidateServerConfig(const ServerConfig& c) {
   HDMAP_RETURN_IF_ERROR(range("server.tile_cache_bytes", c.tile_cache_bytes, uint64_t{0}, uint64_t{64} << 30));
   HDMAP_RETURN_IF_ERROR(range("storage.busy_timeout_ms", c.storage.busy_timeout_ms, int64_t{1}, int64_t{600000}));
   HDMAP_RETURN_IF_ERROR(range("storage.database_connections", c.storage.database_connections, 1, 256));
+  HDMAP_RETURN_IF_ERROR(
+      range("storage.orphan_blob_grace_s", c.storage.orphan_blob_grace_s, int64_t{0}, int64_t{31536000}));
+  HDMAP_RETURN_IF_ERROR(
+      range("storage.blob_sweep_interval_s", c.storage.blob_sweep_interval_s, int64_t{60}, int64_t{604800}));
   HDMAP_RETURN_IF_ERROR(range("storage.s3.timeout_ms", c.storage.s3.timeout_ms, int64_t{100}, int64_t{600000}));
   if (!c.storage.s3.bucket.empty() && c.storage.s3.endpoint.empty()) {
     return KeyError("storage.s3.endpoint", "required with storage.s3.bucket");
@@ -261,6 +265,14 @@ Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::st
               {"database_connections",
                [&](const YAML::Node& v, const std::string& kk) {
                  return ReadInt<int>(v, kk, 1, 256, &c.storage.database_connections);
+               }},
+              {"orphan_blob_grace_s",
+               [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadInt<int64_t>(v, kk, 0, kI64Max, &c.storage.orphan_blob_grace_s);
+               }},
+              {"blob_sweep_interval_s",
+               [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadInt<int64_t>(v, kk, 0, kI64Max, &c.storage.blob_sweep_interval_s);
                }},
               {"s3", [&](const YAML::Node& v, const std::string& kk) {
                  S3StorageConfig& s3 = c.storage.s3;

@@ -429,7 +429,7 @@ class MapServiceImpl final : public MapService::CallbackService {
       HDMAP_ASSIGN_OR_RETURN(auto box, RegionToMapBox(req->region(), "region", ms.projector));
       if (req->at_map_version() > m.map_version) {
         return Status::OutOfRange("at_map_version " + std::to_string(req->at_map_version()) +
-                                       " is beyond the map's version " + std::to_string(m.map_version));
+                                  " is beyond the map's version " + std::to_string(m.map_version));
       }
       storage::TileQuery q;
       q.map_id = m.map_id;
@@ -740,6 +740,7 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
     auto sweep = std::make_shared<std::function<void()>>();
     *sweep = [c, interval, weak = std::weak_ptr<std::function<void()>>(sweep)]() {
       c->SweepUploads();
+      c->SweepBlobs(false);
       if (auto self = weak.lock(); self && !c->stopping.load()) c->executor->PostAfter(interval, *self);
     };
     s->state_->sweep_keepalive = sweep;
@@ -793,7 +794,9 @@ void MapServer::Shutdown(int64_t deadline_ms) {
 }
 
 void MapServer::RunMaintenance() {
-  if (state_) state_->ctx.SweepUploads();
+  if (!state_) return;
+  state_->ctx.SweepUploads();
+  state_->ctx.SweepBlobs(true);
 }
 
 void MapServer::Wait() {

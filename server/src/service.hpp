@@ -121,6 +121,10 @@ struct ServiceContext {
   std::string FindJobOfLog(const storage::UploadRequest& r) const;
   /// Expires abandoned uploads and drops their slots and checkpoints (runs periodically).
   void SweepUploads();
+  /// Deletes orphan tile blobs (storage.orphan_blob_grace_s) when storage.blob_sweep_interval_s
+  /// has passed since the last sweep, or now with `force`; logs one line with the counts.
+  void SweepBlobs(bool force);
+  std::atomic<int64_t> last_blob_sweep_ns{0};
 };
 
 // --- field validation: INVALID_ARGUMENT naming the field ---

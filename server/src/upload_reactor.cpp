@@ -61,6 +61,20 @@ Result<std::string> ServiceContext::EnsureJob(const std::string& upload_id) {
   return job_id;
 }
 
+void ServiceContext::SweepBlobs(bool force) {
+  if (!stores || config.storage.orphan_blob_grace_s == 0) return;
+  const int64_t now = NowNs();
+  if (!force && now - last_blob_sweep_ns.load() < config.storage.blob_sweep_interval_s * 1000000000LL) return;
+  last_blob_sweep_ns.store(now);
+  auto r = stores->tiles->SweepOrphanBlobs(config.storage.orphan_blob_grace_s * 1000000000LL, false);
+  if (!r.ok()) {
+    log->error("event=blob_sweep_failed error=\"{}\"", r.status().ToString());
+    return;
+  }
+  log->info("event=blob_sweep examined={} orphans={} deleted={} bytes_deleted={}", r->examined, r->orphans, r->deleted,
+            r->bytes_deleted);
+}
+
 void ServiceContext::SweepUploads() {
   if (!stores) return;
   const int64_t cutoff = NowNs() - config.uploads.expire_after_s * 1000000000LL;

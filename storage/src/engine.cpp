@@ -222,8 +222,10 @@ Result<BlobRef> Engine::WriteBlob(std::string_view bytes, std::string content_ha
   // that does not match is rewritten, which also heals a damaged file.
   auto size = fs_->FileSize(path);
   if (size.ok() && *size == bytes.size()) {
+    // Reused, it gets a fresh time: SweepOrphanBlobs spares files younger than its grace, so the
+    // commit about to name it has that long to do so.
     auto existing = fs_->ReadFile(path, bytes.size());
-    if (existing.ok() && *existing == bytes) return ref;
+    if (existing.ok() && *existing == bytes && fs_->Touch(path).ok()) return ref;
   }
   HDMAP_RETURN_IF_ERROR(EnsureBlobDir(ref.sha256));
   std::string tmp;
@@ -268,6 +270,73 @@ Status Engine::SyncBlobDirs(const std::vector<BlobRef>& refs) {
   dirs.erase(std::unique(dirs.begin(), dirs.end()), dirs.end());
   return ParallelFor(dirs.size(), config_.commit_threads, true,
                      [&](size_t i) { return fs_->SyncDir(JoinPath(blobs_dir_, dirs[i])); });
+}
+
+namespace {
+
+bool IsHex(std::string_view s) {
+  return std::all_of(s.begin(), s.end(), [](char c) { return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'); });
+}
+
+}  // namespace
+
+Result<std::vector<Engine::StoredBlob>> Engine::ListBlobs() {
+  std::vector<StoredBlob> out;
+  if (s3_) {
+    const std::string prefix = config_.blobs_s3.prefix + "blobs/";
+    std::string after;
+    while (true) {
+      HDMAP_ASSIGN_OR_RETURN(s3::ListPage page, s3_->List(prefix, after));
+      for (const s3::ObjectInfo& o : page.objects) {
+        // <prefix>blobs/ab/cdef...: 2 + 1 + 62 characters after the prefix.
+        const std::string rest = o.key.substr(prefix.size());
+        if (rest.size() == 65 && rest[2] == '/' && IsHex(rest.substr(0, 2)) && IsHex(rest.substr(3))) {
+          out.push_back({rest.substr(0, 2) + rest.substr(3), o.size, o.last_modified_ns});
+        }
+      }
+      if (!page.truncated) break;
+      after = page.objects.back().key;
+    }
+    return out;
+  }
+  HDMAP_ASSIGN_OR_RETURN(std::vector<DirEntry> dirs, fs_->ListDir(blobs_dir_));
+  for (const DirEntry& d : dirs) {
+    if (!d.is_dir || d.name.size() != 2 || !IsHex(d.name)) continue;  // tmp/ and strays
+    HDMAP_ASSIGN_OR_RETURN(std::vector<DirEntry> files, fs_->ListDir(JoinPath(blobs_dir_, d.name)));
+    for (const DirEntry& f : files) {
+      if (f.is_dir || f.name.size() != 62 || !IsHex(f.name)) continue;
+      out.push_back({d.name + f.name, f.size, f.mtime_ns});
+    }
+  }
+  return out;
+}
+
+Result<std::optional<int64_t>> Engine::BlobWrittenNs(const std::string& sha256) {
+  if (s3_) {
+    HDMAP_ASSIGN_OR_RETURN(std::optional<s3::ObjectInfo> o, s3_->Head(S3Key(sha256)));
+    if (!o) return std::optional<int64_t>();
+    return std::optional<int64_t>(o->last_modified_ns);
+  }
+  HDMAP_ASSIGN_OR_RETURN(std::vector<DirEntry> files, fs_->ListDir(BlobDir(sha256)));
+  const std::string name = sha256.substr(2);
+  for (const DirEntry& f : files) {
+    if (f.name == name) return std::optional<int64_t>(f.mtime_ns);
+  }
+  return std::optional<int64_t>();
+}
+
+Status Engine::DeleteBlob(const std::string& sha256) {
+  if (s3_) return s3_->Delete(S3Key(sha256));
+  Status s = fs_->Remove(BlobPath(sha256));
+  return s.code() == StatusCode::kNotFound ? Status::Ok() : s;
+}
+
+Status Engine::LockBlobs(sql::Connection& c, bool exclusive) {
+  if (c.dialect() != sql::Dialect::kPostgres) return Status::Ok();
+  // The key: the migration lock's ("HDMP") plus one.
+  HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare(exclusive ? "SELECT pg_advisory_xact_lock(?1)"
+                                                          : "SELECT pg_advisory_xact_lock_shared(?1)"));
+  return s.Bind(1, static_cast<int64_t>(kApplicationId) + 1).Run();
 }
 
 Result<std::string> Engine::ReadBlob(const std::string& sha256, uint64_t bytes, const std::string& content_hash) {

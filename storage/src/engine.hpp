@@ -63,6 +63,22 @@ class Engine {
   /// and with S3 UNAVAILABLE / PERMISSION_DENIED (object store unreachable, credentials refused).
   Result<std::string> ReadBlob(const std::string& sha256, uint64_t bytes, const std::string& content_hash);
 
+  /// Every stored blob (files under blobs/ab/, or the bucket's <prefix>blobs/ objects): its
+  /// SHA-256 in `sha256`, its size in `bytes` (content_hash empty), with its last-write time.
+  struct StoredBlob {
+    std::string sha256;
+    uint64_t bytes = 0;
+    int64_t written_ns = 0;
+  };
+  Result<std::vector<StoredBlob>> ListBlobs();
+  /// One blob's current last-write time, or nullopt when it is gone.
+  Result<std::optional<int64_t>> BlobWrittenNs(const std::string& sha256);
+  /// Removes a blob (gone already: OK).
+  Status DeleteBlob(const std::string& sha256);
+  /// The lock between commits naming blobs (shared) and the orphan sweeper (exclusive), inside
+  /// a transaction: PostgreSQL advisory locks; SQLite's single writer already is one.
+  static Status LockBlobs(sql::Connection& c, bool exclusive);
+
   /// A per-upload mutex (serialises appends/commit of one upload inside this process).
   std::shared_ptr<std::mutex> UploadLock(const std::string& upload_id);
 

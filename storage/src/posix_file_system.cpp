@@ -129,6 +129,11 @@ class PosixFs final : public FileSystem {
     return Status::Ok();
   }
 
+  Status Touch(const std::string& path) override {
+    if (::utimensat(AT_FDCWD, path.c_str(), nullptr, 0) != 0) return ErrnoStatus(errno, "utimensat", path);
+    return Status::Ok();
+  }
+
   Status Truncate(const std::string& path, uint64_t size) override {
     FdGuard g{::open(path.c_str(), O_WRONLY | O_CLOEXEC)};
     if (g.fd < 0) return ErrnoStatus(errno, "open", path);

@@ -3,11 +3,15 @@
 #include <curl/curl.h>
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <memory>
 #include <mutex>
 #include <thread>
+#include <vector>
 
 namespace hdmap::storage::s3 {
 namespace {
@@ -31,6 +35,46 @@ std::string ErrorCode(const std::string& body) {
   const size_t e = body.find("</Code>");
   if (b == std::string::npos || e == std::string::npos || e < b) return {};
   return body.substr(b + 6, e - b - 6);
+}
+
+// RFC 3986 unreserved characters stay, everything else is %XX (SigV4's query encoding).
+std::string QueryEncode(const std::string& v) {
+  static const char* hex = "0123456789ABCDEF";
+  std::string out;
+  for (unsigned char c : v) {
+    if (std::isalnum(c) || c == '-' || c == '.' || c == '_' || c == '~') {
+      out.push_back(static_cast<char>(c));
+    } else {
+      out += {'%', hex[c >> 4], hex[c & 15]};
+    }
+  }
+  return out;
+}
+
+// The text of every <tag>...</tag> inside `xml` from `from`, in order.
+std::vector<std::string> Elements(const std::string& xml, const std::string& tag) {
+  std::vector<std::string> out;
+  const std::string open = "<" + tag + ">", close = "</" + tag + ">";
+  size_t pos = 0;
+  while (true) {
+    const size_t b = xml.find(open, pos);
+    if (b == std::string::npos) break;
+    const size_t e = xml.find(close, b + open.size());
+    if (e == std::string::npos) break;
+    out.push_back(xml.substr(b + open.size(), e - b - open.size()));
+    pos = e + close.size();
+  }
+  return out;
+}
+
+// "2026-12-25T09:00:00.000Z" (ISO 8601, UTC) to ns since the epoch; -1 when malformed.
+int64_t ParseIsoTime(const std::string& t) {
+  std::tm tm{};
+  int y = 0, mo = 0, d = 0, h = 0, mi = 0, s = 0;
+  if (std::sscanf(t.c_str(), "%4d-%2d-%2dT%2d:%2d:%2d", &y, &mo, &d, &h, &mi, &s) != 6) return -1;
+  tm.tm_year = y - 1900, tm.tm_mon = mo - 1, tm.tm_mday = d, tm.tm_hour = h, tm.tm_min = mi, tm.tm_sec = s;
+  const time_t secs = ::timegm(&tm);
+  return secs < 0 ? -1 : static_cast<int64_t>(secs) * 1'000'000'000;
 }
 
 struct Sink {
@@ -91,11 +135,12 @@ std::string Client::Url(const std::string& key) const {
 }
 
 Result<Client::Response> Client::Request(const char* method, const std::string& key, std::string_view body,
-                                         const std::string& payload_sha256, uint64_t max_bytes) const {
+                                         const std::string& payload_sha256, uint64_t max_bytes,
+                                         const std::string& query) const {
   for (char c : key) {
     if (!KeyChar(c)) return Status::InvalidArgument("s3: key '" + key + "' has a character outside [A-Za-z0-9/._-]");
   }
-  const std::string url = Url(key);
+  const std::string url = Url(key) + (query.empty() ? "" : "?" + query);
   const std::string what = std::string("s3: ") + method + " " + o_.bucket + "/" + key;
   Status last;
   for (int attempt = 1; attempt <= o_.attempts; ++attempt) {
@@ -116,6 +161,7 @@ Result<Client::Response> Client::Request(const char* method, const std::string& 
     curl_easy_setopt(c, CURLOPT_TIMEOUT_MS, static_cast<long>(o_.timeout_ms));
     curl_easy_setopt(c, CURLOPT_CONNECTTIMEOUT_MS, static_cast<long>(std::min<int64_t>(o_.timeout_ms, 10000)));
     curl_easy_setopt(c, CURLOPT_NOSIGNAL, 1L);
+    curl_easy_setopt(c, CURLOPT_FILETIME, 1L);
     curl_easy_setopt(c, CURLOPT_WRITEFUNCTION, WriteBody);
     curl_easy_setopt(c, CURLOPT_WRITEDATA, &sink);
     const std::string m = method;
@@ -142,6 +188,9 @@ Result<Client::Response> Client::Request(const char* method, const std::string& 
     curl_off_t len = -1;
     curl_easy_getinfo(c, CURLINFO_CONTENT_LENGTH_DOWNLOAD_T, &len);
     r.content_length = len > 0 ? static_cast<uint64_t>(len) : 0;
+    curl_off_t filetime = -1;
+    curl_easy_getinfo(c, CURLINFO_FILETIME_T, &filetime);
+    r.last_modified_ns = filetime > 0 ? static_cast<int64_t>(filetime) * 1'000'000'000 : 0;
     if (r.http >= 500 || r.http == 429) {
       last = ToStatus(r, method, key);
       continue;
@@ -185,11 +234,50 @@ Result<std::string> Client::Get(const std::string& key, uint64_t max_bytes) cons
   return std::move(r.body);
 }
 
-Result<std::optional<uint64_t>> Client::Head(const std::string& key) const {
+Result<std::optional<ObjectInfo>> Client::Head(const std::string& key) const {
   HDMAP_ASSIGN_OR_RETURN(Response r, Request("HEAD", key, {}, kEmptySha256, 1 << 20));
-  if (r.http == 404) return std::optional<uint64_t>();
+  if (r.http == 404) return std::optional<ObjectInfo>();
   HDMAP_RETURN_IF_ERROR(ToStatus(r, "HEAD", key));
-  return std::optional<uint64_t>(r.content_length);
+  return std::optional<ObjectInfo>(ObjectInfo{key, r.content_length, r.last_modified_ns});
+}
+
+Result<ListPage> Client::List(const std::string& prefix, const std::string& after) const {
+  for (const std::string* v : {&prefix, &after}) {
+    for (char c : *v) {
+      if (!KeyChar(c)) return Status::InvalidArgument("s3: list: '" + *v + "' has a character outside [A-Za-z0-9/._-]");
+    }
+  }
+  // Query parameters in sorted order (SigV4's canonical query string).
+  std::string query = after.empty() ? "" : "marker=" + QueryEncode(after) + "&";
+  query += "max-keys=1000&prefix=" + QueryEncode(prefix);
+  HDMAP_ASSIGN_OR_RETURN(Response r, Request("GET", "", {}, kEmptySha256, 16u << 20, query));
+  HDMAP_RETURN_IF_ERROR(ToStatus(r, "GET", "?" + query));
+  ListPage page;
+  const std::vector<std::string> truncated = Elements(r.body, "IsTruncated");
+  if (truncated.empty())
+    return Status::Internal("s3: list " + o_.bucket + "/" + prefix + ": no IsTruncated in the reply");
+  page.truncated = truncated.front() == "true";
+  for (const std::string& item : Elements(r.body, "Contents")) {
+    const auto key = Elements(item, "Key"), size = Elements(item, "Size"), time = Elements(item, "LastModified");
+    if (key.size() != 1 || size.size() != 1 || time.size() != 1) {
+      return Status::Internal("s3: list " + o_.bucket + "/" + prefix +
+                              ": a Contents entry without Key, Size or "
+                              "LastModified");
+    }
+    ObjectInfo info;
+    info.key = key.front();
+    char* end = nullptr;
+    info.size = std::strtoull(size.front().c_str(), &end, 10);
+    info.last_modified_ns = ParseIsoTime(time.front());
+    if (end == size.front().c_str() || *end != '\0' || info.last_modified_ns < 0) {
+      return Status::Internal("s3: list " + o_.bucket + "/" + prefix + ": malformed entry for '" + info.key + "'");
+    }
+    page.objects.push_back(std::move(info));
+  }
+  if (page.truncated && page.objects.empty()) {
+    return Status::Internal("s3: list " + o_.bucket + "/" + prefix + ": truncated reply without keys");
+  }
+  return page;
 }
 
 Status Client::Delete(const std::string& key) const {

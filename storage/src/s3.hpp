@@ -3,6 +3,8 @@
 // (CURLOPT_AWS_SIGV4). Works with AWS S3 and S3-compatible servers (MinIO, Ceph RGW, Swift's
 // s3api; the tests run Swift).
 //
+//  - List pages through the keys under a prefix (ListObjects, 1,000 a page), with each
+//    object's size and Last-Modified time; Head gives the same for one key.
 //  - PUT sends the payload's SHA-256 as x-amz-content-sha256, which is signed, so the server
 //    rejects bytes damaged on the way; a PUT that returned OK is durable (S3's contract).
 //  - Path-style URLs (endpoint/bucket/key) by default; virtual-host style (bucket.host/key) when
@@ -22,6 +24,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "hdmap/core/status.hpp"
 #include "hdmap/storage/stores.hpp"
@@ -29,6 +32,17 @@
 namespace hdmap::storage::s3 {
 
 using storage::S3Config;
+
+struct ObjectInfo {
+  std::string key;
+  uint64_t size = 0;
+  int64_t last_modified_ns = 0;  ///< the server's Last-Modified (second resolution)
+};
+
+struct ListPage {
+  std::vector<ObjectInfo> objects;  ///< in key order
+  bool truncated = false;           ///< more keys follow: List again after the last one
+};
 
 class Client {
  public:
@@ -45,8 +59,11 @@ class Client {
   Status Put(const std::string& key, std::string_view bytes, const std::string& sha256_hex) const;
   /// The object's bytes; RESOURCE_EXHAUSTED when it is larger than `max_bytes`.
   Result<std::string> Get(const std::string& key, uint64_t max_bytes) const;
-  /// The object's size, or nullopt when it does not exist.
-  Result<std::optional<uint64_t>> Head(const std::string& key) const;
+  /// The object's size and time, or nullopt when it does not exist.
+  Result<std::optional<ObjectInfo>> Head(const std::string& key) const;
+  /// Keys under `prefix` after `after` ("" from the start). Errors as above; INTERNAL for a
+  /// listing that does not parse.
+  Result<ListPage> List(const std::string& prefix, const std::string& after) const;
   Status Delete(const std::string& key) const;
 
   const S3Config& options() const { return o_; }
@@ -57,10 +74,11 @@ class Client {
     long http = 0;
     std::string body;
     uint64_t content_length = 0;
+    int64_t last_modified_ns = 0;
   };
-  // One request with retries. `key` empty: the bucket itself.
+  // One request with retries. `key` empty: the bucket itself; `query` (encoded) follows a '?'.
   Result<Response> Request(const char* method, const std::string& key, std::string_view body,
-                           const std::string& payload_sha256, uint64_t max_bytes) const;
+                           const std::string& payload_sha256, uint64_t max_bytes, const std::string& query = "") const;
   std::string Url(const std::string& key) const;
   Status ToStatus(const Response& r, const char* method, const std::string& key) const;
   S3Config o_;

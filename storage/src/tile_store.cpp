@@ -323,6 +323,8 @@ class SqliteTileStore final : public TileStore {
     const int64_t now = e_->Now();
     uint64_t new_version = 0;
     HDMAP_RETURN_IF_ERROR(e_->db().Write([&](sql::Connection& c) -> Status {
+      // Blobs named below must not be swept meanwhile (SweepOrphanBlobs).
+      HDMAP_RETURN_IF_ERROR(Engine::LockBlobs(c, false));
       // Lock the map row first: commits to one map queue here (PostgreSQL: the later one is
       // aborted for the conflict and re-run on the new state) instead of colliding later on the
       // map version's unique index, which would be a constraint error, not a retry.
@@ -396,6 +398,49 @@ class SqliteTileStore final : public TileStore {
       return s.Bind(1, commit.map_id).Bind(2, new_version).Run();
     }));
     return new_version;
+  }
+
+  Result<BlobSweep> SweepOrphanBlobs(int64_t grace_ns, bool dry_run) override {
+    if (grace_ns < 0) return Status::InvalidArgument("grace_ns: must be >= 0");
+    BlobSweep out;
+    HDMAP_ASSIGN_OR_RETURN(std::vector<Engine::StoredBlob> listed, e_->ListBlobs());
+    out.examined = listed.size();
+    const int64_t cutoff = e_->Now() - grace_ns;
+    std::vector<Engine::StoredBlob> old;
+    for (auto& b : listed) {
+      if (b.written_ns < cutoff) old.push_back(std::move(b));
+    }
+    // In batches, each under the exclusive blob lock; READ COMMITTED on PostgreSQL, so the row
+    // check sees every commit that held the lock before (a snapshot taken before the lock
+    // wait would miss them).
+    constexpr size_t kBatch = 256;
+    for (size_t first = 0; first < old.size(); first += kBatch) {
+      const size_t last = std::min(old.size(), first + kBatch);
+      uint64_t orphans = 0, deleted = 0, bytes = 0;
+      HDMAP_RETURN_IF_ERROR(e_->db().WriteRowLocked([&](sql::Connection& c) -> Status {
+        orphans = deleted = bytes = 0;  // a re-run starts over
+        HDMAP_RETURN_IF_ERROR(Engine::LockBlobs(c, true));
+        for (size_t i = first; i < last; ++i) {
+          HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("SELECT 1 FROM blobs WHERE sha256 = ?1"));
+          HDMAP_ASSIGN_OR_RETURN(bool named, s.Bind(1, old[i].sha256).Step());
+          if (named) continue;
+          // Its time now, under the lock: a commit that wrote or reused it since listing has
+          // refreshed it.
+          HDMAP_ASSIGN_OR_RETURN(std::optional<int64_t> written, e_->BlobWrittenNs(old[i].sha256));
+          if (!written || *written >= cutoff) continue;
+          ++orphans;
+          if (dry_run) continue;
+          HDMAP_RETURN_IF_ERROR(e_->DeleteBlob(old[i].sha256));
+          ++deleted;
+          bytes += old[i].bytes;
+        }
+        return Status::Ok();
+      }));
+      out.orphans += orphans;
+      out.deleted += deleted;
+      out.bytes_deleted += bytes;
+    }
+    return out;
   }
 
   Result<bool> IsJobApplied(const std::string& map_id, const std::string& job_id) override {

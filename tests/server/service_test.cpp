@@ -854,6 +854,43 @@ TEST_F(ServiceTest, GracefulShutdownCheckpointsAnUploadThatResumesAfterRestart) 
   EXPECT_EQ(job->state(), v1::JOB_QUEUED);
 }
 
+// hdmapd's maintenance sweeps the blobs a failed commit left (older than
+// storage.orphan_blob_grace_s by the store's clock, which runs days ahead here); the map's own
+// blobs stay and its tiles are served as before.
+TEST_F(ServiceTest, MaintenanceSweepsOrphanBlobsAndKeepsTheMapsOwn) {
+  Stop();
+  clock_ = [] {
+    return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
+               .count() +
+           1000000000LL * 86400 * 10;
+  };
+  Start([](hdmap::server::ServerConfig& c) { c.storage.orphan_blob_grace_s = 86400; });
+  CreateMapWithBase();
+  hdmap::storage::JobCommit failed;
+  failed.map_id = "city";
+  failed.job_id = "job-failed";
+  failed.tiles.push_back(t::TileWriteOf(t::MakeTile({7, 7}, 3), "city"));
+  failed.tiles.back().base_version = 5;  // no such version: ABORTED after its blobs were written
+  EXPECT_EQ(stores_.tiles->CommitJob(failed).status().code(), StatusCode::kAborted);
+  auto before = stores_.tiles->SweepOrphanBlobs(86400LL * 1000000000, true);
+  ASSERT_TRUE(before.ok()) << before.status().ToString();
+  EXPECT_EQ(before->orphans, 2u);
+  server_->RunMaintenance();
+  auto after = stores_.tiles->SweepOrphanBlobs(0, true);
+  ASSERT_TRUE(after.ok());
+  EXPECT_EQ(after->orphans, 0u);
+  EXPECT_EQ(after->examined, before->examined - 2);
+  v1::FetchUpdatedTilesRequest req;
+  req.set_map_id("city");
+  size_t fetched = 0;
+  auto st = reader_->FetchUpdatedTiles(req, [&](v1::TileUpdate& u) {
+    fetched += !u.blob().empty() && hdmap::codec::DecodeTile(u.blob()).ok();
+    return hdmap::Status::Ok();
+  });
+  EXPECT_TRUE(st.ok()) << st.status().ToString();
+  EXPECT_EQ(fetched, 4u);
+}
+
 TEST_F(ServiceTest, AbandonedUploadsExpire) {
   Stop();
   // The store's clock runs years behind: every upload it records looks abandoned to the sweep.

@@ -3,9 +3,12 @@
 // gives RESOURCE_EXHAUSTED without losing anything already acknowledged.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <mutex>
+#include <optional>
+#include <thread>
 
 #include "store_test_util.hpp"
 
@@ -134,6 +137,37 @@ TEST_F(DurabilityTest, UploadChunksAreAcknowledgedOnlyAfterTheirFsync) {
   EXPECT_GT(Find(ev, "syncdir", Root("uploads"), rename), rename);
   ASSERT_EQ(state_seen_at_dirsync.size(), 1u);
   EXPECT_EQ(state_seen_at_dirsync[0], UploadState::kOpen);
+}
+
+// The orphan sweeper against a commit that reuses an old orphan blob (a retried job): the reuse
+// refreshes the file's time, so a sweep running between the reuse and the commit's rows spares
+// it, and the commit's tiles read back intact.
+TEST_F(DurabilityTest, ASweepBetweenABlobsReuseAndItsCommitSparesIt) {
+  TileWrite w = MakeWrite("m1", {2, 2}, 4);
+  w.base_version = 9;  // ABORTED after the blobs were written: two orphans
+  JobCommit c{"m1", "job-1", {w}, std::nullopt, std::nullopt};
+  HDMAP_EXPECT_CODE(stores_.tiles->CommitJob(c).status(), kAborted);
+  std::this_thread::sleep_for(std::chrono::milliseconds(1100));  // older than the 1 s grace
+  std::optional<Result<BlobSweep>> during;
+  std::string reused;
+  fs_->hook = [&](const FsEvent& e, bool after) {
+    if (!after || e.op != "touch" || during) return;
+    reused = e.path;
+    during = stores_.tiles->SweepOrphanBlobs(1'000'000'000, false);
+  };
+  c.tiles[0].base_version = 0;
+  auto v = stores_.tiles->CommitJob(c);
+  fs_->hook = nullptr;
+  ASSERT_TRUE(v.ok()) << v.status().ToString();
+  ASSERT_TRUE(during.has_value()) << "the commit reused an intact blob";
+  ASSERT_TRUE(during->ok()) << during->status().ToString();
+  EXPECT_LE((*during)->deleted, 1u) << "the reused blob is spared (the other may go and be rewritten)";
+  EXPECT_TRUE(fs::exists(reused));
+  for (int profile : {1, 2}) {
+    auto blob = stores_.tiles->ReadTileBlob("m1", {2, 2}, 1, profile);
+    ASSERT_TRUE(blob.ok()) << blob.status().ToString();
+    EXPECT_EQ(*blob, profile == 1 ? w.exact_blob : w.compact_blob);
+  }
 }
 
 TEST_F(DurabilityTest, BlobsAreDurableBeforeTheCommitThatNamesThem) {

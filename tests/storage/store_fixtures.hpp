@@ -156,6 +156,9 @@ class HookedFs : public FileSystem {
   Status Remove(const std::string& path) override {
     return Do(Ev("remove", path), [&] { return posix_->Remove(path); });
   }
+  Status Touch(const std::string& path) override {
+    return Do(Ev("touch", path), [&] { return posix_->Touch(path); });
+  }
   Status Truncate(const std::string& path, uint64_t size) override {
     return Do(Ev("truncate", path, "", size), [&] { return posix_->Truncate(path, size); });
   }

@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -626,6 +627,46 @@ TEST_P(TileStoreTest, ContendedCompareAndSwapWritersFromTwoInstancesAllLand) {
   ASSERT_TRUE(tile.ok());
   EXPECT_EQ(tile->version, static_cast<uint64_t>(1 + kWriters * kEach));
   EXPECT_EQ(second->tiles->GetMap("m1")->map_version, static_cast<uint64_t>(1 + kWriters * kEach));
+}
+
+// A commit that failed after writing its blobs (here: ABORTED on a stale base version) leaves
+// them unnamed; SweepOrphanBlobs deletes exactly those once they are older than the grace (a
+// dry run only counts them), named blobs and young ones stay, and every tile still decodes.
+TEST_P(TileStoreTest, OrphanBlobsOfAFailedCommitAreSweptAfterTheGrace) {
+  Commit("job-1", {MakeWrite("m1", {0, 0}, 1)});
+  TileWrite stale = MakeWrite("m1", {5, 5}, 7);
+  stale.base_version = 3;  // the tile has no version: ABORTED after the blobs were written
+  JobCommit failed{"m1", "job-x", {stale}, std::nullopt, std::nullopt};
+  HDMAP_EXPECT_CODE(stores_.tiles->CommitJob(failed).status(), kAborted);
+  auto young = stores_.tiles->SweepOrphanBlobs(3'600'000'000'000, false);
+  ASSERT_TRUE(young.ok()) << young.status().ToString();
+  EXPECT_EQ(young->examined, 4u);  // job-1's two profiles and job-x's two
+  EXPECT_EQ(young->orphans, 0u) << "younger than the grace";
+  // S3 times have 1 s resolution (Swift rounds them up).
+  std::this_thread::sleep_for(std::chrono::milliseconds(2100));
+  auto dry = stores_.tiles->SweepOrphanBlobs(1'000'000'000, true);
+  ASSERT_TRUE(dry.ok()) << dry.status().ToString();
+  EXPECT_EQ(dry->orphans, 2u);
+  EXPECT_EQ(dry->deleted, 0u);
+  auto swept = stores_.tiles->SweepOrphanBlobs(1'000'000'000, false);
+  ASSERT_TRUE(swept.ok()) << swept.status().ToString();
+  EXPECT_EQ(swept->orphans, 2u);
+  EXPECT_EQ(swept->deleted, 2u);
+  EXPECT_EQ(swept->bytes_deleted, stale.exact_blob.size() + stale.compact_blob.size());
+  auto again = stores_.tiles->SweepOrphanBlobs(0, false);
+  ASSERT_TRUE(again.ok());
+  EXPECT_EQ(again->examined, 2u);
+  EXPECT_EQ(again->deleted, 0u) << "named blobs are never swept";
+  for (int profile : {1, 2}) {
+    auto blob = stores_.tiles->ReadTileBlob("m1", {0, 0}, 1, profile);
+    ASSERT_TRUE(blob.ok()) << blob.status().ToString();
+    EXPECT_TRUE(codec::DecodeTile(*blob).ok());
+  }
+  // The failed job, retried right, writes its blobs again.
+  failed.tiles[0].base_version = 0;
+  ASSERT_TRUE(stores_.tiles->CommitJob(failed).ok());
+  EXPECT_EQ(*stores_.tiles->ReadTileBlob("m1", {5, 5}, 1, 1), stale.exact_blob);
+  HDMAP_EXPECT_CODE(stores_.tiles->SweepOrphanBlobs(-1, true).status(), kInvalidArgument);
 }
 
 // Several processes starting at once against one fresh database migrate it once.

@@ -56,6 +56,11 @@ struct StorageConfig {
   std::string database_url;
   std::string database_url_file;
   int database_connections = 8;  ///< PostgreSQL sessions per process, [1, 256]
+  /// Tile blobs no tile version names (left by commits that failed between their blobs and
+  /// their rows) are deleted once this old (TileStore::SweepOrphanBlobs), checked every
+  /// `blob_sweep_interval_s`. 0: never swept. [0, 31536000]; longer than any commit takes.
+  int64_t orphan_blob_grace_s = 86400;
+  int64_t blob_sweep_interval_s = 3600;  ///< [60, 604800]
   S3StorageConfig s3;
 };
 

@@ -52,7 +52,8 @@ class MapServer {
   /// (-1: config.shutdown_grace_ms), then the pool drains. Idempotent.
   void Shutdown(int64_t deadline_ms = -1);
   void Wait();
-  /// Runs the periodic maintenance now (upload expiry; otherwise every uploads.sweep_interval_s):
+  /// Runs the periodic maintenance now (upload expiry, otherwise every uploads.sweep_interval_s;
+  /// the orphan-blob sweep, otherwise every storage.blob_sweep_interval_s):
   /// for tests and operators' tools.
   void RunMaintenance();
 

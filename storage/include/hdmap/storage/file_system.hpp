@@ -64,6 +64,8 @@ class FileSystem {
   virtual Status Rename(const std::string& from, const std::string& to) = 0;
   /// Removes a file. NOT_FOUND if it does not exist.
   virtual Status Remove(const std::string& path) = 0;
+  /// Sets a file's modification time to now. NOT_FOUND if it does not exist.
+  virtual Status Touch(const std::string& path) = 0;
   /// Cuts (or extends with zeros) a file to `size` bytes and fdatasyncs it.
   virtual Status Truncate(const std::string& path, uint64_t size) = 0;
   /// mkdir; OK if the directory already exists. The parent must exist.

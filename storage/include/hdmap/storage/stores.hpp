@@ -144,6 +144,13 @@ struct JobCommit {
   std::optional<RegionGuard> region_guard;  ///< unset: no check (base-map imports, tests)
 };
 
+/// What one SweepOrphanBlobs did.
+struct BlobSweep {
+  uint64_t examined = 0;                    ///< blobs listed (files under blobs/, or objects under <prefix>blobs/)
+  uint64_t orphans = 0;                     ///< named by no tile version and last written before the grace
+  uint64_t deleted = 0, bytes_deleted = 0;  ///< 0 with dry_run
+};
+
 struct TileQuery {
   std::string map_id;
   std::optional<std::pair<core::Vec3, core::Vec3>> bbox;  ///< x/y box in the map frame (z ignored)
@@ -174,6 +181,14 @@ class TileStore {
   /// The tile versions (incl. deletion markers) the commit of `job_id` wrote, sorted by key.
   /// Errors: NOT_FOUND (map, or the job was never applied to it).
   virtual Result<std::vector<TileVersionInfo>> JobTiles(const std::string& map_id, const std::string& job_id) = 0;
+  /// Deletes the blobs (files or S3 objects) that no tile version names and that were last
+  /// written more than `grace_ns` ago: what a commit that failed between its blobs and its rows
+  /// left behind. Safe while commits run: a commit writes its blobs (or refreshes the time of a
+  /// reused one) before its rows, and each deletion is decided under the commit lock on the
+  /// blob's current time and rows, so a blob a commit is about to name is never deleted (with a
+  /// grace longer than a commit takes). `dry_run`: count only. Errors: INVALID_ARGUMENT
+  /// (grace_ns < 0), the blob store's (UNAVAILABLE).
+  virtual Result<BlobSweep> SweepOrphanBlobs(int64_t grace_ns, bool dry_run) = 0;
   /// Latest (or as-of) version of every tile matching the query, sorted by key. Errors:
   /// NOT_FOUND (map), INVALID_ARGUMENT (non-finite or inverted bbox), OUT_OF_RANGE (at_map_version
   /// beyond the map's version).
