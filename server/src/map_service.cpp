@@ -745,6 +745,9 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
     };
     s->state_->sweep_keepalive = sweep;
     ctx.executor->PostAfter(interval, *sweep);
+    // Watchers look again as soon as the store changes (this process's commits and job updates;
+    // on PostgreSQL every process's), not only at their poll interval.
+    if (ctx.stores->changes) ctx.feed_subscription = ctx.stores->changes->Subscribe([c] { c->WakeWatchers(); });
     // In-process workers: the map's geo-referencing comes from its stored projector YAML.
     const workers::ProjectorFn projector = workers::StoredProjector();
     for (int i = 0; i < config.workers.threads; ++i) {
@@ -786,6 +789,9 @@ void MapServer::Shutdown(int64_t deadline_ms) {
   // runs again (its commit is atomic, so nothing half-done is left).
   for (auto& w : state_->workers) w->Stop();
   state_->workers.clear();
+  if (ctx.stores && ctx.stores->changes && ctx.feed_subscription != 0) {
+    ctx.stores->changes->Unsubscribe(ctx.feed_subscription);
+  }
   if (ctx.executor) ctx.executor->Stop();
   if (ctx.log) {
     ctx.log->info("event=shutdown_done");

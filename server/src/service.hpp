@@ -88,6 +88,24 @@ struct ServiceContext {
   std::mutex maps_mu;
   std::map<std::string, MapStatic> map_static;  // Guarded by maps_mu
 
+  /// A watcher's next look at the store: run once, by its poll timer or by a store change
+  /// (storage::ChangeFeed), whichever comes first.
+  struct PendingLook {
+    std::atomic<bool> ran{false};
+    std::function<void()> fn;
+    void Run() {
+      if (!ran.exchange(true)) std::exchange(fn, nullptr)();
+    }
+  };
+  /// Schedules `fn` after watch.poll_interval_ms, or at the next store change if sooner.
+  /// False when the server is stopping (nothing scheduled).
+  bool LookAgain(std::function<void()> fn);
+  /// Runs every pending look now (on the executor): the ChangeFeed's callback.
+  void WakeWatchers();
+  std::mutex looks_mu;
+  std::vector<std::shared_ptr<PendingLook>> looks;  // Guarded by looks_mu
+  uint64_t feed_subscription = 0;
+
   // --- helpers used by every handler ---
   /// Request id, peer, and the x-request-id initial metadata.
   CallLog StartCall(grpc::CallbackServerContext* ctx, const char* rpc) const;

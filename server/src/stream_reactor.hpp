@@ -58,10 +58,9 @@ class StreamReactor : public Base {
   void Post(std::function<void()> f) {
     if (!c_->executor->Post(std::move(f))) FinishOnce(Status::Unavailable("server shutting down"));
   }
+  // The next poll: after watch.poll_interval_ms, or as soon as the store changes.
   void PostAfterPoll(std::function<void()> f) {
-    if (!c_->executor->PostAfter(std::chrono::milliseconds(c_->config.watch.poll_interval_ms), std::move(f))) {
-      FinishOnce(Status::Unavailable("server shutting down"));
-    }
+    if (!c_->LookAgain(std::move(f))) FinishOnce(Status::Unavailable("server shutting down"));
   }
 
   // --- for handlers that read the client's messages ---

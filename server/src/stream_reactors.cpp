@@ -281,7 +281,7 @@ class FetchTilesReactor final : public StreamReactor<grpc::ServerWriteReactor<Ti
     exact_ = req_->profile() == TILE_PROFILE_EXACT;
     if (req_->since_map_version() > m.map_version) {
       return Status::OutOfRange("since_map_version " + std::to_string(req_->since_map_version()) +
-                                     " is beyond the map's version " + std::to_string(m.map_version));
+                                " is beyond the map's version " + std::to_string(m.map_version));
     }
     if (req_->held_size() > 10000000) return Status::InvalidArgument("held has more than 10^7 tiles");
     watermark_ = m.map_version;  // read before listing: never ahead of what is sent
@@ -386,7 +386,7 @@ class WatchTilesReactor final : public StreamReactor<grpc::ServerWriteReactor<Ti
     HDMAP_ASSIGN_OR_RETURN(box_, RegionToMapBox(req_->region(), "region", ms_.projector));
     if (req_->since_map_version() > m.map_version) {
       return Status::OutOfRange("since_map_version " + std::to_string(req_->since_map_version()) +
-                                     " is beyond the map's version " + std::to_string(m.map_version));
+                                " is beyond the map's version " + std::to_string(m.map_version));
     }
     watermark_ = req_->since_map_version() != 0 ? req_->since_map_version() : m.map_version;
     call_.detail = "map_id=" + m.map_id + " since=" + std::to_string(watermark_);

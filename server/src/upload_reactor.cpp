@@ -61,6 +61,28 @@ Result<std::string> ServiceContext::EnsureJob(const std::string& upload_id) {
   return job_id;
 }
 
+bool ServiceContext::LookAgain(std::function<void()> fn) {
+  auto look = std::make_shared<PendingLook>();
+  look->fn = std::move(fn);
+  {
+    std::lock_guard<std::mutex> lock(looks_mu);
+    std::erase_if(looks, [](const auto& l) { return l->ran.load(); });
+    looks.push_back(look);
+  }
+  return executor->PostAfter(std::chrono::milliseconds(config.watch.poll_interval_ms), [look] { look->Run(); });
+}
+
+void ServiceContext::WakeWatchers() {
+  std::vector<std::shared_ptr<PendingLook>> due;
+  {
+    std::lock_guard<std::mutex> lock(looks_mu);
+    due.swap(looks);
+  }
+  for (auto& look : due) {
+    if (!look->ran.load()) (void)executor->Post([look] { look->Run(); });
+  }
+}
+
 void ServiceContext::SweepBlobs(bool force) {
   if (!stores || config.storage.orphan_blob_grace_s == 0) return;
   const int64_t now = NowNs();

@@ -12,6 +12,7 @@ Result<Stores> OpenEmbeddedStore(const EmbeddedStoreConfig& config) {
   s.logs = NewSqliteLogStore(engine);
   s.jobs = NewSqliteJobQueue(engine);
   s.reports = NewSqliteReportStore(engine);
+  s.changes = engine->changes();
   s.metadata = engine->db().dialect() == sql::Dialect::kPostgres ? "postgres" : "sqlite";
   return s;
 }

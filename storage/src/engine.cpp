@@ -6,6 +6,7 @@
 #include <cctype>
 #include <chrono>
 #include <cstdio>
+#include <map>
 #include <system_error>
 #include <thread>
 
@@ -96,6 +97,28 @@ Status ParallelFor(size_t n, int max_threads, bool stop_on_error, const std::fun
   return Status::Ok();
 }
 
+class Engine::Feed final : public ChangeFeed {
+ public:
+  uint64_t Subscribe(std::function<void()> on_change) override {
+    std::lock_guard<std::mutex> lock(mu_);
+    subs_[++next_] = std::move(on_change);
+    return next_;
+  }
+  void Unsubscribe(uint64_t id) override {
+    std::lock_guard<std::mutex> lock(mu_);
+    subs_.erase(id);
+  }
+  void Fire() {
+    std::lock_guard<std::mutex> lock(mu_);  // callbacks do not block (ChangeFeed's contract)
+    for (auto& [id, fn] : subs_) fn();
+  }
+
+ private:
+  std::mutex mu_;
+  uint64_t next_ = 0;                               // Guarded by mu_
+  std::map<uint64_t, std::function<void()>> subs_;  // Guarded by mu_
+};
+
 Result<std::shared_ptr<Engine>> Engine::Open(const EmbeddedStoreConfig& config) {
   if (config.root.empty()) return Status::InvalidArgument("root: must name a directory");
   if (config.busy_timeout_ms < 0) return Status::InvalidArgument("busy_timeout_ms: must be >= 0");
@@ -112,6 +135,7 @@ Result<std::shared_ptr<Engine>> Engine::Open(const EmbeddedStoreConfig& config) 
 
   std::shared_ptr<Engine> e(new Engine());
   e->config_ = config;
+  e->feed_ = std::make_shared<Feed>();
   e->fs_ = config.fs ? config.fs : PosixFileSystem();
   e->clock_ = config.clock_ns ? config.clock_ns : std::function<int64_t()>(SystemNowNs);
   std::random_device rd;
@@ -154,6 +178,7 @@ Result<std::shared_ptr<Engine>> Engine::Open(const EmbeddedStoreConfig& config) 
     HDMAP_ASSIGN_OR_RETURN(e->db_, sql::OpenPostgres(o));
     HDMAP_RETURN_IF_ERROR(
         e->db_->WithWriter([&](sql::Connection& c) { return MigratePostgresSchema(c, now, nullptr); }));
+    e->listener_ = std::make_unique<sql::PgListener>(o, "hdmap_changes", [feed = e->feed_] { feed->Fire(); });
   }
   HDMAP_RETURN_IF_ERROR(e->RemoveStaleTmp());
   if (!config.blobs_s3.bucket.empty()) HDMAP_RETURN_IF_ERROR(e->OpenS3());
@@ -279,6 +304,19 @@ bool IsHex(std::string_view s) {
 }
 
 }  // namespace
+
+std::shared_ptr<ChangeFeed> Engine::changes() const { return feed_; }
+
+Status Engine::WriteAnnounced(const std::function<Status(sql::Connection&)>& fn, bool row_locked) {
+  auto body = [&](sql::Connection& c) -> Status {
+    HDMAP_RETURN_IF_ERROR(fn(c));
+    if (c.dialect() != sql::Dialect::kPostgres) return Status::Ok();
+    return c.Exec("NOTIFY hdmap_changes");  // delivered when (and only if) the transaction commits
+  };
+  HDMAP_RETURN_IF_ERROR(row_locked ? db_->WriteRowLocked(body) : db_->Write(body));
+  feed_->Fire();
+  return Status::Ok();
+}
 
 Result<std::vector<Engine::StoredBlob>> Engine::ListBlobs() {
   std::vector<StoredBlob> out;

@@ -18,6 +18,7 @@
 
 #include "hdmap/storage/file_system.hpp"
 #include "hdmap/storage/stores.hpp"
+#include "postgres.hpp"
 #include "s3.hpp"
 #include "sql.hpp"
 
@@ -79,6 +80,12 @@ class Engine {
   /// a transaction: PostgreSQL advisory locks; SQLite's single writer already is one.
   static Status LockBlobs(sql::Connection& c, bool exclusive);
 
+  /// A write that watchers care about (commits, job changes): `fn` in a Write (or
+  /// WriteRowLocked) transaction followed, in it, by NOTIFY on PostgreSQL; the in-process
+  /// subscribers run once it committed.
+  Status WriteAnnounced(const std::function<Status(sql::Connection&)>& fn, bool row_locked = false);
+  std::shared_ptr<ChangeFeed> changes() const;
+
   /// A per-upload mutex (serialises appends/commit of one upload inside this process).
   std::shared_ptr<std::mutex> UploadLock(const std::string& upload_id);
 
@@ -89,7 +96,10 @@ class Engine {
   Status OpenS3();
   std::string S3Key(const std::string& sha256) const;
 
+  class Feed;
   EmbeddedStoreConfig config_;
+  std::shared_ptr<Feed> feed_;
+  std::unique_ptr<sql::PgListener> listener_;  // PostgreSQL: other processes' changes
   std::shared_ptr<FileSystem> fs_;
   std::unique_ptr<sql::Database> db_;
   std::optional<s3::Client> s3_;  // tile blobs in S3 (config_.blobs_s3.bucket set), else files

@@ -115,7 +115,7 @@ class SqliteJobQueue final : public JobQueue {
     const int64_t now = e_->Now();
     const std::string new_id = e_->NewId("job-");
     Job out;
-    HDMAP_RETURN_IF_ERROR(e_->db().Write([&](sql::Connection& c) -> Status {
+    HDMAP_RETURN_IF_ERROR(e_->WriteAnnounced([&](sql::Connection& c) -> Status {
       {
         HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("SELECT 1 FROM maps WHERE map_id = ?1"));
         HDMAP_ASSIGN_OR_RETURN(bool row, s.Bind(1, map_id).Step());
@@ -160,42 +160,44 @@ class SqliteJobQueue final : public JobQueue {
     std::optional<Job> out;
     // Row-locked: on PostgreSQL each worker takes the oldest job no other worker has locked
     // (SKIP LOCKED) instead of every worker conflicting on the same one and retrying.
-    HDMAP_RETURN_IF_ERROR(e_->db().WriteRowLocked([&](sql::Connection& c) -> Status {
-      out.reset();  // a transaction run again must not return the rolled-back attempt's job
-      // Expired leases first: a cancel request ends the job; too many attempts fail it.
-      {
-        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("UPDATE jobs SET state = 4, updated_ns = ?1 WHERE state = 1 "
-                                                      "AND lease_expiry_ns < ?1 AND cancel_requested = 1"));
-        HDMAP_RETURN_IF_ERROR(s.Bind(1, now).Run());
-      }
-      {
-        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s,
-                               c.Prepare("UPDATE jobs SET state = 3, updated_ns = ?1, error = 'lease expired ' || "
-                                         "attempts || ' times (the worker stopped heart-beating each time)' "
-                                         "WHERE state = 1 AND lease_expiry_ns < ?1 AND attempts >= ?2"));
-        HDMAP_RETURN_IF_ERROR(s.Bind(1, now).Bind(2, max_attempts).Run());
-      }
-      std::string job_id;
-      {
-        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s,
-                               c.Prepare(std::string("SELECT job_id FROM jobs WHERE state = 0 OR (state = 1 AND "
-                                                     "lease_expiry_ns < ?1) ORDER BY created_ns, rowid LIMIT 1") +
-                                         (c.dialect() == sql::Dialect::kPostgres ? " FOR UPDATE SKIP LOCKED" : "")));
-        HDMAP_ASSIGN_OR_RETURN(bool row, s.Bind(1, now).Step());
-        if (!row) return Status::Ok();
-        job_id = s.Text(0);
-      }
-      {
-        HDMAP_ASSIGN_OR_RETURN(sql::Stmt s,
-                               c.Prepare("UPDATE jobs SET state = 1, lease_owner = ?2, lease_expiry_ns = ?3, "
-                                         "attempts = attempts + 1, updated_ns = ?4 WHERE job_id = ?1"));
-        HDMAP_RETURN_IF_ERROR(
-            s.Bind(1, job_id).Bind(2, worker_id).Bind(3, now + lease_ms * 1000000).Bind(4, now).Run());
-      }
-      HDMAP_ASSIGN_OR_RETURN(Job j, LoadJob(c, job_id));
-      out = std::move(j);
-      return Status::Ok();
-    }));
+    HDMAP_RETURN_IF_ERROR(e_->WriteAnnounced(
+        [&](sql::Connection& c) -> Status {
+          out.reset();  // a transaction run again must not return the rolled-back attempt's job
+          // Expired leases first: a cancel request ends the job; too many attempts fail it.
+          {
+            HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("UPDATE jobs SET state = 4, updated_ns = ?1 WHERE state = 1 "
+                                                          "AND lease_expiry_ns < ?1 AND cancel_requested = 1"));
+            HDMAP_RETURN_IF_ERROR(s.Bind(1, now).Run());
+          }
+          {
+            HDMAP_ASSIGN_OR_RETURN(sql::Stmt s,
+                                   c.Prepare("UPDATE jobs SET state = 3, updated_ns = ?1, error = 'lease expired ' || "
+                                             "attempts || ' times (the worker stopped heart-beating each time)' "
+                                             "WHERE state = 1 AND lease_expiry_ns < ?1 AND attempts >= ?2"));
+            HDMAP_RETURN_IF_ERROR(s.Bind(1, now).Bind(2, max_attempts).Run());
+          }
+          std::string job_id;
+          {
+            HDMAP_ASSIGN_OR_RETURN(
+                sql::Stmt s, c.Prepare(std::string("SELECT job_id FROM jobs WHERE state = 0 OR (state = 1 AND "
+                                                   "lease_expiry_ns < ?1) ORDER BY created_ns, rowid LIMIT 1") +
+                                       (c.dialect() == sql::Dialect::kPostgres ? " FOR UPDATE SKIP LOCKED" : "")));
+            HDMAP_ASSIGN_OR_RETURN(bool row, s.Bind(1, now).Step());
+            if (!row) return Status::Ok();
+            job_id = s.Text(0);
+          }
+          {
+            HDMAP_ASSIGN_OR_RETURN(sql::Stmt s,
+                                   c.Prepare("UPDATE jobs SET state = 1, lease_owner = ?2, lease_expiry_ns = ?3, "
+                                             "attempts = attempts + 1, updated_ns = ?4 WHERE job_id = ?1"));
+            HDMAP_RETURN_IF_ERROR(
+                s.Bind(1, job_id).Bind(2, worker_id).Bind(3, now + lease_ms * 1000000).Bind(4, now).Run());
+          }
+          HDMAP_ASSIGN_OR_RETURN(Job j, LoadJob(c, job_id));
+          out = std::move(j);
+          return Status::Ok();
+        },
+        /*row_locked=*/true));
     return out;
   }
 
@@ -214,7 +216,7 @@ class SqliteJobQueue final : public JobQueue {
     }
     const int64_t now = e_->Now();
     bool cancel = false;
-    HDMAP_RETURN_IF_ERROR(e_->db().Write([&](sql::Connection& c) -> Status {
+    HDMAP_RETURN_IF_ERROR(e_->WriteAnnounced([&](sql::Connection& c) -> Status {
       HDMAP_ASSIGN_OR_RETURN(Job j, LoadJob(c, job_id));
       HDMAP_RETURN_IF_ERROR(CheckLease(j, worker_id, now));
       cancel = j.cancel_requested;
@@ -245,7 +247,7 @@ class SqliteJobQueue final : public JobQueue {
     if (result.size() > kMaxResultBytes) return Status::InvalidArgument("result: larger than 64 MiB");
     if (error.size() > kMaxErrorBytes) return Status::InvalidArgument("error: larger than 64 KiB");
     const int64_t now = e_->Now();
-    return e_->db().Write([&](sql::Connection& c) -> Status {
+    return e_->WriteAnnounced([&](sql::Connection& c) -> Status {
       HDMAP_ASSIGN_OR_RETURN(Job j, LoadJob(c, job_id));
       HDMAP_RETURN_IF_ERROR(CheckLease(j, worker_id, now));
       HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("UPDATE jobs SET state = ?2, result = ?3, error = ?4, "
@@ -263,7 +265,7 @@ class SqliteJobQueue final : public JobQueue {
     HDMAP_RETURN_IF_ERROR(ValidateId("job_id", job_id));
     HDMAP_RETURN_IF_ERROR(ValidateId("worker_id", worker_id));
     const int64_t now = e_->Now();
-    return e_->db().Write([&](sql::Connection& c) -> Status {
+    return e_->WriteAnnounced([&](sql::Connection& c) -> Status {
       HDMAP_ASSIGN_OR_RETURN(Job j, LoadJob(c, job_id));
       HDMAP_RETURN_IF_ERROR(CheckLease(j, worker_id, now));
       HDMAP_ASSIGN_OR_RETURN(
@@ -281,7 +283,7 @@ class SqliteJobQueue final : public JobQueue {
   Status Cancel(const std::string& job_id) override {
     HDMAP_RETURN_IF_ERROR(ValidateId("job_id", job_id));
     const int64_t now = e_->Now();
-    return e_->db().Write([&](sql::Connection& c) -> Status {
+    return e_->WriteAnnounced([&](sql::Connection& c) -> Status {
       HDMAP_ASSIGN_OR_RETURN(Job j, LoadJob(c, job_id));
       const char* sql = nullptr;
       switch (j.state) {

@@ -1,7 +1,9 @@
 #include "postgres.hpp"
 
 #include <libpq-fe.h>
+#include <poll.h>
 
+#include <cerrno>
 #include <chrono>
 #include <condition_variable>
 #include <cstdio>
@@ -194,6 +196,7 @@ class PgConnection final : public Connection {
   }
 
   Dialect dialect() const override { return Dialect::kPostgres; }
+  PGconn* raw() const { return conn_; }  ///< for PgListener
 
   Status Exec(const char* sql) override {
     PGresult* r = PQexec(conn_, sql);
@@ -427,6 +430,44 @@ Result<std::unique_ptr<Database>> OpenPostgres(const PostgresOptions& options) {
   auto d = std::make_unique<PgDatabase>(options);
   HDMAP_RETURN_IF_ERROR(d->Check());
   return std::unique_ptr<Database>(std::move(d));
+}
+
+PgListener::PgListener(PostgresOptions options, std::string channel, std::function<void()> on_notify)
+    : options_(std::move(options)), channel_(std::move(channel)), on_notify_(std::move(on_notify)) {
+  thread_ = std::thread([this] { Run(); });
+}
+
+PgListener::~PgListener() {
+  stop_.store(true);
+  if (thread_.joinable()) thread_.join();
+}
+
+void PgListener::Run() {
+  bool was_connected = false;
+  while (!stop_.load()) {
+    auto opened = PgConnection::Open(options_);
+    if (!opened.ok() || !(*opened)->Exec(("LISTEN " + channel_).c_str()).ok()) {
+      for (int i = 0; i < 20 && !stop_.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      continue;
+    }
+    std::unique_ptr<PgConnection> c = std::move(opened).value();
+    if (was_connected) on_notify_();  // back after a gap: whatever changed meanwhile, look again
+    was_connected = true;
+    PGconn* conn = c->raw();
+    while (!stop_.load()) {
+      pollfd p{PQsocket(conn), POLLIN, 0};
+      const int r = ::poll(&p, 1, 100);
+      if (r < 0 && errno != EINTR) break;
+      if (r <= 0) continue;
+      if (PQconsumeInput(conn) == 0) break;  // the session is gone: reconnect
+      bool any = false;
+      while (PGnotify* n = PQnotifies(conn)) {
+        any = true;
+        PQfreemem(n);
+      }
+      if (any) on_notify_();
+    }
+  }
 }
 
 }  // namespace hdmap::storage::sql

@@ -18,8 +18,11 @@
 // "postgres:" and never contain the connection string (it may hold a password).
 #pragma once
 
+#include <atomic>
+#include <functional>
 #include <memory>
 #include <string>
+#include <thread>
 
 #include "hdmap/core/status.hpp"
 #include "sql.hpp"
@@ -36,6 +39,26 @@ struct PostgresOptions {
 /// Opens one session to check the server is reachable. Errors: UNAVAILABLE (cannot connect:
 /// the message is libpq's, without the connection string), INVALID_ARGUMENT (options).
 Result<std::unique_ptr<Database>> OpenPostgres(const PostgresOptions& options);
+
+/// A session that LISTENs on `channel` and calls `on_notify` (on its own thread) for every
+/// NOTIFY there; a lost session is reopened every second, calling `on_notify` once it is back
+/// (changes during the gap are not replayed: the callers' polling covers them). Stops when
+/// destroyed.
+class PgListener {
+ public:
+  PgListener(PostgresOptions options, std::string channel, std::function<void()> on_notify);
+  ~PgListener();
+  PgListener(const PgListener&) = delete;
+  PgListener& operator=(const PgListener&) = delete;
+
+ private:
+  void Run();
+  PostgresOptions options_;
+  std::string channel_;
+  std::function<void()> on_notify_;
+  std::atomic<bool> stop_{false};
+  std::thread thread_;
+};
 
 /// Status for a SQLSTATE and message (exposed for tests).
 Status PostgresStatus(const std::string& sqlstate, const std::string& message);

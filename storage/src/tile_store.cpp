@@ -322,7 +322,7 @@ class SqliteTileStore final : public TileStore {
 
     const int64_t now = e_->Now();
     uint64_t new_version = 0;
-    HDMAP_RETURN_IF_ERROR(e_->db().Write([&](sql::Connection& c) -> Status {
+    HDMAP_RETURN_IF_ERROR(e_->WriteAnnounced([&](sql::Connection& c) -> Status {
       // Blobs named below must not be swept meanwhile (SweepOrphanBlobs).
       HDMAP_RETURN_IF_ERROR(Engine::LockBlobs(c, false));
       // Lock the map row first: commits to one map queue here (PostgreSQL: the later one is

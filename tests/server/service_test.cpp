@@ -508,6 +508,45 @@ TEST_F(ServiceTest, WatchTilesStreamsCommitsInTheRegion) {
   EXPECT_EQ(events[0].map_version(), *v2);
 }
 
+// With a poll interval of a minute, WatchTiles and WatchJob still report a commit and a job
+// change at once: the store's change feed wakes them.
+TEST_F(ServiceTest, WatchersWakeOnAStoreChangeNotAtTheirPollInterval) {
+  Stop();
+  Start([](hdmap::server::ServerConfig& c) { c.watch.poll_interval_ms = 60000; });
+  CreateMapWithBase();
+  auto job = stores_.jobs->Enqueue("city", "log-w", "veh-7");
+  ASSERT_TRUE(job.ok());
+  std::atomic<int> tile_events{0}, job_events{0};
+  std::thread tiles([&] {
+    v1::WatchTilesRequest req;
+    req.set_map_id("city");
+    req.set_since_map_version(1);
+    auto s = reader_->WatchTiles(req, [&](const v1::TileEvent&) { return tile_events.fetch_add(1) + 1 < 1; });
+    EXPECT_TRUE(s.ok()) << s.ToString();
+  });
+  std::thread jobs([&] {
+    auto s = engineer_->WatchJob(job->job_id, [&](const v1::Job& j) {
+      job_events.fetch_add(1);
+      return j.state() != v1::JOB_CANCELLED;
+    });
+    EXPECT_TRUE(s.ok()) << s.ToString();
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // both have polled once and wait
+  const auto t0 = std::chrono::steady_clock::now();
+  hdmap::storage::JobCommit c;
+  c.map_id = "city";
+  c.job_id = "job-now";
+  c.tiles.push_back(t::TileWriteOf(t::MakeTile({0, 0}, 6), "city"));
+  ASSERT_TRUE(stores_.tiles->CommitJob(c).ok());
+  ASSERT_TRUE(stores_.jobs->Cancel(job->job_id).ok());
+  tiles.join();
+  jobs.join();
+  const double waited_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_EQ(tile_events.load(), 1);
+  EXPECT_GE(job_events.load(), 2);  // queued, then cancelled
+  EXPECT_LT(waited_s, 10.0) << "woken by the change, not the 60 s poll";
+}
+
 TEST_F(ServiceTest, CancelJob) {
   CreateMapWithBase();
   auto job = stores_.jobs->Enqueue("city", "log-x", "veh-7");

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <set>
 #include <thread>
 
@@ -667,6 +668,62 @@ TEST_P(TileStoreTest, OrphanBlobsOfAFailedCommitAreSweptAfterTheGrace) {
   ASSERT_TRUE(stores_.tiles->CommitJob(failed).ok());
   EXPECT_EQ(*stores_.tiles->ReadTileBlob("m1", {5, 5}, 1, 1), stale.exact_blob);
   HDMAP_EXPECT_CODE(stores_.tiles->SweepOrphanBlobs(-1, true).status(), kInvalidArgument);
+}
+
+// The change feed: a commit or a job change wakes this store's subscribers at once; on
+// PostgreSQL also another instance's (another process: LISTEN/NOTIFY); an upload chunk does not.
+TEST_P(TileStoreTest, CommitsAndJobChangesWakeTheChangeFeed) {
+  ASSERT_TRUE(stores_.changes);
+  std::atomic<int> here{0}, there{0};
+  const uint64_t sub = stores_.changes->Subscribe([&] { here.fetch_add(1); });
+  std::optional<Stores> other;
+  uint64_t other_sub = 0;
+  if (GetParam() != testing::Backend::kSqlite) {
+    // A second instance on the same database, as another hdmapd replica would open it.
+    auto o = OpenEmbeddedStore(StoreConfig(dir_.path() + "-other"));
+    ASSERT_TRUE(o.ok()) << o.status().ToString();
+    other = *o;
+    other_sub = other->changes->Subscribe([&] { there.fetch_add(1); });
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));  // its LISTEN session is up
+  }
+  auto wait_for = [](std::atomic<int>& n, int at_least) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    while (n.load() < at_least && std::chrono::steady_clock::now() < deadline) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    return n.load() >= at_least;
+  };
+  Commit("job-1", {MakeWrite("m1", {0, 0}, 1)});
+  EXPECT_GE(here.load(), 1) << "this process's subscribers run before CommitJob returns";
+  if (other) {
+    EXPECT_TRUE(wait_for(there, 1)) << "NOTIFY reached the other instance";
+  }
+  const int after_commit = here.load();
+  auto job = stores_.jobs->Enqueue("m1", "log-1", "veh-1");
+  ASSERT_TRUE(job.ok()) << job.status().ToString();
+  EXPECT_GT(here.load(), after_commit);
+  if (other) {
+    const int seen = there.load();
+    HDMAP_ASSERT_OK(stores_.jobs->Cancel(job->job_id));
+    EXPECT_TRUE(wait_for(there, seen + 1)) << "a job change reached the other instance";
+  }
+  // An upload chunk is no change to watch.
+  const std::string bytes = testing::LogBytes(4096, 3);
+  UploadRequest ur;
+  ur.log_id = "log-quiet";
+  ur.vehicle_id = "veh-1";
+  ur.map_id = "m1";
+  ur.size_bytes = bytes.size();
+  ur.sha256_hex = testing::Sha256Of(bytes);
+  auto up = stores_.logs->BeginUpload(ur);
+  ASSERT_TRUE(up.ok()) << up.status().ToString();
+  const int before_chunk = here.load();
+  ASSERT_TRUE(stores_.logs->AppendChunk(up->upload_id, 0, bytes).ok());
+  EXPECT_EQ(here.load(), before_chunk);
+  stores_.changes->Unsubscribe(sub);
+  if (other) other->changes->Unsubscribe(other_sub);
+  Commit("job-2", {MakeWrite("m1", {0, 0}, 2)});
+  EXPECT_EQ(here.load(), before_chunk) << "unsubscribed";
 }
 
 // Several processes starting at once against one fresh database migrate it once.

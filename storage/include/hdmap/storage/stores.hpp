@@ -451,12 +451,25 @@ struct EmbeddedStoreConfig {
 };
 
 /// The four stores over one SQLite database and one blob directory.
+/// Wakes watchers when the store changed: a commit to any map, or a job enqueued, leased,
+/// progressed, finished, released or cancelled. In the process that made the change always; from
+/// other processes on PostgreSQL (LISTEN/NOTIFY, channel "hdmap_changes"). A wake-up says only
+/// "look again": subscribers re-read the store, so a missed or spurious one costs at most a
+/// poll. Callbacks run on the store's threads and must not block.
+class ChangeFeed {
+ public:
+  virtual ~ChangeFeed() = default;
+  virtual uint64_t Subscribe(std::function<void()> on_change) = 0;
+  virtual void Unsubscribe(uint64_t id) = 0;
+};
+
 struct Stores {
   std::shared_ptr<TileStore> tiles;
   std::shared_ptr<LogStore> logs;
   std::shared_ptr<JobQueue> jobs;
   std::shared_ptr<ReportStore> reports;
   std::string metadata;  ///< where the metadata lives, for logs: "sqlite" or "postgres"
+  std::shared_ptr<ChangeFeed> changes;
 };
 
 /// Opens (creating and migrating as needed) the store: SQLite, or PostgreSQL when
