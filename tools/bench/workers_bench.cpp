@@ -7,6 +7,13 @@
 // their jobs queued) and runs the real hdmap-worker binary until every job has ended; reported:
 // wall time, jobs per hour, the ratio to the baseline, and the peak RSS of the worker processes
 // (VmHWM from /proc). Every job must succeed.
+//
+// With --rss-lengths-m L1,L2,...: the memory of one hdmap-worker on long logs instead. Per
+// length, one drive of that length with a 64-beam LiDAR (~2.2 MB a frame: 460 m is ~1 GB) over a
+// base map of the same route, run by one process (one job, two pipeline threads, a 64 MiB tile
+// cache); reported: the log's size and frames, the time, the peak RSS, and its parts that are
+// bounded by configuration (the tile cache, the frames in flight). A worker that streams its log
+// has the same peak on every length.
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -40,7 +47,11 @@ struct WorkersOptions {
   int beams = 32;
   std::string worker;  // the hdmap-worker binary
   bool json = false;
+  std::vector<double> rss_lengths_m;  // the RSS mode (see the top)
 };
+
+constexpr uint64_t kRssTileCacheBytes = 64ull << 20;
+constexpr int kRssPipelineThreads = 2;
 
 // Peak resident set of a running process (kB), 0 when unreadable.
 uint64_t PeakRssKb(pid_t pid) {
@@ -78,8 +89,8 @@ struct RunResult {
   std::string error;
 };
 
-RunResult Run(const WorkersOptions& o, const std::string& dir, const std::string& name, int processes,
-              int concurrency) {
+RunResult Run(const WorkersOptions& o, const std::string& dir, const std::string& name, int processes, int concurrency,
+              int pipeline_threads = 1, const std::string& extra_worker_yaml = "") {
   RunResult r;
   r.name = name;
   r.processes = processes;
@@ -93,7 +104,8 @@ RunResult Run(const WorkersOptions& o, const std::string& dir, const std::string
   const std::string yaml = dir + "/worker-" + name + ".yaml";
   std::ofstream(yaml) << "server:\n  log_level: warn\nstorage:\n  root: " << root
                       << "\n  fsync: false\nworkers:\n  concurrency: " << concurrency
-                      << "\n  pipeline_threads: 1\n  heartbeat_ms: 500\n";
+                      << "\n  pipeline_threads: " << pipeline_threads << "\n  heartbeat_ms: 500\n"
+                      << extra_worker_yaml;
   storage::EmbeddedStoreConfig sc;
   sc.root = root;
   sc.fsync = false;
@@ -148,22 +160,19 @@ RunResult Run(const WorkersOptions& o, const std::string& dir, const std::string
   return r;
 }
 
-int RunWorkers(const WorkersOptions& o) {
-  const ScratchDir scratch("hdmap-bench-workers");
-  const std::string dir = scratch.path().string();
-  // The map: a base drive with true poses; the queue: short drives of the changed world.
+// In `dir`: basemap/ from a base drive with true poses over a route of `length_m`, and `logs`
+// drives of the changed world (drive-<i>.hdlog) with `drive_beams`; `*frames`: the first drive's.
+Status MakeMapAndDrives(const WorkersOptions& o, const std::string& dir, double length_m, int drive_beams,
+                        uint64_t* frames = nullptr) {
   tools::sim::SimConfig base;
   base.seed = 9;
-  base.route.length_m = o.length_m;
+  base.route.length_m = length_m;
   base.route.margin_m = 40;
   base.lidar.beams = o.beams;
   base.threads = 2;
   base.map_id = "bench";
   base.log_true_poses = true;
-  if (auto s = tools::sim::SimulateToLog(base, dir + "/base.hdlog"); !s.ok()) {
-    std::fprintf(stderr, "hdmap-bench workers: %s\n", s.status().ToString().c_str());
-    return 1;
-  }
+  HDMAP_RETURN_IF_ERROR(tools::sim::SimulateToLog(base, dir + "/base.hdlog").status());
   tools::MapBuildConfig mb;
   mb.map_id = "bench";
   mb.pose_source = tools::PoseSource::kLog;
@@ -173,19 +182,68 @@ int RunWorkers(const WorkersOptions& o) {
   mb.min_range_m = 2.0;
   mb.voxel_m = 0.1;
   mb.sync = false;
-  if (auto s = tools::BuildMapFromLog(dir + "/base.hdlog", dir + "/basemap", mb); !s.ok()) {
-    std::fprintf(stderr, "hdmap-bench workers: %s\n", s.status().ToString().c_str());
-    return 1;
-  }
+  HDMAP_RETURN_IF_ERROR(tools::BuildMapFromLog(dir + "/base.hdlog", dir + "/basemap", mb).status());
+  fs::remove(dir + "/base.hdlog");
   for (int i = 0; i < o.logs; ++i) {
     tools::sim::SimConfig drive = base;
     drive.log_true_poses = false;
+    drive.lidar.beams = drive_beams;
     drive.scenario = {.changed = true, .dynamic = true};
     drive.drive_seed = 200 + i;
-    if (auto s = tools::sim::SimulateToLog(drive, dir + "/drive-" + std::to_string(i) + ".hdlog"); !s.ok()) {
-      std::fprintf(stderr, "hdmap-bench workers: %s\n", s.status().ToString().c_str());
+    HDMAP_ASSIGN_OR_RETURN(auto summary,
+                           tools::sim::SimulateToLog(drive, dir + "/drive-" + std::to_string(i) + ".hdlog"));
+    if (i == 0 && frames != nullptr) *frames = summary.frames;
+  }
+  return Status::Ok();
+}
+
+int RunRss(WorkersOptions o) {
+  o.logs = 1;
+  int rc = 0;
+  nlohmann::json out = nlohmann::json::array();
+  for (double length : o.rss_lengths_m) {
+    const ScratchDir scratch("hdmap-bench-workers-rss");
+    const std::string dir = scratch.path().string();
+    uint64_t frames = 0;
+    if (Status s = MakeMapAndDrives(o, dir, length, 64, &frames); !s.ok()) {
+      std::fprintf(stderr, "hdmap-bench workers: %s\n", s.ToString().c_str());
       return 1;
     }
+    const std::string log = dir + "/drive-0.hdlog";
+    const uint64_t log_bytes = fs::file_size(log);
+    const RunResult r = Run(o, dir, "rss", 1, 1, kRssPipelineThreads,
+                            "  tile_cache_bytes: " + std::to_string(kRssTileCacheBytes) + "\n");
+    if (!r.error.empty()) rc = 1;
+    const double frame_mb = frames > 0 ? log_bytes / 1048576.0 / frames : 0;
+    const double in_flight_mb = 2 * kRssPipelineThreads * frame_mb;  // StreamFrames: 2 per thread
+    out.push_back({{"length_m", length},
+                   {"log_mb", log_bytes / 1048576.0},
+                   {"frames", frames},
+                   {"seconds", r.seconds},
+                   {"peak_rss_mb", r.peak_rss_kb / 1024.0},
+                   {"tile_cache_mb", kRssTileCacheBytes / 1048576.0},
+                   {"frames_in_flight_mb", in_flight_mb},
+                   {"error", r.error}});
+    if (!o.json) {
+      std::printf(
+          "%.0f m drive, 64 beams: log %.0f MB, %llu frames, %.1f s; peak RSS %.0f MB (tile cache %.0f MB, frames in "
+          "flight %.0f MB)%s%s\n",
+          length, log_bytes / 1048576.0, static_cast<unsigned long long>(frames), r.seconds, r.peak_rss_kb / 1024.0,
+          kRssTileCacheBytes / 1048576.0, in_flight_mb, r.error.empty() ? "" : "  ERROR: ", r.error.c_str());
+    }
+  }
+  if (o.json) std::printf("%s\n", out.dump().c_str());
+  return rc;
+}
+
+int RunWorkers(const WorkersOptions& o) {
+  if (!o.rss_lengths_m.empty()) return RunRss(o);
+  const ScratchDir scratch("hdmap-bench-workers");
+  const std::string dir = scratch.path().string();
+  // The map: a base drive with true poses; the queue: short drives of the changed world.
+  if (Status s = MakeMapAndDrives(o, dir, o.length_m, o.beams); !s.ok()) {
+    std::fprintf(stderr, "hdmap-bench workers: %s\n", s.ToString().c_str());
+    return 1;
   }
   std::vector<RunResult> runs = {Run(o, dir, "1x1", 1, 1), Run(o, dir, "2x1", 2, 1), Run(o, dir, "1x2", 1, 2)};
   const RunResult& ref = runs.front();
@@ -223,6 +281,9 @@ int main(int argc, char** argv) {
   app.add_option("--length-m", o.length_m, "route length of each drive (default 60)");
   app.add_option("--beams", o.beams, "LiDAR beams (default 32)");
   app.add_option("--worker", o.worker, "the hdmap-worker binary (default: the build's)");
+  app.add_option("--rss-lengths-m", o.rss_lengths_m,
+                 "instead: peak RSS of one worker on one 64-beam drive per length (460 m is ~1 GB)")
+      ->delimiter(',');
   app.add_flag("--json", o.json, "print one JSON array");
   CLI11_PARSE(app, argc, argv);
   if (o.worker.empty()) {
