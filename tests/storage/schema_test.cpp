@@ -241,6 +241,41 @@ TEST(SchemaTest, AVersion1DatabaseIsMigratedWithItsData) {
   EXPECT_EQ(db.Int("PRAGMA foreign_key_check"), -1);                                 // no rows: no dangling references
 }
 
+// A PostgreSQL database at schema v1 (before region revisions) is brought to v2 at open with its
+// regions kept (revision 0); a commit then stamps the revision and the guard sees it.
+TEST(SchemaTest, APostgresVersion1DatabaseIsMigratedWithItsRegions) {
+  ::hdmap::testing::TempDir dir;
+  ::hdmap::testing::PgDatabase db;
+  EmbeddedStoreConfig c = testing::ConfigFor(dir.path());
+  c.database_url = db.url();
+  {
+    auto s = OpenEmbeddedStore(c);
+    ASSERT_TRUE(s.ok()) << s.status().ToString();
+    HDMAP_ASSERT_OK(s->tiles->CreateMap(TestMap("m1")));
+    JobCommit jc{"m1", "job-1", {}, ChangeReport{}, std::nullopt};
+    jc.report->regions.resize(1);
+    jc.report->regions[0].region_id = "r-1";
+    ASSERT_TRUE(s->tiles->CommitJob(jc).ok());
+  }
+  // Back to v1, as the previous release left it.
+  ::hdmap::testing::PgDatabase::Admin(db.url(),
+                                      "DROP INDEX regions_by_revision; ALTER TABLE regions DROP COLUMN "
+                                      "revision; DELETE FROM schema_version WHERE version = 2");
+  EXPECT_EQ(::hdmap::testing::PgDatabase::QueryInt(db.url(), "SELECT MAX(version) FROM schema_version"), 1);
+  auto s = OpenEmbeddedStore(c);
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+  EXPECT_EQ(::hdmap::testing::PgDatabase::QueryInt(db.url(), "SELECT MAX(version) FROM schema_version"), 2);
+  auto r = s->reports->GetRegion("m1", "r-1");
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(r->revision, 0u);
+  JobCommit again{"m1", "job-2", {}, ChangeReport{}, RegionGuard{0, {0, 0, 0}, {1, 1, 0}}};
+  again.report->regions.resize(1);
+  again.report->regions[0].region_id = "r-1";
+  auto v = s->tiles->CommitJob(again);
+  ASSERT_TRUE(v.ok()) << v.status().ToString();  // revision 0 is not after the guard's read
+  EXPECT_EQ(s->reports->GetRegion("m1", "r-1")->revision, *v);
+}
+
 TEST(SchemaTest, ReopeningACurrentDatabaseChangesNothing) {
   ::hdmap::testing::TempDir dir;
   {
