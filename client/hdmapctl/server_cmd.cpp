@@ -3,6 +3,7 @@
 
 #include "cli_common.hpp"
 #include "hdmap/client/map_client.hpp"
+#include "service_common.hpp"
 
 namespace hdmap::cli {
 
@@ -11,8 +12,13 @@ void AddServerCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
   server->require_subcommand(1);
   auto* info = server->add_subcommand("info", "print the server's version and features");
   info->callback([&g, exit_code] {
-    auto client = client::MapClient::Connect(g.server);
-    auto r = client->GetServerInfo();
+    // With the same TLS settings and token as every other command (was always plaintext).
+    auto client = ConnectService(g);
+    if (!client.ok()) {
+      *exit_code = Fail(client.status());
+      return;
+    }
+    auto r = (*client)->GetServerInfo();
     if (!r.ok()) {
       *exit_code = Fail(r.status());
       return;

@@ -11,6 +11,8 @@ hdmap_add_test(server_integration_test
   DEPS hdmap::server hdmap::client hdmap::storage hdmap::logio hdmap::codec hdmap::proto_grpc ZLIB::ZLIB
   LABELS integration)
 
+add_dependencies(server_integration_test hdmapctl)  # tls_test runs hdmapctl
+
 hdmap_add_test(hdmapd_process_test
   SOURCES hdmapd_process_test.cpp
   DEPS hdmap::server hdmap::client hdmap::storage hdmap::logio hdmap::codec hdmap::proto nlohmann_json::nlohmann_json

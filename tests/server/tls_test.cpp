@@ -6,6 +6,7 @@
 #include <filesystem>
 
 #include "service_fixtures.hpp"
+#include "testing/cli_run.hpp"
 
 namespace {
 
@@ -52,6 +53,14 @@ TEST(Tls, SelfSignedCertificate) {
   wrong.ca_cert_pem = t::ReadFileBytes(dir.path() + "/other.pem");
   wrong.deadline_ms = 1500;
   EXPECT_EQ(hdmap::client::MapClient::Connect(addr, wrong)->GetServerInfo().status().code(), StatusCode::kUnavailable);
+
+  // hdmapctl server info speaks TLS with --ca-cert like every other command; without it, not.
+  auto cli =
+      t::Hdmapctl("--server " + addr + " --ca-cert " + dir.path() + "/server.pem --json server info", dir.path());
+  EXPECT_EQ(cli.exit_code, 0) << cli.err;
+  EXPECT_NE(cli.out.find("\"tls\""), std::string::npos) << cli.out;
+  auto cli_plain = t::Hdmapctl("--server " + addr + " server info", dir.path());
+  EXPECT_NE(cli_plain.exit_code, 0) << cli_plain.out;
   (*server)->Shutdown();
 }
 
