@@ -349,18 +349,27 @@ Result<std::vector<Engine::StoredBlob>> Engine::ListBlobs() {
   return out;
 }
 
-Result<std::optional<int64_t>> Engine::BlobWrittenNs(const std::string& sha256) {
+Result<std::map<std::string, int64_t>> Engine::BlobWrittenNs(const std::vector<std::string>& sha256s) {
+  std::map<std::string, int64_t> out;
   if (s3_) {
-    HDMAP_ASSIGN_OR_RETURN(std::optional<s3::ObjectInfo> o, s3_->Head(S3Key(sha256)));
-    if (!o) return std::optional<int64_t>();
-    return std::optional<int64_t>(o->last_modified_ns);
+    for (const std::string& sha : sha256s) {
+      HDMAP_ASSIGN_OR_RETURN(std::optional<s3::ObjectInfo> o, s3_->Head(S3Key(sha)));
+      if (o) out[sha] = o->last_modified_ns;
+    }
+    return out;
   }
-  HDMAP_ASSIGN_OR_RETURN(std::vector<DirEntry> files, fs_->ListDir(BlobDir(sha256)));
-  const std::string name = sha256.substr(2);
-  for (const DirEntry& f : files) {
-    if (f.name == name) return std::optional<int64_t>(f.mtime_ns);
+  std::map<std::string, std::vector<std::string>> by_dir;  // "ab" -> the shas asked for in it
+  for (const std::string& sha : sha256s) by_dir[sha.substr(0, 2)].push_back(sha);
+  for (const auto& [dir, shas] : by_dir) {
+    HDMAP_ASSIGN_OR_RETURN(std::vector<DirEntry> files, fs_->ListDir(BlobDir(shas.front())));
+    std::map<std::string, int64_t> mtime;
+    for (const DirEntry& f : files) mtime[dir + f.name] = f.mtime_ns;
+    for (const std::string& sha : shas) {
+      auto it = mtime.find(sha);
+      if (it != mtime.end()) out[sha] = it->second;
+    }
   }
-  return std::optional<int64_t>();
+  return out;
 }
 
 Status Engine::DeleteBlob(const std::string& sha256) {

@@ -7,6 +7,7 @@
 #include <atomic>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -72,8 +73,9 @@ class Engine {
     int64_t written_ns = 0;
   };
   Result<std::vector<StoredBlob>> ListBlobs();
-  /// One blob's current last-write time, or nullopt when it is gone.
-  Result<std::optional<int64_t>> BlobWrittenNs(const std::string& sha256);
+  /// The current last-write times of the blobs still there (gone ones are absent): files, one
+  /// listing per fan-out directory; S3, one HEAD each.
+  Result<std::map<std::string, int64_t>> BlobWrittenNs(const std::vector<std::string>& sha256s);
   /// Removes a blob (gone already: OK).
   Status DeleteBlob(const std::string& sha256);
   /// The lock between commits naming blobs (shared) and the orphan sweeper (exclusive), inside

@@ -420,14 +420,20 @@ class SqliteTileStore final : public TileStore {
       HDMAP_RETURN_IF_ERROR(e_->db().WriteRowLocked([&](sql::Connection& c) -> Status {
         orphans = deleted = bytes = 0;  // a re-run starts over
         HDMAP_RETURN_IF_ERROR(Engine::LockBlobs(c, true));
+        std::vector<size_t> unnamed;
         for (size_t i = first; i < last; ++i) {
           HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("SELECT 1 FROM blobs WHERE sha256 = ?1"));
           HDMAP_ASSIGN_OR_RETURN(bool named, s.Bind(1, old[i].sha256).Step());
-          if (named) continue;
-          // Its time now, under the lock: a commit that wrote or reused it since listing has
-          // refreshed it.
-          HDMAP_ASSIGN_OR_RETURN(std::optional<int64_t> written, e_->BlobWrittenNs(old[i].sha256));
-          if (!written || *written >= cutoff) continue;
+          if (!named) unnamed.push_back(i);
+        }
+        // Their times now, under the lock: a commit that wrote or reused one since the listing
+        // has refreshed it.
+        std::vector<std::string> shas;
+        for (size_t i : unnamed) shas.push_back(old[i].sha256);
+        HDMAP_ASSIGN_OR_RETURN(auto written, e_->BlobWrittenNs(shas));
+        for (size_t i : unnamed) {
+          auto w = written.find(old[i].sha256);
+          if (w == written.end() || w->second >= cutoff) continue;
           ++orphans;
           if (dry_run) continue;
           HDMAP_RETURN_IF_ERROR(e_->DeleteBlob(old[i].sha256));
