@@ -13,21 +13,22 @@ namespace hdmap::cli {
 
 /// Exit codes, the same for every subcommand (docs/cli.md).
 enum ExitCode : int {
-  kExitOk = 0,          ///< success
-  kExitNegative = 1,    ///< ran, but the outcome is negative (e.g. registration did not converge)
-  kExitUsage = 2,       ///< bad flags or values
-  kExitInput = 3,       ///< an input file is missing, unreadable or corrupt
-  kExitService = 4,     ///< the server is unreachable or refused the request
-  kExitInternal = 5,    ///< a bug: please report
+  kExitOk = 0,        ///< success
+  kExitNegative = 1,  ///< ran, but the outcome is negative (e.g. registration did not converge)
+  kExitUsage = 2,     ///< bad flags or values
+  kExitInput = 3,     ///< an input file is missing, unreadable or corrupt
+  kExitService = 4,   ///< the server is unreachable or refused the request
+  kExitInternal = 5,  ///< a bug: please report
 };
 
 struct GlobalOptions {
-  bool json = false;                          ///< machine-readable output on stdout
-  std::string server = "127.0.0.1:50051";     ///< hdmapd address (env HDMAP_SERVER)
-  std::string token;            ///< API token (--token, env HDMAP_TOKEN, config file `token`)
-  std::string ca_cert;          ///< PEM file: use TLS trusting it (--ca-cert, env HDMAP_CA_CERT, `ca_cert`)
-  std::string tls_server_name;  ///< expected certificate name (--tls-server-name, `tls_server_name`)
-  std::string config_file;      ///< --config, env HDMAP_CONFIG, default ~/.config/hdmap/hdmapctl.yaml
+  bool json = false;                       ///< machine-readable output on stdout
+  std::string server = "127.0.0.1:50051";  ///< hdmapd address (env HDMAP_SERVER)
+  std::string token;                       ///< API token (--token, env HDMAP_TOKEN, config file `token`)
+  std::string ca_cert;                     ///< PEM file: use TLS trusting it (--ca-cert, env HDMAP_CA_CERT, `ca_cert`)
+  std::string tls_server_name;             ///< expected certificate name (--tls-server-name, `tls_server_name`)
+  std::string config_file;                 ///< --config, env HDMAP_CONFIG, default ~/.config/hdmap/hdmapctl.yaml
+  double timeout_s = 10.0;                 ///< deadline of each unary call (--timeout, s); DEADLINE_EXCEEDED past it
 };
 
 /// Loads the client config file (strict YAML: server, token, ca_cert, tls_server_name) named by

@@ -12,10 +12,13 @@ int Fail(const Status& s) {
   std::fprintf(stderr, "hdmapctl: %s\n", s.ToString().c_str());
   switch (s.code()) {
     case StatusCode::kInvalidArgument:
-    case StatusCode::kOutOfRange: return kExitUsage;
+    case StatusCode::kOutOfRange:
+      return kExitUsage;
     case StatusCode::kNotFound:
-    case StatusCode::kDataLoss: return kExitInput;
+    case StatusCode::kDataLoss:
+      return kExitInput;
     case StatusCode::kUnavailable:
+    case StatusCode::kDeadlineExceeded:
     case StatusCode::kUnauthenticated:
     case StatusCode::kPermissionDenied:
     case StatusCode::kResourceExhausted:
@@ -23,8 +26,10 @@ int Fail(const Status& s) {
     case StatusCode::kCancelled:
     case StatusCode::kAlreadyExists:
     case StatusCode::kFailedPrecondition:
-    case StatusCode::kUnimplemented: return kExitService;
-    default: return kExitInternal;
+    case StatusCode::kUnimplemented:
+      return kExitService;
+    default:
+      return kExitInternal;
   }
 }
 
@@ -50,7 +55,13 @@ int main(int argc, char** argv) {
   app.add_option("--token", g.token, "API token (env HDMAP_TOKEN; config file key token)");
   app.add_option("--ca-cert", g.ca_cert, "use TLS, trusting this PEM certificate (env HDMAP_CA_CERT)");
   app.add_option("--tls-server-name", g.tls_server_name, "expected name in the server's certificate");
-  app.add_option("--config", g.config_file, "client config file (env HDMAP_CONFIG; default ~/.config/hdmap/hdmapctl.yaml)");
+  app.add_option("--config", g.config_file,
+                 "client config file (env HDMAP_CONFIG; default ~/.config/hdmap/hdmapctl.yaml)");
+  app.add_option("--timeout", g.timeout_s, "deadline of each call to the server, in seconds (streams excepted)")
+      ->check(CLI::Range(0.001, 86400.0));
+  // Global flags anywhere on the line (`hdmapctl jobs list --json`): subcommands hand the flags
+  // they do not know to their parent. Subcommands made after this inherit it.
+  app.fallthrough();
   int exit_code = kExitOk;
   AddServerCommands(app, g, &exit_code);
   AddRegisterCommands(app, g, &exit_code);

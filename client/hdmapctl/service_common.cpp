@@ -2,6 +2,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <algorithm>
 #include <cctype>
 #include <cstdlib>
 #include <filesystem>
@@ -109,6 +110,7 @@ bool LoadConfigAndEnv(int argc, char** argv, GlobalOptions* g) {
 Result<std::unique_ptr<client::MapClient>> ConnectService(const GlobalOptions& g) {
   client::ClientConfig cc;
   cc.token = g.token;
+  cc.deadline_ms = static_cast<int>(std::max(1.0, g.timeout_s * 1000.0));
   if (!g.ca_cert.empty()) {
     cc.tls = true;
     HDMAP_ASSIGN_OR_RETURN(cc.ca_cert_pem, ReadText(g.ca_cert, "--ca-cert"));

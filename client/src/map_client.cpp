@@ -23,17 +23,21 @@ namespace {
 using namespace hdmap::v1;
 using Clock = std::chrono::steady_clock;
 
+// The server's code as sent (every canonical gRPC code has a StatusCode of the same number).
 Status FromGrpc(const grpc::Status& s) {
   if (s.ok()) return Status::Ok();
-  if (s.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED) {
-    return Status::Unavailable("deadline exceeded: " + s.error_message());
+  const int code = static_cast<int>(s.error_code());
+  if (code < 0 || code > static_cast<int>(StatusCode::kUnauthenticated)) {
+    return Status(StatusCode::kUnknown, "gRPC code " + std::to_string(code) + ": " + s.error_message());
   }
-  return Status(static_cast<StatusCode>(static_cast<int>(s.error_code())), s.error_message());
+  return Status(static_cast<StatusCode>(code), s.error_message());
 }
 
-// An upload attempt failed with a code worth reconnecting for.
+// An upload attempt failed with a code worth reconnecting for (a stalled stream that ran into
+// its deadline resumes from the server's durable offset like a dropped one).
 bool Retryable(StatusCode c) {
-  return c == StatusCode::kUnavailable || c == StatusCode::kCancelled || c == StatusCode::kAborted;
+  return c == StatusCode::kUnavailable || c == StatusCode::kCancelled || c == StatusCode::kAborted ||
+         c == StatusCode::kDeadlineExceeded;
 }
 
 }  // namespace

@@ -4,7 +4,13 @@
 // same embedded store from its own process to play the worker (a split deployment).
 #include <gtest/gtest.h>
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <array>
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -87,6 +93,33 @@ TEST(HdmapdProcess, StrictConfigFailsStartUpNamingTheKey) {
   EXPECT_NE(p4.Stderr().find("/etc/hdmap/tokens.yaml"), std::string::npos) << p4.Stderr();
 }
 
+// A server that accepts the connection and never answers: --timeout bounds the call, and the
+// CLI reports DEADLINE_EXCEEDED as such (the client library used to call it UNAVAILABLE) with
+// the "unreachable or refused" exit code.
+TEST(HdmapdProcess, CliTimeoutEndsACallToASilentServerWithDeadlineExceeded) {
+  t::TempDir dir;
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  ASSERT_GE(fd, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  a.sin_port = 0;
+  ASSERT_EQ(::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+  ASSERT_EQ(::listen(fd, 8), 0);  // the kernel completes the handshake; nobody reads
+  socklen_t len = sizeof a;
+  ASSERT_EQ(::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len), 0);
+  const std::string addr = "127.0.0.1:" + std::to_string(ntohs(a.sin_port));
+  const auto t0 = std::chrono::steady_clock::now();
+  auto r = Cli("HDMAP_SERVER=" + addr + " @@jobs list --timeout 0.5", dir.path());
+  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  ::close(fd);
+  EXPECT_EQ(r.exit_code, 4) << r.err;
+  EXPECT_NE(r.err.find("DEADLINE_EXCEEDED"), std::string::npos) << r.err;
+  EXPECT_LT(s, 8.0) << "the 0.5 s deadline bounded the call, not the 10 s default";
+  auto bad = Cli("HDMAP_SERVER=" + addr + " @@jobs list --timeout 0", dir.path());
+  EXPECT_EQ(bad.exit_code, 2) << bad.err;
+}
+
 TEST(HdmapdProcess, CliAgainstTheRealServer) {
   t::TempDir dir;
   const std::string cfg = WriteConfig(dir.path());
@@ -127,6 +160,10 @@ TEST(HdmapdProcess, CliAgainstTheRealServer) {
 
   auto jobs = Cli(veh + "--json jobs list", dir.path());
   ASSERT_EQ(jobs.exit_code, 0) << jobs.err;
+  // Global flags anywhere on the line, kubectl-style: the same answer.
+  auto jobs_flag_last = Cli(veh + "jobs list --json --timeout 5", dir.path());
+  ASSERT_EQ(jobs_flag_last.exit_code, 0) << jobs_flag_last.err;
+  EXPECT_EQ(jobs_flag_last.out, jobs.out);
   const auto jj = jobs.Json();
   ASSERT_EQ(jj["jobs"].size(), 1u);
   EXPECT_EQ(jj["jobs"][0]["state"], "JOB_QUEUED");

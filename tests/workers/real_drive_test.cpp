@@ -361,9 +361,12 @@ TEST_F(RealDriveTest, InjectedChangesAreFoundInFullRateAndKeyframeDrivesAndNothi
       bool any = false;
       for (const Truth& t : truth) any = any || Matches(r, t.box);
       const Vec3 c = (r.bbox_min + r.bbox_max) / 2;
-      std::printf("[real]   %s region type %d at (%.1f %.1f %.1f), %.2f m3, conf %.2f, %u frames\n",
-                  any ? "matched" : "FALSE", static_cast<int>(r.type), c.x(), c.y(), c.z(), r.volume_m3, r.confidence,
-                  r.supporting_frames);
+      std::printf(
+          "[real]   %s region type %d at (%.1f %.1f %.1f), box (%.1f %.1f %.1f)-(%.1f %.1f %.1f), %.2f m3, "
+          "conf %.2f, %u frames\n",
+          any ? "matched" : "FALSE", static_cast<int>(r.type), c.x(), c.y(), c.z(), r.bbox_min.x(), r.bbox_min.y(),
+          r.bbox_min.z(), r.bbox_max.x(), r.bbox_max.y(), r.bbox_max.z(), r.volume_m3, r.confidence,
+          r.supporting_frames);
       false_regions += !any;
     }
     // None, in every variant. (As 5 m keyframes two small "removed" regions stood where the

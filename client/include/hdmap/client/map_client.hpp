@@ -11,7 +11,8 @@
 ///   HDMAP_ASSIGN_OR_RETURN(UploadResult up, client->UploadLog("/data/drive_0001.hdlog"));
 ///   std::cout << up.job_id;
 /// @endcode
-/// Errors are the server's codes (docs/api.md), with DEADLINE_EXCEEDED reported as UNAVAILABLE.
+/// Errors are the server's codes as sent (docs/api.md); DEADLINE_EXCEEDED when the call ran out of
+/// its deadline (ClientConfig::deadline_ms, stream_deadline_s).
 /// Thread-safe: one MapClient may be used from several threads (each call has its own context).
 #pragma once
 
@@ -96,7 +97,7 @@ class MapClient {
   ~MapClient();
   const ClientConfig& config() const;
 
-  /// Errors: UNAVAILABLE (no server), DEADLINE_EXCEEDED mapped to UNAVAILABLE, others as sent.
+  /// Errors: UNAVAILABLE (no server), DEADLINE_EXCEEDED (no answer within the deadline), others as sent.
   Result<ServerInfo> GetServerInfo();
   /// grpc.health.v1.Health/Check of `service` ("" = the server as a whole): "SERVING",
   /// "NOT_SERVING", ... Needs no token. Errors: UNAVAILABLE, NOT_FOUND (unknown service).

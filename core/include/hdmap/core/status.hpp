@@ -28,7 +28,9 @@ namespace hdmap {
 enum class StatusCode : int {
   kOk = 0,
   kCancelled = 1,
+  kUnknown = 2,
   kInvalidArgument = 3,
+  kDeadlineExceeded = 4,
   kNotFound = 5,
   kAlreadyExists = 6,
   kPermissionDenied = 7,
@@ -55,17 +57,13 @@ class [[nodiscard]] Status {
   static Status InvalidArgument(std::string m) { return {StatusCode::kInvalidArgument, std::move(m)}; }
   static Status NotFound(std::string m) { return {StatusCode::kNotFound, std::move(m)}; }
   static Status AlreadyExists(std::string m) { return {StatusCode::kAlreadyExists, std::move(m)}; }
-  static Status FailedPrecondition(std::string m) {
-    return {StatusCode::kFailedPrecondition, std::move(m)};
-  }
+  static Status FailedPrecondition(std::string m) { return {StatusCode::kFailedPrecondition, std::move(m)}; }
   static Status OutOfRange(std::string m) { return {StatusCode::kOutOfRange, std::move(m)}; }
   static Status DataLoss(std::string m) { return {StatusCode::kDataLoss, std::move(m)}; }
   static Status Internal(std::string m) { return {StatusCode::kInternal, std::move(m)}; }
   static Status Unavailable(std::string m) { return {StatusCode::kUnavailable, std::move(m)}; }
   static Status Cancelled(std::string m) { return {StatusCode::kCancelled, std::move(m)}; }
-  static Status ResourceExhausted(std::string m) {
-    return {StatusCode::kResourceExhausted, std::move(m)};
-  }
+  static Status ResourceExhausted(std::string m) { return {StatusCode::kResourceExhausted, std::move(m)}; }
   static Status Unimplemented(std::string m) { return {StatusCode::kUnimplemented, std::move(m)}; }
 
   bool ok() const { return code_ == StatusCode::kOk; }
@@ -85,7 +83,7 @@ class [[nodiscard]] Status {
 template <typename T>
 class [[nodiscard]] Result {
  public:
-  Result(T value) : value_(std::move(value)) {}  // NOLINT(google-explicit-constructor)
+  Result(T value) : value_(std::move(value)) {}         // NOLINT(google-explicit-constructor)
   Result(Status status) : status_(std::move(status)) {  // NOLINT(google-explicit-constructor)
     if (status_.ok()) status_ = Status::Internal("Result constructed from an OK status");
   }
@@ -93,9 +91,18 @@ class [[nodiscard]] Result {
   bool ok() const { return value_.has_value(); }
   const Status& status() const { return status_; }
 
-  const T& value() const& { CheckOk(); return *value_; }
-  T& value() & { CheckOk(); return *value_; }
-  T&& value() && { CheckOk(); return std::move(*value_); }
+  const T& value() const& {
+    CheckOk();
+    return *value_;
+  }
+  T& value() & {
+    CheckOk();
+    return *value_;
+  }
+  T&& value() && {
+    CheckOk();
+    return std::move(*value_);
+  }
   const T& operator*() const& { return value(); }
   T& operator*() & { return value(); }
   const T* operator->() const { return &value(); }
@@ -118,10 +125,10 @@ class [[nodiscard]] Result {
 #define HDMAP_CONCAT(a, b) HDMAP_CONCAT_INNER(a, b)
 
 /// Returns the Status from the enclosing function if `expr` is not OK.
-#define HDMAP_RETURN_IF_ERROR(expr)                 \
-  do {                                              \
-    ::hdmap::Status hdmap_status_ = (expr);         \
-    if (!hdmap_status_.ok()) return hdmap_status_;  \
+#define HDMAP_RETURN_IF_ERROR(expr)                \
+  do {                                             \
+    ::hdmap::Status hdmap_status_ = (expr);        \
+    if (!hdmap_status_.ok()) return hdmap_status_; \
   } while (false)
 
 #define HDMAP_ASSIGN_OR_RETURN_IMPL(tmp, lhs, expr) \
@@ -130,14 +137,13 @@ class [[nodiscard]] Result {
   lhs = std::move(tmp).value()
 
 /// `HDMAP_ASSIGN_OR_RETURN(T x, ResultExpr)`: unwraps the value or returns the error.
-#define HDMAP_ASSIGN_OR_RETURN(lhs, expr) \
-  HDMAP_ASSIGN_OR_RETURN_IMPL(HDMAP_CONCAT(hdmap_result_, __LINE__), lhs, expr)
+#define HDMAP_ASSIGN_OR_RETURN(lhs, expr) HDMAP_ASSIGN_OR_RETURN_IMPL(HDMAP_CONCAT(hdmap_result_, __LINE__), lhs, expr)
 
 /// Broken invariants only (never input a network, disk or upload can trigger): abort with a message.
-#define HDMAP_CHECK(cond)                                                              \
-  do {                                                                                 \
-    if (!(cond)) {                                                                     \
+#define HDMAP_CHECK(cond)                                                                    \
+  do {                                                                                       \
+    if (!(cond)) {                                                                           \
       std::fprintf(stderr, "hdmap: check failed at %s:%d: %s\n", __FILE__, __LINE__, #cond); \
-      std::abort();                                                                    \
-    }                                                                                  \
+      std::abort();                                                                          \
+    }                                                                                        \
   } while (false)
