@@ -9,6 +9,7 @@ hdmap_add_library(hdmap_server
     src/convert.cpp
     src/log_stream_validator.cpp
     src/map_service.cpp
+    src/page_token.cpp
     src/upload_reactor.cpp
     src/stream_reactors.cpp
   PUBLIC_DEPS hdmap::core hdmap::storage hdmap::workers gRPC::grpc++

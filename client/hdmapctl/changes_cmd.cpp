@@ -399,7 +399,7 @@ void AddChangesCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
     c->add_option("--state", f->state, "candidate|confirmed");
     c->add_option("--review", f->review, "pending|accepted|rejected");
     c->add_option("--min-confidence", f->min_confidence, "[0, 1]");
-    c->add_option("--limit", f->limit, "at most this many (default 100, max 1000)");
+    c->add_option("--limit", f->limit, "at most this many, paged through (default 100; 0 = all)");
   };
   auto* list = changes->add_subcommand("list", "change regions matching the filters, newest first");
   filters(list);

@@ -134,7 +134,7 @@ void AddJobsCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
   list->add_option("--map", lf->map, "only this map");
   list->add_option("--vehicle", lf->vehicle, "only this vehicle");
   list->add_option("--state", lf->state, "queued|running|succeeded|failed|cancelled");
-  list->add_option("--limit", lf->limit, "at most this many (default 100, max 1000)");
+  list->add_option("--limit", lf->limit, "at most this many, paged through (default 100; 0 = all)");
   list->add_flag("--results", lf->results, "include the job results (--json)");
   list->callback([lf, &g, exit_code] { *exit_code = RunList(*lf, g); });
   auto id = std::make_shared<std::string>();

@@ -13,6 +13,7 @@ namespace {
 struct TileFlags {
   std::string map, bbox, latlon, cache;
   uint64_t at_version = 0;
+  uint32_t limit = 0;
   bool deleted = false, exact = false;
 };
 
@@ -24,6 +25,7 @@ int RunList(const TileFlags& f, const GlobalOptions& g) {
   *req.mutable_region() = *region;
   req.set_at_map_version(f.at_version);
   req.set_include_deleted(f.deleted);
+  req.set_limit(f.limit);
   auto client = ConnectService(g);
   if (!client.ok()) return Fail(client.status());
   auto r = (*client)->ListTiles(req);
@@ -85,6 +87,7 @@ void AddTilesCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
   auto* list = tiles->add_subcommand("list", "list the latest (or as-of) tile versions");
   region_flags(list);
   list->add_option("--at-version", f->at_version, "state as of this map version (default: latest)");
+  list->add_option("--limit", f->limit, "at most this many tiles, paged through (default 0 = all)");
   list->add_flag("--deleted", f->deleted, "include deletion markers");
   list->callback([f, &g, exit_code] { *exit_code = RunList(*f, g); });
   auto* fetch = tiles->add_subcommand("fetch", "update a local tile cache: only newer tiles are transferred");

@@ -8,6 +8,7 @@
 #include <condition_variable>
 #include <cstdio>
 #include <fstream>
+#include <functional>
 #include <mutex>
 #include <thread>
 
@@ -38,6 +39,35 @@ Status FromGrpc(const grpc::Status& s) {
 bool Retryable(StatusCode c) {
   return c == StatusCode::kUnavailable || c == StatusCode::kCancelled || c == StatusCode::kAborted ||
          c == StatusCode::kDeadlineExceeded;
+}
+
+// The page size to ask for when paging through a listing: the caller's page_size (0: the
+// server's default), but no more than what is left of the caller's cap (`limit`, 0 = none).
+uint32_t PageSizeFor(uint32_t page_size, uint32_t limit, size_t have) {
+  if (limit == 0) return page_size;
+  const auto left = static_cast<uint32_t>(limit - std::min<size_t>(have, limit));
+  return page_size == 0 ? left : std::min(page_size, left);
+}
+
+// The items of a paged listing (AIP-158): `call` per page until the last page or the request's
+// `limit` (0 = everything); `items` is the response's repeated field.
+template <class Item, class Req, class Resp>
+Result<std::vector<Item>> CollectPages(Req req, const std::function<Status(const Req&, Resp&)>& call,
+                                       const std::function<google::protobuf::RepeatedPtrField<Item>&(Resp&)>& items) {
+  const uint32_t cap = req.limit(), page_size = req.page_size();
+  req.set_limit(0);
+  std::vector<Item> out;
+  while (true) {
+    req.set_page_size(PageSizeFor(page_size, cap, out.size()));
+    Resp resp;
+    HDMAP_RETURN_IF_ERROR(call(req, resp));
+    for (auto& x : items(resp)) {
+      if (cap != 0 && out.size() >= cap) break;
+      out.push_back(std::move(x));
+    }
+    if (resp.next_page_token().empty() || (cap != 0 && out.size() >= cap)) return out;
+    req.set_page_token(resp.next_page_token());
+  }
 }
 
 }  // namespace
@@ -454,9 +484,13 @@ Result<Job> MapClient::GetJob(const std::string& job_id) {
 }
 
 Result<std::vector<Job>> MapClient::ListJobs(const ListJobsRequest& request) {
-  ListJobsResponse resp;
-  HDMAP_UNARY(ListJobs, request, resp);
-  return std::vector<Job>(resp.jobs().begin(), resp.jobs().end());
+  return CollectPages<Job, ListJobsRequest, ListJobsResponse>(
+      request,
+      [this](const ListJobsRequest& req, ListJobsResponse& resp) -> Status {
+        HDMAP_UNARY(ListJobs, req, resp);
+        return Status::Ok();
+      },
+      [](ListJobsResponse & resp) -> auto& { return *resp.mutable_jobs(); });
 }
 
 Status MapClient::WatchJob(const std::string& job_id, const std::function<bool(const Job&)>& on_event) {
@@ -499,9 +533,32 @@ Result<Job> MapClient::RevertJob(const std::string& map_id, const std::string& j
 // --------------------------------------------------------------------------------- tiles
 
 Result<ListTilesResponse> MapClient::ListTiles(const ListTilesRequest& request) {
-  ListTilesResponse resp;
-  HDMAP_UNARY(ListTiles, request, resp);
-  return resp;
+  ListTilesResponse out;
+  ListTilesRequest req = request;
+  req.set_limit(0);
+  const size_t cap = request.limit();
+  for (bool first = true;; first = false) {
+    req.set_page_size(PageSizeFor(request.page_size(), request.limit(), out.tiles_size()));
+    ListTilesResponse resp;
+    HDMAP_UNARY(ListTiles, req, resp);
+    if (first) out.set_map_version(resp.map_version());
+    for (auto& t : *resp.mutable_tiles()) {
+      if (cap != 0 && static_cast<size_t>(out.tiles_size()) >= cap) {
+        out.set_truncated(true);  // this page held more than the cap: the caller can go on from here
+        break;
+      }
+      *out.add_tiles() = std::move(t);
+    }
+    out.set_next_page_token(resp.next_page_token());
+    if (resp.next_page_token().empty()) break;
+    if (cap != 0 && static_cast<size_t>(out.tiles_size()) >= cap) {
+      out.set_truncated(true);
+      break;
+    }
+    req.set_page_token(resp.next_page_token());
+  }
+  if (!out.truncated()) out.clear_next_page_token();
+  return out;
 }
 
 Result<GetTileResponse> MapClient::GetTile(const GetTileRequest& request) {
@@ -559,9 +616,13 @@ Status MapClient::WatchTiles(const WatchTilesRequest& request, const std::functi
 // ------------------------------------------------------------------------ change reports
 
 Result<std::vector<ChangeRegion>> MapClient::ListChangeReports(const ListChangeReportsRequest& request) {
-  ListChangeReportsResponse resp;
-  HDMAP_UNARY(ListChangeReports, request, resp);
-  return std::vector<ChangeRegion>(resp.regions().begin(), resp.regions().end());
+  return CollectPages<ChangeRegion, ListChangeReportsRequest, ListChangeReportsResponse>(
+      request,
+      [this](const ListChangeReportsRequest& req, ListChangeReportsResponse& resp) -> Status {
+        HDMAP_UNARY(ListChangeReports, req, resp);
+        return Status::Ok();
+      },
+      [](ListChangeReportsResponse & resp) -> auto& { return *resp.mutable_regions(); });
 }
 
 Result<GetChangeReportResponse> MapClient::GetChangeReport(const GetChangeReportRequest& request) {

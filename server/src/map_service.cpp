@@ -16,6 +16,7 @@
 #include "hdmap/storage/projector_yaml.hpp"
 #include "hdmap/version.hpp"
 #include "hdmap/workers/worker.hpp"
+#include "page_token.hpp"
 #include "projection.hpp"
 #include "service.hpp"
 
@@ -374,8 +375,13 @@ class MapServiceImpl final : public MapService::CallbackService {
       if (!JobState_IsValid(req->state())) return Status::InvalidArgument("state is not a JobState");
       if (req->state() != JOB_STATE_UNSPECIFIED) f.state = FromProto(req->state());
       if (req->limit() > 1000) return Status::InvalidArgument("limit must be <= 1000");
-      f.limit = req->limit() == 0 ? 100 : req->limit();
+      const uint32_t page = PageSize(req->page_size(), req->limit(), 100, 1000);
+      HDMAP_ASSIGN_OR_RETURN(f.after, DecodeTimeIdCursor(req->page_token(), "ListJobs", *req));
+      f.limit = page + 1;  // one more tells whether another page follows
       HDMAP_ASSIGN_OR_RETURN(std::vector<storage::Job> jobs, c_->stores->jobs->List(f));
+      EndPage(&jobs, page, [&](const storage::Job& j) {
+        resp->set_next_page_token(EncodePageToken("ListJobs", *req, {std::to_string(j.created_ns), j.job_id}));
+      });
       for (const auto& j : jobs) {
         Job* out = resp->add_jobs();
         *out = ToProtoNoResult(j);
@@ -434,19 +440,32 @@ class MapServiceImpl final : public MapService::CallbackService {
       storage::TileQuery q;
       q.map_id = m.map_id;
       if (box) q.bbox = std::make_pair(core::Vec3(box->min_x, box->min_y, 0), core::Vec3(box->max_x, box->max_y, 0));
-      if (req->at_map_version() != 0) q.at_map_version = req->at_map_version();
-      q.include_deleted = req->include_deleted();
-      HDMAP_ASSIGN_OR_RETURN(std::vector<storage::TileVersionInfo> tiles, c_->stores->tiles->ListTiles(q));
-      const uint32_t limit = req->limit() == 0 ? c_->config.limits.max_list_tiles
-                                               : std::min(req->limit(), c_->config.limits.max_list_tiles);
-      for (const auto& t : tiles) {
-        if (static_cast<uint32_t>(resp->tiles_size()) >= limit) {
-          resp->set_truncated(true);
-          break;
+      // The first page pins the map version (the latest unless asked), so that the pages of one
+      // listing describe one state of the map however many jobs commit in between.
+      uint64_t at = req->at_map_version() != 0 ? req->at_map_version() : m.map_version;
+      if (!req->page_token().empty()) {
+        HDMAP_ASSIGN_OR_RETURN(auto cursor, DecodePageToken(req->page_token(), "ListTiles", *req, 3));
+        HDMAP_ASSIGN_OR_RETURN(at, ParseCursorUInt(cursor[0]));
+        HDMAP_ASSIGN_OR_RETURN(int64_t ix, ParseCursorInt(cursor[1]));
+        HDMAP_ASSIGN_OR_RETURN(int64_t iy, ParseCursorInt(cursor[2]));
+        if (at > m.map_version || ix < INT32_MIN || ix > INT32_MAX || iy < INT32_MIN || iy > INT32_MAX) {
+          return Status::InvalidArgument("page_token: malformed cursor");
         }
-        *resp->add_tiles() = ToProto(t);
+        q.after_key = core::TileKey{static_cast<int32_t>(ix), static_cast<int32_t>(iy)};
       }
-      resp->set_map_version(req->at_map_version() != 0 ? req->at_map_version() : m.map_version);
+      q.at_map_version = at;
+      q.include_deleted = req->include_deleted();
+      const uint32_t max = c_->config.limits.max_list_tiles;
+      const uint32_t page = PageSize(req->page_size(), req->limit(), max, max);
+      q.limit = page + 1;  // one more tells whether another page follows
+      HDMAP_ASSIGN_OR_RETURN(std::vector<storage::TileVersionInfo> tiles, c_->stores->tiles->ListTiles(q));
+      EndPage(&tiles, page, [&](const storage::TileVersionInfo& t) {
+        resp->set_truncated(true);
+        resp->set_next_page_token(EncodePageToken(
+            "ListTiles", *req, {std::to_string(at), std::to_string(t.key.ix), std::to_string(t.key.iy)}));
+      });
+      for (const auto& t : tiles) *resp->add_tiles() = ToProto(t);
+      resp->set_map_version(at);
       return Status::Ok();
     });
   }
@@ -522,8 +541,14 @@ class MapServiceImpl final : public MapService::CallbackService {
       f.state = FromProto(req->state());
       f.review = FromProto(req->review());
       f.min_confidence = req->min_confidence();
-      f.limit = req->limit() == 0 ? 100 : req->limit();
+      const uint32_t page = PageSize(req->page_size(), req->limit(), 100, 1000);
+      HDMAP_ASSIGN_OR_RETURN(f.after, DecodeTimeIdCursor(req->page_token(), "ListChangeReports", *req));
+      f.limit = page + 1;  // one more tells whether another page follows
       HDMAP_ASSIGN_OR_RETURN(std::vector<storage::ChangeRegion> regions, c_->stores->reports->ListRegions(f));
+      EndPage(&regions, page, [&](const storage::ChangeRegion& r) {
+        resp->set_next_page_token(
+            EncodePageToken("ListChangeReports", *req, {std::to_string(r.last_seen_ns), r.region_id}));
+      });
       for (const auto& r : regions) *resp->add_regions() = ToProto(r);
       return Status::Ok();
     });

@@ -326,12 +326,15 @@ class SqliteJobQueue final : public JobQueue {
           c.Prepare(std::string(kJobSelect) + "WHERE (map_id = ?1 OR ?1 IS NULL) AND (vehicle_id = ?2 OR ?2 IS NULL) "
                                               "AND (log_id = ?3 OR ?3 IS NULL) AND (state = ?4 OR ?4 IS NULL) "
                                               "AND (kind = ?6 OR ?6 IS NULL) "
+                                              "AND (created_ns < ?7 OR ?7 IS NULL OR (created_ns = ?7 AND rowid < "
+                                              "COALESCE((SELECT j.rowid FROM jobs j WHERE j.job_id = ?8), 0))) "
                                               "ORDER BY created_ns DESC, rowid DESC LIMIT ?5"));
       if (filter.map_id) s.Bind(1, *filter.map_id);
       if (filter.vehicle_id) s.Bind(2, *filter.vehicle_id);
       if (filter.log_id) s.Bind(3, *filter.log_id);
       if (filter.state) s.Bind(4, static_cast<int>(*filter.state));
       if (filter.kind) s.Bind(6, static_cast<int>(*filter.kind));
+      if (filter.after) s.Bind(7, filter.after->first).Bind(8, filter.after->second);
       s.Bind(5, ClampLimit(filter.limit));
       while (true) {
         HDMAP_ASSIGN_OR_RETURN(bool row, s.Step());

@@ -85,6 +85,7 @@ class SqliteReportStore final : public ReportStore {
                                  "AND (last_seen_ns >= ?6 OR ?6 IS NULL) AND (first_seen_ns <= ?7 OR ?7 IS NULL) "
                                  "AND (type = ?8 OR ?8 IS NULL) AND (state = ?9 OR ?9 IS NULL) "
                                  "AND (review = ?10 OR ?10 IS NULL) AND confidence >= ?11 "
+                                 "AND (last_seen_ns < ?13 OR ?13 IS NULL OR (last_seen_ns = ?13 AND region_id > ?14)) "
                                  "ORDER BY last_seen_ns DESC, region_id LIMIT ?12"));
       s.Bind(1, f.map_id);
       if (f.bbox) {
@@ -96,6 +97,7 @@ class SqliteReportStore final : public ReportStore {
       if (f.state) s.Bind(9, static_cast<int>(*f.state));
       if (f.review) s.Bind(10, static_cast<int>(*f.review));
       s.Bind(11, f.min_confidence).Bind(12, ClampLimit(f.limit));
+      if (f.after) s.Bind(13, f.after->first).Bind(14, f.after->second);
       while (true) {
         HDMAP_ASSIGN_OR_RETURN(bool row, s.Step());
         if (!row) break;

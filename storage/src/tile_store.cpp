@@ -485,9 +485,12 @@ class SqliteTileStore final : public TileStore {
                     "WHERE t.map_id = ?1 AND t.map_version <= ?2 AND t.ix BETWEEN ?3 AND ?4 "
                     "AND t.iy BETWEEN ?5 AND ?6 AND (?7 OR t.deleted = 0) AND t.version = "
                     "(SELECT MAX(v.version) FROM tile_versions v WHERE v.map_id = t.map_id AND v.ix = t.ix "
-                    "AND v.iy = t.iy AND v.map_version <= ?2) ORDER BY t.ix, t.iy"));
+                    "AND v.iy = t.iy AND v.map_version <= ?2) "
+                    "AND (t.ix > ?8 OR ?8 IS NULL OR (t.ix = ?8 AND t.iy > ?9)) ORDER BY t.ix, t.iy LIMIT ?10"));
       s.Bind(1, query.map_id).Bind(2, at).Bind(3, xr.first).Bind(4, xr.second).Bind(5, yr.first).Bind(6, yr.second);
       s.Bind(7, query.include_deleted);
+      if (query.after_key) s.Bind(8, int64_t{query.after_key->ix}).Bind(9, int64_t{query.after_key->iy});
+      s.Bind(10, query.limit == 0 ? std::numeric_limits<int64_t>::max() : int64_t{query.limit});
       while (true) {
         HDMAP_ASSIGN_OR_RETURN(bool row, s.Step());
         if (!row) break;

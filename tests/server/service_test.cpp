@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <thread>
 
+#include <grpcpp/grpcpp.h>
 #include "hdmap/client/local_tile_cache.hpp"
 #include "hdmap/storage/log/log_reader.hpp"
 #include "hdmap/v1/map_service.grpc.pb.h"
@@ -467,6 +468,206 @@ TEST_F(ServiceTest, ChangeReportsAreFilteredShownAndReviewed) {
   EXPECT_FALSE(rejected->apply_pending());
   lc.set_review(v1::REVIEW_ACCEPTED);
   EXPECT_EQ(engineer_->ListChangeReports(lc)->at(0).region_id(), "r-added");
+}
+
+// AIP-158 paging on the three List RPCs, page by page over a raw stub: pages by keyset (ties in
+// the sort key included), a ListTiles token pins the first page's map version while a job
+// commits between pages, tokens are refused with other filters or by another RPC, and the client
+// library pages through transparently (`limit` caps).
+TEST_F(ServiceTest, ListCallsPageByKeysetAndTokensPinTheirListing) {
+  Stop();
+  auto tick = std::make_shared<std::atomic<int64_t>>(0);
+  clock_ = [tick] { return t::kT0 + (tick->fetch_add(1) / 4) * 1000; };  // ties in created_ns
+  Start();
+  ASSERT_TRUE(admin_->CreateMap(t::MapRequest("city")).ok());
+  std::vector<std::string> blobs;
+  for (int ix = 0; ix < 5; ++ix)
+    for (int iy = 0; iy < 5; ++iy)
+      if (ix + iy != 1) blobs.push_back(t::ExactBlob(t::MakeTile({ix, iy}, 7 + ix * 5 + iy, 300), "city"));
+  ASSERT_TRUE(admin_->ImportBaseMap("city", "base-1", false, blobs).ok());
+  std::vector<std::string> job_ids;
+  for (int i = 0; i < 23; ++i) {
+    auto j = stores_.jobs->Enqueue("city", "log-" + std::to_string(i), "veh-7");
+    ASSERT_TRUE(j.ok()) << j.status().ToString();
+    job_ids.push_back(j->job_id);
+  }
+  {  // 23 regions, last seen in groups of three (ties broken by id)
+    hdmap::storage::JobCommit commit;
+    commit.map_id = "city";
+    commit.job_id = job_ids[0];
+    hdmap::storage::ChangeReport report;
+    report.map_id = "city";
+    report.job_id = job_ids[0];
+    for (int i = 0; i < 23; ++i) {
+      hdmap::storage::ChangeRegion r;
+      r.region_id = "r-" + std::to_string(100 + i);
+      r.map_id = "city";
+      r.type = hdmap::storage::ChangeType::kAdded;
+      r.bbox_min = {10.0 * i, 1, 0};
+      r.bbox_max = {10.0 * i + 2, 3, 2};
+      r.confidence = 0.8;
+      r.tiles = {{0, 0}};
+      r.state = hdmap::storage::RegionState::kConfirmed;
+      r.job_ids = {job_ids[0]};
+      r.first_seen_ns = r.last_seen_ns = t::kT0 + (i / 3) * 1000;
+      report.regions.push_back(r);
+    }
+    commit.report = report;
+    ASSERT_TRUE(stores_.tiles->CommitJob(commit).ok());
+  }
+  auto channel =
+      grpc::CreateChannel("127.0.0.1:" + std::to_string(server_->port()), grpc::InsecureChannelCredentials());
+  auto stub = v1::MapService::NewStub(channel);
+  auto call = [&](auto method, const auto& req, auto* resp) {
+    grpc::ClientContext ctx;
+    ctx.AddMetadata("authorization", "Bearer " + t::kAdminToken);
+    return (stub.get()->*method)(&ctx, req, resp);
+  };
+  using Stub = v1::MapService::Stub;
+
+  // Tiles: pages of 10; a job commits between pages 1 and 2 (changes a tile of page 3 and adds one).
+  v1::ListTilesRequest lt;
+  lt.set_map_id("city");
+  lt.set_page_size(10);
+  std::vector<v1::TileInfo> paged;
+  std::vector<std::string> tokens;
+  uint64_t pinned = 0;
+  for (int page = 0;; ++page) {
+    v1::ListTilesResponse resp;
+    ASSERT_TRUE(call(&Stub::ListTiles, lt, &resp).ok());
+    if (page == 0) pinned = resp.map_version();
+    EXPECT_EQ(resp.map_version(), pinned) << "page " << page;
+    EXPECT_EQ(resp.truncated(), !resp.next_page_token().empty());
+    paged.insert(paged.end(), resp.tiles().begin(), resp.tiles().end());
+    if (resp.next_page_token().empty()) break;
+    EXPECT_EQ(resp.tiles_size(), 10);
+    tokens.push_back(resp.next_page_token());
+    lt.set_page_token(resp.next_page_token());
+    if (page == 0) {
+      hdmap::storage::JobCommit commit;
+      commit.map_id = "city";
+      commit.job_id = job_ids[1];
+      commit.tiles.push_back(t::TileWriteOf(t::MakeTile({4, 4}, 1234, 300, job_ids[1]), "city"));
+      commit.tiles.push_back(t::TileWriteOf(t::MakeTile({9, 9}, 4321, 300, job_ids[1]), "city"));
+      ASSERT_TRUE(stores_.tiles->CommitJob(commit).ok());
+    }
+  }
+  ASSERT_EQ(paged.size(), 23u);
+  for (size_t i = 1; i < paged.size(); ++i) {
+    const auto& a = paged[i - 1].key();
+    const auto& b = paged[i].key();
+    EXPECT_TRUE(a.ix() < b.ix() || (a.ix() == b.ix() && a.iy() < b.iy())) << "sorted, no repeats, at " << i;
+  }
+  EXPECT_EQ(paged.back().key().ix(), 4);
+  EXPECT_EQ(paged.back().version(), 1u) << "the pinned version's (4, 4), not the one committed while paging";
+  {
+    v1::ListTilesRequest fresh;
+    fresh.set_map_id("city");
+    v1::ListTilesResponse resp;
+    ASSERT_TRUE(call(&Stub::ListTiles, fresh, &resp).ok());
+    EXPECT_EQ(resp.tiles_size(), 24);
+    EXPECT_EQ(resp.map_version(), pinned + 1);
+    EXPECT_TRUE(resp.next_page_token().empty());
+  }
+  {  // a token with other filters, a garbled one, and another RPC's: INVALID_ARGUMENT naming page_token
+    v1::ListTilesRequest other = lt;
+    other.set_page_token(tokens[0]);
+    other.set_include_deleted(true);
+    v1::ListTilesResponse resp;
+    grpc::Status st = call(&Stub::ListTiles, other, &resp);
+    EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_NE(st.error_message().find("filters differ"), std::string::npos) << st.error_message();
+    other = lt;
+    other.set_page_token(tokens[0].substr(0, tokens[0].size() - 3) + "zz");
+    st = call(&Stub::ListTiles, other, &resp);
+    EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_NE(st.error_message().find("page_token"), std::string::npos) << st.error_message();
+    v1::ListJobsRequest lj;
+    lj.set_page_token(tokens[0]);
+    v1::ListJobsResponse jresp;
+    st = call(&Stub::ListJobs, lj, &jresp);
+    EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_NE(st.error_message().find("ListTiles"), std::string::npos) << st.error_message();
+  }
+
+  // Jobs and regions: pages of 4 over ties in the sort key give the one-page listing exactly.
+  {
+    v1::ListJobsRequest all;
+    all.set_map_id("city");
+    all.set_page_size(1000);
+    v1::ListJobsResponse one;
+    ASSERT_TRUE(call(&Stub::ListJobs, all, &one).ok());
+    ASSERT_EQ(one.jobs_size(), 23);
+    EXPECT_TRUE(one.next_page_token().empty());
+    v1::ListJobsRequest req;
+    req.set_map_id("city");
+    req.set_page_size(4);
+    std::vector<std::string> ids;
+    while (true) {
+      v1::ListJobsResponse resp;
+      ASSERT_TRUE(call(&Stub::ListJobs, req, &resp).ok());
+      EXPECT_LE(resp.jobs_size(), 4);
+      for (const auto& j : resp.jobs()) ids.push_back(j.job_id());
+      if (resp.next_page_token().empty()) break;
+      req.set_page_token(resp.next_page_token());
+    }
+    std::vector<std::string> want;
+    for (const auto& j : one.jobs()) want.push_back(j.job_id());
+    EXPECT_EQ(ids, want);
+  }
+  {
+    v1::ListChangeReportsRequest all;
+    all.set_map_id("city");
+    all.set_page_size(1000);
+    v1::ListChangeReportsResponse one;
+    ASSERT_TRUE(call(&Stub::ListChangeReports, all, &one).ok());
+    ASSERT_EQ(one.regions_size(), 23);
+    v1::ListChangeReportsRequest req;
+    req.set_map_id("city");
+    req.set_page_size(4);
+    std::vector<std::string> ids;
+    while (true) {
+      v1::ListChangeReportsResponse resp;
+      ASSERT_TRUE(call(&Stub::ListChangeReports, req, &resp).ok());
+      for (const auto& r : resp.regions()) ids.push_back(r.region_id());
+      if (resp.next_page_token().empty()) break;
+      req.set_page_token(resp.next_page_token());
+    }
+    std::vector<std::string> want;
+    for (const auto& r : one.regions()) want.push_back(r.region_id());
+    EXPECT_EQ(ids, want);
+  }
+
+  // The client library pages through: everything with limit 0, `limit` items otherwise.
+  v1::ListJobsRequest cj;
+  cj.set_map_id("city");
+  cj.set_page_size(4);
+  auto jobs = engineer_->ListJobs(cj);
+  ASSERT_TRUE(jobs.ok()) << jobs.status().ToString();
+  EXPECT_EQ(jobs->size(), 23u);
+  cj.set_limit(9);
+  jobs = engineer_->ListJobs(cj);
+  ASSERT_TRUE(jobs.ok());
+  EXPECT_EQ(jobs->size(), 9u);
+  v1::ListChangeReportsRequest cr;
+  cr.set_map_id("city");
+  cr.set_page_size(5);
+  auto regions = engineer_->ListChangeReports(cr);
+  ASSERT_TRUE(regions.ok());
+  EXPECT_EQ(regions->size(), 23u);
+  v1::ListTilesRequest ct;
+  ct.set_map_id("city");
+  ct.set_page_size(5);
+  auto tiles = reader_->ListTiles(ct);
+  ASSERT_TRUE(tiles.ok());
+  EXPECT_EQ(tiles->tiles_size(), 24);
+  EXPECT_FALSE(tiles->truncated());
+  ct.set_limit(7);
+  tiles = reader_->ListTiles(ct);
+  ASSERT_TRUE(tiles.ok());
+  EXPECT_EQ(tiles->tiles_size(), 7);
+  EXPECT_TRUE(tiles->truncated());
+  EXPECT_FALSE(tiles->next_page_token().empty());
 }
 
 TEST_F(ServiceTest, WatchTilesStreamsCommitsInTheRegion) {

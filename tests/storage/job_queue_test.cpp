@@ -232,7 +232,7 @@ TEST_P(JobQueueTest, ListFiltersNewestFirst) {
   ASSERT_TRUE(Lease("w1"));  // leases a
   JobFilter f;
   auto all = stores_.jobs->List(f);
-  ASSERT_TRUE(all.ok());
+  ASSERT_TRUE(all.ok()) << all.status().ToString();
   ASSERT_EQ(all->size(), 3u);
   EXPECT_EQ((*all)[0].job_id, other->job_id);
   EXPECT_EQ((*all)[2].job_id, a.job_id);
@@ -248,6 +248,19 @@ TEST_P(JobQueueTest, ListFiltersNewestFirst) {
   JobFilter limited;
   limited.limit = 1;
   EXPECT_EQ(stores_.jobs->List(limited)->size(), 1u);
+  // Keyset paging after (created_ns, job_id) of the newest-first order; a cursor job no longer
+  // stored still bounds by its time.
+  limited.after = std::make_pair((*all)[0].created_ns, (*all)[0].job_id);
+  auto next = stores_.jobs->List(limited);
+  ASSERT_TRUE(next.ok()) << next.status().ToString();
+  ASSERT_EQ(next->size(), 1u);
+  EXPECT_EQ((*next)[0].job_id, (*all)[1].job_id);
+  limited.limit = 0;
+  limited.after = std::make_pair((*all)[1].created_ns, std::string("job-gone"));
+  next = stores_.jobs->List(limited);
+  ASSERT_TRUE(next.ok());
+  ASSERT_EQ(next->size(), 1u);
+  EXPECT_EQ((*next)[0].job_id, a.job_id);
   JobFilter bad;
   bad.map_id = "bad/map";
   HDMAP_EXPECT_CODE(stores_.jobs->List(bad).status(), kInvalidArgument);

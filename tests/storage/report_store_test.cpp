@@ -226,6 +226,15 @@ TEST_P(ReportStoreTest, ListRegionsFilters) {
   EXPECT_EQ(ids(f), (std::vector<std::string>{"r-4", "r-3", "r-2", "r-1"}));  // most recently seen first
   f.limit = 2;
   EXPECT_EQ(ids(f), (std::vector<std::string>{"r-4", "r-3"}));
+  {  // keyset paging after (last_seen_ns, region_id): ties in last_seen_ns go by id
+    ReportFilter page = f;
+    page.after = std::make_pair(int64_t{350}, std::string("r-3"));
+    EXPECT_EQ(ids(page), (std::vector<std::string>{"r-2", "r-1"}));
+    page.after = std::make_pair(int64_t{250}, std::string("r-1"));  // same time as r-2, id before it
+    EXPECT_EQ(ids(page), (std::vector<std::string>{"r-2", "r-1"}));
+    page.after = std::make_pair(int64_t{250}, std::string("r-2"));
+    EXPECT_EQ(ids(page), (std::vector<std::string>{"r-1"}));
+  }
   f.limit = 0;
 
   ReportFilter box = f;

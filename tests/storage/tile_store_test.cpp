@@ -388,6 +388,24 @@ TEST_P(TileStoreTest, ListTilesByBoxAndAsOfAMapVersion) {
   r = stores_.tiles->ListTiles(q);
   ASSERT_TRUE(r.ok());
   EXPECT_EQ(keys_of(*r), (std::vector<TileKey>{{-2, 0}, {-1, -1}, {0, 0}, {0, 1}, {5, 5}, {9, 9}}));
+  {  // keyset paging: after a key, at most `limit`, over negative keys and across ix
+    TileQuery page = q;
+    page.limit = 2;
+    page.after_key = TileKey{-1, -1};
+    r = stores_.tiles->ListTiles(page);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    EXPECT_EQ(keys_of(*r), (std::vector<TileKey>{{0, 0}, {0, 1}}));
+    page.after_key = TileKey{0, 1};
+    page.limit = 0;
+    r = stores_.tiles->ListTiles(page);
+    ASSERT_TRUE(r.ok());
+    EXPECT_EQ(keys_of(*r), (std::vector<TileKey>{{5, 5}, {9, 9}}));
+    page.at_map_version = 1;  // pinned: (9, 9) came later, (1, 0) was live then
+    page.after_key = TileKey{0, 0};
+    r = stores_.tiles->ListTiles(page);
+    ASSERT_TRUE(r.ok());
+    EXPECT_EQ(keys_of(*r), (std::vector<TileKey>{{0, 1}, {1, 0}, {5, 5}}));
+  }
   q.at_map_version = 0;
   r = stores_.tiles->ListTiles(q);
   ASSERT_TRUE(r.ok());

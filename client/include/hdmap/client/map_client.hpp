@@ -124,6 +124,9 @@ class MapClient {
 
   // ---- jobs
   Result<hdmap::v1::Job> GetJob(const std::string& job_id);
+  /// The List calls page through the listing transparently (AIP-158: one call per page of
+  /// `page_size`, the server's default when 0): `limit` caps the total (0 = everything), and a
+  /// `page_token` starts from that page.
   Result<std::vector<hdmap::v1::Job>> ListJobs(const hdmap::v1::ListJobsRequest& request);
   /// Calls `on_event` for every event until the job ends (OK) or `on_event` returns false (OK).
   Status WatchJob(const std::string& job_id, const std::function<bool(const hdmap::v1::Job&)>& on_event);
@@ -132,6 +135,8 @@ class MapClient {
   Result<hdmap::v1::Job> RevertJob(const std::string& map_id, const std::string& job_id);
 
   // ---- tiles
+  /// Pages like ListJobs; all pages describe the map version of the first. `truncated` and
+  /// `next_page_token` say that more tiles follow the cap.
   Result<hdmap::v1::ListTilesResponse> ListTiles(const hdmap::v1::ListTilesRequest& request);
   Result<hdmap::v1::GetTileResponse> GetTile(const hdmap::v1::GetTileRequest& request);
   /// Streams the newer tiles and deletions to `on_update` (an error from it cancels the call);
@@ -143,6 +148,7 @@ class MapClient {
                     const std::function<bool(const hdmap::v1::TileEvent&)>& on_event);
 
   // ---- change reports
+  /// Pages like ListJobs.
   Result<std::vector<hdmap::v1::ChangeRegion>> ListChangeReports(const hdmap::v1::ListChangeReportsRequest& request);
   Result<hdmap::v1::GetChangeReportResponse> GetChangeReport(const hdmap::v1::GetChangeReportRequest& request);
   Result<hdmap::v1::ReviewChangeResponse> ReviewChange(const hdmap::v1::ReviewChangeRequest& request);

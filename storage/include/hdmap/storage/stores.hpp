@@ -156,6 +156,9 @@ struct TileQuery {
   std::optional<std::pair<core::Vec3, core::Vec3>> bbox;  ///< x/y box in the map frame (z ignored)
   std::optional<uint64_t> at_map_version;                 ///< state as of this map version (default: latest)
   bool include_deleted = false;
+  /// Keyset paging: only tiles after this key in the listing's (ix, iy) order ...
+  std::optional<core::TileKey> after_key;
+  uint32_t limit = 0;  ///< ... and at most this many (0 = all)
 };
 
 class TileStore {
@@ -329,6 +332,9 @@ struct JobFilter {
   std::optional<JobKind> kind;
   std::optional<JobState> state;
   uint32_t limit = 100;
+  /// Keyset paging: only jobs that come after this one (its created_ns and job_id) in the
+  /// newest-first order; a job of that id no longer stored still bounds by its created_ns.
+  std::optional<std::pair<int64_t, std::string>> after;
 };
 
 class JobQueue {
@@ -378,6 +384,10 @@ struct ReportFilter {
   std::optional<ReviewState> review;
   double min_confidence = 0.0;
   uint32_t limit = 100;
+  /// Keyset paging: only regions after (last_seen_ns, region_id) in the listing's order (most
+  /// recently seen first, then by id). A region seen again while a client pages moves to the
+  /// front: it is not listed twice, and a new listing shows it.
+  std::optional<std::pair<int64_t, std::string>> after;
 };
 
 class ReportStore {
