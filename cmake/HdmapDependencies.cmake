@@ -36,6 +36,11 @@ pkg_check_modules(XXHASH QUIET IMPORTED_TARGET libxxhash)
 if(NOT XXHASH_FOUND)
   message(FATAL_ERROR "hdmap: libxxhash not found. Install the Debian package 'libxxhash-dev'.")
 endif()
+# cpp-httplib (Debian builds it as a library): hdmapd's /metrics endpoint.
+pkg_check_modules(HTTPLIB QUIET IMPORTED_TARGET cpp-httplib)
+if(NOT HTTPLIB_FOUND)
+  message(FATAL_ERROR "hdmap: cpp-httplib not found. Install the Debian package 'libcpp-httplib-dev'.")
+endif()
 # PCL: only tools/ and tests (PCD/PLY io, the PCL NDT baseline). VTK would drag in Qt and MPI.
 set(CMAKE_DISABLE_FIND_PACKAGE_VTK ON)
 find_package(PCL 1.13 QUIET COMPONENTS common filters kdtree search registration io)

@@ -25,7 +25,7 @@ ENV DEBIAN_FRONTEND=noninteractive
 RUN apt-get update -qq \
  && apt-get install -y -qq --no-install-recommends \
       libgrpc++1.51 libprotobuf32 libopenvdb10.0 libtbb12 libdraco7 libgeographiclib23 \
-      libspdlog1.10 libfmt9 libyaml-cpp0.7 libsqlite3-0 libpq5 libcurl4 libssl3 libxxhash0 zlib1g ca-certificates \
+      libspdlog1.10 libfmt9 libyaml-cpp0.7 libsqlite3-0 libpq5 libcurl4 libssl3 libxxhash0 zlib1g libcpp-httplib0.11 ca-certificates \
  && rm -rf /var/lib/apt/lists/* \
  && useradd --system --uid 10001 --home-dir /var/lib/hdmap hdmap \
  && mkdir -p /var/lib/hdmap /etc/hdmap \

@@ -58,6 +58,9 @@ uploads:
 
 watch:
   poll_interval_ms: 200          # WatchJob / WatchTiles poll the store this often [10, 60000]
+
+metrics:
+  listen: ""                     # Prometheus GET /metrics on host:port ("" = off); no token: keep it internal
 workers:                         # job workers (workers/: register, dynamic, change, publish)
   threads: 1                     # hdmapd's in-process workers [0 (none: hdmap-worker processes), 64]
   concurrency: 1                 # jobs one hdmap-worker process runs at once [1, 64] (hdmapd ignores it)

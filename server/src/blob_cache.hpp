@@ -25,7 +25,10 @@ class BlobCache {
   std::shared_ptr<const std::string> Get(const std::string& key) {
     std::lock_guard<std::mutex> lock(mu_);
     const auto it = index_.find(key);
-    if (it == index_.end()) return nullptr;
+    if (it == index_.end()) {
+      ++misses_;
+      return nullptr;
+    }
     lru_.splice(lru_.begin(), lru_, it->second);
     ++hits_;
     return it->second->blob;
@@ -53,6 +56,10 @@ class BlobCache {
     std::lock_guard<std::mutex> lock(mu_);
     return hits_;
   }
+  uint64_t misses() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return misses_;
+  }
 
  private:
   struct Entry {
@@ -65,6 +72,7 @@ class BlobCache {
   std::unordered_map<std::string, std::list<Entry>::iterator> index_;  // Guarded by mu_
   uint64_t bytes_ = 0;                                                 // Guarded by mu_
   uint64_t hits_ = 0;                                                  // Guarded by mu_
+  uint64_t misses_ = 0;                                                // Guarded by mu_
 };
 
 }  // namespace hdmap::server

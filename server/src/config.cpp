@@ -348,6 +348,12 @@ Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::st
                             return ReadInt<uint64_t>(v, kk, 0, kU64Max, &c.uploads.checkpoint_interval_bytes);
                           }}});
        }},
+      {"metrics",
+       [&](const YAML::Node& n, const std::string& k) {
+         return Section(n, k, {{"listen", [&](const YAML::Node& v, const std::string& kk) {
+                                  return ReadString(v, kk, &c.metrics.listen);
+                                }}});
+       }},
       {"watch",
        [&](const YAML::Node& n, const std::string& k) {
          return Section(n, k, {{"poll_interval_ms", [&](const YAML::Node& v, const std::string& kk) {

@@ -141,6 +141,7 @@ Status ServiceContext::RequireStore() const {
 
 grpc::Status ServiceContext::LogFinish(const CallLog& call, const Status& s) const {
   const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - call.t0).count();
+  metrics.ObserveRpc(call.rpc, s.code(), ms / 1000.0);
   const auto level = s.ok()                                                                     ? spdlog::level::info
                      : (s.code() == StatusCode::kInternal || s.code() == StatusCode::kDataLoss) ? spdlog::level::err
                                                                                                 : spdlog::level::warn;
@@ -155,6 +156,55 @@ grpc::Status ServiceContext::LogFinish(const CallLog& call, const Status& s) con
              s.ok() ? "" : " error=\"" + msg + "\"");
   }
   return ToGrpcStatus(s);
+}
+
+std::string ServiceContext::RenderMetrics() const {
+  std::vector<GaugeFamily> g;
+  g.push_back({"hdmap_build_info", "The running hdmapd's version (value 1).", "gauge", {{{{"version", kVersion}}, 1}}});
+  g.push_back({"hdmap_start_time_seconds", "When this hdmapd started (Unix time).", "gauge", {{{}, start_ns / 1e9}}});
+  bool store_up = stores.has_value();
+  if (stores) {
+    auto q = stores->jobs->Stats();
+    store_up = store_up && q.ok();
+    if (q.ok()) {
+      g.push_back({"hdmap_jobs",
+                   "Jobs in the queue, by state.",
+                   "gauge",
+                   {{{{"state", "queued"}}, static_cast<double>(q->queued)},
+                    {{{"state", "running"}}, static_cast<double>(q->running)}}});
+      const double age = q->oldest_queued_created_ns == 0 ? 0.0 : (NowNs() - q->oldest_queued_created_ns) / 1e9;
+      g.push_back({"hdmap_jobs_oldest_queued_age_seconds",
+                   "Age of the oldest queued job (0 when none is queued).",
+                   "gauge",
+                   {{{}, std::max(0.0, age)}}});
+    }
+    auto maps = stores->tiles->ListMaps();
+    store_up = store_up && maps.ok();
+    if (maps.ok()) {
+      GaugeFamily v{"hdmap_map_version", "The latest map version (commits so far), by map.", "gauge", {}};
+      for (const auto& m : *maps) v.samples.push_back({{{"map", m.map_id}}, static_cast<double>(m.map_version)});
+      g.push_back(std::move(v));
+    }
+  }
+  g.push_back({"hdmap_store_up",
+               "1 when the last scrape could read the store, else 0.",
+               "gauge",
+               {{{}, store_up ? 1.0 : 0.0}}});
+  if (blobs) {
+    g.push_back({"hdmap_tile_cache_hits_total",
+                 "Tile blobs served from the cache.",
+                 "counter",
+                 {{{}, static_cast<double>(blobs->hits())}}});
+    g.push_back({"hdmap_tile_cache_misses_total",
+                 "Tile blob lookups the cache missed.",
+                 "counter",
+                 {{{}, static_cast<double>(blobs->misses())}}});
+    g.push_back({"hdmap_tile_cache_bytes",
+                 "Bytes of tile blobs held by the cache.",
+                 "gauge",
+                 {{{}, static_cast<double>(blobs->bytes())}}});
+  }
+  return metrics.Render(g);
 }
 
 Result<storage::MapInfo> ServiceContext::GetMap(const std::string& map_id, const std::string& field) const {
@@ -672,6 +722,7 @@ struct MapServer::State {
   std::unique_ptr<grpc::Server> server;
   std::shared_ptr<std::function<void()>> sweep_keepalive;  // the periodic upload-expiry task
   std::vector<std::unique_ptr<workers::Worker>> workers;   // in-process job workers
+  std::unique_ptr<MetricsEndpoint> metrics;                // GET /metrics (metrics.listen)
   std::mutex shutdown_mu;
   bool shut_down = false;
 };
@@ -755,6 +806,17 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
     ctx.executor->Stop();
     return Status::Unavailable("cannot listen on " + config.listen_address);
   }
+  if (!config.metrics.listen.empty()) {
+    const ServiceContext* c = &ctx;
+    auto endpoint = MetricsEndpoint::Start(config.metrics.listen, [c] { return c->RenderMetrics(); });
+    if (!endpoint.ok()) {
+      s->state_->server->Shutdown();
+      ctx.executor->Stop();
+      return endpoint.status();
+    }
+    s->state_->metrics = std::move(*endpoint);
+    ctx.log->info("event=metrics_listening port={}", s->state_->metrics->port());
+  }
   auto* health = s->state_->server->GetHealthCheckService();
   health->SetServingStatus(true);
   health->SetServingStatus("hdmap.v1.MapService", true);
@@ -793,6 +855,8 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
 
 MapServer::~MapServer() { Shutdown(); }
 
+int MapServer::metrics_port() const { return state_ && state_->metrics ? state_->metrics->port() : 0; }
+
 void MapServer::Shutdown(int64_t deadline_ms) {
   if (!state_) return;
   std::lock_guard<std::mutex> lock(state_->shutdown_mu);
@@ -810,6 +874,7 @@ void MapServer::Shutdown(int64_t deadline_ms) {
     state_->server->Wait();
     state_->server.reset();
   }
+  if (state_->metrics) state_->metrics->Stop();
   // Workers stop at their job's next progress report; an interrupted job's lease expires and it
   // runs again (its commit is atomic, so nothing half-done is left).
   for (auto& w : state_->workers) w->Stop();

@@ -27,6 +27,7 @@
 #include "hdmap/storage/log/log_validation.hpp"
 #include "hdmap/storage/stores.hpp"
 #include "hdmap/v1/map_service.grpc.pb.h"
+#include "metrics.hpp"
 #include "projection.hpp"
 
 namespace hdmap::server {
@@ -73,6 +74,7 @@ struct ServiceContext {
   std::optional<TokenStore> tokens;
   std::unique_ptr<Executor> executor;
   std::unique_ptr<BlobCache> blobs;  ///< tile blobs served (null when server.tile_cache_bytes is 0)
+  mutable RpcMetrics metrics;        ///< what /metrics reports (thread-safe)
   std::shared_ptr<spdlog::logger> log;
   std::atomic<bool> stopping{false};
   int64_t start_ns = 0;
@@ -139,6 +141,10 @@ struct ServiceContext {
   std::string FindJobOfLog(const storage::UploadRequest& r) const;
   /// Expires abandoned uploads and drops their slots and checkpoints (runs periodically).
   void SweepUploads();
+  /// The /metrics page: the RPC counters plus what a scrape samples from the store (queue depth,
+  /// oldest queued job, map versions; hdmap_store_up 0 when the store cannot be read) and the
+  /// tile cache.
+  std::string RenderMetrics() const;
   /// Deletes orphan tile blobs (storage.orphan_blob_grace_s) when storage.blob_sweep_interval_s
   /// has passed since the last sweep, or now with `force`; logs one line with the counts.
   void SweepBlobs(bool force);

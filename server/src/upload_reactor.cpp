@@ -260,6 +260,7 @@ class UploadReactor final
       if (vehicle && info_.request.vehicle_id != principal_.vehicle_id) {
         return Status(StatusCode::kPermissionDenied, "upload " + b.upload_id() + " belongs to another vehicle");
       }
+      c_->metrics.AddUploadResume();
       auto differs = [](const std::string& field) {
         return Status::InvalidArgument("begin." + field + " differs from the upload being resumed");
       };
@@ -380,6 +381,7 @@ class UploadReactor final
         return st;
       }
       v_->Commit();
+      c_->metrics.AddUploadBytes(fresh.size());
       if (v_->boundary() != slot_->checkpoint_boundary) {
         slot_->checkpoint = v_->Checkpoint();
         slot_->checkpoint_boundary = v_->boundary();

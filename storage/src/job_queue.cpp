@@ -311,6 +311,27 @@ class SqliteJobQueue final : public JobQueue {
     return out;
   }
 
+  Result<JobQueueStats> Stats() override {
+    JobQueueStats out;
+    HDMAP_RETURN_IF_ERROR(e_->db().Read([&](sql::Connection& c) -> Status {
+      HDMAP_ASSIGN_OR_RETURN(sql::Stmt s, c.Prepare("SELECT state, COUNT(*), MIN(created_ns) FROM jobs "
+                                                    "WHERE state = ?1 OR state = ?2 GROUP BY state"));
+      s.Bind(1, static_cast<int>(JobState::kQueued)).Bind(2, static_cast<int>(JobState::kRunning));
+      while (true) {
+        HDMAP_ASSIGN_OR_RETURN(bool row, s.Step());
+        if (!row) break;
+        if (s.Int(0) == static_cast<int>(JobState::kQueued)) {
+          out.queued = static_cast<uint64_t>(s.Int(1));
+          out.oldest_queued_created_ns = s.Int(2);
+        } else {
+          out.running = static_cast<uint64_t>(s.Int(1));
+        }
+      }
+      return Status::Ok();
+    }));
+    return out;
+  }
+
   Result<std::vector<Job>> List(const JobFilter& filter) override {
     if (filter.map_id) HDMAP_RETURN_IF_ERROR(ValidateMapId(*filter.map_id));
     if (filter.vehicle_id) HDMAP_RETURN_IF_ERROR(ValidateId("vehicle_id", *filter.vehicle_id));

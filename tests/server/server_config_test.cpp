@@ -38,6 +38,7 @@ TEST(ServerConfig, ExampleFileLoadsWithDocumentedValues) {
   EXPECT_EQ(c->uploads.expire_after_s, d.uploads.expire_after_s);
   EXPECT_EQ(c->uploads.checkpoint_interval_bytes, d.uploads.checkpoint_interval_bytes);
   EXPECT_EQ(c->watch.poll_interval_ms, d.watch.poll_interval_ms);
+  EXPECT_EQ(c->metrics.listen, d.metrics.listen);
   EXPECT_EQ(c->workers.threads, d.workers.threads);
   EXPECT_EQ(c->workers.concurrency, d.workers.concurrency);
   EXPECT_EQ(c->workers.lease_ms, d.workers.lease_ms);
@@ -184,6 +185,12 @@ TEST(ServerConfig, UnknownKeysFailNamingTheKey) {
   ASSERT_EQ(nested.status().code(), StatusCode::kInvalidArgument);
   EXPECT_NE(nested.status().message().find("limits.max_mesage_bytes"), std::string::npos);
   EXPECT_NE(nested.status().message().find("max_message_bytes"), std::string::npos) << "lists the known keys";
+  auto metrics = ParseServerConfig("metrics:\n  listen: 127.0.0.1:9464\n");
+  ASSERT_TRUE(metrics.ok()) << metrics.status().ToString();
+  EXPECT_EQ(metrics->metrics.listen, "127.0.0.1:9464");
+  auto metrics_typo = ParseServerConfig("metrics:\n  listn: 127.0.0.1:9464\n");
+  EXPECT_NE(metrics_typo.status().message().find("metrics.listn"), std::string::npos)
+      << metrics_typo.status().ToString();
 }
 
 TEST(ServerConfig, OutOfRangeAndWrongTypesFailNamingTheKey) {

@@ -12,10 +12,14 @@
 
 #include <grpcpp/grpcpp.h>
 #include "hdmap/client/local_tile_cache.hpp"
+#include "hdmap/digest/sha256.hpp"
 #include "hdmap/storage/log/log_reader.hpp"
 #include "hdmap/v1/map_service.grpc.pb.h"
 #include "service_fixtures.hpp"
 #include "testing/tcp_proxy.hpp"
+
+// Last: it pulls in <resolv.h>, whose _res macro breaks Eigen headers included after it.
+#include <httplib.h>
 
 namespace {
 
@@ -668,6 +672,90 @@ TEST_F(ServiceTest, ListCallsPageByKeysetAndTokensPinTheirListing) {
   EXPECT_EQ(tiles->tiles_size(), 7);
   EXPECT_TRUE(tiles->truncated());
   EXPECT_FALSE(tiles->next_page_token().empty());
+}
+
+// GET /metrics during real calls: the counters move by method and code, latency histograms count
+// every call, upload bytes and resumes count what was acknowledged, and the store-sampled gauges
+// (queue depth, map version) follow the store.
+TEST_F(ServiceTest, MetricsEndpointCountsCallsUploadsAndTheQueue) {
+  Stop();
+  Start([](hdmap::server::ServerConfig& c) { c.metrics.listen = "127.0.0.1:0"; });
+  ASSERT_GT(server_->metrics_port(), 0);
+  httplib::Client http("127.0.0.1", server_->metrics_port());
+  auto scrape = [&] {
+    auto r = http.Get("/metrics");
+    EXPECT_TRUE(r) << "no answer from /metrics";
+    if (!r) return std::string();
+    EXPECT_EQ(r->status, 200);
+    EXPECT_NE(r->get_header_value("Content-Type").find("text/plain; version=0.0.4"), std::string::npos);
+    return r->body;
+  };
+  // The value of one sample line ("name{labels} value"), or -1 when absent.
+  auto value = [](const std::string& page, const std::string& sample) {
+    const size_t at = page.find("\n" + sample + " ");
+    if (at == std::string::npos) return -1.0;
+    return std::stod(page.substr(at + sample.size() + 2));
+  };
+  const std::string before = scrape();
+  EXPECT_NE(before.find("# TYPE hdmap_rpc_duration_seconds histogram"), std::string::npos) << before;
+  EXPECT_EQ(value(before, "hdmap_store_up"), 1.0);
+  EXPECT_EQ(value(before, R"(hdmap_jobs{state="queued"})"), 0.0);
+
+  CreateMapWithBase();
+  EXPECT_EQ(admin_->GetMapInfo("nope").status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(admin_->GetMapInfo("nope").status().code(), StatusCode::kNotFound);
+  const std::string job = UploadedJob();
+  ASSERT_FALSE(job.empty());
+  const uint64_t log_bytes = std::filesystem::file_size(LogPath("drive-1"));
+  v1::GetTileRequest gt;
+  gt.set_map_id("city");
+  gt.mutable_key()->set_ix(0);
+  gt.mutable_key()->set_iy(0);
+  ASSERT_TRUE(reader_->GetTile(gt).ok());
+  ASSERT_TRUE(reader_->GetTile(gt).ok());  // the second from the cache
+
+  const std::string after = scrape();
+  EXPECT_EQ(value(after, R"(hdmap_rpc_requests_total{method="CreateMap",code="OK"})"), 1.0) << after;
+  EXPECT_EQ(value(after, R"(hdmap_rpc_requests_total{method="GetMapInfo",code="NOT_FOUND"})"), 2.0);
+  EXPECT_EQ(value(after, R"(hdmap_rpc_requests_total{method="GetTile",code="OK"})"), 2.0);
+  EXPECT_EQ(value(after, R"(hdmap_rpc_duration_seconds_count{method="GetMapInfo"})"), 2.0);
+  EXPECT_EQ(value(after, R"(hdmap_rpc_duration_seconds_bucket{method="GetMapInfo",le="+Inf"})"), 2.0);
+  EXPECT_EQ(value(after, "hdmap_upload_bytes_total"), static_cast<double>(log_bytes));
+  EXPECT_EQ(value(after, R"(hdmap_jobs{state="queued"})"), 1.0);
+  EXPECT_GE(value(after, "hdmap_jobs_oldest_queued_age_seconds"), 0.0);
+  EXPECT_EQ(value(after, R"(hdmap_map_version{map="city"})"), 1.0);
+  EXPECT_EQ(value(after, "hdmap_tile_cache_hits_total"), 1.0);
+  EXPECT_GE(value(after, "hdmap_tile_cache_misses_total"), 1.0);
+  EXPECT_EQ(value(after, "hdmap_upload_resumes_total"), 0.0);
+
+  // A resumed upload counts as one.
+  const std::string log2 = LogPath("drive-2");
+  t::WriteDriveLog(log2, t::LogHeader("drive-2", "veh-7", "city"), 5, 200);
+  hdmap::storage::UploadRequest ur;
+  ur.log_id = "drive-2";
+  ur.vehicle_id = "veh-7";
+  ur.map_id = "city";
+  ur.size_bytes = std::filesystem::file_size(log2);
+  ur.sha256_hex = hdmap::digest::Sha256Hex(t::ReadFileBytes(log2));
+  auto open = stores_.logs->BeginUpload(ur);  // an upload another stream began
+  ASSERT_TRUE(open.ok()) << open.status().ToString();
+  {  // a stream that resumes it (begin with its upload id), then hangs up
+    auto channel =
+        grpc::CreateChannel("127.0.0.1:" + std::to_string(server_->port()), grpc::InsecureChannelCredentials());
+    auto stub = v1::MapService::NewStub(channel);
+    grpc::ClientContext ctx;
+    ctx.AddMetadata("authorization", "Bearer " + t::kVehicleToken);
+    auto stream = stub->UploadDriveLog(&ctx);
+    v1::UploadDriveLogRequest begin;
+    begin.mutable_begin()->set_upload_id(open->upload_id);
+    ASSERT_TRUE(stream->Write(begin));
+    v1::UploadDriveLogResponse resp;
+    ASSERT_TRUE(stream->Read(&resp));
+    EXPECT_EQ(resp.upload_id(), open->upload_id);
+    stream->WritesDone();
+    EXPECT_TRUE(stream->Finish().ok());
+  }
+  EXPECT_EQ(value(scrape(), "hdmap_upload_resumes_total"), 1.0);
 }
 
 TEST_F(ServiceTest, WatchTilesStreamsCommitsInTheRegion) {

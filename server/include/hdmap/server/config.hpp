@@ -118,6 +118,13 @@ struct WorkersConfig {
   workers::PipelineConfig pipeline;
 };
 
+/// `metrics`: the Prometheus endpoint (GET /metrics, text format; docs/operations.md).
+struct MetricsConfig {
+  /// host:port of its HTTP listener ("" = off, the default; port 0 picks one). It takes no token:
+  /// bind it where only the monitoring network reaches.
+  std::string listen;
+};
+
 struct ServerConfig {
   std::string listen_address = "127.0.0.1:50051";  ///< host:port; port 0 picks a free port
   int worker_threads = 8;                          ///< threads for blocking storage work, [1, 256]
@@ -131,6 +138,7 @@ struct ServerConfig {
   UploadsConfig uploads;
   WatchConfig watch;
   WorkersConfig workers;
+  MetricsConfig metrics;
 };
 
 /// Parses YAML text (`source` names it in messages). Errors: INVALID_ARGUMENT naming the key.

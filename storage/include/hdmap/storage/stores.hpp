@@ -337,9 +337,17 @@ struct JobFilter {
   std::optional<std::pair<int64_t, std::string>> after;
 };
 
+/// The queue at a glance (what monitoring samples).
+struct JobQueueStats {
+  uint64_t queued = 0, running = 0;
+  int64_t oldest_queued_created_ns = 0;  ///< 0 when nothing is queued
+};
+
 class JobQueue {
  public:
   virtual ~JobQueue() = default;
+  /// Counts of queued and running jobs and the oldest queued job's creation time (one query).
+  virtual Result<JobQueueStats> Stats() = 0;
   /// Idempotent per (map_id, kind, log_id, target_id): a second call returns the existing job
   /// (whatever its state), so a crash between CommitUpload and SetUploadJob never creates a
   /// second job, nor a repeated review or revert request a second apply. Errors: NOT_FOUND
