@@ -8,6 +8,7 @@ server:
   shutdown_grace_ms: 10000       # SIGTERM: in-flight calls get this long [0, 600000]
   log_level: info                # trace | debug | info | warn | error | off
   tile_cache_bytes: 268435456    # LRU of served tile blobs [0 (off), 68719476736]
+  health_probe_ms: 5000          # health is NOT_SERVING while a store read fails; probed this often [100, 600000]
 
 storage:
   backend: embedded              # embedded: SQLite (WAL) in root | postgres: PostgreSQL (a fleet)

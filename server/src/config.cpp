@@ -147,6 +147,7 @@ Status ValidateServerConfig(const ServerConfig& c) {
     return KeyError("server.log_level", "'" + c.log_level + "' is not one of trace, debug, info, warn, error, off");
   }
   HDMAP_RETURN_IF_ERROR(range("server.tile_cache_bytes", c.tile_cache_bytes, uint64_t{0}, uint64_t{64} << 30));
+  HDMAP_RETURN_IF_ERROR(range("server.health_probe_ms", c.health_probe_ms, int64_t{100}, int64_t{600000}));
   HDMAP_RETURN_IF_ERROR(range("storage.busy_timeout_ms", c.storage.busy_timeout_ms, int64_t{1}, int64_t{600000}));
   HDMAP_RETURN_IF_ERROR(range("storage.database_connections", c.storage.database_connections, 1, 256));
   HDMAP_RETURN_IF_ERROR(
@@ -232,8 +233,12 @@ Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::st
                }},
               {"log_level",
                [&](const YAML::Node& v, const std::string& kk) { return ReadString(v, kk, &c.log_level); }},
-              {"tile_cache_bytes", [&](const YAML::Node& v, const std::string& kk) {
+              {"tile_cache_bytes",
+               [&](const YAML::Node& v, const std::string& kk) {
                  return ReadInt<uint64_t>(v, kk, 0, kU64Max, &c.tile_cache_bytes);
+               }},
+              {"health_probe_ms", [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadInt<int64_t>(v, kk, 0, kI64Max, &c.health_probe_ms);
                }}});
        }},
       {"storage",

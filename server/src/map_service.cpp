@@ -158,6 +158,22 @@ grpc::Status ServiceContext::LogFinish(const CallLog& call, const Status& s) con
   return ToGrpcStatus(s);
 }
 
+void ServiceContext::ProbeStore() {
+  if (!stores || !health) return;
+  const Status s = stores->jobs->Stats().status();
+  const bool ok = s.ok();
+  std::lock_guard<std::mutex> lock(health_mu);
+  if (ok == store_healthy || stopping.load()) return;
+  store_healthy = ok;
+  health->SetServingStatus(ok);
+  health->SetServingStatus("hdmap.v1.MapService", ok);
+  if (ok) {
+    log->info("event=store_available health=SERVING");
+  } else {
+    log->error("event=store_unavailable health=NOT_SERVING error=\"{}\"", s.message());
+  }
+}
+
 std::string ServiceContext::RenderMetrics() const {
   std::vector<GaugeFamily> g;
   g.push_back({"hdmap_build_info", "The running hdmapd's version (value 1).", "gauge", {{{{"version", kVersion}}, 1}}});
@@ -723,6 +739,7 @@ struct MapServer::State {
   std::shared_ptr<std::function<void()>> sweep_keepalive;  // the periodic upload-expiry task
   std::vector<std::unique_ptr<workers::Worker>> workers;   // in-process job workers
   std::unique_ptr<MetricsEndpoint> metrics;                // GET /metrics (metrics.listen)
+  std::shared_ptr<std::function<void()>> probe_keepalive;  // the periodic store health probe
   std::mutex shutdown_mu;
   bool shut_down = false;
 };
@@ -820,6 +837,18 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
   auto* health = s->state_->server->GetHealthCheckService();
   health->SetServingStatus(true);
   health->SetServingStatus("hdmap.v1.MapService", true);
+  ctx.health = health;
+  if (ctx.stores) {  // the store probe reschedules itself until the executor stops
+    ServiceContext* c = &ctx;
+    const auto every = std::chrono::milliseconds(config.health_probe_ms);
+    auto probe = std::make_shared<std::function<void()>>();
+    *probe = [c, every, weak = std::weak_ptr<std::function<void()>>(probe)]() {
+      c->ProbeStore();
+      if (auto self = weak.lock(); self && !c->stopping.load()) c->executor->PostAfter(every, *self);
+    };
+    s->state_->probe_keepalive = probe;
+    ctx.executor->PostAfter(every, *probe);
+  }
   if (ctx.stores) {
     ServiceContext* c = &ctx;
     const auto interval = std::chrono::seconds(config.uploads.sweep_interval_s);
@@ -866,9 +895,11 @@ void MapServer::Shutdown(int64_t deadline_ms) {
   if (deadline_ms < 0) deadline_ms = ctx.config.shutdown_grace_ms;
   if (state_->server) {
     ctx.log->info("event=shutdown_begin grace_ms={}", deadline_ms);
-    auto* health = state_->server->GetHealthCheckService();
-    health->SetServingStatus(false);
-    ctx.stopping.store(true);
+    {
+      std::lock_guard<std::mutex> health_lock(ctx.health_mu);
+      state_->server->GetHealthCheckService()->SetServingStatus(false);
+      ctx.stopping.store(true);
+    }
     ctx.StopStreams();
     state_->server->Shutdown(std::chrono::system_clock::now() + std::chrono::milliseconds(deadline_ms));
     state_->server->Wait();

@@ -8,6 +8,7 @@
 #pragma once
 
 #include <grpcpp/grpcpp.h>
+#include <grpcpp/health_check_service_interface.h>
 #include <spdlog/spdlog.h>
 
 #include <atomic>
@@ -107,6 +108,14 @@ struct ServiceContext {
   std::mutex looks_mu;
   std::vector<std::shared_ptr<PendingLook>> looks;  // Guarded by looks_mu
   uint64_t feed_subscription = 0;
+  /// The gRPC health service (set once the server listens): ProbeStore flips it.
+  grpc::HealthCheckServiceInterface* health = nullptr;
+  std::mutex health_mu;       // orders the probe's flips against shutdown's NOT_SERVING
+  bool store_healthy = true;  // Guarded by health_mu
+  /// Reads the store once (the queue's counts); on a change of outcome sets the health service
+  /// NOT_SERVING / SERVING (both "" and hdmap.v1.MapService) and logs event=store_unavailable /
+  /// store_available. Never after shutdown began.
+  void ProbeStore();
 
   // --- helpers used by every handler ---
   /// Request id, peer, and the x-request-id initial metadata.

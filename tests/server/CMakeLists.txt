@@ -7,7 +7,7 @@ hdmap_add_test(server_unit_test
 target_include_directories(server_unit_test PRIVATE ${PROJECT_SOURCE_DIR}/server/src)
 
 hdmap_add_test(server_integration_test
-  SOURCES service_test.cpp auth_matrix_test.cpp tls_test.cpp
+  SOURCES service_test.cpp auth_matrix_test.cpp tls_test.cpp health_test.cpp
   DEPS hdmap::server hdmap::client hdmap::storage hdmap::logio hdmap::codec hdmap::proto_grpc ZLIB::ZLIB
        PkgConfig::HTTPLIB hdmap::digest
   LABELS integration)

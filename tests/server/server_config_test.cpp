@@ -39,6 +39,7 @@ TEST(ServerConfig, ExampleFileLoadsWithDocumentedValues) {
   EXPECT_EQ(c->uploads.checkpoint_interval_bytes, d.uploads.checkpoint_interval_bytes);
   EXPECT_EQ(c->watch.poll_interval_ms, d.watch.poll_interval_ms);
   EXPECT_EQ(c->metrics.listen, d.metrics.listen);
+  EXPECT_EQ(c->health_probe_ms, d.health_probe_ms);
   EXPECT_EQ(c->workers.threads, d.workers.threads);
   EXPECT_EQ(c->workers.concurrency, d.workers.concurrency);
   EXPECT_EQ(c->workers.lease_ms, d.workers.lease_ms);
@@ -202,6 +203,7 @@ TEST(ServerConfig, OutOfRangeAndWrongTypesFailNamingTheKey) {
       {"server:\n  worker_threads: 0\n", "server.worker_threads"},
       {"server:\n  worker_threads: many\n", "server.worker_threads"},
       {"server:\n  worker_threads: 1.5\n", "server.worker_threads"},
+      {"server:\n  health_probe_ms: 10\n", "server.health_probe_ms"},
       {"limits:\n  max_points_per_frame: -3\n", "limits.max_points_per_frame"},
       {"uploads:\n  expire_after_s: 0\n", "uploads.expire_after_s"},
       {"watch:\n  poll_interval_ms: 5\n", "watch.poll_interval_ms"},

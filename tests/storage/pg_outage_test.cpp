@@ -6,7 +6,6 @@
 // bytes hash right, the queue leases. A restart between two calls costs no failed call at all
 // (dead pooled sessions are replaced at the start of the next transaction).
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <cstdlib>
 #include <fstream>
@@ -14,6 +13,7 @@
 #include <vector>
 
 #include "store_test_util.hpp"
+#include "testing/pg_server.hpp"
 
 namespace hdmap::storage {
 namespace {
@@ -21,26 +21,7 @@ namespace {
 using testing::MakeWrite;
 using testing::TestMap;
 
-class PgServer {
- public:
-  PgServer() : dir_("/tmp/hdmap-pg-outage-" + std::to_string(::getpid())) { ok_ = Run("start"); }
-  ~PgServer() { (void)Run("stop"); }
-  bool Run(const std::string& cmd) {
-    const std::string line = std::string(HDMAP_SOURCE_DIR) + "/tools/pg-test.sh " + cmd + " " + dir_ + " >/dev/null";
-    return std::system(line.c_str()) == 0;
-  }
-  bool ok() const { return ok_; }
-  std::string url() const {
-    std::ifstream f(dir_ + "/url");
-    std::string u;
-    std::getline(f, u);
-    return u;
-  }
-
- private:
-  std::string dir_;
-  bool ok_ = false;
-};
+using PgServer = ::hdmap::testing::PgServer;
 
 JobCommit OneTile(const std::string& job, unsigned seed) {
   JobCommit c;

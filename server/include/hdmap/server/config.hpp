@@ -131,6 +131,9 @@ struct ServerConfig {
   int64_t shutdown_grace_ms = 10000;               ///< SIGTERM: in-flight calls get this long, [0, 600000]
   std::string log_level = "info";                  ///< trace, debug, info, warn, error, off
   uint64_t tile_cache_bytes = 256ull << 20;        ///< LRU of served tile blobs, [0 (off), 64 GiB]
+  /// The health service reads the store this often and reports NOT_SERVING while it cannot,
+  /// [100, 600000].
+  int64_t health_probe_ms = 5000;
   StorageConfig storage;
   AuthConfig auth;
   TlsConfig tls;
