@@ -14,7 +14,7 @@ endif()
 # hdmapctl: one file per subcommand group (docs/cli.md). May link what its subcommands need.
 hdmap_add_executable(hdmapctl
   SOURCES hdmapctl/main.cpp hdmapctl/server_cmd.cpp hdmapctl/register_cmd.cpp hdmapctl/sim_cmd.cpp
-    hdmapctl/import_cmd.cpp hdmapctl/map_cmd.cpp hdmapctl/map_push_cmd.cpp
+    hdmapctl/import_cmd.cpp hdmapctl/map_cmd.cpp hdmapctl/map_push_cmd.cpp hdmapctl/map_server_cmd.cpp
     hdmapctl/service_common.cpp hdmapctl/upload_cmd.cpp hdmapctl/jobs_cmd.cpp hdmapctl/tiles_cmd.cpp
     hdmapctl/tile_file_cmd.cpp
     hdmapctl/changes_cmd.cpp hdmapctl/changes_score_cmd.cpp hdmapctl/health_cmd.cpp hdmapctl/pipeline_cmd.cpp

@@ -209,7 +209,8 @@ int RunInfo(const std::string& dir, const GlobalOptions& g) {
 }  // namespace
 
 void AddMapCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
-  auto* map = app.add_subcommand("map", "build, export and describe map directories");
+  auto* map =
+      app.add_subcommand("map", "map directories (build, export, info, push) and the server's maps (list, get)");
   map->require_subcommand(1);
 
   auto b = std::make_shared<BuildFlags>();
@@ -273,6 +274,7 @@ void AddMapCommands(CLI::App& app, GlobalOptions& g, int* exit_code) {
   ic->callback([dir, &g, exit_code] { *exit_code = RunInfo(*dir, g); });
 
   AddMapPushCommand(map, g, exit_code);
+  AddMapServerCommands(map, g, exit_code);
 }
 
 }  // namespace hdmap::cli

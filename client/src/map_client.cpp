@@ -212,6 +212,18 @@ Result<MapInfo> MapClient::CreateMap(const CreateMapRequest& request) {
   return resp.map();
 }
 
+Result<std::vector<MapInfo>> MapClient::ListMaps() {
+  std::vector<MapInfo> out;
+  ListMapsRequest req;
+  while (true) {
+    ListMapsResponse resp;
+    HDMAP_UNARY(ListMaps, req, resp);
+    for (auto& m : *resp.mutable_maps()) out.push_back(std::move(m));
+    if (resp.next_page_token().empty()) return out;
+    req.set_page_token(resp.next_page_token());
+  }
+}
+
 Result<MapInfo> MapClient::GetMapInfo(const std::string& map_id) {
   GetMapInfoRequest req;
   req.set_map_id(map_id);

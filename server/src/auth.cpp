@@ -127,6 +127,8 @@ const char* RpcName(Rpc rpc) {
       return "CreateMap";
     case Rpc::kGetMapInfo:
       return "GetMapInfo";
+    case Rpc::kListMaps:
+      return "ListMaps";
     case Rpc::kUpdateMapSettings:
       return "UpdateMapSettings";
     case Rpc::kImportBaseMap:
@@ -171,6 +173,7 @@ bool RoleAllows(Role role, Rpc rpc) {
     case Rpc::kImportBaseMap:
       return false;
     case Rpc::kGetMapInfo:
+    case Rpc::kListMaps:
     case Rpc::kListTiles:
     case Rpc::kGetTile:
     case Rpc::kFetchUpdatedTiles:

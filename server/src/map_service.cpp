@@ -6,6 +6,7 @@
 #include <spdlog/sinks/stdout_sinks.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -363,6 +364,35 @@ class MapServiceImpl final : public MapService::CallbackService {
     return Unary(ctx, Rpc::kGetMapInfo, [this, req, resp](const Principal&) -> Status {
       HDMAP_ASSIGN_OR_RETURN(storage::MapInfo m, c_->GetMap(req->map_id(), "map_id"));
       HDMAP_ASSIGN_OR_RETURN(*resp->mutable_map(), c_->MapToProto(m));
+      return Status::Ok();
+    });
+  }
+
+  grpc::ServerUnaryReactor* ListMaps(grpc::CallbackServerContext* ctx, const ListMapsRequest* req,
+                                     ListMapsResponse* resp) override {
+    return Unary(ctx, Rpc::kListMaps, [this, req, resp](const Principal&) -> Status {
+      HDMAP_RETURN_IF_ERROR(c_->RequireStore());
+      const uint32_t page = PageSize(req->page_size(), 0, 100, 1000);
+      std::string after;
+      if (!req->page_token().empty()) {
+        HDMAP_ASSIGN_OR_RETURN(auto cursor, DecodePageToken(req->page_token(), "ListMaps", *req, 1));
+        after = cursor[0];
+      }
+      HDMAP_ASSIGN_OR_RETURN(std::vector<storage::MapInfo> maps, c_->stores->tiles->ListMaps());
+      std::sort(maps.begin(), maps.end(),
+                [](const storage::MapInfo& a, const storage::MapInfo& b) { return a.map_id < b.map_id; });
+      std::vector<storage::MapInfo> out;
+      for (auto& m : maps) {
+        if (!after.empty() && m.map_id <= after) continue;
+        out.push_back(std::move(m));
+        if (out.size() > page) break;
+      }
+      EndPage(&out, page, [&](const storage::MapInfo& m) {
+        resp->set_next_page_token(EncodePageToken("ListMaps", *req, {m.map_id}));
+      });
+      for (const auto& m : out) {
+        HDMAP_ASSIGN_OR_RETURN(*resp->add_maps(), c_->MapToProto(m));
+      }
       return Status::Ok();
     });
   }

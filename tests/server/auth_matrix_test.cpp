@@ -91,6 +91,7 @@ class AuthMatrix : public ::testing::Test {
         {"CreateMap", false, false, false, true,
          [](MapClient& c, int i) { return c.CreateMap(t::MapRequest("m-" + std::to_string(i))).status(); }},
         {"GetMapInfo", false, true, true, true, [](MapClient& c, int) { return c.GetMapInfo("city").status(); }},
+        {"ListMaps", false, true, true, true, [](MapClient& c, int) { return c.ListMaps().status(); }},
         {"UpdateMapSettings", false, false, false, true,
          [](MapClient& c, int) {
            v1::MapSettings s;

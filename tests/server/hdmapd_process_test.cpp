@@ -160,6 +160,18 @@ TEST(HdmapdProcess, CliAgainstTheRealServer) {
 
   auto jobs = Cli(veh + "--json jobs list", dir.path());
   ASSERT_EQ(jobs.exit_code, 0) << jobs.err;
+  // The server's maps.
+  const std::string as_reader = "HDMAP_SERVER=" + addr + " HDMAP_TOKEN=" + t::kReaderToken + " @@";
+  auto maps = Cli(as_reader + "map list --json", dir.path());
+  ASSERT_EQ(maps.exit_code, 0) << maps.err;
+  ASSERT_EQ(maps.Json()["maps"].size(), 1u);
+  EXPECT_EQ(maps.Json()["maps"][0]["map_id"], "city");
+  auto one = Cli(as_reader + "map get city", dir.path());
+  ASSERT_EQ(one.exit_code, 0) << one.err;
+  EXPECT_EQ(one.out.rfind("city", 0), 0u) << one.out;
+  auto none = Cli(as_reader + "map get nope", dir.path());
+  EXPECT_NE(none.exit_code, 0);
+  EXPECT_NE(none.err.find("NOT_FOUND"), std::string::npos) << none.err;
   // Global flags anywhere on the line, kubectl-style: the same answer.
   auto jobs_flag_last = Cli(veh + "jobs list --json --timeout 5", dir.path());
   ASSERT_EQ(jobs_flag_last.exit_code, 0) << jobs_flag_last.err;

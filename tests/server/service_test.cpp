@@ -642,6 +642,27 @@ TEST_F(ServiceTest, ListCallsPageByKeysetAndTokensPinTheirListing) {
     EXPECT_EQ(ids, want);
   }
 
+  {  // ListMaps: sorted by id, paged
+    ASSERT_TRUE(admin_->CreateMap(t::MapRequest("z-map")).ok());
+    ASSERT_TRUE(admin_->CreateMap(t::MapRequest("a-map")).ok());
+    v1::ListMapsRequest lm;
+    lm.set_page_size(2);
+    v1::ListMapsResponse first, second;
+    ASSERT_TRUE(call(&Stub::ListMaps, lm, &first).ok());
+    ASSERT_EQ(first.maps_size(), 2);
+    EXPECT_EQ(first.maps(0).map_id(), "a-map");
+    EXPECT_EQ(first.maps(1).map_id(), "city");
+    EXPECT_EQ(first.maps(1).map_version(), pinned + 1);
+    lm.set_page_token(first.next_page_token());
+    ASSERT_TRUE(call(&Stub::ListMaps, lm, &second).ok());
+    ASSERT_EQ(second.maps_size(), 1);
+    EXPECT_EQ(second.maps(0).map_id(), "z-map");
+    EXPECT_TRUE(second.next_page_token().empty());
+    auto maps = reader_->ListMaps();
+    ASSERT_TRUE(maps.ok()) << maps.status().ToString();
+    EXPECT_EQ(maps->size(), 3u);
+  }
+
   // The client library pages through: everything with limit 0, `limit` items otherwise.
   v1::ListJobsRequest cj;
   cj.set_map_id("city");

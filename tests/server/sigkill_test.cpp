@@ -73,8 +73,8 @@ TEST(Sigkill, NothingAcknowledgedIsLost) {
   std::mutex mu;
   std::string acked_upload;
   uint64_t acked_bytes = 0;
-  uint64_t completed_bytes = 0;                // logs fully uploaded
-  std::atomic<uint64_t> progress{0};           // completed_bytes + acked bytes of the current log
+  uint64_t completed_bytes = 0;       // logs fully uploaded
+  std::atomic<uint64_t> progress{0};  // completed_bytes + acked bytes of the current log
   std::vector<std::string> uploaded_jobs;
   std::set<std::string> imports_ok;
   std::atomic<bool> uploads_done{false};

@@ -106,6 +106,8 @@ class MapClient {
   // ---- maps
   Result<hdmap::v1::MapInfo> CreateMap(const hdmap::v1::CreateMapRequest& request);
   Result<hdmap::v1::MapInfo> GetMapInfo(const std::string& map_id);
+  /// Every map, sorted by id (pages through ListMaps).
+  Result<std::vector<hdmap::v1::MapInfo>> ListMaps();
   Result<hdmap::v1::MapInfo> UpdateMapSettings(const std::string& map_id, const hdmap::v1::MapSettings& settings);
   /// Streams tiles: `next` fills one ImportTile and returns true, or returns false at the end.
   Result<hdmap::v1::ImportBaseMapResponse> ImportBaseMap(

@@ -61,6 +61,7 @@ class TokenStore {
 enum class Rpc {
   kCreateMap,
   kGetMapInfo,
+  kListMaps,
   kUpdateMapSettings,
   kImportBaseMap,
   kUploadDriveLog,
@@ -78,7 +79,7 @@ enum class Rpc {
   kReviewChange,
   kRevertJob,
 };
-inline constexpr int kNumRpcs = 18;
+inline constexpr int kNumRpcs = 19;
 const char* RpcName(Rpc rpc);
 /// Whether `role` may call `rpc` at all (ownership checks, e.g. a vehicle's own jobs, come on
 /// top in the handlers).

@@ -1,0 +1,68 @@
+// hdmapctl map list | get: the server's maps (ListMaps, GetMapInfo). Usage in docs/cli.md.
+#include <iomanip>
+#include <iostream>
+
+#include "map_push_cmd.hpp"
+#include "service_common.hpp"
+
+namespace hdmap::cli {
+namespace {
+
+const char* PolicyName(hdmap::v1::ReviewPolicy p) {
+  switch (p) {
+    case hdmap::v1::REVIEW_POLICY_AUTO_MERGE:
+      return "auto_merge";
+    case hdmap::v1::REVIEW_POLICY_REVIEW:
+      return "review";
+    default:
+      return "unspecified";
+  }
+}
+
+void PrintMap(const hdmap::v1::MapInfo& m) {
+  std::cout << std::left << std::setw(24) << m.map_id() << std::right << " v" << std::left << std::setw(8)
+            << m.map_version() << std::right << " tiles " << m.tile_layout().tile_size_m() << " m  policy "
+            << PolicyName(m.settings().review_policy()) << "  K " << m.settings().confirmations_k() << "\n";
+}
+
+int RunList(const GlobalOptions& g) {
+  auto client = ConnectService(g);
+  if (!client.ok()) return Fail(client.status());
+  auto maps = (*client)->ListMaps();
+  if (!maps.ok()) return Fail(maps.status());
+  if (g.json) {
+    nlohmann::json a = nlohmann::json::array();
+    for (const auto& m : *maps) a.push_back(ProtoToJson(m));
+    PrintJson({{"maps", a}});
+    return kExitOk;
+  }
+  if (maps->empty()) std::cout << "no maps\n";
+  for (const auto& m : *maps) PrintMap(m);
+  return kExitOk;
+}
+
+int RunGet(const std::string& map_id, const GlobalOptions& g) {
+  auto client = ConnectService(g);
+  if (!client.ok()) return Fail(client.status());
+  auto m = (*client)->GetMapInfo(map_id);
+  if (!m.ok()) return Fail(m.status());
+  if (g.json) {
+    PrintJson({{"map", ProtoToJson(*m)}});
+    return kExitOk;
+  }
+  PrintMap(*m);
+  return kExitOk;
+}
+
+}  // namespace
+
+void AddMapServerCommands(CLI::App* map, GlobalOptions& g, int* exit_code) {
+  auto* list = map->add_subcommand("list", "the server's maps, sorted by id\n  example: hdmapctl map list --json");
+  list->callback([&g, exit_code] { *exit_code = RunList(g); });
+  auto id = std::make_shared<std::string>();
+  auto* get = map->add_subcommand("get", "one of the server's maps\n  example: hdmapctl map get city");
+  get->add_option("MAP", *id, "map id")->required();
+  get->callback([id, &g, exit_code] { *exit_code = RunGet(*id, g); });
+}
+
+}  // namespace hdmap::cli
