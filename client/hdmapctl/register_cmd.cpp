@@ -15,7 +15,7 @@ namespace {
 struct RegisterOptions {
   std::string source, target, init, init_file, method = "ndt", bin_fields = "auto";
   double source_voxel = 0.5, target_voxel = 0.2;
-  std::vector<double> resolutions = {1.0};
+  std::vector<double> resolutions = {3.0, 1.0};  // docs/ndt.md: as accurate as 1 m alone, 2-3x faster
   int neighbors = 7, threads = 1;
 };
 

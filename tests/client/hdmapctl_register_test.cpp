@@ -54,6 +54,23 @@ TEST_F(RegisterCli, JsonResultRecoversTheTransform) {
   EXPECT_GT(j["points_used"].get<int>(), 1000);
 }
 
+// The default is the documented best: the 3 m -> 1 m pyramid, not one 1 m level.
+TEST_F(RegisterCli, DefaultResolutionsAreTheThreeThenOneMetrePyramid) {
+  const std::string base = "--json register --source " + dir_.path() + "/source.pcd --target " + dir_.path() +
+                           "/target.pcd --source-voxel 0.2 --target-voxel 0.1";
+  const CliRun d = Hdmapctl(base, dir_.path());
+  const CliRun pyramid = Hdmapctl(base + " --resolution 3 1", dir_.path());
+  const CliRun one = Hdmapctl(base + " --resolution 1", dir_.path());
+  ASSERT_EQ(d.exit_code, 0) << d.err;
+  ASSERT_EQ(pyramid.exit_code, 0) << pyramid.err;
+  ASSERT_EQ(one.exit_code, 0) << one.err;
+  const auto jd = nlohmann::json::parse(d.out), jp = nlohmann::json::parse(pyramid.out),
+             j1 = nlohmann::json::parse(one.out);
+  EXPECT_EQ(jd["transform"], jp["transform"]);
+  EXPECT_EQ(jd["iterations"], jp["iterations"]);
+  EXPECT_NE(jd["transform"], j1["transform"]) << "one 1 m level gives other digits (it is not the default)";
+}
+
 TEST_F(RegisterCli, InitFromFlagsAndFromAMatrixFileAgree) {
   std::ofstream(dir_.path() + "/init.txt") << "# identity\n1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n";
   const std::string base = "--json register --source " + dir_.path() + "/source.pcd --target " + dir_.path() +
