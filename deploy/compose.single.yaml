@@ -5,7 +5,6 @@
 # docker-compose -f deploy/compose.single.yaml config -q (deploy/compose.yaml is the fleet stack)
 # Tokens: put the hashed tokens file (docs/api.md "Roles and tokens") at deploy/tokens.yaml
 # (`echo -n "$TOKEN" | hdmapd --hash-token` prints a hash).
-version: "3.8"
 
 services:
   hdmapd:

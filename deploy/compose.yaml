@@ -6,7 +6,6 @@
 # hdmapd-a and hdmapd-b listen on 127.0.0.1:50051 and :50052 only (put a gRPC load balancer or
 # TLS in front to serve other hosts). Secrets are files under /run/secrets, never environment
 # values or config keys, never logged. Validate without an engine: deploy/validate-compose.sh.
-version: "3.8"
 
 x-hdmap: &hdmap
   image: hdmap/hdmapd:0.1.0
