@@ -735,8 +735,20 @@ TEST_P(TileStoreTest, CommitsAndJobChangesWakeTheChangeFeed) {
   ur.sha256_hex = testing::Sha256Of(bytes);
   auto up = stores_.logs->BeginUpload(ur);
   ASSERT_TRUE(up.ok()) << up.status().ToString();
+  // On PostgreSQL this store's own LISTEN session also hears the NOTIFYs of the job changes
+  // above, asynchronously: let them arrive before counting, then give a chunk's (wrong) wake
+  // the same time to show up.
+  auto settle = [](std::atomic<int>& n) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    for (int last = -1; n.load() != last && std::chrono::steady_clock::now() < deadline;) {
+      last = n.load();
+      std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    }
+  };
+  if (other) settle(here);
   const int before_chunk = here.load();
   ASSERT_TRUE(stores_.logs->AppendChunk(up->upload_id, 0, bytes).ok());
+  if (other) std::this_thread::sleep_for(std::chrono::milliseconds(300));
   EXPECT_EQ(here.load(), before_chunk);
   stores_.changes->Unsubscribe(sub);
   if (other) other->changes->Unsubscribe(other_sub);
