@@ -5,12 +5,6 @@ hdmap_add_library(hdmap_client
   PUBLIC_DEPS hdmap::core hdmap::proto
   PRIVATE_DEPS hdmap::proto_grpc hdmap::codec hdmap::logformat hdmap::digest nlohmann_json::nlohmann_json)
 
-# libcairo2-dev (pkg-config cairo): `hdmapctl changes render` draws its PNG with it.
-pkg_check_modules(CAIRO QUIET IMPORTED_TARGET cairo)
-if(NOT CAIRO_FOUND)
-  message(FATAL_ERROR "hdmap: cairo not found. Install the Debian package 'libcairo2-dev'.")
-endif()
-
 # hdmapctl: one file per subcommand group (docs/cli.md). May link what its subcommands need.
 hdmap_add_executable(hdmapctl
   SOURCES hdmapctl/main.cpp hdmapctl/server_cmd.cpp hdmapctl/register_cmd.cpp hdmapctl/sim_cmd.cpp

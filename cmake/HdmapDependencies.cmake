@@ -41,6 +41,11 @@ pkg_check_modules(HTTPLIB QUIET IMPORTED_TARGET cpp-httplib)
 if(NOT HTTPLIB_FOUND)
   message(FATAL_ERROR "hdmap: cpp-httplib not found. Install the Debian package 'libcpp-httplib-dev'.")
 endif()
+# libcairo2-dev (pkg-config cairo): `hdmapctl changes render` and the review page's tile rasters.
+pkg_check_modules(CAIRO QUIET IMPORTED_TARGET cairo)
+if(NOT CAIRO_FOUND)
+  message(FATAL_ERROR "hdmap: cairo not found. Install the Debian package 'libcairo2-dev'.")
+endif()
 # PCL: only tools/ and tests (PCD/PLY io, the PCL NDT baseline). VTK would drag in Qt and MPI.
 set(CMAKE_DISABLE_FIND_PACKAGE_VTK ON)
 find_package(PCL 1.13 QUIET COMPONENTS common filters kdtree search registration io)

@@ -25,7 +25,7 @@ ENV DEBIAN_FRONTEND=noninteractive
 RUN apt-get update -qq \
  && apt-get install -y -qq --no-install-recommends \
       libgrpc++1.51 libprotobuf32 libopenvdb10.0 libtbb12 libdraco7 libgeographiclib23 \
-      libspdlog1.10 libfmt9 libyaml-cpp0.7 libsqlite3-0 libpq5 libcurl4 libssl3 libxxhash0 zlib1g libcpp-httplib0.11 ca-certificates \
+      libspdlog1.10 libfmt9 libyaml-cpp0.7 libsqlite3-0 libpq5 libcurl4 libssl3 libxxhash0 zlib1g libcpp-httplib0.11 libcairo2 ca-certificates \
  && rm -rf /var/lib/apt/lists/* \
  && useradd --system --uid 10001 --home-dir /var/lib/hdmap hdmap \
  && mkdir -p /var/lib/hdmap /etc/hdmap \
@@ -34,7 +34,7 @@ COPY --from=build /usr/local/bin/hdmapd /usr/local/bin/hdmap-worker /usr/local/b
 COPY deploy/hdmap.example.yaml /etc/hdmap/hdmap.yaml
 USER hdmap
 VOLUME ["/var/lib/hdmap"]
-EXPOSE 50051
+EXPOSE 50051 8080
 HEALTHCHECK --interval=10s --timeout=5s --start-period=10s --retries=3 \
   CMD ["/usr/local/bin/hdmapd", "--health-check", "127.0.0.1:50051"]
 # SIGTERM: graceful shutdown (streams ended and checkpointed), exit 0.

@@ -186,9 +186,10 @@ bool RoleAllows(Role role, Rpc rpc) {
     case Rpc::kListJobs:
     case Rpc::kWatchJob:
       return role == Role::kVehicle || role == Role::kEngineer;
-    case Rpc::kCancelJob:
     case Rpc::kListChangeReports:
-    case Rpc::kGetChangeReport:
+    case Rpc::kGetChangeReport:  // a reader looks at changes (the review page), an engineer decides
+      return role == Role::kReader || role == Role::kEngineer;
+    case Rpc::kCancelJob:
     case Rpc::kReviewChange:
     case Rpc::kRevertJob:
       return role == Role::kEngineer;

@@ -148,6 +148,11 @@ Status ValidateServerConfig(const ServerConfig& c) {
   }
   HDMAP_RETURN_IF_ERROR(range("server.tile_cache_bytes", c.tile_cache_bytes, uint64_t{0}, uint64_t{64} << 30));
   HDMAP_RETURN_IF_ERROR(range("server.health_probe_ms", c.health_probe_ms, int64_t{100}, int64_t{600000}));
+  HDMAP_RETURN_IF_ERROR(range("http.session_max_age_s", c.http.session_max_age_s, int64_t{60}, int64_t{2592000}));
+  HDMAP_RETURN_IF_ERROR(range("http.raster_cache_bytes", c.http.raster_cache_bytes, uint64_t{0}, uint64_t{16} << 30));
+  if (!c.http.listen.empty() && c.http.listen == c.metrics.listen) {
+    return KeyError("http.listen", "must differ from metrics.listen (the metrics port takes no token)");
+  }
   HDMAP_RETURN_IF_ERROR(range("storage.busy_timeout_ms", c.storage.busy_timeout_ms, int64_t{1}, int64_t{600000}));
   HDMAP_RETURN_IF_ERROR(range("storage.database_connections", c.storage.database_connections, 1, 256));
   HDMAP_RETURN_IF_ERROR(
@@ -358,6 +363,19 @@ Result<ServerConfig> ParseServerConfig(std::string_view yaml_text, const std::st
          return Section(n, k, {{"listen", [&](const YAML::Node& v, const std::string& kk) {
                                   return ReadString(v, kk, &c.metrics.listen);
                                 }}});
+       }},
+      {"http",
+       [&](const YAML::Node& n, const std::string& k) {
+         return Section(
+             n, k,
+             {{"listen", [&](const YAML::Node& v, const std::string& kk) { return ReadString(v, kk, &c.http.listen); }},
+              {"session_max_age_s",
+               [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadInt<int64_t>(v, kk, 60, 2592000, &c.http.session_max_age_s);
+               }},
+              {"raster_cache_bytes", [&](const YAML::Node& v, const std::string& kk) {
+                 return ReadInt<uint64_t>(v, kk, 0, 16ull << 30, &c.http.raster_cache_bytes);
+               }}});
        }},
       {"watch",
        [&](const YAML::Node& n, const std::string& k) {

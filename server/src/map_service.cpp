@@ -20,6 +20,7 @@
 #include "page_token.hpp"
 #include "projection.hpp"
 #include "service.hpp"
+#include "web_server.hpp"
 
 namespace hdmap::server {
 
@@ -769,6 +770,7 @@ struct MapServer::State {
   std::shared_ptr<std::function<void()>> sweep_keepalive;  // the periodic upload-expiry task
   std::vector<std::unique_ptr<workers::Worker>> workers;   // in-process job workers
   std::unique_ptr<MetricsEndpoint> metrics;                // GET /metrics (metrics.listen)
+  std::unique_ptr<WebServer> web;                          // the review page (http.listen)
   std::shared_ptr<std::function<void()>> probe_keepalive;  // the periodic store health probe
   std::mutex shutdown_mu;
   bool shut_down = false;
@@ -864,6 +866,31 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
     s->state_->metrics = std::move(*endpoint);
     ctx.log->info("event=metrics_listening port={}", s->state_->metrics->port());
   }
+  if (!config.http.listen.empty()) {
+    WebOptions wo;
+    wo.http = config.http;
+    wo.cert_file = config.tls.cert_file;
+    wo.key_file = config.tls.key_file;
+    wo.auth_enabled = config.auth.enabled;
+    grpc::ChannelArguments args;
+    args.SetMaxReceiveMessageSize(-1);
+    wo.channel = s->state_->server->InProcessChannel(args);
+    const ServiceContext* c = &ctx;
+    wo.authenticate = [c](const std::string& token) -> Result<Principal> {
+      if (!c->tokens) return Status(StatusCode::kUnauthenticated, "this server has no API tokens configured");
+      return c->tokens->Authenticate(token);
+    };
+    auto web = WebServer::Start(std::move(wo));
+    if (!web.ok()) {
+      if (s->state_->metrics) s->state_->metrics->Stop();
+      s->state_->server->Shutdown();
+      ctx.executor->Stop();
+      return web.status();
+    }
+    s->state_->web = std::move(*web);
+    ctx.log->info("event=http_listening port={} tls={}", s->state_->web->port(),
+                  config.tls.cert_file.empty() ? "off" : "on");
+  }
   auto* health = s->state_->server->GetHealthCheckService();
   health->SetServingStatus(true);
   health->SetServingStatus("hdmap.v1.MapService", true);
@@ -915,6 +942,7 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
 MapServer::~MapServer() { Shutdown(); }
 
 int MapServer::metrics_port() const { return state_ && state_->metrics ? state_->metrics->port() : 0; }
+int MapServer::http_port() const { return state_ && state_->web ? state_->web->port() : 0; }
 
 void MapServer::Shutdown(int64_t deadline_ms) {
   if (!state_) return;
@@ -931,6 +959,7 @@ void MapServer::Shutdown(int64_t deadline_ms) {
       ctx.stopping.store(true);
     }
     ctx.StopStreams();
+    if (state_->web) state_->web->Stop();  // its requests call the gRPC service: before it stops
     state_->server->Shutdown(std::chrono::system_clock::now() + std::chrono::milliseconds(deadline_ms));
     state_->server->Wait();
     state_->server.reset();

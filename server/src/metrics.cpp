@@ -121,11 +121,10 @@ struct MetricsEndpoint::Impl {
   int port = 0;
 };
 
-Result<std::unique_ptr<MetricsEndpoint>> MetricsEndpoint::Start(const std::string& listen,
-                                                                std::function<std::string()> render) {
+Result<std::pair<std::string, int>> ParseListen(const std::string& listen, const std::string& key) {
   const size_t colon = listen.rfind(':');
   if (colon == std::string::npos || colon == 0 || colon + 1 == listen.size()) {
-    return Status::InvalidArgument("metrics.listen: expected host:port, got '" + listen + "'");
+    return Status::InvalidArgument(key + ": expected host:port, got '" + listen + "'");
   }
   std::string host = listen.substr(0, colon);
   if (host.size() > 2 && host.front() == '[' && host.back() == ']') host = host.substr(1, host.size() - 2);
@@ -135,8 +134,15 @@ Result<std::unique_ptr<MetricsEndpoint>> MetricsEndpoint::Start(const std::strin
     port = std::stoi(listen.substr(colon + 1), &used);
     if (used != listen.size() - colon - 1 || port < 0 || port > 65535) throw std::out_of_range("port");
   } catch (const std::exception&) {
-    return Status::InvalidArgument("metrics.listen: bad port in '" + listen + "'");
+    return Status::InvalidArgument(key + ": bad port in '" + listen + "'");
   }
+  return std::make_pair(host, port);
+}
+
+Result<std::unique_ptr<MetricsEndpoint>> MetricsEndpoint::Start(const std::string& listen,
+                                                                std::function<std::string()> render) {
+  HDMAP_ASSIGN_OR_RETURN(auto host_port, ParseListen(listen, "metrics.listen"));
+  const auto& [host, port] = host_port;
   auto impl = std::make_unique<Impl>();
   impl->http.Get("/metrics", [render](const httplib::Request&, httplib::Response& res) {
     res.set_content(render(), "text/plain; version=0.0.4; charset=utf-8");

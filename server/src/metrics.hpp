@@ -57,6 +57,10 @@ class RpcMetrics {
   uint64_t upload_bytes_ = 0, upload_resumes_ = 0;
 };
 
+/// "host:port" (IPv6 hosts in brackets; port 0 = any) of an HTTP listener configured under `key`.
+/// Errors: INVALID_ARGUMENT naming `key`.
+Result<std::pair<std::string, int>> ParseListen(const std::string& listen, const std::string& key);
+
 /// A minimal HTTP server for GET /metrics (cpp-httplib, its own thread pool).
 class MetricsEndpoint {
  public:

@@ -142,13 +142,13 @@ class AuthMatrix : public ::testing::Test {
            r.set_since_map_version(1);
            return c.WatchTiles(r, [](const v1::TileEvent&) { return false; });
          }},
-        {"ListChangeReports", false, true, false, true,
+        {"ListChangeReports", false, true, true, true,
          [](MapClient& c, int) {
            v1::ListChangeReportsRequest r;
            r.set_map_id("city");
            return c.ListChangeReports(r).status();
          }},
-        {"GetChangeReport", false, true, false, true,
+        {"GetChangeReport", false, true, true, true,
          [](MapClient& c, int) {
            v1::GetChangeReportRequest r;
            r.set_map_id("city");

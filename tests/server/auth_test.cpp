@@ -64,11 +64,14 @@ TEST(Auth, BearerTokenParsing) {
 }
 
 TEST(Auth, RoleMatrixFollowsTheDocumentedRoles) {
-  // docs/api.md "Roles": admin everything; reader map info + tiles; vehicle uploads + own jobs.
+  // docs/api.md "Roles": admin everything; reader map info, tiles and change regions (to look, not
+  // review); vehicle uploads + own jobs.
   for (int i = 0; i < kNumRpcs; ++i) EXPECT_TRUE(RoleAllows(Role::kAdmin, static_cast<Rpc>(i))) << i;
   EXPECT_TRUE(RoleAllows(Role::kReader, Rpc::kGetTile));
   EXPECT_TRUE(RoleAllows(Role::kReader, Rpc::kGetMapInfo));
-  EXPECT_FALSE(RoleAllows(Role::kReader, Rpc::kListChangeReports));
+  EXPECT_TRUE(RoleAllows(Role::kReader, Rpc::kListChangeReports));
+  EXPECT_FALSE(RoleAllows(Role::kReader, Rpc::kReviewChange));
+  EXPECT_FALSE(RoleAllows(Role::kReader, Rpc::kListJobs));
   EXPECT_FALSE(RoleAllows(Role::kReader, Rpc::kUploadDriveLog));
   EXPECT_TRUE(RoleAllows(Role::kVehicle, Rpc::kUploadDriveLog));
   EXPECT_TRUE(RoleAllows(Role::kVehicle, Rpc::kWatchJob));

@@ -125,6 +125,15 @@ struct MetricsConfig {
   std::string listen;
 };
 
+/// `http`: the map engineer's review page and its JSON API (docs/review.md), on its own port.
+struct HttpConfig {
+  /// host:port of its HTTP listener ("" = off, the default; port 0 picks one). Behind the same
+  /// tokens and roles as the gRPC port; HTTPS with tls.cert_file/key_file when TLS is configured.
+  std::string listen;
+  int64_t session_max_age_s = 43200;          ///< the login cookie's lifetime (s), [60, 2592000]
+  uint64_t raster_cache_bytes = 64ull << 20;  ///< LRU of rendered tile rasters (PNG), [0 (off), 16 GiB]
+};
+
 struct ServerConfig {
   std::string listen_address = "127.0.0.1:50051";  ///< host:port; port 0 picks a free port
   int worker_threads = 8;                          ///< threads for blocking storage work, [1, 256]
@@ -142,6 +151,7 @@ struct ServerConfig {
   WatchConfig watch;
   WorkersConfig workers;
   MetricsConfig metrics;
+  HttpConfig http;
 };
 
 /// Parses YAML text (`source` names it in messages). Errors: INVALID_ARGUMENT naming the key.

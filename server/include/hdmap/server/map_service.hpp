@@ -49,6 +49,8 @@ class MapServer {
   int port() const { return port_; }
   /// The bound port of the metrics endpoint (0 when metrics.listen is empty).
   int metrics_port() const;
+  /// The bound port of the review page and its JSON API (0 when http.listen is empty).
+  int http_port() const;
   /// Graceful shutdown: health NOT_SERVING, new calls refused, streams ended with UNAVAILABLE
   /// after their current message (uploads checkpointed), in-flight calls get `deadline_ms`
   /// (-1: config.shutdown_grace_ms), then the pool drains. Idempotent.
