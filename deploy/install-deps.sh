@@ -13,8 +13,22 @@ for p in "${pkgs[@]}"; do
     missing+=("$p")
   fi
 done
+# npm: Debian's nodejs has it as a package of its own; NodeSource's nodejs (which conflicts with
+# that package) ships it inside.
+if ! command -v npm >/dev/null 2>&1 && ! printf '%s\n' "${missing[@]}" | grep -qx npm; then missing+=(npm); fi
+
+# The review page's browser test drives Chromium with playwright-core (tests/web, lockfile there).
+npm_ci() {
+  local web="$here/../tests/web"
+  if [ -f "$web/package-lock.json" ] && [ ! -d "$web/node_modules/playwright-core" ]; then
+    echo "install-deps: npm ci in tests/web"
+    (cd "$web" && npm ci --no-audit --no-fund --loglevel=error)
+  fi
+}
+
 if [ ${#missing[@]} -eq 0 ]; then
   echo "install-deps: all ${#pkgs[@]} packages present"
+  npm_ci
   exit 0
 fi
 
@@ -28,3 +42,4 @@ echo "install-deps: installing ${#missing[@]} packages: ${missing[*]}"
 $SUDO apt-get update -qq
 DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
 echo "install-deps: done"
+npm_ci

@@ -21,7 +21,7 @@ set_tests_properties(s3_start PROPERTIES FIXTURES_SETUP "s3;services" LABELS "un
 set_tests_properties(s3_stop PROPERTIES FIXTURES_CLEANUP "s3;services" LABELS "unit")
 # Tests that need both require the fixture "services" (one word: a list would not survive
 # gtest_discover_tests' PROPERTIES).
-foreach(area smoke layering core geo codec storage server client tools import workers fuzz e2e)
+foreach(area smoke layering core geo codec storage server client tools import workers fuzz e2e web)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${area}/CMakeLists.txt)
     add_subdirectory(${area})
   endif()

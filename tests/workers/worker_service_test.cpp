@@ -21,6 +21,7 @@
 #include "testing/pg_database.hpp"
 #include "testing/s3_server.hpp"
 #include "testing/server_process.hpp"
+#include "testing/sim_service.hpp"
 #include "testing/tcp_proxy.hpp"
 
 namespace hdmap::workers {
@@ -28,112 +29,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
-Status SimulateTo(const tools::sim::SimConfig& cfg, const std::string& path) {
-  return tools::sim::SimulateToLog(cfg, path).status();
-}
-
-// A real MapServer on 127.0.0.1 over a fresh embedded store with `threads` in-process workers,
-// holding map "svc" imported from a base map built from a simulated drive (as `hdmapctl map
-// build` does); `drive` is a simulated drive of the changed world over the same route.
-struct Service {
-  std::string dir;
-  std::unique_ptr<server::MapServer> server;
-  std::unique_ptr<client::MapClient> client;
-  uint64_t base_version = 0;
-  std::string drive_log;
-};
-
-// With `database_url`, metadata in PostgreSQL; with `s3_yaml` (a `storage.s3` section's body,
-// indented), tile blobs in that bucket.
-void StartService(const std::string& name, int threads, Service* svc, const std::string& database_url = "",
-                  const std::string& s3_yaml = "") {
-  svc->dir = fs::temp_directory_path() / ("hdmap-" + name + "-" + std::to_string(::getpid()));
-  const std::string& dir = svc->dir;
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  tools::sim::SimConfig base;
-  base.seed = 9;
-  base.route.length_m = 80;
-  base.route.margin_m = 50;
-  base.lidar.beams = 32;
-  base.threads = 2;
-  base.map_id = "svc";
-  base.log_true_poses = true;
-  ASSERT_TRUE(SimulateTo(base, dir + "/base.hdlog").ok());
-  tools::MapBuildConfig mb;
-  mb.pose_source = tools::PoseSource::kLog;
-  mb.projector = core::ProjectorInfo{};
-  mb.projector->projector_type = core::ProjectorType::kLocalCartesian;
-  mb.projector->map_origin = {base.origin.latitude_deg, base.origin.longitude_deg, base.origin.height_m};
-  mb.min_range_m = 2.0;
-  mb.voxel_m = 0.1;
-  mb.sync = false;
-  ASSERT_TRUE(tools::BuildMapFromLog(dir + "/base.hdlog", dir + "/basemap", mb).ok());
-
-  server::ServerConfig sc;
-  sc.listen_address = "127.0.0.1:0";
-  sc.storage.root = dir + "/store";
-  sc.storage.fsync = false;
-  sc.storage.database_url = database_url;
-  if (!database_url.empty()) sc.storage.backend = server::StorageBackend::kPostgres;
-  if (!s3_yaml.empty()) {
-    auto parsed = server::ParseServerConfig("storage:\n  s3:\n" + s3_yaml);
-    ASSERT_TRUE(parsed.ok()) << parsed.status().ToString();
-    sc.storage.s3 = parsed->storage.s3;
-  }
-  sc.auth.enabled = false;
-  sc.log_level = "warn";
-  sc.workers.threads = threads;
-  sc.workers.pipeline_threads = 2;
-  auto server = server::MapServer::Start(sc);
-  ASSERT_TRUE(server.ok()) << server.status().ToString();
-  svc->server = std::move(*server);
-  svc->client = client::MapClient::Connect("127.0.0.1:" + std::to_string(svc->server->port()));
-
-  hdmap::v1::CreateMapRequest req;
-  req.set_map_id("svc");
-  req.mutable_projection()->set_projector_type(hdmap::v1::PROJECTOR_LOCAL_CARTESIAN);
-  req.mutable_projection()->set_origin_latitude_deg(base.origin.latitude_deg);
-  req.mutable_projection()->set_origin_longitude_deg(base.origin.longitude_deg);
-  req.mutable_projection()->set_origin_altitude_m(base.origin.height_m);
-  req.mutable_settings()->set_confirmations_k(1);
-  ASSERT_TRUE(svc->client->CreateMap(req).ok());
-  auto mapdir = tools::MapDir::Open(dir + "/basemap");
-  ASSERT_TRUE(mapdir.ok());
-  std::vector<std::string> blobs;
-  for (const auto& e : mapdir->tiles()) {
-    codec::EncodeOptions eo;
-    eo.map_id = "svc";
-    blobs.push_back(codec::EncodeTile(mapdir->LoadTile(e.key).value(), eo).value());
-  }
-  auto imported = svc->client->ImportBaseMap("svc", "base", false, blobs);
-  ASSERT_TRUE(imported.ok()) << imported.status().ToString();
-  svc->base_version = imported->map_version();
-
-  tools::sim::SimConfig drive = base;
-  drive.log_true_poses = false;
-  drive.scenario = {.changed = true, .dynamic = true};
-  drive.drive_seed = 19;
-  svc->drive_log = dir + "/drive.hdlog";
-  ASSERT_TRUE(SimulateTo(drive, svc->drive_log).ok());
-}
-
-// Polls the job until it ends (or `until` says stop) or the deadline passes.
-hdmap::v1::Job WaitForJob(client::MapClient& c, const std::string& job_id, std::chrono::seconds timeout,
-                          const std::function<bool(const hdmap::v1::Job&)>& until = nullptr) {
-  hdmap::v1::Job job;
-  const auto deadline = std::chrono::steady_clock::now() + timeout;
-  while (std::chrono::steady_clock::now() < deadline) {
-    auto j = c.GetJob(job_id);
-    EXPECT_TRUE(j.ok()) << j.status().ToString();
-    if (!j.ok()) break;
-    job = *j;
-    if (job.state() == hdmap::v1::JOB_SUCCEEDED || job.state() == hdmap::v1::JOB_FAILED) break;
-    if (until && until(job)) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-  }
-  return job;
-}
+using testing::Service;
+using testing::StartService;
+using testing::WaitForJob;
 
 TEST(WorkerService, HdmapdProcessesAnUploadedLogWithItsOwnWorker) {
   Service svc;

@@ -1,0 +1,145 @@
+// The review page in headless Chromium, as a map engineer uses it. Run by
+// tests/web/review_page_test.cpp against a live hdmapd (a simulated base map and a processed
+// drive); exits non-zero with the failed expectation. Environment:
+//   HDMAP_URL, HDMAP_ENGINEER_TOKEN, HDMAP_READER_TOKEN, HDMAP_REGIONS (how many regions the map
+//   has), HDMAP_JOB (the drive's job id), HDMAP_COMMENT (the review comment to write),
+//   HDMAP_SCREENSHOT (a PNG path, optional), CHROMIUM (default /usr/bin/chromium).
+import { chromium } from 'playwright-core';
+
+const env = (k, d) => {
+  const v = process.env[k] ?? d;
+  if (v === undefined) throw new Error(`missing environment variable ${k}`);
+  return v;
+};
+const url = env('HDMAP_URL');
+const regions = Number(env('HDMAP_REGIONS'));
+const jobId = env('HDMAP_JOB');
+const comment = env('HDMAP_COMMENT');
+let step = 'start';
+const expect = (cond, what) => {
+  if (!cond) throw new Error(`${step}: expected ${what}`);
+};
+const log = (...a) => console.log(`[${step}]`, ...a);
+
+const browser = await chromium.launch({ executablePath: env('CHROMIUM', '/usr/bin/chromium'), args: ['--no-sandbox'] });
+try {
+  const context = await browser.newContext({ viewport: { width: 1280, height: 800 } });
+  const page = await context.newPage();
+  const consoleErrors = [];
+  page.on('pageerror', (e) => consoleErrors.push(String(e)));
+
+  step = 'login form';
+  await page.goto(url);
+  await page.waitForSelector('#login:not([hidden])');
+  await page.fill('#token', 'not-a-token');
+  await page.click('#login-form button');
+  await page.waitForFunction(() => document.querySelector('#login-error').textContent.length > 0);
+  log('bad token:', await page.textContent('#login-error'));
+  expect(!(await page.isHidden('#login')), 'the login form to stay after a bad token');
+  await page.fill('#token', env('HDMAP_ENGINEER_TOKEN'));
+  await page.click('#login-form button');
+  await page.waitForSelector('#login', { state: 'hidden' });
+  expect((await page.textContent('#who')).includes('(engineer)'), 'the engineer to be signed in');
+  const cookies = await context.cookies();
+  const session = cookies.find((c) => c.name === 'hdmap_session');
+  expect(session && session.httpOnly && session.sameSite === 'Strict', 'an HttpOnly SameSite=Strict session cookie');
+  expect(!page.url().includes(env('HDMAP_ENGINEER_TOKEN')), 'no token in the URL');
+
+  step = 'regions listed and drawn';
+  await page.waitForFunction((n) => document.querySelectorAll('#regions li').length === n, regions, { timeout: 10000 });
+  const drawn = await page.locator('path.leaflet-interactive').count();
+  log(`${regions} regions listed, ${drawn} drawn`);
+  expect(drawn === regions, `${regions} region outlines on the map, got ${drawn}`);
+
+  step = 'tile rasters';
+  await page.waitForFunction(() => {
+    const imgs = [...document.querySelectorAll('img.tile-raster')];
+    return imgs.length > 0 && imgs.every((i) => i.complete) && imgs.some((i) => i.naturalWidth === 256);
+  }, null, { timeout: 10000 });
+  log(await page.locator('img.tile-raster').count(), 'tile rasters shown');
+
+  step = 'keyboard: next region';
+  await page.keyboard.press('j');
+  await page.waitForSelector('#detail:not([hidden])');
+  const firstId = await page.getAttribute('#regions li.selected', 'data-region');
+  expect(firstId && page.url().includes('region=' + encodeURIComponent(firstId)), 'the URL to hold the selected region');
+  expect((await page.textContent('#detail h3')).includes(firstId), 'the detail of the selected region');
+  const latlon = await page.textContent('#detail dl');
+  expect(/lat\/lon-?\d+\.\d{7}, -?\d+\.\d{7}/.test(latlon), 'lat/lon in the detail');
+
+  step = 'filter by type';
+  const types = await page.$$eval('#regions li', (lis) => lis.map((li) => li.children[1].textContent.split(' ')[0]));
+  const someType = types[0];
+  const value = { added: 'CHANGE_ADDED', removed: 'CHANGE_REMOVED', changed: 'CHANGE_CHANGED' }[someType];
+  await page.selectOption('#filters select[name=type]', value);
+  const expected = types.filter((t) => t === someType).length;
+  await page.waitForFunction((n) => document.querySelectorAll('#regions li').length === n, expected);
+  const shown = await page.$$eval('#regions li', (lis) => lis.map((li) => li.children[1].textContent.split(' ')[0]));
+  expect(shown.every((t) => t === someType), `only ${someType} regions, got ${shown}`);
+  expect(page.url().includes('type=' + value), 'the URL to hold the filter');
+  await page.selectOption('#filters select[name=type]', '');
+  await page.waitForFunction((n) => document.querySelectorAll('#regions li').length === n, regions);
+
+  step = 'GeoJSON download';
+  const href = await page.getAttribute('#geojson', 'href');
+  const fc = await page.evaluate(async (h) => (await fetch(h)).json(), href);
+  expect(fc.type === 'FeatureCollection' && fc.features.length === regions, `${regions} GeoJSON features`);
+  const [lon, lat] = fc.features[0].geometry.coordinates[0][0];
+  expect(Math.abs(lat) <= 90 && Math.abs(lon) <= 180 && lat !== 0, 'WGS84 coordinates');
+
+  step = 'accept with a comment';
+  await page.click(`#regions li[data-region="${firstId}"]`);
+  await page.fill('#comment', comment);
+  await page.click('#detail h3');  // focus leaves the text box: shortcuts work again
+  await page.keyboard.press('a');
+  await page.waitForFunction(() => document.querySelector('#review-result')?.textContent.startsWith('Accepted'));
+  log(await page.textContent('#review-result'));
+  expect((await page.textContent('#detail dl')).includes(comment), 'the comment in the detail');
+  expect(await page.isDisabled('#accept'), 'no second review');
+
+  step = 'a shared link restores the view';
+  const link = page.url();
+  const page2 = await context.newPage();
+  await page2.goto(link);
+  await page2.waitForSelector('#detail:not([hidden])');
+  expect((await page2.textContent('#detail h3')).includes(firstId), 'the linked region selected');
+  expect((await page2.textContent('#detail dl')).includes('accepted'), 'its review shown as accepted');
+  await page2.close();
+
+  step = 'jobs view';
+  await page.click('#tabs button[data-tab=jobs]');
+  await page.waitForSelector(`#jobs li[data-job="${jobId}"]`);
+  expect((await page.textContent(`#jobs li[data-job="${jobId}"]`)).includes('succeeded'), 'the drive job succeeded');
+  await page.click(`#jobs li[data-job="${jobId}"]`);
+  await page.waitForSelector('#job-detail:not([hidden])');
+  const jobText = await page.textContent('#job-detail');
+  expect(/\d+ accepted, \d+ rejected of \d+/.test(jobText), 'frames accepted/rejected in the job detail');
+  if (process.env.HDMAP_SCREENSHOT) {
+    await page.click('#tabs button[data-tab=regions]');
+    await page.screenshot({ path: process.env.HDMAP_SCREENSHOT });
+  }
+
+  step = 'sign out, sign in as a reader';
+  await page.click('#logout');
+  await page.waitForSelector('#login:not([hidden])');
+  await page.fill('#token', env('HDMAP_READER_TOKEN'));
+  await page.click('#login-form button');
+  await page.waitForSelector('#login', { state: 'hidden' });
+  await page.waitForFunction((n) => document.querySelectorAll('#regions li').length === n, regions);
+  await page.keyboard.press('j');
+  await page.waitForSelector('#detail:not([hidden])');
+  const pending = await page.$$eval('#regions li', (lis) => lis.filter((li) => li.textContent.includes('pending')).length);
+  expect(await page.isDisabled('#accept') && await page.isDisabled('#reject'), 'a reader cannot review');
+  expect(pending === regions - 1, `${regions - 1} regions still pending, got ${pending}`);
+
+  step = 'an expired session';
+  await context.clearCookies();
+  await page.selectOption('#filters select[name=review]', 'REVIEW_PENDING');
+  await page.waitForSelector('#login:not([hidden])');
+
+  step = 'page errors';
+  expect(consoleErrors.length === 0, `no script errors, got ${consoleErrors}`);
+  console.log('review page: all steps passed');
+} finally {
+  await browser.close();
+}
