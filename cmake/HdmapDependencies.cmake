@@ -53,6 +53,8 @@ if(NOT PCL_FOUND)
   message(FATAL_ERROR "hdmap: PCL 1.13 not found. Install the Debian package 'libpcl-dev'.")
 endif()
 if(HDMAP_BUILD_TESTS)
+  # GDAL/OGR (what QGIS reads GeoJSON with): the review page's GeoJSON export is read back by it.
+  hdmap_find(GDAL libgdal-dev CONFIG)
   hdmap_find(GTest "libgtest-dev libgmock-dev" CONFIG)
 endif()
 if(HDMAP_BUILD_BENCH)

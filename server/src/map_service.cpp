@@ -118,6 +118,12 @@ CallLog ServiceContext::StartCall(grpc::CallbackServerContext* ctx, const char* 
   }
   c.request_id = ok ? id : RandomId();
   c.peer = ctx->peer();
+  // The review page's HTTP adapter calls in process (no network peer) and names its own client;
+  // a network caller cannot pass for one.
+  if (c.peer.rfind("ipv4:", 0) != 0 && c.peer.rfind("ipv6:", 0) != 0 && c.peer.rfind("unix:", 0) != 0) {
+    const std::string http_peer = Metadata(ctx, "x-hdmap-http-peer");
+    if (!http_peer.empty() && http_peer.size() <= 64) c.peer = "http:" + http_peer;
+  }
   ctx->AddInitialMetadata("x-request-id", c.request_id);
   return c;
 }

@@ -149,6 +149,7 @@ struct WebServer::Impl {
     grpc::ClientContext cctx;
     const std::string token = Token(req);
     if (!token.empty()) cctx.AddMetadata("authorization", "Bearer " + token);
+    cctx.AddMetadata("x-hdmap-http-peer", req.remote_addr + ":" + std::to_string(req.remote_port));
     const std::string rid = req.get_header_value("X-Request-Id");
     if (!rid.empty()) cctx.AddMetadata("x-request-id", rid);
     cctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));

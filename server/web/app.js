@@ -297,8 +297,13 @@ function showDetail() {
     el('p', { id: 'review-result', class: 'muted' }));
   const decided = r.review !== 'REVIEW_PENDING';
   for (const b of d.querySelectorAll('.actions button')) {
-    b.disabled = !canReview() || decided;
-    b.title = !canReview() ? 'your role can look, not review' : decided ? 'already reviewed' : '';
+    b.disabled = decided;
+    b.title = decided ? 'already reviewed' : '';
+  }
+  if (!canReview()) {  // a reader looks; the server refuses ReviewChange to it anyway
+    d.querySelector('.actions').remove();
+    d.querySelector('#comment').remove();
+    d.append(el('p', { class: 'muted', id: 'read-only' }, `Your role (${state.session.role}) can look at changes, not review them.`));
   }
   d.hidden = false;
 }
@@ -315,8 +320,28 @@ async function review(decision) {
     $('#review-result').textContent = res.apply_pending
       ? 'Accepted: an apply job will publish it (see Jobs).' : decision === 'REVIEW_ACCEPT' ? 'Accepted.' : 'Rejected.';
     clearBanner();
-    if (res.apply_pending) refreshJobs();
+    if (res.apply_pending) watchPublish(r.region_id);
   } catch (e) { showError(e); }
+}
+
+// After an accept under the review policy: the apply job publishes the region in a new map
+// version; show it and reload the tiles it changed.
+async function watchPublish(regionId) {
+  const before = BigInt(state.mapInfo.map_version);
+  const deadline = Date.now() + 120000;
+  while (Date.now() < deadline && state.map) {
+    await new Promise((ok) => setTimeout(ok, 1000));
+    try {
+      const info = (await rpc('GetMapInfo', { map_id: state.map })).map;
+      if (BigInt(info.map_version) > before) {
+        state.mapInfo = info;
+        $('#map-version').textContent = `version ${info.map_version}`;
+        await loadTiles();
+        if (state.selected === regionId) $('#review-result').textContent = `Published in map version ${info.map_version}.`;
+        return;
+      }
+    } catch (e) { showError(e); return; }
+  }
 }
 
 function step(delta) {

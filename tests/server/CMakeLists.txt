@@ -9,7 +9,7 @@ target_include_directories(server_unit_test PRIVATE ${PROJECT_SOURCE_DIR}/server
 hdmap_add_test(server_integration_test
   SOURCES service_test.cpp auth_matrix_test.cpp tls_test.cpp health_test.cpp web_test.cpp
   DEPS hdmap::server hdmap::client hdmap::storage hdmap::logio hdmap::codec hdmap::proto_grpc ZLIB::ZLIB
-       PkgConfig::HTTPLIB hdmap::digest nlohmann_json::nlohmann_json
+       PkgConfig::HTTPLIB hdmap::digest nlohmann_json::nlohmann_json GDAL::GDAL
   LABELS integration)
 target_include_directories(server_integration_test PRIVATE ${PROJECT_SOURCE_DIR}/server/src)
 

@@ -8,6 +8,9 @@
 #include "service_fixtures.hpp"
 #include "testing/cli_run.hpp"
 
+// Last: it pulls in <resolv.h>, whose _res macro breaks Eigen headers included after it.
+#include <httplib.h>
+
 namespace {
 
 using hdmap::StatusCode;
@@ -61,6 +64,35 @@ TEST(Tls, SelfSignedCertificate) {
   EXPECT_NE(cli.out.find("\"tls\""), std::string::npos) << cli.out;
   auto cli_plain = t::Hdmapctl("--server " + addr + " server info", dir.path());
   EXPECT_NE(cli_plain.exit_code, 0) << cli_plain.out;
+  (*server)->Shutdown();
+}
+
+// The review page's port speaks HTTPS with the same certificate, and its session cookie is
+// Secure there.
+TEST(Tls, TheReviewPageIsHttpsWithTheServersCertificateAndASecureCookie) {
+  t::TempDir dir;
+  ASSERT_TRUE(MakeSelfSigned(dir.path(), "server")) << "openssl CLI failed";
+  auto config = t::TestConfig(dir.path());
+  config.tls.cert_file = dir.path() + "/server.pem";
+  config.tls.key_file = dir.path() + "/server.key";
+  config.http.listen = "127.0.0.1:0";
+  auto server = hdmap::server::MapServer::Start(config);
+  ASSERT_TRUE(server.ok()) << server.status().ToString();
+  const int port = (*server)->http_port();
+  httplib::SSLClient https("127.0.0.1", port);
+  https.set_ca_cert_path((dir.path() + "/server.pem").c_str());
+  https.enable_server_certificate_verification(true);
+  auto page = https.Get("/");
+  ASSERT_TRUE(page) << "HTTPS error " << static_cast<int>(page.error());
+  EXPECT_EQ(page->status, 200);
+  auto login = https.Post("/api/login", "{\"token\": \"" + t::kEngineerToken + "\"}", "application/json");
+  ASSERT_TRUE(login);
+  EXPECT_EQ(login->status, 200) << login->body;
+  EXPECT_NE(login->get_header_value("Set-Cookie").find("; Secure"), std::string::npos);
+  httplib::Client plain("127.0.0.1", port);
+  plain.set_read_timeout(2, 0);
+  auto refused = plain.Get("/");
+  EXPECT_TRUE(!refused || refused->status != 200) << "no plain HTTP on the HTTPS port";
   (*server)->Shutdown();
 }
 

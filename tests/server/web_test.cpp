@@ -4,9 +4,19 @@
 // are real PNGs of real tiles; GeoJSON is WGS84 through the map's projector.
 #include <gtest/gtest.h>
 
+#include <gdal.h>
+#include <ogr_api.h>
+#include <ogr_srs_api.h>
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <fstream>
 #include <nlohmann/json.hpp>
 
+#include <google/protobuf/descriptor.h>
 #include "hdmap/codec/tile_codec.hpp"
+#include "hdmap/server/auth.hpp"
+#include "hdmap/v1/map_service.pb.h"
 #include "service_fixtures.hpp"
 #include "service_test_fixture.hpp"
 #include "tile_raster.hpp"  // server/src
@@ -254,6 +264,134 @@ TEST_F(WebTest, TileRastersAreCachedPngsAndRegionsExportAsWgs84GeoJson) {
   EXPECT_EQ(json::parse(added->body)["features"][0]["id"], "r-added");
   EXPECT_EQ(http_->Get("/api/v1/maps/city/regions.geojson?type=CHANGE_PURPLE", reader)->status, 400);
   EXPECT_EQ(http_->Get("/api/v1/maps/nowhere/regions.geojson", reader)->status, 404);
+}
+
+// Every route for every caller: the JSON API's methods follow the gRPC role matrix
+// (server/src/auth.cpp, docs/api.md) because they are the gRPC calls; the other routes follow the
+// RPC they make. No token: 401, a role without the right: 403, otherwise neither.
+TEST_F(WebTest, EveryRouteForEveryRoleFollowsTheRoleMatrix) {
+  SeedCity();
+  using hdmap::server::Role;
+  using RpcId = hdmap::server::Rpc;
+  const std::vector<std::pair<std::string, std::optional<Role>>> callers = {{"", std::nullopt},
+                                                                            {t::kVehicleToken, Role::kVehicle},
+                                                                            {t::kReaderToken, Role::kReader},
+                                                                            {t::kEngineerToken, Role::kEngineer},
+                                                                            {t::kAdminToken, Role::kAdmin}};
+  auto rpc_of = [](const std::string& name) -> std::optional<RpcId> {
+    for (int i = 0; i < hdmap::server::kNumRpcs; ++i) {
+      if (name == hdmap::server::RpcName(static_cast<RpcId>(i))) return static_cast<RpcId>(i);
+    }
+    return std::nullopt;
+  };
+  auto expect_role = [&](int status, const std::optional<Role>& role, std::optional<RpcId> rpc,
+                         const std::string& what) {
+    if (!role) {
+      EXPECT_EQ(status, 401) << what << " without a token";
+    } else if (!hdmap::server::RoleAllows(*role, *rpc)) {
+      EXPECT_EQ(status, 403) << what << " as " << hdmap::server::RoleName(*role);
+    } else {
+      EXPECT_NE(status, 401) << what << " as " << hdmap::server::RoleName(*role);
+      EXPECT_NE(status, 403) << what << " as " << hdmap::server::RoleName(*role);
+      EXPECT_NE(status, 0) << what;
+    }
+  };
+  const auto* service = google::protobuf::DescriptorPool::generated_pool()->FindServiceByName("hdmap.v1.MapService");
+  ASSERT_NE(service, nullptr);
+  int unary = 0;
+  for (int m = 0; m < service->method_count(); ++m) {
+    const auto* method = service->method(m);
+    for (const auto& [token, role] : callers) {
+      const auto [status, body] = Rpc(method->name(), json::object(), token);
+      if (method->client_streaming() || method->server_streaming()) {
+        EXPECT_EQ(status, 501) << method->name();
+        continue;
+      }
+      if (method->name() == "GetServerInfo") {  // needs no token
+        EXPECT_EQ(status, 200) << body.dump();
+        continue;
+      }
+      const auto rpc = rpc_of(method->name());
+      ASSERT_TRUE(rpc) << method->name() << " has no entry in the role matrix";
+      expect_role(status, role, rpc, method->name());
+      if (status == 400) {
+        EXPECT_FALSE(body.value("message", "").empty()) << method->name() << ": a 400 names what is wrong";
+      }
+    }
+    if (!method->client_streaming() && !method->server_streaming()) ++unary;
+  }
+  EXPECT_GE(unary, 14);
+  for (const auto& [token, role] : callers) {
+    httplib::Headers h;
+    if (!token.empty()) h.emplace("Authorization", "Bearer " + token);
+    expect_role(http_->Get("/api/v1/maps/city/tiles/0/0/raster.png", h)->status, role, RpcId::kGetTile, "raster");
+    expect_role(http_->Get("/api/v1/maps/city/regions.geojson", h)->status, role, RpcId::kListChangeReports, "geojson");
+    expect_role(http_->Get("/api/v1/maps/city/geo?x=1&y=2", h)->status, role, RpcId::kGetMapInfo, "geo");
+    EXPECT_EQ(http_->Get("/api/session", h)->status, role ? 200 : 401);
+    EXPECT_EQ(http_->Get("/", h)->status, 200) << "the page itself is public; its data is not";
+  }
+}
+
+// The GeoJSON as QGIS reads it: through GDAL/OGR's GeoJSON driver (what QGIS uses), in WGS84,
+// polygons with the region fields as attributes; and valid against the documented schema
+// (tests/server/data/regions.geojson.schema.json, checked with python3-jsonschema).
+TEST_F(WebTest, TheGeoJsonExportOpensInGdalAsWgs84PolygonsAndMatchesItsSchema) {
+  SeedCity();
+  auto res = http_->Get("/api/v1/maps/city/regions.geojson", {{"Authorization", "Bearer " + t::kReaderToken}});
+  ASSERT_TRUE(res);
+  ASSERT_EQ(res->status, 200);
+  const std::string path = dir_.path() + "/regions.geojson";
+  std::ofstream(path) << res->body;
+
+  const std::string schema = std::string(HDMAP_SOURCE_DIR) + "/tests/server/data/regions.geojson.schema.json";
+  const std::string cmd =
+      "/usr/bin/python3 -c 'import json, sys, jsonschema; "
+      "jsonschema.validate(json.load(open(sys.argv[1])), json.load(open(sys.argv[2])))' '" +
+      path + "' '" + schema + "' 2>&1";
+  FILE* p = ::popen(cmd.c_str(), "r");
+  ASSERT_NE(p, nullptr);
+  std::string out;
+  char buf[512];
+  while (size_t n = fread(buf, 1, sizeof buf, p)) out.append(buf, n);
+  const int rc = ::pclose(p);
+  EXPECT_TRUE(WIFEXITED(rc) && WEXITSTATUS(rc) == 0) << out;
+
+  GDALAllRegister();
+  const char* drivers[] = {"GeoJSON", nullptr};
+  GDALDatasetH ds = GDALOpenEx(path.c_str(), GDAL_OF_VECTOR | GDAL_OF_READONLY, drivers, nullptr, nullptr);
+  ASSERT_NE(ds, nullptr) << "GDAL cannot open the export";
+  ASSERT_EQ(GDALDatasetGetLayerCount(ds), 1);
+  OGRLayerH layer = GDALDatasetGetLayer(ds, 0);
+  EXPECT_EQ(OGR_L_GetFeatureCount(layer, 1), 2);
+  OGRSpatialReferenceH srs = OGR_L_GetSpatialRef(layer);
+  ASSERT_NE(srs, nullptr);
+  EXPECT_TRUE(OSRIsGeographic(srs));
+  OGRSpatialReferenceH wgs84 = OSRNewSpatialReference(nullptr);
+  OSRSetWellKnownGeogCS(wgs84, "WGS84");
+  EXPECT_TRUE(OSRIsSameGeogCS(srs, wgs84));
+  OSRDestroySpatialReference(wgs84);
+  OGRFeatureDefnH defn = OGR_L_GetLayerDefn(layer);
+  const int id_field = OGR_FD_GetFieldIndex(defn, "region_id");
+  const int conf_field = OGR_FD_GetFieldIndex(defn, "confidence");
+  ASSERT_GE(id_field, 0);
+  ASSERT_GE(conf_field, 0);
+  std::set<std::string> ids;
+  OGR_L_ResetReading(layer);
+  while (OGRFeatureH f = OGR_L_GetNextFeature(layer)) {
+    ids.insert(OGR_F_GetFieldAsString(f, id_field));
+    OGRGeometryH g = OGR_F_GetGeometryRef(f);
+    EXPECT_EQ(wkbFlatten(OGR_G_GetGeometryType(g)), wkbPolygon);
+    EXPECT_TRUE(OGR_G_IsValid(g));
+    OGREnvelope env;
+    OGR_G_GetEnvelope(g, &env);
+    EXPECT_NEAR(env.MinX, 139.7671, 0.01);  // lon
+    EXPECT_NEAR(env.MinY, 35.6812, 0.01);   // lat
+    EXPECT_GT(env.MaxX, env.MinX);
+    EXPECT_GT(OGR_G_Area(g), 0.0);
+    OGR_F_Destroy(f);
+  }
+  GDALClose(ds);
+  EXPECT_EQ(ids, (std::set<std::string>{"r-added", "r-removed"}));
 }
 
 TEST(TileRaster, ShadesTheCellsAndIsDeterministic) {

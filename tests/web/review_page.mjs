@@ -67,42 +67,53 @@ try {
   const latlon = await page.textContent('#detail dl');
   expect(/lat\/lon-?\d+\.\d{7}, -?\d+\.\d{7}/.test(latlon), 'lat/lon in the detail');
 
-  step = 'filter by type';
-  const types = await page.$$eval('#regions li', (lis) => lis.map((li) => li.children[1].textContent.split(' ')[0]));
-  const someType = types[0];
-  const value = { added: 'CHANGE_ADDED', removed: 'CHANGE_REMOVED', changed: 'CHANGE_CHANGED' }[someType];
-  await page.selectOption('#filters select[name=type]', value);
-  const expected = types.filter((t) => t === someType).length;
-  await page.waitForFunction((n) => document.querySelectorAll('#regions li').length === n, expected);
+  step = 'filter to removed regions';
+  const kinds = await page.$$eval('#regions li', (lis) => lis.map((li) => li.children[1].textContent.split(' ')[0]));
+  const removedCount = kinds.filter((t) => t === 'removed').length;
+  expect(removedCount > 0, 'a removed region in the drive');
+  await page.selectOption('#filters select[name=type]', 'CHANGE_REMOVED');
+  await page.waitForFunction((n) => document.querySelectorAll('#regions li').length === n, removedCount);
   const shown = await page.$$eval('#regions li', (lis) => lis.map((li) => li.children[1].textContent.split(' ')[0]));
-  expect(shown.every((t) => t === someType), `only ${someType} regions, got ${shown}`);
-  expect(page.url().includes('type=' + value), 'the URL to hold the filter');
-  await page.selectOption('#filters select[name=type]', '');
-  await page.waitForFunction((n) => document.querySelectorAll('#regions li').length === n, regions);
+  expect(shown.every((t) => t === 'removed'), `only removed regions, got ${shown}`);
+  expect(page.url().includes('type=CHANGE_REMOVED'), 'the URL to hold the filter');
 
   step = 'GeoJSON download';
   const href = await page.getAttribute('#geojson', 'href');
   const fc = await page.evaluate(async (h) => (await fetch(h)).json(), href);
-  expect(fc.type === 'FeatureCollection' && fc.features.length === regions, `${regions} GeoJSON features`);
+  expect(fc.type === 'FeatureCollection' && fc.features.length === removedCount, `${removedCount} GeoJSON features (the filter's)`);
+  expect(fc.features.every((f) => f.properties.type === 'CHANGE_REMOVED'), 'the filtered regions only');
   const [lon, lat] = fc.features[0].geometry.coordinates[0][0];
   expect(Math.abs(lat) <= 90 && Math.abs(lon) <= 180 && lat !== 0, 'WGS84 coordinates');
 
-  step = 'accept with a comment';
-  await page.click(`#regions li[data-region="${firstId}"]`);
+  step = 'open a removed region, accept it with a comment';
+  const removedId = await page.getAttribute('#regions li', 'data-region');
+  await page.click(`#regions li[data-region="${removedId}"]`);
+  await page.waitForFunction((id) => document.querySelector('#detail h3')?.textContent.includes(id), removedId);
+  const versionBefore = Number((await page.textContent('#map-version')).replace(/\D/g, ''));
+  const rastersBefore = new Set(await page.$$eval('img.tile-raster', (imgs) => imgs.map((i) => i.getAttribute('src'))));
   await page.fill('#comment', comment);
   await page.click('#detail h3');  // focus leaves the text box: shortcuts work again
   await page.keyboard.press('a');
   await page.waitForFunction(() => document.querySelector('#review-result')?.textContent.startsWith('Accepted'));
   log(await page.textContent('#review-result'));
+  expect((await page.textContent(`#regions li[data-region="${removedId}"]`)).includes('accepted'), 'the list to show it accepted');
   expect((await page.textContent('#detail dl')).includes(comment), 'the comment in the detail');
   expect(await page.isDisabled('#accept'), 'no second review');
+
+  step = 'the apply job publishes it: the map version and its tiles advance';
+  await page.waitForFunction((v) => Number(document.querySelector('#map-version').textContent.replace(/\D/g, '')) > v,
+    versionBefore, { timeout: 60000 });
+  await page.waitForFunction((before) => [...document.querySelectorAll('img.tile-raster')].some((i) => !before.includes(i.getAttribute('src'))),
+    [...rastersBefore], { timeout: 10000 });
+  await page.waitForFunction(() => document.querySelector('#review-result')?.textContent.startsWith('Published in map version'));
+  log(await page.textContent('#map-version'), '|', await page.textContent('#review-result'));
 
   step = 'a shared link restores the view';
   const link = page.url();
   const page2 = await context.newPage();
   await page2.goto(link);
   await page2.waitForSelector('#detail:not([hidden])');
-  expect((await page2.textContent('#detail h3')).includes(firstId), 'the linked region selected');
+  expect((await page2.textContent('#detail h3')).includes(removedId), 'the linked region selected');
   expect((await page2.textContent('#detail dl')).includes('accepted'), 'its review shown as accepted');
   await page2.close();
 
@@ -129,8 +140,17 @@ try {
   await page.keyboard.press('j');
   await page.waitForSelector('#detail:not([hidden])');
   const pending = await page.$$eval('#regions li', (lis) => lis.filter((li) => li.textContent.includes('pending')).length);
-  expect(await page.isDisabled('#accept') && await page.isDisabled('#reject'), 'a reader cannot review');
+  expect(await page.locator('#accept').count() === 0 && await page.locator('#reject').count() === 0, 'no review buttons for a reader');
+  expect(await page.isVisible('#read-only'), 'the reader told why');
   expect(pending === regions - 1, `${regions - 1} regions still pending, got ${pending}`);
+  const refused = await page.evaluate(async (id) => {
+    const r = await fetch('/api/v1/ReviewChange', {
+      method: 'POST', headers: { 'Content-Type': 'application/json' },
+      body: JSON.stringify({ map_id: 'svc', region_id: id, decision: 'REVIEW_REJECT' }),
+    });
+    return [r.status, (await r.json()).code];
+  }, await page.getAttribute('#regions li.selected', 'data-region'));
+  expect(refused[0] === 403 && refused[1] === 'PERMISSION_DENIED', `the API to refuse a reader's review, got ${refused}`);
 
   step = 'an expired session';
   await context.clearCookies();

@@ -84,6 +84,17 @@ TEST(ReviewPage, AnEngineerReviewsAProcessedDriveInHeadlessChromium) {
     EXPECT_EQ(r.review_comment(), comment);
   }
   EXPECT_EQ(accepted, 1);
+  v1::ListJobsRequest lj;
+  lj.set_map_id("svc");
+  auto jobs = svc.client->ListJobs(lj);
+  ASSERT_TRUE(jobs.ok()) << jobs.status().ToString();
+  int applied = 0;
+  for (const auto& j : *jobs) {
+    if (j.kind() != v1::JOB_KIND_REVIEW_APPLY) continue;
+    ++applied;
+    EXPECT_EQ(j.state(), v1::JOB_SUCCEEDED) << j.error();
+  }
+  EXPECT_EQ(applied, 1) << "the accepted region's apply job, which the page watched publish";
   svc.server->Shutdown();
   fs::remove_all(svc.dir);
   fs::remove(tokens);
