@@ -62,6 +62,10 @@ watch:
 
 metrics:
   listen: ""                     # Prometheus GET /metrics on host:port ("" = off); no token: keep it internal
+http:                            # the review page and its JSON API (docs/review.md); tokens and roles as gRPC
+  listen: ""                     # host:port ("" = off), HTTPS with the tls section's certificate
+  session_max_age_s: 43200       # the sign-in cookie's lifetime [60, 2592000]
+  raster_cache_bytes: 67108864   # rendered tile rasters kept in memory [0, 17179869184]
 workers:                         # job workers (workers/: register, dynamic, change, publish)
   threads: 1                     # hdmapd's in-process workers [0 (none: hdmap-worker processes), 64]
   concurrency: 1                 # jobs one hdmap-worker process runs at once [1, 64] (hdmapd ignores it)

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # make demo: the main job of hdmap, end to end on this machine, needing nothing from ../shared.
-# Usage: tools/demo.sh BUILD_DIR   (environment: DEMO_LENGTH_M, DEMO_BEAMS, DEMO_SEED, DEMO_KEEP=1)
+# Usage: tools/demo.sh BUILD_DIR   (environment: DEMO_LENGTH_M, DEMO_BEAMS, DEMO_SEED, DEMO_KEEP=1,
+#        DEMO_HTTP=1 to keep hdmapd running at the end for the review page, DEMO_HTTP_PORT)
 #
 #  1. starts hdmapd on an embedded store in a temp folder (auth off: a local demo; one in-process
 #     worker);
@@ -9,7 +10,9 @@
 #  3. simulates a drive of the *changed* world with moving actors and GNSS/INS noise, uploads it
 #     (hdmapctl upload), and follows the processing job (jobs watch);
 #  4. prints the change report scored against the simulator's truth (changes score), renders it
-#     as a PNG (changes render), fetches the updated tiles (tiles fetch), and stops the server.
+#     as a PNG (changes render), fetches the updated tiles (tiles fetch), prints the review page's
+#     URL (docs/review.md; with DEMO_HTTP=1 it waits for Ctrl-C so you can open it), and stops the
+#     server.
 # The last line is a JSON summary.
 set -euo pipefail
 build="${1:-build/release}"
@@ -36,6 +39,8 @@ cat > "$work/hdmap.yaml" <<YAML
 server:
   listen: 127.0.0.1:0
   log_level: warn
+http:
+  listen: 127.0.0.1:${DEMO_HTTP_PORT:-0}
 storage:
   root: $work/store
 auth:
@@ -48,6 +53,8 @@ YAML
 pid=$!
 for _ in $(seq 200); do [ -s "$work/port" ] && break; sleep 0.05; done
 port="$(head -n1 "$work/port" 2>/dev/null || true)"
+for _ in $(seq 100); do grep -q '^http ' "$work/port" && break; sleep 0.05; done
+http_port="$(sed -n 's/^http //p' "$work/port")"
 [ -n "$port" ] || { echo "demo: hdmapd did not start:" >&2; cat "$work/hdmapd.log" >&2; exit 1; }
 ctl() { "$hdmapctl" --server "127.0.0.1:$port" "$@"; }
 step "hdmapd listening on 127.0.0.1:$port (store $work/store)"
@@ -80,6 +87,14 @@ png="$PWD/demo-changes.png"
 ctl changes render "$report" --map "$map" --png "$png"
 step "wrote $png"
 ctl tiles fetch --map "$map" --cache "$work/client-cache"
+
+step "review page: http://127.0.0.1:$http_port/ (the map, its change regions, review, jobs; docs/review.md)"
+if [ "${DEMO_HTTP:-0}" = 1 ]; then
+  step "DEMO_HTTP=1: hdmapd keeps running; open the page, press Ctrl-C (or Enter) to stop"
+  trap 'echo' INT
+  read -r _ || true
+  trap - INT
+fi
 
 kill -TERM "$pid"
 rc=0

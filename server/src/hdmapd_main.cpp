@@ -91,7 +91,8 @@ int main(int argc, char** argv) {
   app.add_option("--data-dir", data_dir, "store directory, overrides storage.root");
   app.add_option("--tokens", tokens, "tokens file, overrides auth.tokens_file");
   app.add_option("--log-level", log_level, "trace|debug|info|warn|error|off, overrides server.log_level");
-  app.add_flag("--print-port", print_port, "print the bound port on stdout once listening");
+  app.add_flag("--print-port", print_port,
+               "print the bound port on stdout once listening (and, with http.listen, a second line 'http PORT')");
   app.add_flag("--hash-token", hash_token, "read a token from stdin, print its SHA-256 for the tokens file, exit");
   app.add_flag("--describe-pipeline", describe_pipeline,
                "print every workers.pipeline setting with its default, range and meaning (Markdown), exit");
@@ -145,6 +146,7 @@ int main(int argc, char** argv) {
   }
   if (print_port) {
     std::printf("%d\n", (*server)->port());
+    if ((*server)->http_port() > 0) std::printf("http %d\n", (*server)->http_port());
     std::fflush(stdout);
   }
   while (!g_stop) std::this_thread::sleep_for(std::chrono::milliseconds(50));

@@ -853,6 +853,8 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerConfig& config, 
   builder.SetMaxSendMessageSize(static_cast<int>(config.limits.max_message_bytes));
   // Clients ping every 20 s during long streams (hdmap_client); accept that, and ping idle
   // clients ourselves so a vanished vehicle's upload stream ends (and is checkpointed).
+  // A second server on a taken port fails instead of silently sharing it (gRPC sets SO_REUSEPORT).
+  builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
   builder.AddChannelArgument(GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS, 10000);
   builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIME_MS, 60000);
   builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, 20000);

@@ -144,6 +144,11 @@ Result<std::unique_ptr<MetricsEndpoint>> MetricsEndpoint::Start(const std::strin
   HDMAP_ASSIGN_OR_RETURN(auto host_port, ParseListen(listen, "metrics.listen"));
   const auto& [host, port] = host_port;
   auto impl = std::make_unique<Impl>();
+  // SO_REUSEADDR only: cpp-httplib's default adds SO_REUSEPORT (a second server would share the port).
+  impl->http.set_socket_options([](int sock) {
+    int yes = 1;
+    ::setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+  });
   impl->http.Get("/metrics", [render](const httplib::Request&, httplib::Response& res) {
     res.set_content(render(), "text/plain; version=0.0.4; charset=utf-8");
   });

@@ -412,6 +412,12 @@ struct WebServer::Impl {
   void Routes() {
     httplib::Server& s = *http;
     s.set_payload_max_length(1 << 20);
+    // SO_REUSEADDR only: cpp-httplib's default adds SO_REUSEPORT, which lets a second hdmapd bind
+    // the same port and silently share its connections.
+    s.set_socket_options([](int sock) {
+      int yes = 1;
+      ::setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+    });
     s.set_post_routing_handler([](const httplib::Request&, httplib::Response& res) {
       res.set_header("X-Content-Type-Options", "nosniff");
       res.set_header("X-Frame-Options", "DENY");

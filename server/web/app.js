@@ -288,8 +288,11 @@ function showDetail() {
       ...row('support', `${r.supporting_frames} looks in ${r.supporting_logs} drive${r.supporting_logs === 1 ? '' : 's'}`),
       ...row('first seen', fmtTime(r.first_seen_ns)),
       ...row('last seen', fmtTime(r.last_seen_ns)),
-      el('dt', {}, 'jobs'), jobs,
+      el('dt', {}, 'drives'), jobs,
       ...(r.reviewer ? row('reviewed by', `${r.reviewer}${r.review_comment ? ': ' + r.review_comment : ''}`) : [])),
+    el('div', { class: 'compare' },
+      el('figure', {}, el('div', { class: 'view', id: 'view-before' }), el('figcaption', { id: 'caption-before' }, 'before the drive')),
+      el('figure', {}, el('div', { class: 'view', id: 'view-after' }), el('figcaption', { id: 'caption-after' }, 'now'))),
     el('textarea', { id: 'comment', placeholder: 'comment (optional)', 'aria-label': 'review comment' }),
     el('div', { class: 'actions' },
       el('button', { type: 'button', class: 'accept', id: 'accept', onclick: () => review('REVIEW_ACCEPT') }, 'Accept (a)'),
@@ -306,6 +309,68 @@ function showDetail() {
     d.append(el('p', { class: 'muted', id: 'read-only' }, `Your role (${state.session.role}) can look at changes, not review them.`));
   }
   d.hidden = false;
+  describeDrives(r, jobs);
+  compareViews(r);
+}
+
+// The region's drives: each job's log, vehicle and time.
+async function describeDrives(r, dd) {
+  const seq = r.region_id;
+  const parts = await Promise.all(r.job_ids.slice(0, 10).map(async (id) => {
+    try {
+      const { job } = await rpc('GetJob', { job_id: id });
+      return { id, text: ` ${job.log_id || job.kind} (${job.vehicle_id || '–'}), ${fmtTime(job.created_ns)}` };
+    } catch (e) { return { id, text: '' }; }  // a reader may not see jobs: the ids stay
+  }));
+  if (state.selected !== seq) return;
+  dd.replaceChildren(...parts.map((p) => el('div', {},
+    el('a', { href: '#', onclick: (ev) => { ev.preventDefault(); showTab('jobs'); showJob(p.id); } }, p.id), p.text)));
+}
+
+// Before / after: the region's surroundings at the map version before its first drive's commit
+// and at the latest version, from the same tile rasters as the map, with the region outlined.
+async function compareViews(r) {
+  const size = state.mapInfo.tile_layout.tile_size_m;
+  const margin = Math.max(5, 0.5 * Math.max(r.bbox_max.x - r.bbox_min.x, r.bbox_max.y - r.bbox_min.y));
+  const view = { x0: r.bbox_min.x - margin, y0: r.bbox_min.y - margin, x1: r.bbox_max.x + margin, y1: r.bbox_max.y + margin };
+  const side = Math.max(view.x1 - view.x0, view.y1 - view.y0);
+  view.x1 = view.x0 + side;
+  view.y1 = view.y0 + side;
+  let before = 0n;
+  try {
+    const { job } = await rpc('GetJob', { job_id: r.job_ids[0] });
+    if (job.result && BigInt(job.result.map_version || 0) > 0n) before = BigInt(job.result.map_version) - 1n;
+  } catch (e) { /* no job access: only "now" */ }
+  const draw = async (id, atVersion) => {
+    const box = $('#' + id);
+    if (!box) return;
+    const px = box.clientWidth / side;  // px per metre
+    const t = await rpc('ListTiles', { map_id: state.map, at_map_version: String(atVersion),
+      region: { map_box: { min_x: view.x0, min_y: view.y0, max_x: view.x1, max_y: view.y1 } }, page_size: 100 });
+    if (state.selected !== r.region_id) return;
+    const imgs = t.tiles.filter((x) => !x.deleted).map((x) => {
+      const ix = x.key.ix || 0, iy = x.key.iy || 0;
+      const img = el('img', { alt: '', src: `/api/v1/maps/${encodeURIComponent(state.map)}/tiles/${ix}/${iy}/raster.png?version=${x.version}` });
+      Object.assign(img.style, { left: (ix * size - view.x0) * px + 'px', top: (view.y1 - (iy + 1) * size) * px + 'px',
+        width: size * px + 'px', height: size * px + 'px' });
+      return img;
+    });
+    const outline = el('div', { class: 'outline t-' + r.type });
+    Object.assign(outline.style, { left: (r.bbox_min.x - view.x0) * px + 'px', top: (view.y1 - r.bbox_max.y) * px + 'px',
+      width: (r.bbox_max.x - r.bbox_min.x) * px + 'px', height: (r.bbox_max.y - r.bbox_min.y) * px + 'px' });
+    box.replaceChildren(...imgs, outline);
+    box.dataset.tiles = String(imgs.length);
+  };
+  try {
+    if (before > 0n) {
+      await draw('view-before', before);
+      $('#caption-before').textContent = `before: map version ${before}`;
+    } else {
+      $('#caption-before').textContent = 'before: not available';
+    }
+    await draw('view-after', 0);
+    $('#caption-after').textContent = `now: map version ${state.mapInfo.map_version}`;
+  } catch (e) { showError(e); }
 }
 
 async function review(decision) {
@@ -337,7 +402,11 @@ async function watchPublish(regionId) {
         state.mapInfo = info;
         $('#map-version').textContent = `version ${info.map_version}`;
         await loadTiles();
-        if (state.selected === regionId) $('#review-result').textContent = `Published in map version ${info.map_version}.`;
+        if (state.selected === regionId) {
+          $('#review-result').textContent = `Published in map version ${info.map_version}.`;
+          const r = current();
+          if (r) compareViews(r);
+        }
         return;
       }
     } catch (e) { showError(e); return; }

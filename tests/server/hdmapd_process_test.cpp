@@ -240,8 +240,10 @@ TEST(HdmapdProcess, CliAgainstTheRealServer) {
   ASSERT_EQ(f2.exit_code, 0) << f2.err;
   EXPECT_EQ(f2.Json()["fetched"], 0) << "nothing newer";
   EXPECT_EQ(f2.Json()["bytes"], 0);
-  // The reader may not see change reports.
-  auto denied = Cli(reader + "changes list --map city", dir.path());
+  // The reader may look at change regions, not at the jobs.
+  auto looked = Cli(reader + "changes list --map city", dir.path());
+  EXPECT_EQ(looked.exit_code, 0) << looked.err;
+  auto denied = Cli(reader + "jobs list --map city", dir.path());
   EXPECT_EQ(denied.exit_code, 4);
   EXPECT_NE(denied.err.find("PERMISSION_DENIED"), std::string::npos) << denied.err;
 

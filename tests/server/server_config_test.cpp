@@ -39,6 +39,9 @@ TEST(ServerConfig, ExampleFileLoadsWithDocumentedValues) {
   EXPECT_EQ(c->uploads.checkpoint_interval_bytes, d.uploads.checkpoint_interval_bytes);
   EXPECT_EQ(c->watch.poll_interval_ms, d.watch.poll_interval_ms);
   EXPECT_EQ(c->metrics.listen, d.metrics.listen);
+  EXPECT_EQ(c->http.listen, d.http.listen);
+  EXPECT_EQ(c->http.session_max_age_s, d.http.session_max_age_s);
+  EXPECT_EQ(c->http.raster_cache_bytes, d.http.raster_cache_bytes);
   EXPECT_EQ(c->health_probe_ms, d.health_probe_ms);
   EXPECT_EQ(c->workers.threads, d.workers.threads);
   EXPECT_EQ(c->workers.concurrency, d.workers.concurrency);
@@ -192,6 +195,16 @@ TEST(ServerConfig, UnknownKeysFailNamingTheKey) {
   auto metrics_typo = ParseServerConfig("metrics:\n  listn: 127.0.0.1:9464\n");
   EXPECT_NE(metrics_typo.status().message().find("metrics.listn"), std::string::npos)
       << metrics_typo.status().ToString();
+  auto http = ParseServerConfig("http:\n  listen: 127.0.0.1:8080\n  session_max_age_s: 600\n");
+  ASSERT_TRUE(http.ok()) << http.status().ToString();
+  EXPECT_EQ(http->http.listen, "127.0.0.1:8080");
+  EXPECT_EQ(http->http.session_max_age_s, 600);
+  auto short_session = ParseServerConfig("http:\n  session_max_age_s: 5\n");
+  EXPECT_NE(short_session.status().message().find("http.session_max_age_s"), std::string::npos)
+      << short_session.status().ToString();
+  auto shared = ParseServerConfig("http:\n  listen: 0.0.0.0:9000\nmetrics:\n  listen: 0.0.0.0:9000\n");
+  EXPECT_NE(shared.status().message().find("must differ from metrics.listen"), std::string::npos)
+      << shared.status().ToString();
 }
 
 TEST(ServerConfig, OutOfRangeAndWrongTypesFailNamingTheKey) {

@@ -394,6 +394,33 @@ TEST_F(WebTest, TheGeoJsonExportOpensInGdalAsWgs84PolygonsAndMatchesItsSchema) {
   EXPECT_EQ(ids, (std::set<std::string>{"r-added", "r-removed"}));
 }
 
+TEST(WebServerStart, ABadOrTakenHttpListenFailsStartUpNamingTheKey) {
+  t::TempDir dir;
+  auto config = t::TestConfig(dir.path());
+  config.http.listen = "no-port-here";
+  auto bad = hdmap::server::MapServer::Start(config);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.status().code(), hdmap::StatusCode::kInvalidArgument);
+  EXPECT_NE(bad.status().message().find("http.listen"), std::string::npos) << bad.status().ToString();
+  config.http.listen = "127.0.0.1:0";
+  auto first = hdmap::server::MapServer::Start(config);
+  ASSERT_TRUE(first.ok()) << first.status().ToString();
+  t::TempDir dir2;
+  auto config2 = t::TestConfig(dir2.path());
+  config2.http.listen = "127.0.0.1:" + std::to_string((*first)->http_port());
+  auto taken = hdmap::server::MapServer::Start(config2);
+  ASSERT_FALSE(taken.ok());
+  EXPECT_EQ(taken.status().code(), hdmap::StatusCode::kUnavailable);
+  EXPECT_NE(taken.status().message().find("http.listen"), std::string::npos) << taken.status().ToString();
+  // The gRPC port the same: a taken port is an error, not a shared one.
+  config2.http.listen = "";
+  config2.listen_address = "127.0.0.1:" + std::to_string((*first)->port());
+  auto grpc_taken = hdmap::server::MapServer::Start(config2);
+  ASSERT_FALSE(grpc_taken.ok());
+  EXPECT_EQ(grpc_taken.status().code(), hdmap::StatusCode::kUnavailable);
+  (*first)->Shutdown();
+}
+
 TEST(TileRaster, ShadesTheCellsAndIsDeterministic) {
   const hdmap::core::Tile tile = t::MakeTile({1, 0}, 7);
   auto a = hdmap::server::RenderTileRasterPng(tile);

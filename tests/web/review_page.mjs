@@ -3,7 +3,8 @@
 // drive); exits non-zero with the failed expectation. Environment:
 //   HDMAP_URL, HDMAP_ENGINEER_TOKEN, HDMAP_READER_TOKEN, HDMAP_REGIONS (how many regions the map
 //   has), HDMAP_JOB (the drive's job id), HDMAP_COMMENT (the review comment to write),
-//   HDMAP_SCREENSHOT (a PNG path, optional), CHROMIUM (default /usr/bin/chromium).
+//   HDMAP_SCREENSHOTS (a directory for review-page.png and review-jobs.png, optional), CHROMIUM
+//   (default /usr/bin/chromium).
 import { chromium } from 'playwright-core';
 
 const env = (k, d) => {
@@ -107,6 +108,13 @@ try {
     [...rastersBefore], { timeout: 10000 });
   await page.waitForFunction(() => document.querySelector('#review-result')?.textContent.startsWith('Published in map version'));
   log(await page.textContent('#map-version'), '|', await page.textContent('#review-result'));
+  const newVersion = (await page.textContent('#map-version')).replace(/\D/g, '');
+  await page.waitForFunction((v) => document.querySelector('#caption-after')?.textContent.includes('version ' + v), newVersion);
+  const before = await page.$$eval('#view-before img', (imgs) => imgs.map((i) => i.getAttribute('src')));
+  const after = await page.$$eval('#view-after img', (imgs) => imgs.map((i) => i.getAttribute('src')));
+  log(`before/after: ${before.length} / ${after.length} tiles,`, await page.textContent('#caption-before'));
+  expect(before.length > 0 && after.length > 0, 'tiles in both views');
+  expect(after.some((u) => !before.includes(u)), 'the after view to show the published tile versions');
 
   step = 'a shared link restores the view';
   const link = page.url();
@@ -125,9 +133,11 @@ try {
   await page.waitForSelector('#job-detail:not([hidden])');
   const jobText = await page.textContent('#job-detail');
   expect(/\d+ accepted, \d+ rejected of \d+/.test(jobText), 'frames accepted/rejected in the job detail');
-  if (process.env.HDMAP_SCREENSHOT) {
+  const shots = process.env.HDMAP_SCREENSHOTS;
+  if (shots) {
+    await page.screenshot({ path: `${shots}/review-jobs.png` });
     await page.click('#tabs button[data-tab=regions]');
-    await page.screenshot({ path: process.env.HDMAP_SCREENSHOT });
+    await page.screenshot({ path: `${shots}/review-page.png` });
   }
 
   step = 'sign out, sign in as a reader';

@@ -12,6 +12,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "hdmap/core/geometry/voxel_key.hpp"
 #include "server/service_fixtures.hpp"
 #include "testing/sim_service.hpp"
 
@@ -61,12 +62,13 @@ TEST(ReviewPage, AnEngineerReviewsAProcessedDriveInHeadlessChromium) {
   ASSERT_GE(regions->size(), 2u) << "the changed world's drive gives regions to review";
 
   const std::string comment = "checked against the survey, web test " + std::to_string(::getpid());
-  const std::string shot = std::string(HDMAP_BINARY_DIR) + "/review-page.png";
+  const std::string shots = std::string(HDMAP_BINARY_DIR) + "/screenshots";  // docs/images has copies
+  fs::create_directories(shots);
   const std::string cmd =
       "cd '" + web_dir + "' && HDMAP_URL=http://127.0.0.1:" + std::to_string(svc.server->http_port()) +
       "/ HDMAP_ENGINEER_TOKEN='" + testing::kEngineerToken + "' HDMAP_READER_TOKEN='" + testing::kReaderToken +
       "' HDMAP_REGIONS=" + std::to_string(regions->size()) + " HDMAP_JOB='" + up->job_id + "' HDMAP_COMMENT='" +
-      comment + "' HDMAP_SCREENSHOT='" + shot + "' timeout 120 node review_page.mjs";
+      comment + "' HDMAP_SCREENSHOTS='" + shots + "' timeout 120 node review_page.mjs";
   const auto [rc, out] = RunShell(cmd);
   std::cout << out;
   ASSERT_EQ(rc, 0) << "review_page.mjs failed";
@@ -95,6 +97,56 @@ TEST(ReviewPage, AnEngineerReviewsAProcessedDriveInHeadlessChromium) {
     EXPECT_EQ(j.state(), v1::JOB_SUCCEEDED) << j.error();
   }
   EXPECT_EQ(applied, 1) << "the accepted region's apply job, which the page watched publish";
+
+  // What the page showed before / after is what the published map holds: the accepted removed
+  // region's surface above the ground (finest NDT layer, mean > 1 m up, in its box) shrinks. Only
+  // the cells the drive saw through are removed (docs/workers.md): measured 147k -> 73k points.
+  const v1::ChangeRegion* removed = nullptr;
+  for (const auto& r : *after) {
+    if (r.review() == v1::REVIEW_ACCEPTED) removed = &r;
+  }
+  ASSERT_NE(removed, nullptr);
+  ASSERT_EQ(removed->type(), v1::CHANGE_REMOVED);
+  auto above_ground = [&](uint64_t at_version) {
+    v1::ListTilesRequest lt;
+    lt.set_map_id("svc");
+    lt.set_at_map_version(at_version);
+    auto* b = lt.mutable_region()->mutable_map_box();
+    b->set_min_x(removed->bbox_min().x());
+    b->set_min_y(removed->bbox_min().y());
+    b->set_max_x(removed->bbox_max().x());
+    b->set_max_y(removed->bbox_max().y());
+    auto tiles = svc.client->ListTiles(lt);
+    EXPECT_TRUE(tiles.ok()) << tiles.status().ToString();
+    uint64_t points = 0;
+    for (const auto& t : tiles->tiles()) {
+      if (t.deleted()) continue;
+      v1::GetTileRequest gt;
+      gt.set_map_id("svc");
+      *gt.mutable_key() = t.key();
+      gt.set_version(t.version());
+      auto blob = svc.client->GetTile(gt);
+      EXPECT_TRUE(blob.ok()) << blob.status().ToString();
+      auto tile = codec::DecodeTile(blob->blob());
+      EXPECT_TRUE(tile.ok());
+      const size_t finest = tile->tile.num_layers() - 1;
+      const double res = tile->tile.config().ndt_resolutions[finest];
+      for (const auto& kc : tile->tile.SortedCells(finest)) {
+        const core::Vec3 mean = core::VoxelCentre(kc.key, res) + kc.stats.Mean();
+        if (mean.x() < removed->bbox_min().x() || mean.x() > removed->bbox_max().x() ||
+            mean.y() < removed->bbox_min().y() || mean.y() > removed->bbox_max().y() || mean.z() < 1.0) {
+          continue;
+        }
+        points += kc.stats.count;
+      }
+    }
+    return points;
+  };
+  const uint64_t base_points = above_ground(svc.base_version), now_points = above_ground(0);
+  std::cout << "removed region " << removed->region_id() << ": " << base_points << " points above 1 m in the base map, "
+            << now_points << " now\n";
+  EXPECT_GT(base_points, 0u);
+  EXPECT_LT(now_points, base_points * 3 / 4) << "an accepted removal takes the surface seen through out of the tiles";
   svc.server->Shutdown();
   fs::remove_all(svc.dir);
   fs::remove(tokens);
