@@ -1,5 +1,7 @@
 #include "convert.hpp"
 
+#include "hdmap/workers/region_payload.hpp"
+
 namespace hdmap::server {
 
 hdmap::v1::TileKey ToProto(core::TileKey k) {
@@ -247,6 +249,33 @@ hdmap::v1::ChangeRegion ToProto(const storage::ChangeRegion& r) {
   p.set_first_seen_ns(r.first_seen_ns);
   p.set_last_seen_ns(r.last_seen_ns);
   return p;
+}
+
+Result<hdmap::v1::RegionEvidence> EvidenceToProto(const storage::ChangeRegion& r, double cell_size_m, bool held_tiles) {
+  hdmap::v1::RegionEvidence e;
+  e.set_cell_size_m(cell_size_m);
+  if (r.held_evidence.empty()) return e;
+  auto payload = workers::DecodeRegionPayload(r.held_evidence);
+  if (!payload.ok()) {
+    return Status::DataLoss("region " + r.region_id +
+                            ": its stored evidence does not decode: " + payload.status().message());
+  }
+  for (const auto& l : payload->region.supporting_logs) e.add_supporting_log_ids(l);
+  for (const auto& l : payload->region.contradicting_logs) e.add_contradicting_log_ids(l);
+  for (const auto& c : payload->region.cells) {
+    auto* cell = e.add_cells();
+    cell->set_x(static_cast<int32_t>(c.key.x()));
+    cell->set_y(static_cast<int32_t>(c.key.y()));
+    cell->set_z(static_cast<int32_t>(c.key.z()));
+    cell->set_logs(c.logs);
+  }
+  for (const auto& [key, blob] : payload->held_tiles) {
+    auto* t = e.add_held_tiles();
+    *t->mutable_key() = ToProto(key);
+    if (held_tiles) t->set_exact_blob(blob);
+  }
+  e.set_applied(payload->applied);
+  return e;
 }
 
 hdmap::v1::ChangeReport ToProto(const storage::ChangeReport& r) {

@@ -38,6 +38,9 @@ std::optional<storage::ChangeType> FromProto(hdmap::v1::ChangeType t);
 std::optional<storage::RegionState> FromProto(hdmap::v1::RegionState s);
 std::optional<storage::ReviewState> FromProto(hdmap::v1::ReviewState s);
 hdmap::v1::ChangeRegion ToProto(const storage::ChangeRegion& r);
+/// The region's evidence from its stored payload (workers' RegionPayload; a region stored without
+/// one has no logs or cells). Errors: DATA_LOSS (a damaged payload).
+Result<hdmap::v1::RegionEvidence> EvidenceToProto(const storage::ChangeRegion& r, double cell_size_m, bool held_tiles);
 hdmap::v1::ChangeReport ToProto(const storage::ChangeReport& r);
 
 }  // namespace hdmap::server

@@ -673,6 +673,14 @@ class MapServiceImpl final : public MapService::CallbackService {
       HDMAP_RETURN_IF_ERROR(ValidateId(req->region_id(), "region_id"));
       HDMAP_ASSIGN_OR_RETURN(storage::ChangeRegion r, c_->stores->reports->GetRegion(req->map_id(), req->region_id()));
       *resp->mutable_region() = ToProto(r);
+      if (req->include_held_tiles() && !req->include_evidence()) {
+        return Status::InvalidArgument("include_held_tiles needs include_evidence");
+      }
+      if (req->include_evidence()) {
+        HDMAP_ASSIGN_OR_RETURN(MapStatic ms, c_->GetMapStatic(req->map_id(), "map_id"));
+        HDMAP_ASSIGN_OR_RETURN(*resp->mutable_evidence(),
+                               EvidenceToProto(r, ms.tile_config.evidence_resolution, req->include_held_tiles()));
+      }
       return Status::Ok();
     });
   }

@@ -268,6 +268,55 @@ struct WebServer::Impl {
     res.set_content(*png, "image/png");
   }
 
+  // GET /api/v1/maps/M/regions/R/evidence/IX/IY/raster.png: the drive points a region holds aside
+  // in one tile (GetChangeReport with its evidence), rendered like the map's tiles.
+  void EvidenceRaster(const httplib::Request& req, httplib::Response& res) {
+    v1::GetChangeReportRequest gr;
+    gr.set_map_id(req.matches[1]);
+    gr.set_region_id(req.matches[2]);
+    gr.set_include_evidence(true);
+    gr.set_include_held_tiles(true);
+    int ix = 0, iy = 0;
+    try {
+      ix = std::stoi(req.matches[3]);
+      iy = std::stoi(req.matches[4]);
+    } catch (const std::exception&) {
+      return SendError(res, grpc::StatusCode::INVALID_ARGUMENT, "tile key must be integers");
+    }
+    v1::GetChangeReportResponse got;
+    if (grpc::Status s = CallTyped(req, "GetChangeReport", gr, &got); !s.ok()) {
+      return SendError(res, s.error_code(), s.error_message());
+    }
+    const v1::HeldEvidenceTile* held = nullptr;
+    for (const auto& t : got.evidence().held_tiles()) {
+      if (t.key().ix() == ix && t.key().iy() == iy) held = &t;
+    }
+    if (!held) {
+      return SendError(res, grpc::StatusCode::NOT_FOUND,
+                       "region " + gr.region_id() + " holds no evidence in tile (" + std::to_string(ix) + ", " +
+                           std::to_string(iy) + ")");
+    }
+    const std::string hash = std::to_string(std::hash<std::string>{}(held->exact_blob()));
+    const std::string key = gr.map_id() + "/evidence/" + gr.region_id() + "/" + hash;
+    std::shared_ptr<const std::string> png = CacheGet(key);
+    if (!png) {
+      auto decoded = codec::DecodeTile(held->exact_blob());
+      if (!decoded.ok()) return SendError(res, decoded.status().WithContext("held tile"));
+      auto rendered = RenderTileRasterPng(decoded->tile);
+      if (!rendered.ok()) return SendError(res, rendered.status());
+      png = std::make_shared<const std::string>(std::move(*rendered));
+      CachePut(key, png);
+    }
+    const std::string etag = "\"" + hash + "\"";
+    res.set_header("ETag", etag);
+    res.set_header("Cache-Control", "private, no-cache");  // a later drive may add to the held evidence
+    if (req.get_header_value("If-None-Match") == etag) {
+      res.status = 304;
+      return;
+    }
+    res.set_content(*png, "image/png");
+  }
+
   Result<core::MapProjector> Projector(const httplib::Request& req, const std::string& map_id,
                                        v1::MapInfo* info = nullptr) {
     v1::GetMapInfoRequest gm;
@@ -435,6 +484,8 @@ struct WebServer::Impl {
     s.Post(R"(/api/v1/([A-Za-z]+))", [this](const httplib::Request& q, httplib::Response& r) { Api(q, r); });
     s.Get(R"(/api/v1/maps/([A-Za-z0-9_.-]+)/tiles/(-?\d+)/(-?\d+)/raster\.png)",
           [this](const httplib::Request& q, httplib::Response& r) { Raster(q, r); });
+    s.Get(R"(/api/v1/maps/([A-Za-z0-9_.-]+)/regions/([^/]+)/evidence/(-?\d+)/(-?\d+)/raster\.png)",
+          [this](const httplib::Request& q, httplib::Response& r) { EvidenceRaster(q, r); });
     s.Get(R"(/api/v1/maps/([A-Za-z0-9_.-]+)/regions\.geojson)",
           [this](const httplib::Request& q, httplib::Response& r) { GeoJson(q, r); });
     s.Get(R"(/api/v1/maps/([A-Za-z0-9_.-]+)/geo)",

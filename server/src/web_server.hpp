@@ -14,6 +14,9 @@
 //                                    its finest NDT layer), cached by content hash
 //   GET  /api/v1/maps/M/regions.geojson?<ListChangeReports fields>
 //                                    the filtered regions as RFC 7946 GeoJSON (WGS84 polygons)
+//   GET  /api/v1/maps/M/regions/R/evidence/IX/IY/raster.png
+//                                    the drive points region R holds aside in that tile (its
+//                                    evidence, GetChangeReport include_held_tiles), the same way
 //   GET  /api/v1/maps/M/geo?x=&y=    map frame -> lat/lon through the map's projector
 //   GET  /api/session, POST /api/login {"token"}, POST /api/logout
 // The token comes from an `Authorization: Bearer` header or from the HttpOnly, SameSite=Strict

@@ -292,7 +292,9 @@ function showDetail() {
       ...(r.reviewer ? row('reviewed by', `${r.reviewer}${r.review_comment ? ': ' + r.review_comment : ''}`) : [])),
     el('div', { class: 'compare' },
       el('figure', {}, el('div', { class: 'view', id: 'view-before' }), el('figcaption', { id: 'caption-before' }, 'before the drive')),
-      el('figure', {}, el('div', { class: 'view', id: 'view-after' }), el('figcaption', { id: 'caption-after' }, 'now'))),
+      el('figure', {}, el('div', { class: 'view', id: 'view-after' }), el('figcaption', { id: 'caption-after' }, 'now')),
+      el('figure', {}, el('div', { class: 'view evidence', id: 'view-evidence' }),
+        el('figcaption', {}, 'the drives\' evidence: ', el('span', { id: 'evidence-summary' }, '…')))),
     el('textarea', { id: 'comment', placeholder: 'comment (optional)', 'aria-label': 'review comment' }),
     el('div', { class: 'actions' },
       el('button', { type: 'button', class: 'accept', id: 'accept', onclick: () => review('REVIEW_ACCEPT') }, 'Accept (a)'),
@@ -313,29 +315,82 @@ function showDetail() {
   compareViews(r);
 }
 
-// The region's drives: each job's log, vehicle and time.
+// The region's drives: the logs that support it and those that contradict it (from its evidence),
+// each with its job, vehicle and time when the caller may see jobs.
 async function describeDrives(r, dd) {
   const seq = r.region_id;
-  const parts = await Promise.all(r.job_ids.slice(0, 10).map(async (id) => {
+  let evidence = { supporting_log_ids: [], contradicting_log_ids: [], held_tiles: [], cells: [] };
+  try {
+    evidence = (await rpc('GetChangeReport', { map_id: state.map, region_id: r.region_id, include_evidence: true })).evidence;
+  } catch (e) { showError(e); }
+  const byLog = new Map();
+  if (canReview()) {
     try {
-      const { job } = await rpc('GetJob', { job_id: id });
-      return { id, text: ` ${job.log_id || job.kind} (${job.vehicle_id || '–'}), ${fmtTime(job.created_ns)}` };
-    } catch (e) { return { id, text: '' }; }  // a reader may not see jobs: the ids stay
-  }));
+      for (const j of (await rpc('ListJobs', { map_id: state.map, page_size: 1000 })).jobs) if (j.log_id) byLog.set(j.log_id, j);
+    } catch (e) { /* the ids stay */ }
+  }
   if (state.selected !== seq) return;
-  dd.replaceChildren(...parts.map((p) => el('div', {},
-    el('a', { href: '#', onclick: (ev) => { ev.preventDefault(); showTab('jobs'); showJob(p.id); } }, p.id), p.text)));
+  const line = (log, how) => {
+    const j = byLog.get(log);
+    const parts = [el('span', { class: 'tag ' + how }, how), ' ', log];
+    if (j) {
+      parts.push(' (', j.vehicle_id || '–', ', ', fmtTime(j.created_ns), ', ',
+        el('a', { href: '#', onclick: (ev) => { ev.preventDefault(); showTab('jobs'); showJob(j.job_id); } }, j.job_id), ')');
+    }
+    return el('div', { class: 'drive ' + how }, ...parts);
+  };
+  dd.replaceChildren(...evidence.supporting_log_ids.map((l) => line(l, 'supports')),
+    ...evidence.contradicting_log_ids.map((l) => line(l, 'contradicts')));
+  if (!dd.childNodes.length) {  // a region stored without evidence: its jobs
+    for (const j of r.job_ids) dd.append(el('div', {}, el('a', { href: '#', onclick: (ev) => { ev.preventDefault(); showTab('jobs'); showJob(j); } }, j)));
+  }
+  const held = $('#evidence-summary');
+  if (held) {
+    held.textContent = `${evidence.cells.length} cells in ${evidence.held_tiles.length} tile${evidence.held_tiles.length === 1 ? '' : 's'}` +
+      (evidence.applied ? ', applied to the map' : ', held aside');
+  }
+  drawEvidence(r, evidence);
 }
 
 // Before / after: the region's surroundings at the map version before its first drive's commit
 // and at the latest version, from the same tile rasters as the map, with the region outlined.
-async function compareViews(r) {
-  const size = state.mapInfo.tile_layout.tile_size_m;
+function regionView(r) {
   const margin = Math.max(5, 0.5 * Math.max(r.bbox_max.x - r.bbox_min.x, r.bbox_max.y - r.bbox_min.y));
-  const view = { x0: r.bbox_min.x - margin, y0: r.bbox_min.y - margin, x1: r.bbox_max.x + margin, y1: r.bbox_max.y + margin };
-  const side = Math.max(view.x1 - view.x0, view.y1 - view.y0);
-  view.x1 = view.x0 + side;
-  view.y1 = view.y0 + side;
+  const view = { x0: r.bbox_min.x - margin, y0: r.bbox_min.y - margin };
+  view.side = Math.max(r.bbox_max.x - r.bbox_min.x, r.bbox_max.y - r.bbox_min.y) + 2 * margin;
+  view.x1 = view.x0 + view.side;
+  view.y1 = view.y0 + view.side;
+  return view;
+}
+
+// Fills a square view box with tile rasters (url per tile key) and the region's outline.
+function fillView(box, r, view, tiles, urlOf) {
+  const size = state.mapInfo.tile_layout.tile_size_m;
+  const px = box.clientWidth / view.side;  // px per metre
+  const imgs = tiles.map((k) => {
+    const ix = k.ix || 0, iy = k.iy || 0;
+    const img = el('img', { alt: '', src: urlOf(ix, iy) });
+    Object.assign(img.style, { left: (ix * size - view.x0) * px + 'px', top: (view.y1 - (iy + 1) * size) * px + 'px',
+      width: size * px + 'px', height: size * px + 'px' });
+    return img;
+  });
+  const outline = el('div', { class: 'outline t-' + r.type });
+  Object.assign(outline.style, { left: (r.bbox_min.x - view.x0) * px + 'px', top: (view.y1 - r.bbox_max.y) * px + 'px',
+    width: (r.bbox_max.x - r.bbox_min.x) * px + 'px', height: (r.bbox_max.y - r.bbox_min.y) * px + 'px' });
+  box.replaceChildren(...imgs, outline);
+  box.dataset.tiles = String(imgs.length);
+}
+
+function drawEvidence(r, evidence) {
+  const box = $('#view-evidence');
+  if (!box || state.selected !== r.region_id) return;
+  const m = encodeURIComponent(state.map), id = encodeURIComponent(r.region_id);
+  fillView(box, r, regionView(r), evidence.held_tiles.map((t) => t.key),
+    (ix, iy) => `/api/v1/maps/${m}/regions/${id}/evidence/${ix}/${iy}/raster.png`);
+}
+
+async function compareViews(r) {
+  const view = regionView(r);
   let before = 0n;
   try {
     const { job } = await rpc('GetJob', { job_id: r.job_ids[0] });
@@ -344,22 +399,13 @@ async function compareViews(r) {
   const draw = async (id, atVersion) => {
     const box = $('#' + id);
     if (!box) return;
-    const px = box.clientWidth / side;  // px per metre
     const t = await rpc('ListTiles', { map_id: state.map, at_map_version: String(atVersion),
       region: { map_box: { min_x: view.x0, min_y: view.y0, max_x: view.x1, max_y: view.y1 } }, page_size: 100 });
     if (state.selected !== r.region_id) return;
-    const imgs = t.tiles.filter((x) => !x.deleted).map((x) => {
-      const ix = x.key.ix || 0, iy = x.key.iy || 0;
-      const img = el('img', { alt: '', src: `/api/v1/maps/${encodeURIComponent(state.map)}/tiles/${ix}/${iy}/raster.png?version=${x.version}` });
-      Object.assign(img.style, { left: (ix * size - view.x0) * px + 'px', top: (view.y1 - (iy + 1) * size) * px + 'px',
-        width: size * px + 'px', height: size * px + 'px' });
-      return img;
-    });
-    const outline = el('div', { class: 'outline t-' + r.type });
-    Object.assign(outline.style, { left: (r.bbox_min.x - view.x0) * px + 'px', top: (view.y1 - r.bbox_max.y) * px + 'px',
-      width: (r.bbox_max.x - r.bbox_min.x) * px + 'px', height: (r.bbox_max.y - r.bbox_min.y) * px + 'px' });
-    box.replaceChildren(...imgs, outline);
-    box.dataset.tiles = String(imgs.length);
+    const live = t.tiles.filter((x) => !x.deleted);
+    const version = new Map(live.map((x) => [`${x.key.ix || 0},${x.key.iy || 0}`, x.version]));
+    fillView(box, r, view, live.map((x) => x.key),
+      (ix, iy) => `/api/v1/maps/${encodeURIComponent(state.map)}/tiles/${ix}/${iy}/raster.png?version=${version.get(`${ix},${iy}`)}`);
   };
   try {
     if (before > 0n) {

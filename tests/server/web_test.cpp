@@ -138,6 +138,20 @@ TEST_F(WebTest, TheJsonApiIsTheGrpcServiceWithItsTokensRolesAndCodes) {
   EXPECT_EQ(again_code, 400);
   EXPECT_EQ(again["code"], "FAILED_PRECONDITION");
 
+  // A region's evidence: regions stored without a worker payload have none; held tiles need it.
+  auto [ev_code, ev] = Rpc("GetChangeReport",
+                           {{"map_id", "city"}, {"region_id", "r-added"}, {"include_evidence", true}}, t::kReaderToken);
+  ASSERT_EQ(ev_code, 200) << ev.dump();
+  EXPECT_DOUBLE_EQ(ev["evidence"]["cell_size_m"].get<double>(), 0.5);
+  EXPECT_TRUE(ev["evidence"]["cells"].empty());
+  auto [h_code, h] = Rpc("GetChangeReport",
+                         {{"map_id", "city"}, {"region_id", "r-added"}, {"include_held_tiles", true}}, t::kReaderToken);
+  EXPECT_EQ(h_code, 400) << h.dump();
+  auto no_held = http_->Get("/api/v1/maps/city/regions/r-added/evidence/1/0/raster.png",
+                            {{"Authorization", "Bearer " + t::kReaderToken}});
+  ASSERT_TRUE(no_held);
+  EXPECT_EQ(no_held->status, 404);
+
   auto [nf_code, nf] = Rpc("GetMapInfo", {{"map_id", "nowhere"}}, t::kReaderToken);
   EXPECT_EQ(nf_code, 404);
   EXPECT_EQ(nf["code"], "NOT_FOUND");
@@ -327,6 +341,8 @@ TEST_F(WebTest, EveryRouteForEveryRoleFollowsTheRoleMatrix) {
     expect_role(http_->Get("/api/v1/maps/city/tiles/0/0/raster.png", h)->status, role, RpcId::kGetTile, "raster");
     expect_role(http_->Get("/api/v1/maps/city/regions.geojson", h)->status, role, RpcId::kListChangeReports, "geojson");
     expect_role(http_->Get("/api/v1/maps/city/geo?x=1&y=2", h)->status, role, RpcId::kGetMapInfo, "geo");
+    expect_role(http_->Get("/api/v1/maps/city/regions/r-added/evidence/1/0/raster.png", h)->status, role,
+                RpcId::kGetChangeReport, "evidence raster");
     EXPECT_EQ(http_->Get("/api/session", h)->status, role ? 200 : 401);
     EXPECT_EQ(http_->Get("/", h)->status, 200) << "the page itself is public; its data is not";
   }

@@ -68,6 +68,17 @@ try {
   const latlon = await page.textContent('#detail dl');
   expect(/lat\/lon-?\d+\.\d{7}, -?\d+\.\d{7}/.test(latlon), 'lat/lon in the detail');
 
+  step = 'the region\'s drives and evidence';
+  await page.waitForFunction(() => /^\d+ cells in \d+ tiles?/.test(document.querySelector('#evidence-summary')?.textContent || ''));
+  const summary = await page.textContent('#evidence-summary');
+  log(summary);
+  expect(!summary.startsWith('0 cells'), 'cells in the region\'s evidence');
+  await page.waitForFunction((job) => [...document.querySelectorAll('.drive.supports a')].some((a) => a.textContent === job), jobId);
+  await page.waitForFunction(() => {
+    const imgs = [...document.querySelectorAll('#view-evidence img')];
+    return imgs.length > 0 && imgs.every((i) => i.complete) && imgs.some((i) => i.naturalWidth === 256);
+  });
+
   step = 'filter to removed regions';
   const kinds = await page.$$eval('#regions li', (lis) => lis.map((li) => li.children[1].textContent.split(' ')[0]));
   const removedCount = kinds.filter((t) => t === 'removed').length;

@@ -98,15 +98,39 @@ TEST(ReviewPage, AnEngineerReviewsAProcessedDriveInHeadlessChromium) {
   }
   EXPECT_EQ(applied, 1) << "the accepted region's apply job, which the page watched publish";
 
-  // What the page showed before / after is what the published map holds: the accepted removed
-  // region's surface above the ground (finest NDT layer, mean > 1 m up, in its box) shrinks. Only
-  // the cells the drive saw through are removed (docs/workers.md): measured 147k -> 73k points.
   const v1::ChangeRegion* removed = nullptr;
   for (const auto& r : *after) {
     if (r.review() == v1::REVIEW_ACCEPTED) removed = &r;
   }
   ASSERT_NE(removed, nullptr);
   ASSERT_EQ(removed->type(), v1::CHANGE_REMOVED);
+  const std::string removed_id = removed->region_id();
+  // The evidence the page drew: the drive supports the region, which holds cells and the held
+  // points as decodable exact tiles, now applied.
+  v1::GetChangeReportRequest ge;
+  ge.set_map_id("svc");
+  ge.set_region_id(removed_id);
+  ge.set_include_evidence(true);
+  ge.set_include_held_tiles(true);
+  auto evidence = svc.client->GetChangeReport(ge);
+  ASSERT_TRUE(evidence.ok()) << evidence.status().ToString();
+  const v1::RegionEvidence& ev = evidence->evidence();
+  ASSERT_EQ(ev.supporting_log_ids_size(), 1);
+  EXPECT_EQ(ev.supporting_log_ids(0), job.log_id());
+  EXPECT_EQ(ev.contradicting_log_ids_size(), 0);
+  EXPECT_GT(ev.cells_size(), 0);
+  EXPECT_DOUBLE_EQ(ev.cell_size_m(), 0.5);
+  EXPECT_TRUE(ev.applied());
+  for (const auto& t : ev.held_tiles()) {
+    auto decoded = codec::DecodeTile(t.exact_blob());
+    ASSERT_TRUE(decoded.ok()) << decoded.status().ToString();
+    EXPECT_EQ(decoded->tile.key().ix, t.key().ix());
+  }
+
+  // What the page showed before / after is what the published map holds: the accepted removed
+  // region's surface above the ground (finest NDT layer, mean > 1 m up, in its box) shrinks. Only
+  // the cells the drive saw through are removed (docs/workers.md): measured 147k -> 73k points.
+
   auto above_ground = [&](uint64_t at_version) {
     v1::ListTilesRequest lt;
     lt.set_map_id("svc");
