@@ -429,7 +429,7 @@ async function review(decision) {
     drawRegions();
     showDetail();
     $('#review-result').textContent = res.apply_pending
-      ? 'Accepted: an apply job will publish it (see Jobs).' : decision === 'REVIEW_ACCEPT' ? 'Accepted.' : 'Rejected.';
+      ? 'Accepted: an apply job will publish it.' : decision === 'REVIEW_ACCEPT' ? 'Accepted.' : 'Rejected.';
     clearBanner();
     if (res.apply_pending) watchPublish(r.region_id);
   } catch (e) { showError(e); }
@@ -438,24 +438,31 @@ async function review(decision) {
 // After an accept under the review policy: the apply job publishes the region in a new map
 // version; show it and reload the tiles it changed.
 async function watchPublish(regionId) {
-  const before = BigInt(state.mapInfo.map_version);
   const deadline = Date.now() + 120000;
+  const result = (...parts) => { if (state.selected === regionId) $('#review-result').replaceChildren(...parts); };
+  const jobLink = (j) => el('a', { href: '#', onclick: (ev) => { ev.preventDefault(); showTab('jobs'); showJob(j.job_id); } }, j.job_id);
   while (Date.now() < deadline && state.map) {
-    await new Promise((ok) => setTimeout(ok, 1000));
     try {
-      const info = (await rpc('GetMapInfo', { map_id: state.map })).map;
-      if (BigInt(info.map_version) > before) {
+      const jobs = (await rpc('ListJobs', { map_id: state.map, page_size: 100, include_results: true })).jobs;
+      const apply = jobs.find((j) => j.kind === 'JOB_KIND_REVIEW_APPLY' && j.target_id === regionId);
+      if (apply && apply.state === 'JOB_SUCCEEDED') {
+        const info = (await rpc('GetMapInfo', { map_id: state.map })).map;
         state.mapInfo = info;
         $('#map-version').textContent = `version ${info.map_version}`;
         await loadTiles();
-        if (state.selected === regionId) {
-          $('#review-result').textContent = `Published in map version ${info.map_version}.`;
-          const r = current();
-          if (r) compareViews(r);
-        }
+        const mv = apply.result && apply.result.map_version !== '0' ? apply.result.map_version : info.map_version;
+        result('Published by apply job ', jobLink(apply), ` in map version ${mv}.`);
+        const r = current();
+        if (r && r.region_id === regionId) compareViews(r);
         return;
       }
+      if (apply && (apply.state === 'JOB_FAILED' || apply.state === 'JOB_CANCELLED')) {
+        result('Apply job ', jobLink(apply), ` ${JOB_STATE_NAMES[apply.state]}${apply.error ? ': ' + apply.error : ''}.`);
+        return;
+      }
+      if (apply) result('Accepted: apply job ', jobLink(apply), ` is ${JOB_STATE_NAMES[apply.state]}.`);
     } catch (e) { showError(e); return; }
+    await new Promise((ok) => setTimeout(ok, 1000));
   }
 }
 

@@ -106,7 +106,7 @@ try {
   await page.fill('#comment', comment);
   await page.click('#detail h3');  // focus leaves the text box: shortcuts work again
   await page.keyboard.press('a');
-  await page.waitForFunction(() => document.querySelector('#review-result')?.textContent.startsWith('Accepted'));
+  await page.waitForFunction(() => /^(Accepted|Published)/.test(document.querySelector('#review-result')?.textContent || ''));
   log(await page.textContent('#review-result'));
   expect((await page.textContent(`#regions li[data-region="${removedId}"]`)).includes('accepted'), 'the list to show it accepted');
   expect((await page.textContent('#detail dl')).includes(comment), 'the comment in the detail');
@@ -117,7 +117,9 @@ try {
     versionBefore, { timeout: 60000 });
   await page.waitForFunction((before) => [...document.querySelectorAll('img.tile-raster')].some((i) => !before.includes(i.getAttribute('src'))),
     [...rastersBefore], { timeout: 10000 });
-  await page.waitForFunction(() => document.querySelector('#review-result')?.textContent.startsWith('Published in map version'));
+  await page.waitForFunction(() => /^Published by apply job job-\S+ in map version \d+\.$/.test(document.querySelector('#review-result')?.textContent || ''));
+  expect((await page.textContent('#review-result')).includes('map version ' + (await page.textContent('#map-version')).replace(/\D/g, '')),
+    'the apply job\'s version is the map\'s');
   log(await page.textContent('#map-version'), '|', await page.textContent('#review-result'));
   const newVersion = (await page.textContent('#map-version')).replace(/\D/g, '');
   await page.waitForFunction((v) => document.querySelector('#caption-after')?.textContent.includes('version ' + v), newVersion);
