@@ -3,7 +3,8 @@
 hdmap_add_library(hdmap_client
   SOURCES src/map_client.cpp src/local_tile_cache.cpp
   PUBLIC_DEPS hdmap::core hdmap::proto
-  PRIVATE_DEPS hdmap::proto_grpc hdmap::codec hdmap::logformat hdmap::digest nlohmann_json::nlohmann_json)
+  PRIVATE_DEPS hdmap::proto_grpc hdmap::codec hdmap::error_details hdmap::logformat hdmap::digest
+               nlohmann_json::nlohmann_json)
 
 # hdmapctl: one file per subcommand group (docs/cli.md). May link what its subcommands need.
 hdmap_add_executable(hdmapctl

@@ -12,7 +12,9 @@ set(HDMAP_PROTOS
   hdmap/v1/tiles.proto
   hdmap/v1/changes.proto
   hdmap/v1/map_service.proto
-  grpc/health/v1/health.proto)
+  grpc/health/v1/health.proto
+  google/rpc/status.proto
+  google/rpc/error_details.proto)
 set(HDMAP_GRPC_PROTOS hdmap/v1/map_service.proto grpc/health/v1/health.proto)
 
 set(gen ${CMAKE_CURRENT_BINARY_DIR}/gen)

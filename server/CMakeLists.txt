@@ -17,7 +17,7 @@ hdmap_add_library(hdmap_server
     src/web_server.cpp
     ${CMAKE_CURRENT_BINARY_DIR}/web_assets.cpp
   PUBLIC_DEPS hdmap::core hdmap::storage hdmap::workers gRPC::grpc++
-  PRIVATE_DEPS hdmap::proto_grpc hdmap::projector_yaml hdmap::logio hdmap::codec hdmap::geo gRPC::grpc++_reflection spdlog::spdlog
+  PRIVATE_DEPS hdmap::proto_grpc hdmap::projector_yaml hdmap::logio hdmap::codec hdmap::error_details hdmap::geo gRPC::grpc++_reflection spdlog::spdlog
                yaml-cpp nlohmann_json::nlohmann_json hdmap::digest PkgConfig::HTTPLIB PkgConfig::CAIRO)
 target_include_directories(hdmap_server PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 

@@ -4,9 +4,10 @@
 #   log/    hdmap_logio   drive-log reader/writer (protobuf messages as the on-disk format)
 #   projector/ hdmap_projector_yaml  map_projector_info.yaml text <-> ProjectorInfo (server and tools)
 #   digest/ hdmap_digest  SHA-256 hex (storage, server, client)
+#   errordetails/ hdmap_error_details  Status detail <-> google.rpc.Status bytes (server, client)
 #   (this folder) hdmap_storage: the SQLite/file stores (the server issue)
 # gRPC and PCL are never linked here.
-foreach(sub codec logformat log projector digest)
+foreach(sub codec logformat log projector digest errordetails)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${sub}/CMakeLists.txt)
     add_subdirectory(${sub})
   endif()

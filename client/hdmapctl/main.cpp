@@ -9,7 +9,17 @@
 namespace hdmap::cli {
 
 int Fail(const Status& s) {
-  std::fprintf(stderr, "hdmapctl: %s\n", s.ToString().c_str());
+  // The server's machine-readable detail, when it sent one: why, which field, which resource.
+  std::string detail;
+  if (const ErrorDetail* d = s.detail()) {
+    auto add = [&](const std::string& part) { detail += (detail.empty() ? " [" : "; ") + part; };
+    if (!d->reason.empty()) add("reason " + d->reason);
+    if (!d->field.empty()) add("field " + d->field);
+    if (!d->resource_type.empty()) add(d->resource_type + " '" + d->resource_name + "'");
+    if (d->retry_after_ms > 0) add("retry after " + std::to_string(d->retry_after_ms) + " ms");
+    if (!detail.empty()) detail += "]";
+  }
+  std::fprintf(stderr, "hdmapctl: %s%s\n", s.ToString().c_str(), detail.c_str());
   switch (s.code()) {
     case StatusCode::kInvalidArgument:
     case StatusCode::kOutOfRange:

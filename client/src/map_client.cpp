@@ -14,6 +14,7 @@
 
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "hdmap/codec/tile_codec.hpp"
+#include "hdmap/errordetails/error_details.hpp"
 #include "hdmap/logformat/log_format.hpp"
 #include "hdmap/v1/drive_log.pb.h"
 #include "hdmap/v1/map_service.grpc.pb.h"
@@ -31,7 +32,10 @@ Status FromGrpc(const grpc::Status& s) {
   if (code < 0 || code > static_cast<int>(StatusCode::kUnauthenticated)) {
     return Status(StatusCode::kUnknown, "gRPC code " + std::to_string(code) + ": " + s.error_message());
   }
-  return Status(static_cast<StatusCode>(code), s.error_message());
+  Status out(static_cast<StatusCode>(code), s.error_message());
+  // The server's google.rpc.Status details (untrusted bytes: undecodable ones are ignored).
+  if (auto detail = errordetails::Decode(s.error_details())) out = out.WithDetail(std::move(*detail));
+  return out;
 }
 
 // An upload attempt failed with a code worth reconnecting for (a stalled stream that ran into

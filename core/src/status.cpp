@@ -49,7 +49,41 @@ std::string Status::ToString() const {
 
 Status Status::WithContext(std::string_view context) const {
   if (ok()) return *this;
-  return Status(code_, std::string(context) + ": " + message_);
+  Status s(code_, std::string(context) + ": " + message_);
+  s.detail_ = detail_;
+  return s;
+}
+
+Status Status::WithDetail(ErrorDetail detail) const {
+  if (ok()) return *this;
+  Status s = *this;
+  s.detail_ = std::make_shared<const ErrorDetail>(std::move(detail));
+  return s;
+}
+
+Status Status::WithReason(std::string reason) const {
+  ErrorDetail d = detail_ ? *detail_ : ErrorDetail{};
+  d.reason = std::move(reason);
+  return WithDetail(std::move(d));
+}
+
+Status Status::WithField(std::string field) const {
+  ErrorDetail d = detail_ ? *detail_ : ErrorDetail{};
+  d.field = std::move(field);
+  return WithDetail(std::move(d));
+}
+
+Status Status::WithResource(std::string type, std::string name) const {
+  ErrorDetail d = detail_ ? *detail_ : ErrorDetail{};
+  d.resource_type = std::move(type);
+  d.resource_name = std::move(name);
+  return WithDetail(std::move(d));
+}
+
+Status Status::WithRetryAfterMs(int64_t ms) const {
+  ErrorDetail d = detail_ ? *detail_ : ErrorDetail{};
+  d.retry_after_ms = ms;
+  return WithDetail(std::move(d));
 }
 
 }  // namespace hdmap

@@ -117,7 +117,8 @@ Result<TokenStore> TokenStore::Load(const std::string& path) {
 
 Result<Principal> TokenStore::Authenticate(std::string_view token) const {
   const auto it = by_hash_.find(Sha256Hex(token));
-  if (it == by_hash_.end()) return Status(StatusCode::kUnauthenticated, "unknown API token");
+  if (it == by_hash_.end())
+    return Status(StatusCode::kUnauthenticated, "unknown API token").WithReason("TOKEN_UNKNOWN");
   return it->second;
 }
 
@@ -200,17 +201,21 @@ bool RoleAllows(Role role, Rpc rpc) {
 Status Authorize(const Principal& principal, Rpc rpc) {
   if (RoleAllows(principal.role, rpc)) return Status::Ok();
   return Status(StatusCode::kPermissionDenied, std::string("role ") + RoleName(principal.role) + " (token '" +
-                                                   principal.name + "') may not call " + RpcName(rpc));
+                                                   principal.name + "') may not call " + RpcName(rpc))
+      .WithReason("ROLE_DENIED");
 }
 
 Result<std::string> BearerToken(std::string_view v) {
   const auto unauth = [](const std::string& m) { return Status(StatusCode::kUnauthenticated, m); };
-  if (v.empty()) return unauth("missing API token: send the metadata 'authorization: Bearer <token>'");
+  if (v.empty()) {
+    return unauth("missing API token: send the metadata 'authorization: Bearer <token>'").WithReason("TOKEN_MISSING");
+  }
   constexpr std::string_view kScheme = "bearer ";
-  if (v.size() <= kScheme.size()) return unauth("malformed authorization metadata: expected 'Bearer <token>'");
+  if (v.size() <= kScheme.size())
+    return unauth("malformed authorization metadata: expected 'Bearer <token>'").WithReason("TOKEN_MALFORMED");
   for (size_t i = 0; i < kScheme.size(); ++i) {
     if (std::tolower(static_cast<unsigned char>(v[i])) != kScheme[i]) {
-      return unauth("malformed authorization metadata: expected 'Bearer <token>'");
+      return unauth("malformed authorization metadata: expected 'Bearer <token>'").WithReason("TOKEN_MALFORMED");
     }
   }
   std::string token(v.substr(kScheme.size()));

@@ -14,6 +14,7 @@
 #include <sstream>
 
 #include "convert.hpp"
+#include "hdmap/errordetails/error_details.hpp"
 #include "hdmap/storage/projector_yaml.hpp"
 #include "hdmap/version.hpp"
 #include "hdmap/workers/worker.hpp"
@@ -31,7 +32,23 @@ int64_t NowNs() {
 
 grpc::Status ToGrpcStatus(const Status& s) {
   if (s.ok()) return grpc::Status::OK;
-  return grpc::Status(static_cast<grpc::StatusCode>(static_cast<int>(s.code())), s.message());
+  return grpc::Status(static_cast<grpc::StatusCode>(static_cast<int>(s.code())), s.message(), errordetails::Encode(s));
+}
+
+Status InferField(const google::protobuf::Descriptor* request, Status s) {
+  if (!request || (s.code() != StatusCode::kInvalidArgument && s.code() != StatusCode::kOutOfRange)) return s;
+  if (s.detail() && !s.detail()->field.empty()) return s;
+  const std::string& m = s.message();
+  size_t end = 0;
+  while (end < m.size() && (std::isalnum(static_cast<unsigned char>(m[end])) || m[end] == '_' || m[end] == '.' ||
+                            m[end] == '[' || m[end] == ']')) {
+    ++end;
+  }
+  if (end == 0 || end >= m.size() || (m[end] != ':' && m[end] != ' ')) return s;
+  const std::string path = m.substr(0, end);
+  const std::string first = path.substr(0, path.find_first_of(".["));
+  if (!request->FindFieldByName(first)) return s;  // a sentence, not a field path
+  return s.WithField(path);
 }
 
 // ------------------------------------------------------------------------------ validation
@@ -163,7 +180,10 @@ grpc::Status ServiceContext::LogFinish(const CallLog& call, const Status& s) con
              call.principal, call.peer, StatusCodeName(s.code()), ms, call.detail.empty() ? "" : " ", call.detail,
              s.ok() ? "" : " error=\"" + msg + "\"");
   }
-  return ToGrpcStatus(s);
+  static const google::protobuf::ServiceDescriptor* service =
+      google::protobuf::DescriptorPool::generated_pool()->FindServiceByName("hdmap.v1.MapService");
+  const google::protobuf::MethodDescriptor* method = service ? service->FindMethodByName(call.rpc) : nullptr;
+  return ToGrpcStatus(InferField(method ? method->input_type() : nullptr, s));
 }
 
 void ServiceContext::ProbeStore() {
@@ -235,7 +255,10 @@ Result<storage::MapInfo> ServiceContext::GetMap(const std::string& map_id, const
   HDMAP_RETURN_IF_ERROR(ValidateName(map_id, field));
   auto m = stores->tiles->GetMap(map_id);
   if (!m.ok() && m.status().code() == StatusCode::kNotFound) {
-    return Status::NotFound(field + ": no map '" + map_id + "'");
+    return Status::NotFound(field + ": no map '" + map_id + "'")
+        .WithReason("MAP_NOT_FOUND")
+        .WithResource("map", map_id)
+        .WithField(field);
   }
   return m;
 }
@@ -436,9 +459,12 @@ class MapServiceImpl final : public MapService::CallbackService {
                                       GetUploadResponse* resp) override {
     return Unary(ctx, Rpc::kGetUpload, [this, req, resp](const Principal& p) -> Status {
       HDMAP_RETURN_IF_ERROR(ValidateId(req->upload_id(), "upload_id"));
-      HDMAP_ASSIGN_OR_RETURN(storage::UploadInfo u, c_->stores->logs->GetUpload(req->upload_id()));
+      HDMAP_ASSIGN_OR_RETURN(storage::UploadInfo u,
+                             Named(c_->stores->logs->GetUpload(req->upload_id()), "upload", req->upload_id()));
       if (p.role == Role::kVehicle && u.request.vehicle_id != p.vehicle_id) {
-        return Status(StatusCode::kPermissionDenied, "upload " + u.upload_id + " belongs to another vehicle");
+        return Status(StatusCode::kPermissionDenied, "upload " + u.upload_id + " belongs to another vehicle")
+            .WithReason("OTHER_VEHICLE")
+            .WithResource("upload", u.upload_id);
       }
       *resp->mutable_upload() = ToProto(u);
       return Status::Ok();
@@ -586,7 +612,9 @@ class MapServiceImpl final : public MapService::CallbackService {
         if (info.status().code() == StatusCode::kNotFound) {
           HDMAP_RETURN_IF_ERROR(c_->GetMap(req->map_id(), "map_id").status());  // names an unknown map
         }
-        return info.status();
+        return Named(std::move(info), "tile",
+                     req->map_id() + "/" + std::to_string(key.ix) + "," + std::to_string(key.iy))
+            .status();
       }
       if (info->deleted) {
         return Status::NotFound("tile (" + std::to_string(key.ix) + ", " + std::to_string(key.iy) +
@@ -665,13 +693,16 @@ class MapServiceImpl final : public MapService::CallbackService {
       if (by_report == by_region) return Status::InvalidArgument("give exactly one of report_id or region_id");
       if (by_report) {
         HDMAP_RETURN_IF_ERROR(ValidateId(req->report_id(), "report_id"));
-        HDMAP_ASSIGN_OR_RETURN(storage::ChangeReport r, c_->stores->reports->GetReport(req->report_id()));
+        HDMAP_ASSIGN_OR_RETURN(storage::ChangeReport r,
+                               Named(c_->stores->reports->GetReport(req->report_id()), "report", req->report_id()));
         *resp->mutable_report() = ToProto(r);
         return Status::Ok();
       }
       HDMAP_RETURN_IF_ERROR(c_->GetMap(req->map_id(), "map_id").status());
       HDMAP_RETURN_IF_ERROR(ValidateId(req->region_id(), "region_id"));
-      HDMAP_ASSIGN_OR_RETURN(storage::ChangeRegion r, c_->stores->reports->GetRegion(req->map_id(), req->region_id()));
+      HDMAP_ASSIGN_OR_RETURN(
+          storage::ChangeRegion r,
+          Named(c_->stores->reports->GetRegion(req->map_id(), req->region_id()), "region", req->region_id()));
       *resp->mutable_region() = ToProto(r);
       if (req->include_held_tiles() && !req->include_evidence()) {
         return Status::InvalidArgument("include_held_tiles needs include_evidence");
@@ -700,7 +731,8 @@ class MapServiceImpl final : public MapService::CallbackService {
       }
       if (req->comment().size() > 4096) return Status::InvalidArgument("comment is longer than 4096 bytes");
       HDMAP_RETURN_IF_ERROR(c_->stores->reports->Review(m.map_id, req->region_id(), decision, req->comment(), p.name));
-      HDMAP_ASSIGN_OR_RETURN(storage::ChangeRegion r, c_->stores->reports->GetRegion(m.map_id, req->region_id()));
+      HDMAP_ASSIGN_OR_RETURN(storage::ChangeRegion r, Named(c_->stores->reports->GetRegion(m.map_id, req->region_id()),
+                                                            "region", req->region_id()));
       *resp->mutable_region() = ToProto(r);
       const bool apply = m.review_policy == storage::ReviewPolicy::kReview &&
                          r.state == storage::RegionState::kConfirmed && r.review == storage::ReviewState::kAccepted;
@@ -733,16 +765,21 @@ class MapServiceImpl final : public MapService::CallbackService {
     const bool posted = c_->executor->Post([this, reactor, call, p = *principal, body = std::move(body)]() mutable {
       reactor->Finish(c_->LogFinish(*call, body(p)));
     });
-    if (!posted) reactor->Finish(c_->LogFinish(*call, Status::Unavailable("server shutting down")));
+    if (!posted) {
+      reactor->Finish(
+          c_->LogFinish(*call, Status::Unavailable("server shutting down").WithReason("SERVER_SHUTTING_DOWN")));
+    }
     return reactor;
   }
 
   // A job the principal may see. Errors: INVALID_ARGUMENT, NOT_FOUND, PERMISSION_DENIED.
   Result<storage::Job> LoadJob(const std::string& job_id, const Principal& p) {
     HDMAP_RETURN_IF_ERROR(ValidateId(job_id, "job_id"));
-    HDMAP_ASSIGN_OR_RETURN(storage::Job j, c_->stores->jobs->Get(job_id));
+    HDMAP_ASSIGN_OR_RETURN(storage::Job j, Named(c_->stores->jobs->Get(job_id), "job", job_id));
     if (p.role == Role::kVehicle && j.vehicle_id != p.vehicle_id) {
-      return Status(StatusCode::kPermissionDenied, "job " + job_id + " belongs to another vehicle");
+      return Status(StatusCode::kPermissionDenied, "job " + job_id + " belongs to another vehicle")
+          .WithReason("OTHER_VEHICLE")
+          .WithResource("job", job_id);
     }
     return j;
   }

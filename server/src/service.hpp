@@ -12,6 +12,7 @@
 #include <spdlog/spdlog.h>
 
 #include <atomic>
+#include <cctype>
 #include <chrono>
 #include <map>
 #include <memory>
@@ -159,6 +160,16 @@ struct ServiceContext {
   void SweepBlobs(bool force);
   std::atomic<int64_t> last_blob_sweep_ns{0};
 };
+
+/// `r`, its NOT_FOUND naming the resource (`type` "map", "job", "region", ..., id `name`) in the
+/// error's detail: ResourceInfo and the reason "<TYPE>_NOT_FOUND" on the wire.
+template <typename T>
+Result<T> Named(Result<T> r, std::string_view type, const std::string& name) {
+  if (r.ok() || r.status().code() != StatusCode::kNotFound) return r;
+  std::string reason(type);
+  for (char& c : reason) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+  return r.status().WithResource(std::string(type), name).WithReason(reason + "_NOT_FOUND");
+}
 
 // --- field validation: INVALID_ARGUMENT naming the field ---
 /// [A-Za-z0-9_.-]{1,64} (map ids, import ids).

@@ -17,6 +17,7 @@
 
 #include "hdmap/codec/tile_codec.hpp"
 #include "hdmap/core/geo/map_projector.hpp"
+#include "hdmap/errordetails/error_details.hpp"
 #include "hdmap/v1/map_service.pb.h"
 #include "metrics.hpp"
 #include "projection.hpp"
@@ -73,9 +74,30 @@ void SendError(httplib::Response& res, grpc::StatusCode code, const std::string&
   json j = {{"code", std::string(StatusCodeName(static_cast<StatusCode>(code)))}, {"message", message}};
   res.set_content(j.dump(), "application/json");
 }
+// An error as JSON: code and message, and the detail's reason, field, resource {type, name} and
+// retry_after_ms when it has them (docs/review.md).
 void SendError(httplib::Response& res, const Status& s) {
   SendError(res, static_cast<grpc::StatusCode>(s.code()), s.message());
+  const ErrorDetail* d = s.detail();
+  if (!d) return;
+  json j = json::parse(res.body);
+  if (!d->reason.empty()) j["reason"] = d->reason;
+  if (!d->field.empty()) j["field"] = d->field;
+  if (!d->resource_type.empty()) j["resource"] = {{"type", d->resource_type}, {"name", d->resource_name}};
+  if (d->retry_after_ms > 0) {
+    j["retry_after_ms"] = d->retry_after_ms;
+    res.set_header("Retry-After", std::to_string((d->retry_after_ms + 999) / 1000));
+  }
+  res.set_content(j.dump(), "application/json");
 }
+
+// A gRPC call's error, with the detail the service sent (google.rpc.Status).
+Status FromGrpc(const grpc::Status& s) {
+  Status out(static_cast<StatusCode>(s.error_code()), s.error_message());
+  if (auto d = errordetails::Decode(s.error_details())) out = out.WithDetail(std::move(*d));
+  return out;
+}
+void SendError(httplib::Response& res, const grpc::Status& s) { SendError(res, FromGrpc(s)); }
 
 std::string CookieValue(const httplib::Request& req, const std::string& name) {
   const std::string all = req.get_header_value("Cookie");
@@ -204,7 +226,7 @@ struct WebServer::Impl {
     std::string request_id;
     const grpc::Status s = Call(req, m, *request, response.get(), &request_id);
     if (!request_id.empty()) res.set_header("X-Request-Id", request_id);
-    if (!s.ok()) return SendError(res, s.error_code(), s.error_message());
+    if (!s.ok()) return SendError(res, s);
     std::string out;
     (void)pb::util::MessageToJsonString(*response, &out, PrintOptions());
     res.set_content(out, "application/json");
@@ -245,7 +267,7 @@ struct WebServer::Impl {
     gt.set_profile(v1::TILE_PROFILE_COMPACT);
     v1::GetTileResponse tile;
     if (grpc::Status s = CallTyped(req, "GetTile", gt, &tile); !s.ok()) {
-      return SendError(res, s.error_code(), s.error_message());
+      return SendError(res, s);
     }
     const std::string key = gt.map_id() + "/" + tile.content_hash();
     std::shared_ptr<const std::string> png = CacheGet(key);
@@ -285,7 +307,7 @@ struct WebServer::Impl {
     }
     v1::GetChangeReportResponse got;
     if (grpc::Status s = CallTyped(req, "GetChangeReport", gr, &got); !s.ok()) {
-      return SendError(res, s.error_code(), s.error_message());
+      return SendError(res, s);
     }
     const v1::HeldEvidenceTile* held = nullptr;
     for (const auto& t : got.evidence().held_tiles()) {
@@ -323,7 +345,7 @@ struct WebServer::Impl {
     gm.set_map_id(map_id);
     v1::GetMapInfoResponse m;
     if (grpc::Status s = CallTyped(req, "GetMapInfo", gm, &m); !s.ok()) {
-      return Status(static_cast<StatusCode>(s.error_code()), s.error_message());
+      return FromGrpc(s);
     }
     if (info) *info = m.map();
     HDMAP_ASSIGN_OR_RETURN(core::ProjectorInfo pi, ProjectionFromProto(m.map().projection(), "projection"));
@@ -372,7 +394,7 @@ struct WebServer::Impl {
     for (int page = 0; page < 1000; ++page) {  // at most 10^6 regions
       v1::ListChangeReportsResponse lr;
       if (grpc::Status s = CallTyped(req, "ListChangeReports", lc, &lr); !s.ok()) {
-        return SendError(res, s.error_code(), s.error_message());
+        return SendError(res, s);
       }
       for (const auto& r : lr.regions()) {
         json ring = json::array();

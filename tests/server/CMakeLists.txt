@@ -1,8 +1,8 @@
 # Server tests: config, auth, the streaming log validator (unit), and the service end to end
 # (integration: real server on 127.0.0.1:0, real embedded store in a temp dir, real client).
 hdmap_add_test(server_unit_test
-  SOURCES server_config_test.cpp auth_test.cpp log_stream_validator_test.cpp
-  DEPS hdmap::server hdmap::client hdmap::logio hdmap::codec hdmap::proto ZLIB::ZLIB
+  SOURCES server_config_test.cpp auth_test.cpp log_stream_validator_test.cpp error_model_test.cpp
+  DEPS hdmap::server hdmap::client hdmap::logio hdmap::codec hdmap::proto hdmap::error_details ZLIB::ZLIB
   LABELS unit)
 target_include_directories(server_unit_test PRIVATE ${PROJECT_SOURCE_DIR}/server/src)
 

@@ -243,6 +243,10 @@ TEST(HdmapdProcess, CliAgainstTheRealServer) {
   // The reader may look at change regions, not at the jobs.
   auto looked = Cli(reader + "changes list --map city", dir.path());
   EXPECT_EQ(looked.exit_code, 0) << looked.err;
+  // The server's error detail is shown: why, which field, which resource.
+  auto nowhere = Cli(reader + "map get atlantis", dir.path());
+  EXPECT_EQ(nowhere.exit_code, 3) << nowhere.err;
+  EXPECT_NE(nowhere.err.find("[reason MAP_NOT_FOUND; field map_id; map 'atlantis']"), std::string::npos) << nowhere.err;
   auto denied = Cli(reader + "jobs list --map city", dir.path());
   EXPECT_EQ(denied.exit_code, 4);
   EXPECT_NE(denied.err.find("PERMISSION_DENIED"), std::string::npos) << denied.err;

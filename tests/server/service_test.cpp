@@ -860,6 +860,43 @@ TEST_F(ServiceTest, RequestFieldsAreValidatedNamingTheField) {
   EXPECT_EQ(reader_->ListTiles(all)->tiles_size(), 4) << "nothing of the failed import is visible";
 }
 
+// Errors carry google.rpc.Status details that the client library decodes: a reason in hdmap's
+// domain, the request field at fault, the missing resource.
+TEST_F(ServiceTest, ErrorsCarryAReasonTheFieldAndTheResource) {
+  CreateCityWithBase();
+  const std::string gm = "atlantis";
+  auto missing = reader_->GetMapInfo(gm);
+  ASSERT_EQ(missing.status().code(), StatusCode::kNotFound);
+  const hdmap::ErrorDetail* d = missing.status().detail();
+  ASSERT_NE(d, nullptr) << missing.status().ToString();
+  EXPECT_EQ(d->reason, "MAP_NOT_FOUND");
+  EXPECT_EQ(d->resource_type, "map");
+  EXPECT_EQ(d->resource_name, "atlantis");
+  EXPECT_EQ(d->field, "map_id");
+
+  v1::ListChangeReportsRequest lc;
+  lc.set_map_id("city");
+  lc.mutable_region()->mutable_map_box()->set_min_x(std::nan(""));
+  auto bad = engineer_->ListChangeReports(lc);
+  ASSERT_EQ(bad.status().code(), StatusCode::kInvalidArgument);
+  ASSERT_NE(bad.status().detail(), nullptr);
+  EXPECT_EQ(bad.status().detail()->field.rfind("region.", 0), 0u) << bad.status().ToString();
+  EXPECT_EQ(bad.status().detail()->reason, "INVALID_ARGUMENT");
+
+  auto job = engineer_->GetJob("job-that-never-was");
+  ASSERT_EQ(job.status().code(), StatusCode::kNotFound);
+  ASSERT_NE(job.status().detail(), nullptr);
+  EXPECT_EQ(job.status().detail()->reason, "JOB_NOT_FOUND");
+  EXPECT_EQ(job.status().detail()->resource_name, "job-that-never-was");
+
+  auto anon = t::ClientAs(server_->port(), "")->GetMapInfo(gm);
+  ASSERT_EQ(anon.status().code(), StatusCode::kUnauthenticated);
+  EXPECT_EQ(anon.status().detail()->reason, "TOKEN_MISSING");
+  auto denied = vehicle_->GetMapInfo(gm);
+  ASSERT_EQ(denied.status().code(), StatusCode::kPermissionDenied);
+  EXPECT_EQ(denied.status().detail()->reason, "ROLE_DENIED");
+}
+
 TEST_F(ServiceTest, UploadValidationAppliesNothingInvalid) {
   CreateMapWithBase();
   // A log whose frame 5 has a NaN latitude: rejected naming the field; the durable prefix stops

@@ -156,6 +156,18 @@ TEST_F(WebTest, TheJsonApiIsTheGrpcServiceWithItsTokensRolesAndCodes) {
   EXPECT_EQ(nf_code, 404);
   EXPECT_EQ(nf["code"], "NOT_FOUND");
   EXPECT_NE(nf["message"].get<std::string>().find("nowhere"), std::string::npos);
+  // The service's error detail comes along: why, which field, which resource.
+  EXPECT_EQ(nf["reason"], "MAP_NOT_FOUND");
+  EXPECT_EQ(nf["field"], "map_id");
+  EXPECT_EQ(nf["resource"], (json{{"type", "map"}, {"name", "nowhere"}}));
+  auto [c_code, c] = Rpc("ListChangeReports", {{"map_id", "city"}, {"min_confidence", 2}}, t::kReaderToken);
+  EXPECT_EQ(c_code, 400);
+  EXPECT_EQ(c["field"], "min_confidence") << c.dump();
+  EXPECT_EQ(c["reason"], "INVALID_ARGUMENT");
+  EXPECT_EQ(anon["reason"], "TOKEN_MISSING");
+  EXPECT_EQ(bad["reason"], "TOKEN_UNKNOWN");
+  EXPECT_EQ(r_body["reason"], "ROLE_DENIED");
+  EXPECT_EQ(again["reason"], "FAILED_PRECONDITION");
   auto [u_code, u] = Rpc("ListChangeReports", {{"map_id", "city"}, {"colour", "red"}}, t::kReaderToken);
   EXPECT_EQ(u_code, 400) << "unknown fields are refused";
   EXPECT_EQ(u["code"], "INVALID_ARGUMENT");

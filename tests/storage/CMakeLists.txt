@@ -29,3 +29,9 @@ add_dependencies(store_test store_crash_child)
 hdmap_add_executable(store_measure
   SOURCES store_measure.cpp
   DEPS hdmap::storage hdmap::codec OpenSSL::Crypto Threads::Threads)
+
+# The error model on the wire: ErrorDetail <-> google.rpc.Status bytes, decoded defensively.
+hdmap_add_test(error_details_test
+  SOURCES error_details_test.cpp
+  DEPS hdmap::error_details hdmap::proto
+  LABELS unit)

@@ -15,8 +15,10 @@
 /// @endcode
 #pragma once
 
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <memory>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -48,6 +50,18 @@ enum class StatusCode : int {
 /// Name of a code as gRPC spells it ("INVALID_ARGUMENT").
 std::string_view StatusCodeName(StatusCode code);
 
+/// Machine-readable parts of an error, all optional. The server sends them as google.rpc.Status
+/// details (ErrorInfo, BadRequest, ResourceInfo, RetryInfo: docs/api.md "Errors"); the client
+/// library decodes them back.
+struct ErrorDetail {
+  std::string reason;          ///< stable UPPER_SNAKE_CASE cause (ErrorInfo.reason); "" = the code's name
+  std::string field;           ///< the request field at fault (BadRequest), e.g. "region.map_box.min_x"
+  std::string resource_type;   ///< what was not found or exists already (ResourceInfo), e.g. "map"
+  std::string resource_name;   ///< its id
+  int64_t retry_after_ms = 0;  ///< when a retry may succeed (RetryInfo); 0 = not said
+  bool operator==(const ErrorDetail&) const = default;
+};
+
 class [[nodiscard]] Status {
  public:
   Status() = default;
@@ -71,12 +85,22 @@ class [[nodiscard]] Status {
   const std::string& message() const { return message_; }
   /// "INVALID_ARGUMENT: message" (or "OK").
   std::string ToString() const;
-  /// Returns a copy whose message is "context: message" (no-op on OK).
+  /// Returns a copy whose message is "context: message" (no-op on OK). Keeps the detail.
   Status WithContext(std::string_view context) const;
+
+  /// The error's detail, or nullptr when none was attached.
+  const ErrorDetail* detail() const { return detail_.get(); }
+  /// Copies with one part of the detail set (no-op on OK).
+  Status WithReason(std::string reason) const;
+  Status WithField(std::string field) const;
+  Status WithResource(std::string type, std::string name) const;
+  Status WithRetryAfterMs(int64_t ms) const;
+  Status WithDetail(ErrorDetail detail) const;
 
  private:
   StatusCode code_ = StatusCode::kOk;
   std::string message_;
+  std::shared_ptr<const ErrorDetail> detail_;  // immutable once shared: copies stay cheap
 };
 
 /// A value or an error Status. Accessing value() of an error aborts (a programming error).

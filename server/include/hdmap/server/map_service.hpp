@@ -22,6 +22,7 @@
 #include <memory>
 #include <string>
 
+#include <google/protobuf/descriptor.h>
 #include <grpcpp/grpcpp.h>
 
 #include "hdmap/core/status.hpp"
@@ -30,8 +31,14 @@
 
 namespace hdmap::server {
 
-/// The one mapping from hdmap::Status to grpc::Status (same canonical codes).
+/// The one mapping from hdmap::Status to grpc::Status: the same canonical code and message, and
+/// the error's detail as google.rpc.Status details (hdmap/errordetails/error_details.hpp).
 grpc::Status ToGrpcStatus(const Status& s);
+
+/// An INVALID_ARGUMENT / OUT_OF_RANGE error without a field gets one when its message starts with
+/// a path into the request ("region.map_box.min_x is nan", "map_id: ..."): the path's first name
+/// must be a field of `request` (the RPC's request type). Other statuses are returned unchanged.
+Status InferField(const google::protobuf::Descriptor* request, Status s);
 
 /// A running gRPC server with MapService, grpc.health.v1 and server reflection.
 class MapServer {
