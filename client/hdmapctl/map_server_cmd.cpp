@@ -1,4 +1,5 @@
-// hdmapctl map list | get: the server's maps (ListMaps, GetMapInfo). Usage in docs/cli.md.
+// hdmapctl map list | get | set: the server's maps (ListMaps, GetMapInfo, UpdateMapSettings with an
+// update_mask). Usage in docs/cli.md.
 #include <iomanip>
 #include <iostream>
 
@@ -54,6 +55,39 @@ int RunGet(const std::string& map_id, const GlobalOptions& g) {
   return kExitOk;
 }
 
+// map set MAP [--review-policy review|auto_merge] [--confirmations K]: writes exactly the given
+// settings (UpdateMapSettings with an update_mask).
+int RunSet(const std::string& map_id, const std::string& policy, int confirmations, const GlobalOptions& g) {
+  hdmap::v1::MapSettings s;
+  std::vector<std::string> mask;
+  if (!policy.empty()) {
+    if (policy == "review") {
+      s.set_review_policy(hdmap::v1::REVIEW_POLICY_REVIEW);
+    } else if (policy == "auto_merge" || policy == "auto-merge") {
+      s.set_review_policy(hdmap::v1::REVIEW_POLICY_AUTO_MERGE);
+    } else {
+      return UsageError("--review-policy must be review or auto_merge, got '" + policy + "'");
+    }
+    mask.push_back("review_policy");
+  }
+  if (confirmations != 0) {
+    if (confirmations < 1 || confirmations > 1000) return UsageError("--confirmations must be in [1, 1000]");
+    s.set_confirmations_k(static_cast<uint32_t>(confirmations));
+    mask.push_back("confirmations_k");
+  }
+  if (mask.empty()) return UsageError("map set: give --review-policy and/or --confirmations");
+  auto client = ConnectService(g);
+  if (!client.ok()) return Fail(client.status());
+  auto m = (*client)->UpdateMapSettings(map_id, s, mask);
+  if (!m.ok()) return Fail(m.status());
+  if (g.json) {
+    PrintJson({{"map", ProtoToJson(*m)}});
+    return kExitOk;
+  }
+  PrintMap(*m);
+  return kExitOk;
+}
+
 }  // namespace
 
 void AddMapServerCommands(CLI::App* map, GlobalOptions& g, int* exit_code) {
@@ -63,6 +97,16 @@ void AddMapServerCommands(CLI::App* map, GlobalOptions& g, int* exit_code) {
   auto* get = map->add_subcommand("get", "one of the server's maps\n  example: hdmapctl map get city");
   get->add_option("MAP", *id, "map id")->required();
   get->callback([id, &g, exit_code] { *exit_code = RunGet(*id, g); });
+  auto set_id = std::make_shared<std::string>();
+  auto policy = std::make_shared<std::string>();
+  auto k = std::make_shared<int>(0);
+  auto* set = map->add_subcommand("set",
+                                  "change a map's review settings (admin)\n  example: hdmapctl map set city "
+                                  "--review-policy review --confirmations 2");
+  set->add_option("MAP", *set_id, "map id")->required();
+  set->add_option("--review-policy", *policy, "review (changes wait for an engineer) or auto_merge");
+  set->add_option("--confirmations", *k, "drives that confirm a change region, [1, 1000]");
+  set->callback([set_id, policy, k, &g, exit_code] { *exit_code = RunSet(*set_id, *policy, *k, g); });
 }
 
 }  // namespace hdmap::cli

@@ -236,10 +236,12 @@ Result<MapInfo> MapClient::GetMapInfo(const std::string& map_id) {
   return resp.map();
 }
 
-Result<MapInfo> MapClient::UpdateMapSettings(const std::string& map_id, const MapSettings& settings) {
+Result<MapInfo> MapClient::UpdateMapSettings(const std::string& map_id, const MapSettings& settings,
+                                             const std::vector<std::string>& update_mask) {
   UpdateMapSettingsRequest req;
   req.set_map_id(map_id);
   *req.mutable_settings() = settings;
+  for (const auto& p : update_mask) req.mutable_update_mask()->add_paths(p);
   UpdateMapSettingsResponse resp;
   HDMAP_UNARY(UpdateMapSettings, req, resp);
   return resp.map();

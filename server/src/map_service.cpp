@@ -433,7 +433,37 @@ class MapServiceImpl final : public MapService::CallbackService {
       HDMAP_ASSIGN_OR_RETURN(storage::MapInfo m, c_->GetMap(req->map_id(), "map_id"));
       storage::ReviewPolicy policy = m.review_policy;
       uint32_t k = m.confirmations_k;
-      if (req->settings().review_policy() != REVIEW_POLICY_UNSPECIFIED || req->settings().confirmations_k() != 0) {
+      if (req->has_update_mask() && req->update_mask().paths_size() > 0) {
+        bool write_policy = false, write_k = false;
+        for (const std::string& path : req->update_mask().paths()) {
+          if (path == "*") {
+            write_policy = write_k = true;
+          } else if (path == "review_policy") {
+            write_policy = true;
+          } else if (path == "confirmations_k") {
+            write_k = true;
+          } else {
+            return Status::InvalidArgument("update_mask.paths: '" + path +
+                                           "' is not a MapSettings field (review_policy, confirmations_k, *)")
+                .WithField("update_mask.paths");
+          }
+        }
+        MapSettings masked;
+        if (write_policy) {
+          if (req->settings().review_policy() == REVIEW_POLICY_UNSPECIFIED) {
+            return Status::InvalidArgument("settings.review_policy: required by update_mask");
+          }
+          masked.set_review_policy(req->settings().review_policy());
+        }
+        if (write_k) {
+          if (req->settings().confirmations_k() == 0) {
+            return Status::InvalidArgument("settings.confirmations_k must be in [1, 1000] (update_mask names it)");
+          }
+          masked.set_confirmations_k(req->settings().confirmations_k());
+        }
+        HDMAP_RETURN_IF_ERROR(Settings(masked, &policy, &k, /*update=*/true));
+      } else if (req->settings().review_policy() != REVIEW_POLICY_UNSPECIFIED ||
+                 req->settings().confirmations_k() != 0) {
         HDMAP_RETURN_IF_ERROR(Settings(req->settings(), &policy, &k, /*update=*/true));
       }
       HDMAP_RETURN_IF_ERROR(c_->stores->tiles->UpdateMapSettings(m.map_id, policy, k));

@@ -243,6 +243,16 @@ TEST(HdmapdProcess, CliAgainstTheRealServer) {
   // The reader may look at change regions, not at the jobs.
   auto looked = Cli(reader + "changes list --map city", dir.path());
   EXPECT_EQ(looked.exit_code, 0) << looked.err;
+  // map set writes exactly the settings given (an update_mask); a reader may not.
+  auto refused = Cli(reader + "map set city --confirmations 2", dir.path());
+  EXPECT_EQ(refused.exit_code, 4) << refused.err;
+  auto bad_policy = Cli(reader + "map set city --review-policy sometimes", dir.path());
+  EXPECT_EQ(bad_policy.exit_code, 2) << bad_policy.err;
+  const std::string as_admin = "HDMAP_SERVER=" + addr + " HDMAP_TOKEN=" + t::kAdminToken + " @@";
+  auto set = Cli(as_admin + "--json map set city --confirmations 2", dir.path());
+  ASSERT_EQ(set.exit_code, 0) << set.err;
+  EXPECT_EQ(set.Json()["map"]["settings"]["confirmations_k"], 2);
+  EXPECT_EQ(set.Json()["map"]["settings"]["review_policy"], "REVIEW_POLICY_REVIEW") << "not in the mask: kept";
   // The server's error detail is shown: why, which field, which resource.
   auto nowhere = Cli(reader + "map get atlantis", dir.path());
   EXPECT_EQ(nowhere.exit_code, 3) << nowhere.err;

@@ -47,6 +47,31 @@ TEST_F(ServiceTest, MapsAreCreatedReadAndTheirSettingsUpdated) {
   ASSERT_TRUE(updated.ok()) << updated.status().ToString();
   EXPECT_EQ(updated->settings().confirmations_k(), 2u);
   EXPECT_EQ(updated->settings().review_policy(), v1::REVIEW_POLICY_REVIEW) << "unspecified fields keep their value";
+
+  // With an update_mask (AIP-134) exactly the named fields are written, and a named field left at
+  // zero is an error, not "unchanged".
+  v1::MapSettings auto_merge;
+  auto_merge.set_review_policy(v1::REVIEW_POLICY_AUTO_MERGE);
+  auto_merge.set_confirmations_k(7);  // not in the mask: ignored
+  auto masked = admin_->UpdateMapSettings("city", auto_merge, {"review_policy"});
+  ASSERT_TRUE(masked.ok()) << masked.status().ToString();
+  EXPECT_EQ(masked->settings().review_policy(), v1::REVIEW_POLICY_AUTO_MERGE);
+  EXPECT_EQ(masked->settings().confirmations_k(), 2u);
+  auto zero_k = admin_->UpdateMapSettings("city", v1::MapSettings(), {"confirmations_k"});
+  EXPECT_EQ(zero_k.status().code(), StatusCode::kInvalidArgument);
+  ASSERT_NE(zero_k.status().detail(), nullptr);
+  EXPECT_EQ(zero_k.status().detail()->field, "settings.confirmations_k");
+  auto unknown = admin_->UpdateMapSettings("city", auto_merge, {"colour"});
+  EXPECT_EQ(unknown.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(unknown.status().detail()->field, "update_mask.paths");
+  v1::MapSettings both;
+  both.set_review_policy(v1::REVIEW_POLICY_REVIEW);
+  both.set_confirmations_k(3);
+  auto all = admin_->UpdateMapSettings("city", both, {"*"});
+  ASSERT_TRUE(all.ok()) << all.status().ToString();
+  EXPECT_EQ(all->settings().review_policy(), v1::REVIEW_POLICY_REVIEW);
+  EXPECT_EQ(all->settings().confirmations_k(), 3u);
+  EXPECT_EQ(engineer_->UpdateMapSettings("city", both, {"*"}).status().code(), StatusCode::kPermissionDenied);
 }
 
 TEST_F(ServiceTest, ABaseMapImportIsAppliedOnceAndItsTilesServedByBoxAndLatLon) {

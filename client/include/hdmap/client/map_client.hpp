@@ -108,7 +108,10 @@ class MapClient {
   Result<hdmap::v1::MapInfo> GetMapInfo(const std::string& map_id);
   /// Every map, sorted by id (pages through ListMaps).
   Result<std::vector<hdmap::v1::MapInfo>> ListMaps();
-  Result<hdmap::v1::MapInfo> UpdateMapSettings(const std::string& map_id, const hdmap::v1::MapSettings& settings);
+  /// Writes the fields of `settings` named in `update_mask` ("review_policy", "confirmations_k",
+  /// "*"); with an empty mask, the non-zero fields.
+  Result<hdmap::v1::MapInfo> UpdateMapSettings(const std::string& map_id, const hdmap::v1::MapSettings& settings,
+                                               const std::vector<std::string>& update_mask = {});
   /// Streams tiles: `next` fills one ImportTile and returns true, or returns false at the end.
   Result<hdmap::v1::ImportBaseMapResponse> ImportBaseMap(
       const std::string& map_id, const std::string& import_id, bool replace,
