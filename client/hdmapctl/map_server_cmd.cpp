@@ -26,6 +26,16 @@ void PrintMap(const hdmap::v1::MapInfo& m) {
             << PolicyName(m.settings().review_policy()) << "  K " << m.settings().confirmations_k() << "\n";
 }
 
+// One map as --json {"map": MapInfo} or one line.
+int ShowMap(const hdmap::v1::MapInfo& m, const GlobalOptions& g) {
+  if (g.json) {
+    PrintJson({{"map", ProtoToJson(m)}});
+  } else {
+    PrintMap(m);
+  }
+  return kExitOk;
+}
+
 int RunList(const GlobalOptions& g) {
   auto client = ConnectService(g);
   if (!client.ok()) return Fail(client.status());
@@ -47,12 +57,7 @@ int RunGet(const std::string& map_id, const GlobalOptions& g) {
   if (!client.ok()) return Fail(client.status());
   auto m = (*client)->GetMapInfo(map_id);
   if (!m.ok()) return Fail(m.status());
-  if (g.json) {
-    PrintJson({{"map", ProtoToJson(*m)}});
-    return kExitOk;
-  }
-  PrintMap(*m);
-  return kExitOk;
+  return ShowMap(*m, g);
 }
 
 // map set MAP [--review-policy review|auto_merge] [--confirmations K]: writes exactly the given
@@ -80,12 +85,7 @@ int RunSet(const std::string& map_id, const std::string& policy, int confirmatio
   if (!client.ok()) return Fail(client.status());
   auto m = (*client)->UpdateMapSettings(map_id, s, mask);
   if (!m.ok()) return Fail(m.status());
-  if (g.json) {
-    PrintJson({{"map", ProtoToJson(*m)}});
-    return kExitOk;
-  }
-  PrintMap(*m);
-  return kExitOk;
+  return ShowMap(*m, g);
 }
 
 }  // namespace
