@@ -2,15 +2,15 @@
 # Runs one libFuzzer target (clang 14 from Debian, ASan + UBSan) over its committed corpus; new
 # corpus entries go to build/fuzz/corpus/TARGET (commit the interesting ones to the target's
 # folder: the replay tests run that folder in every build), findings to build/fuzz/findings/.
-#   tools/fuzz.sh TARGET [SECONDS]      TARGET: tile | drive_log | upload_stream | projector_yaml
+#   tools/fuzz.sh TARGET [SECONDS]      TARGET: tile | drive_log | upload_stream | projector_yaml | error_details | page_token
 # Prints the libFuzzer summary (runs, coverage) at the end; docs/reliability.md records them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-target="${1:?usage: tools/fuzz.sh tile|drive_log|upload_stream|projector_yaml [SECONDS]}"
+target="${1:?usage: tools/fuzz.sh tile|drive_log|upload_stream|projector_yaml|error_details|page_token [SECONDS]}"
 secs="${2:-60}"
 case "$target" in
   tile) corpus=tests/codec/corpus ;;
-  drive_log | upload_stream | projector_yaml) corpus="tests/fuzz/corpus/$target" ;;
+  drive_log | upload_stream | projector_yaml | error_details | page_token) corpus="tests/fuzz/corpus/$target" ;;
   *) echo "tools/fuzz.sh: unknown target '$target'" >&2; exit 2 ;;
 esac
 CC=clang CXX=clang++ cmake -S . -B build/fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DHDMAP_FUZZ=ON \

@@ -14,7 +14,10 @@
 #include "fuzz_targets.hpp"
 #include "hdmap/storage/log/log_reader.hpp"
 #include "hdmap/storage/log/log_writer.hpp"
+#include "hdmap/errordetails/error_details.hpp"
 #include "hdmap/storage/projector_yaml.hpp"
+#include "hdmap/v1/jobs.pb.h"
+#include "page_token.hpp"
 #include "log_repack.hpp"
 #include "log_stream_validator.hpp"
 #include "testing/temp_dir.hpp"
@@ -73,6 +76,15 @@ std::map<std::string, std::map<std::string, std::string>> Seeds() {
       {"seed_tm",
        "projector_type: TransverseMercator\nvertical_datum: WGS84\nmap_origin:\n  latitude: 0\n  "
        "longitude: 9\n  altitude: 0\nscale_factor: 0.9996\n"}};
+  s["error_details"] = {
+      {"seed_not_found",
+       errordetails::Encode(Status::NotFound("map_id: no map 'x'").WithReason("MAP_NOT_FOUND").WithResource("map", "x").WithField("map_id"))},
+      {"seed_unavailable", errordetails::Encode(Status::Unavailable("server shutting down").WithRetryAfterMs(250))}};
+  hdmap::v1::ListJobsRequest jobs;
+  jobs.set_map_id("city");
+  jobs.set_page_size(50);
+  s["page_token"] = {{"seed_valid", server::EncodePageToken("ListJobs", jobs, {"1735000000000000000", "job-1"})},
+                     {"seed_other_rpc", server::EncodePageToken("ListTiles", jobs, {"7", "0,1"})}};
   return s;
 }
 
@@ -80,7 +92,9 @@ const std::map<std::string, std::function<int(const uint8_t*, size_t)>>& Targets
   static const std::map<std::string, std::function<int(const uint8_t*, size_t)>> t = {
       {"drive_log", DriveLogOneInput},
       {"upload_stream", UploadStreamOneInput},
-      {"projector_yaml", ProjectorYamlOneInput}};
+      {"projector_yaml", ProjectorYamlOneInput},
+      {"error_details", ErrorDetailsOneInput},
+      {"page_token", PageTokenOneInput}};
   return t;
 }
 

@@ -24,4 +24,13 @@ int UploadStreamOneInput(const uint8_t* data, size_t size);
 /// to text that parses to the same settings.
 int ProjectorYamlOneInput(const uint8_t* data, size_t size);
 
+/// google.rpc.Status bytes as a client receives them from a server (hdmap/errordetails): whatever
+/// decodes must re-encode to the same detail.
+int ErrorDetailsOneInput(const uint8_t* data, size_t size);
+
+/// A page token as a client sends it (server/src/page_token.hpp), for ListJobs with fixed filters:
+/// only INVALID_ARGUMENT or two cursor fields; what decodes re-encodes to the same fields, and is
+/// refused with other filters or for another RPC.
+int PageTokenOneInput(const uint8_t* data, size_t size);
+
 }  // namespace hdmap::fuzz

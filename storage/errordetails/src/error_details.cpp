@@ -3,7 +3,30 @@
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
 
+#include <google/protobuf/io/coded_stream.h>
+#include <google/protobuf/io/zero_copy_stream_impl_lite.h>
+
 namespace hdmap::errordetails {
+namespace {
+
+// Map fields serialize in hash order unless asked not to: the same error gives the same bytes.
+std::string Deterministic(const google::protobuf::Message& m) {
+  std::string out;
+  {
+    google::protobuf::io::StringOutputStream sos(&out);
+    google::protobuf::io::CodedOutputStream cos(&sos);
+    cos.SetSerializationDeterministic(true);
+    m.SerializeToCodedStream(&cos);
+  }
+  return out;
+}
+
+void Pack(const google::protobuf::Message& m, google::protobuf::Any* any) {
+  any->set_type_url("type.googleapis.com/" + m.GetDescriptor()->full_name());
+  any->set_value(Deterministic(m));
+}
+
+}  // namespace
 
 std::string Encode(const Status& s, int64_t default_retry_ms) {
   if (s.ok()) return "";
@@ -20,29 +43,29 @@ std::string Encode(const Status& s, int64_t default_retry_ms) {
     (*info.mutable_metadata())["resource_type"] = d.resource_type;
     (*info.mutable_metadata())["resource_name"] = d.resource_name;
   }
-  st.add_details()->PackFrom(info);
+  Pack(info, st.add_details());
   if (!d.field.empty()) {
     google::rpc::BadRequest bad;
     auto* v = bad.add_field_violations();
     v->set_field(d.field);
     v->set_description(s.message());
-    st.add_details()->PackFrom(bad);
+    Pack(bad, st.add_details());
   }
   if (!d.resource_type.empty()) {
     google::rpc::ResourceInfo res;
     res.set_resource_type(d.resource_type);
     res.set_resource_name(d.resource_name);
     res.set_description(s.message());
-    st.add_details()->PackFrom(res);
+    Pack(res, st.add_details());
   }
   const int64_t retry_ms = d.retry_after_ms > 0 ? d.retry_after_ms : default_retry_ms;
   if ((s.code() == StatusCode::kUnavailable || s.code() == StatusCode::kResourceExhausted) && retry_ms > 0) {
     google::rpc::RetryInfo retry;
     retry.mutable_retry_delay()->set_seconds(retry_ms / 1000);
     retry.mutable_retry_delay()->set_nanos(static_cast<int32_t>((retry_ms % 1000) * 1000000));
-    st.add_details()->PackFrom(retry);
+    Pack(retry, st.add_details());
   }
-  return st.SerializeAsString();
+  return Deterministic(st);
 }
 
 std::optional<ErrorDetail> Decode(std::string_view bytes, int* code) {
@@ -57,8 +80,10 @@ std::optional<ErrorDetail> Decode(std::string_view bytes, int* code) {
     } else if (google::rpc::BadRequest bad; any.Is<google::rpc::BadRequest>() && any.UnpackTo(&bad)) {
       if (bad.field_violations_size() > 0) d.field = bad.field_violations(0).field();
     } else if (google::rpc::ResourceInfo res; any.Is<google::rpc::ResourceInfo>() && any.UnpackTo(&res)) {
-      d.resource_type = res.resource_type();
-      d.resource_name = res.resource_name();
+      if (!res.resource_type().empty()) {  // a name without a type names nothing
+        d.resource_type = res.resource_type();
+        d.resource_name = res.resource_name();
+      }
     } else if (google::rpc::RetryInfo retry; any.Is<google::rpc::RetryInfo>() && any.UnpackTo(&retry)) {
       const auto& delay = retry.retry_delay();
       if (delay.seconds() >= 0 && delay.seconds() < 86400 * 365 && delay.nanos() >= 0 && delay.nanos() < 1000000000) {
